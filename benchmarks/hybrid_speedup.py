@@ -6,7 +6,12 @@ in alternation, so machine load hits both alike. Reported: tracker FPS of each (
 / time inside the tracker call, init excluded), their ratio, the sequence-mean success
 AUC of each, the hybrid's actual RD share (the quality gate and the FD fallback add RD
 frames to the fixed share), and the mean per-frame time of the hybrid's RD and FD
-frames. Single-threaded (1 onnxruntime thread, 1 OpenCV thread), as on one core of a
+frames. The FD (KCF) also runs one detection on each of the same frames, for the **ceiling**: the speed-up
+the hybrid would have at exactly the requested share if the loop cost nothing beyond its
+two detectors, ``t_RD / (share·t_RD + (1 − share)·t_FD)`` from the measured times of
+the RD alone and of that detection. The hybrid can only approach it; where the ceiling itself
+is below a target, no loop can reach that target with these detectors on this machine.
+Single-threaded (1 onnxruntime thread, 1 OpenCV thread), as on one core of a
 small board.
 
     python benchmarks/hybrid_speedup.py [--rds vittrack,nanotrack-v3,fear-xs,lighttrack-m]
@@ -40,7 +45,7 @@ def measure(rd: str, share: float, overrides: dict[str, str], builder: TrackerBu
     runtime.apply_opencv()
     values = {"runtime.rd": rd, "rd_share": str(share), "recovery.worker": "inline", **overrides}
     params = load_profile("pc").params().with_values(values)
-    alone_s = hybrid_s = 0.0
+    alone_s = hybrid_s = fd_s = 0.0
     frames = rd_frames = 0
     step_ms: dict[str, list[float]] = {"RD": [], "FD": []}
     alone_metrics, hybrid_metrics = [], []
@@ -48,8 +53,10 @@ def measure(rd: str, share: float, overrides: dict[str, str], builder: TrackerBu
         images = [read_frame(p) for p in seq.frames]
         alone = builder.build(rd, runtime)
         hybrid = builder.hybrid(params, runtime)
+        fd = builder.detector(params.runtime.fd, runtime, kind="fd")
         alone.init(images[0], seq.init_box)
         hybrid.init(images[0], seq.init_box)
+        fd.init(images[0], seq.init_box)
         boxes_alone, boxes_hybrid = [seq.init_box], [seq.init_box]
         for image in images[1:]:
             t0 = time.perf_counter()
@@ -57,9 +64,12 @@ def measure(rd: str, share: float, overrides: dict[str, str], builder: TrackerBu
             t1 = time.perf_counter()
             result = hybrid.track(image)
             t2 = time.perf_counter()
+            fd.detect(image, seq.init_box.center, seq.init_box.size)  # what an FD frame asks of it
+            t3 = time.perf_counter()
             boxes_hybrid.append(result.box)
             alone_s += t1 - t0
             hybrid_s += t2 - t1
+            fd_s += t3 - t2
             record = result.info["record"]
             step_ms[record.detector].append((t2 - t1) * 1000.0)
             rd_frames += record.detector == "RD"
@@ -69,9 +79,11 @@ def measure(rd: str, share: float, overrides: dict[str, str], builder: TrackerBu
         hybrid_metrics.append(sequence_metrics(seq.name, boxes_hybrid, seq.gt))
     auc_alone = overall_metrics(alone_metrics).sequence_mean.auc
     auc_hybrid = overall_metrics(hybrid_metrics).sequence_mean.auc
+    t_rd, t_fd = alone_s / frames, fd_s / frames
     return {
         "rd": rd, "share": share, "frames": frames,
         "fps_alone": frames / alone_s, "fps_hybrid": frames / hybrid_s, "speedup": alone_s / hybrid_s,
+        "fd_alone_ms": t_fd * 1000.0, "ceiling": t_rd / (share * t_rd + (1.0 - share) * t_fd),
         "auc_alone": auc_alone, "auc_hybrid": auc_hybrid, "delta_auc": auc_hybrid - auc_alone,
         "rd_share": rd_frames / frames,
         "rd_frame_ms": float(np.mean(step_ms["RD"])) if step_ms["RD"] else float("nan"),
@@ -97,13 +109,15 @@ def main() -> None:
     table = Table(title=f"RD alone vs hclt:<rd> at RD share {args.share:.2f}, side by side, "
                         f"{rows[0]['frames']} frames of {len(sequences)} sequences, 1 thread "
                         f"({os.cpu_count()} cores, OpenCV {cv2.__version__})")
-    for col in ("RD", "RD FPS", "hybrid FPS", "speed-up", "AUC RD", "AUC hybrid", "ΔAUC", "RD share",
-                "RD frame ms", "FD frame ms"):
+    for col in ("RD", "RD FPS", "hybrid FPS", "speed-up", "ceiling", "AUC RD", "AUC hybrid", "ΔAUC", "RD share",
+                "RD frame ms", "FD frame ms", "FD alone ms"):
         table.add_column(col, justify="left" if col == "RD" else "right")
     for r in rows:
         table.add_row(r["rd"], f"{r['fps_alone']:.0f}", f"{r['fps_hybrid']:.0f}", f"{r['speedup']:.2f}×",
+                      f"{r['ceiling']:.2f}×",
                       f"{r['auc_alone']:.3f}", f"{r['auc_hybrid']:.3f}", f"{r['delta_auc']:+.3f}",
-                      f"{r['rd_share']:.0%}", f"{r['rd_frame_ms']:.2f}", f"{r['fd_frame_ms']:.2f}")
+                      f"{r['rd_share']:.0%}", f"{r['rd_frame_ms']:.2f}", f"{r['fd_frame_ms']:.2f}",
+                      f"{r['fd_alone_ms']:.2f}")
     Console(width=160).print(table)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
