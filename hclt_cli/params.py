@@ -89,7 +89,9 @@ class SwitchingParams:
     rd_share: float = 0.0
     """Fixed-schedule mode for ablations: when > 0, RD runs on this share of frames, spread
     evenly (0.3 = RD on 30 % of frames), instead of the speed-aware schedule. The quality
-    gate still forces RD while ``Q_t < τ_low``."""
+    gate is off in this mode, so that the share holds: with it, the gate's extra RD
+    frames (where ``Q_t < τ_low``) raised RD on 33 % to 42 % of the frames for
+    ViTTrack on the project sequences (``benchmarks/hybrid_speedup.py``)."""
     max_fd_run: int = 10
     """Longest run of FD frames between two RD frames, whatever the timing says: the FD is
     re-anchored by the RD at least this often, since it has no scale update."""

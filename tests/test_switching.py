@@ -55,6 +55,15 @@ def test_fixed_share_spreads_rd_frames():
     assert choices[:3] == [Choice.FD, Choice.FD, Choice.RD]
 
 
+def test_fixed_share_holds_under_low_quality():
+    """The gate would add RD frames wherever Q_t is low; a fixed share is an ablation
+    of the RD budget and must keep it."""
+    sw = Switch(SwitchingParams(rd_share=1 / 3, tau_low=0.4))
+    choices = [sw.choose(0.1) for _ in range(30)]
+    assert [d.choice for d in choices].count(Choice.RD) == 10
+    assert {d.reason for d in choices} == {"share"}
+
+
 def test_fd_run_is_capped():
     sw = Switch(SwitchingParams(rd_share=0.01, max_fd_run=4))
     choices = _run(sw, 10)

@@ -12,7 +12,8 @@ Two rules, combined as in the paper:
    (A fixed-share schedule replaces this rule in ablations.)
 2. **Quality gate.** While ``Q_t < τ_low`` the FD is suppressed — an FD whose template
    the RD no longer refreshes from good boxes would spread the error — until ``Q_t``
-   recovers above ``τ_high``.
+   recovers above ``τ_high``. Not in fixed-share mode, which must hold its share: the
+   gate adds RD frames exactly where the FD struggles, which is a different experiment.
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ class Switch:
         """The detector for this frame, given the quality after the previous frame."""
         p = self.params
         n = self.interval()
-        gated = self.update_gate(q_t)
+        gated = p.rd_share == 0 and self.update_gate(q_t)
         if p.mode == "rd-only":
             decision = Decision(Choice.RD, "mode", n)
         elif p.mode == "fd-only":
