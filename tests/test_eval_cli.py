@@ -52,6 +52,8 @@ def test_runs_caches_and_reports(small_root, tmp_path, model_dir):
     assert set(report["trackers"]) == {"kcf", "vittrack", "hclt:vittrack"}
     assert 0 < report["trackers"]["vittrack"]["sequence_mean"]["auc"] <= 20 / 21
     assert "hclt:vittrack" in report["longterm"]
+    assert report["longterm"]["hclt:vittrack"]["redetection"]["absent_frames"] == 0
+    assert "nothing to say about re-detection" in first.stdout  # Crossing and Girl never lose it
     for plot in ("success.png", "precision.png", "longterm_pr.png", "failure_roc.png"):
         assert (results / "otb" / plot).stat().st_size > 1000
     assert "Base tracker vs hybrid" in first.stdout

@@ -7,6 +7,7 @@ from :mod:`hclt_cli.eval.runner` (results cached per tracker and sequence), scor
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -22,8 +23,10 @@ from hclt_cli.cli.runtime_setup import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.eval.datasets import BENCHMARKS, Sequence, discover
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
-from hclt_cli.eval.longterm import LongTermReport, longterm_report
+from hclt_cli.eval.longterm import LongTermReport, longterm_report, sequence_outcomes
 from hclt_cli.eval.longterm_plots import plot_longterm
+from hclt_cli.eval.redetection import CONVENTIONS as REDETECTION_CONVENTIONS
+from hclt_cli.eval.redetection import RedetectionReport, redetection_report
 from hclt_cli.eval.plots import plot_success_precision
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
@@ -98,14 +101,19 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     extra = {"device": profile.name, "params_override": overrides,
              "hybrid_params": {n: builder.hybrid_params(n).as_dict() for n in names if n.startswith(HYBRID_PREFIX)}}
     lt_reports = {rep.name: longterm_report(rep.results, seqs) for rep in reports} if longterm else {}
+    redetection = {rep.name: redetection_report(sequence_outcomes(rep.results, seqs), lt_reports[rep.name].overall.tau)
+                   for rep in reports} if longterm else {}
     if lt_reports:
-        extra["longterm"] = {"conventions": LT_CONVENTIONS, **{n: lt.as_dict() for n, lt in lt_reports.items()}}
+        extra["longterm"] = {"conventions": {**LT_CONVENTIONS, **REDETECTION_CONVENTIONS},
+                             **{n: {**lt.as_dict(), "redetection": redetection[n].as_dict()}
+                                for n, lt in lt_reports.items()}}
     report_path = results_dir / dataset / "report.json"
     write_report(report_path, report_dict(reports, dataset=dataset, root=root, extra=extra))
     _print_summary(console, reports, per_sequence)
     _print_hybrid_comparison(console, reports, builder)
     if lt_reports:
         _print_longterm(console, lt_reports)
+        _print_redetection(console, redetection)
     if plots:
         title = f"{dataset} ({len(seqs)} sequences)"
         paths = plot_success_precision(reports, results_dir / dataset, title=title)
@@ -205,6 +213,28 @@ def _print_longterm(console: Console, reports: dict[str, LongTermReport]) -> Non
         table.add_row(escape(name), f"{row['f_score']:.3f}", f"{row['precision']:.3f}", f"{row['recall']:.3f}",
                       f"{row['tau']:.2f}", f"{row['roc_auc']:.3f}", f"{row['average_precision']:.3f}")
     console.print(table)
+
+
+def _print_redetection(console: Console, reports: dict[str, RedetectionReport]) -> None:
+    if not any(r.absent_frames for r in reports.values()):
+        console.print("No frame without the target: nothing to say about re-detection.")
+        return
+    n_returns = len(next(iter(reports.values())).returns)
+    table = Table(title=f"Absence and re-detection ({n_returns} returns of the target after an absence)")
+    for col in ("tracker", "absent frames flagged", "at τ", "re-found", "median frames to re-find"):
+        table.add_column(col, justify="left" if col == "tracker" else "right")
+    for name, r in sorted(reports.items(), key=lambda kv: -_or_minus(kv[1].refound_share)):
+        table.add_row(escape(name), _pct(r.flagged_share), f"{r.tau:.2f}", _pct(r.refound_share),
+                      "–" if math.isnan(r.median_frames_to_refind) else f"{r.median_frames_to_refind:.0f}")
+    console.print(table)
+
+
+def _or_minus(value: float) -> float:
+    return -1.0 if math.isnan(value) else value
+
+
+def _pct(value: float) -> str:
+    return "–" if math.isnan(value) else f"{value:.0%}"
 
 
 def _rd_share(rep: TrackerReport) -> float | None:

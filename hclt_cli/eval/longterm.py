@@ -310,11 +310,10 @@ def failure_detection(failures: np.ndarray, confidences: np.ndarray,
     )
 
 
-def longterm_report(results: Mapping[str, SequenceResult], sequences: Sequence[EvalSequence], *,
-                    resolution: int = RESOLUTION, failure_iou: float = FAILURE_IOU,
-                    tau: float = QUALITY_THRESHOLD) -> LongTermReport:
-    """One tracker's long-term scores from its stored results (``results[seq.name]``,
-    as in :class:`hclt_cli.eval.report.TrackerReport`), init frames left out."""
+def sequence_outcomes(results: Mapping[str, SequenceResult],
+                      sequences: Sequence[EvalSequence]) -> dict[str, FrameOutcomes]:
+    """Per sequence, the frame outcomes of one tracker's stored results
+    (``results[seq.name]``), the init frame left out (module docstring)."""
     if not sequences:
         raise ValueError("no sequences to score")
     outcomes = {}
@@ -325,6 +324,15 @@ def longterm_report(results: Mapping[str, SequenceResult], sequences: Sequence[E
         if len(result.boxes) != len(seq.gt):
             raise ValueError(f"{seq.name}: {len(result.boxes)} result rows for {len(seq.gt)} frames")
         outcomes[seq.name] = frame_outcomes(result.boxes[1:], result.scores[1:], seq.gt[1:])
+    return outcomes
+
+
+def longterm_report(results: Mapping[str, SequenceResult], sequences: Sequence[EvalSequence], *,
+                    resolution: int = RESOLUTION, failure_iou: float = FAILURE_IOU,
+                    tau: float = QUALITY_THRESHOLD) -> LongTermReport:
+    """One tracker's long-term scores from its stored results (``results[seq.name]``,
+    as in :class:`hclt_cli.eval.report.TrackerReport`), init frames left out."""
+    outcomes = sequence_outcomes(results, sequences)
     boxed = [o.confidences[o.has_box] for o in outcomes.values()]
     taus = thresholds(np.concatenate(boxed), resolution)
     per_seq = {}
