@@ -130,6 +130,20 @@ class FeedforwardParams:
 
     use_feedforward: bool = True
     """FAST + LK feature points; off = ``r_f`` fixed at 1 and no FD correction (ablation)."""
+    interval: int = 1
+    """The feature points always run on FD frames, whose detections they correct; on RD
+    frames, where they only measure the retention ``r_f``, they run once this many frames
+    have passed since they last ran (the paper: "in practical applications, the
+    feedforward regulation is typically applied every few frames"). The points are then
+    followed from the frame they last ran on, LK seeded with the motion predicted since;
+    in between, the last retention terms hold, and the ``r_f`` windows (``rf_window``,
+    ``rf_lookback``) are shortened by the interval to span about as many frames as
+    before (counting them in runs instead cost ViTTrack 0.02 AUC at share 1/3). 1 runs
+    them on every frame. Measured at RD share 1/3, 14 sequences
+    (``benchmarks/hybrid_speedup.py --param feedforward.interval=3`` against the default):
+    throughput over the RD alone 1.52× instead of 1.43× for ViTTrack (AUC 0.648 vs
+    0.651), 2.12× instead of 2.00× for FEAR-XS but AUC 0.658 vs 0.688 — the saving is
+    real, what it costs depends on the RD, so it stays 1 by default."""
     m_max: int = 30
     """M_max, most feature points kept on the target (strongest FAST responses)."""
     m_min: int = 5
@@ -150,6 +164,10 @@ class FeedforwardParams:
     inner_margin: float = 0.1
     """Points are taken from the box shrunk by this share of its size per side, so that
     background corners at the edge do not count as target points."""
+
+    def __post_init__(self) -> None:
+        if self.interval < 1:
+            raise ConfigError(f"feedforward interval must be >= 1 frame, got {self.interval}")
 
 
 @dataclass(frozen=True)

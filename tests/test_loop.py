@@ -10,6 +10,7 @@ from hclt_cli.detectors.base import Detection
 from hclt_cli.geometry import Box
 from hclt_cli.loop.record import COLUMNS, FrameRecord
 from hclt_cli.loop.tracker import HCLTracker
+from hclt_cli.errors import ConfigError
 from hclt_cli.params import HCLTParams
 
 
@@ -145,3 +146,25 @@ def test_fd_reinitialisation_is_deferred_to_the_fd_frame_that_needs_it():
     assert [rate for _, rate in fd.updates] == [1.0, 1.0]
     # each training used the RD box of the frame just before the FD frame
     assert fd.updates[1][0].x == pytest.approx(records[1].x)
+
+
+def test_feedforward_interval_skips_rd_frames_but_never_fd_frames():
+    """feedforward.interval = 3: on RD frames the points run every third frame only,
+    their retention terms held in between; on FD frames they always run."""
+    frame = _frame(1)
+    rd, fd = Scripted("rd"), Scripted("fd")
+    t = _tracker(rd, fd, mode="rd-only", interval="3")
+    t.init(frame, Box(100, 100, 40, 40))
+    records = [t.step(frame) for _ in range(7)]
+    ran = [r.points_tracked > 0 for r in records]
+    assert ran == [False, False, True, False, False, True, False]  # frames 3 and 6
+    assert all(r.r_f == records[2].r_f for r in records[2:5])  # held until frame 6
+    t.params = t.params.with_values({"mode": "fd-only"})
+    t.switch.params = t.params.switching
+    fd_records = [t.step(frame) for _ in range(3)]
+    assert all(r.detector == "FD" and r.points_tracked > 0 for r in fd_records)
+
+
+def test_feedforward_interval_must_be_a_positive_frame_count():
+    with pytest.raises(ConfigError):
+        HCLTParams().with_values({"feedforward.interval": "0"})

@@ -26,6 +26,7 @@ motion.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -114,8 +115,11 @@ class FeaturePoints:
             "maxLevel": params.lk_levels,
             "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03),
         }
-        self._counts: deque[int] = deque(maxlen=quality.rf_window)
-        self._rf_history: deque[float] = deque(maxlen=quality.rf_lookback + 1)
+        # With an interval > 1 the points run on fewer frames: the windows shrink by it,
+        # to span about as many frames as when they run on every frame.
+        every = params.interval
+        self._counts: deque[int] = deque(maxlen=max(1, math.ceil(quality.rf_window / every)))
+        self._rf_history: deque[float] = deque(maxlen=max(1, round(quality.rf_lookback / every)) + 1)
         self._points = np.empty((0, 2), np.float32)
         self._box: Box | None = None
         self._prev: _Patch | None = None
@@ -127,9 +131,10 @@ class FeaturePoints:
         self.hold(frame, box)
 
     def follow(self, frame: np.ndarray, expected_shift: tuple[float, float] = (0.0, 0.0)) -> PointFlow:
-        """Track the previous frame's points into ``frame``. ``expected_shift`` (the
-        observer's predicted motion, image pixels) seeds LK, so that fast but
-        predictable motion is followed without extra pyramid levels."""
+        """Track the points of the frame they were last taken on into ``frame``.
+        ``expected_shift`` (the observer's predicted motion since then, image pixels)
+        seeds LK, so that fast but predictable motion is followed without extra pyramid
+        levels."""
         prev, box = self._prev, self._box
         if prev is None or box is None or len(self._points) == 0:
             return PointFlow(np.empty((0, 2), np.float32), None, 0)

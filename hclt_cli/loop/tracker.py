@@ -96,6 +96,12 @@ class HCLTracker:
         """While LOST: the last plausible detection, searched around next."""
         self._fd_pending: tuple[np.ndarray, Box] | None = None
         """A deferred FD re-initialisation from the last RD frame (see _retrain_fd)."""
+        self._ff_frame = 0
+        """The last frame the feature points ran on."""
+        self._retention = (1.0, 0.0)
+        """(r_f, Δr_f) of that frame: they hold until the points run again."""
+        self._ff_box: Box | None = None
+        """The box reported on that frame: LK is seeded with the motion predicted since."""
         self._last_good: tuple[int, Box, tuple[float, float]] | None = None
         """(frame, box, velocity) of the last frame that was not bad: where a loss is
         taken to have happened."""
@@ -110,6 +116,7 @@ class HCLTracker:
         self.observer.reset(box)
         self.histogram.set_template(work, box)
         self.points.reset(work, box)
+        self._ff_frame, self._retention, self._ff_box = frame_index, (1.0, 0.0), box
         self.camera.reset()
         if self.params.observer.camera_motion:
             self.camera.estimate(work, box)
@@ -189,18 +196,19 @@ class HCLTracker:
         rec.t_detect_ms = _ms(t)
 
         t = time.perf_counter()
-        shift = (center[0] - self.box.cx, center[1] - self.box.cy)
-        flow = self.points.follow(work, shift) if p.feedforward.use_feedforward else None
+        flow = None
+        if self._feedforward_due(index, choice):
+            since = self._ff_box or self.box
+            flow = self.points.follow(work, (center[0] - since.cx, center[1] - since.cy))
         box, c_det = self._correct(det, choice, anchor, flow, rec)
         rec.t_feedforward_ms = _ms(t)
 
         t = time.perf_counter()
         if flow is not None:
             retention = self.points.settle(work, box, flow)
+            self._ff_frame, self._retention = index, (retention.r_f, retention.delta_rf)
             rec.points, rec.points_avg, rec.points_tracked = retention.m, retention.m_avg, flow.tracked
-            rec.r_f, delta_rf = retention.r_f, retention.delta_rf
-        else:
-            rec.r_f, delta_rf = 1.0, 0.0
+        rec.r_f, delta_rf = self._retention
         h_k = self.histogram.similarity(work, box)
         terms = self.quality.step(c_det, h_k, delta_rf)
         state = self.hysteresis.step(terms.q_inst, counting=not self.quality.warming_up)
@@ -214,6 +222,8 @@ class HCLTracker:
         rec.t_update_ms = _ms(t)
 
         self.box = out
+        if flow is not None:
+            self._ff_box = out
         rec.x, rec.y, rec.w, rec.h = out.as_tuple()
         post = self.observer.posterior
         rec.kf_cx, rec.kf_cy, rec.kf_d, rec.kf_vx, rec.kf_vy, rec.kf_vd = (
@@ -223,6 +233,12 @@ class HCLTracker:
         self.switch.observe(choice, step_s)
         rec.t_step_ms = step_s * 1000.0
         return rec.scaled(1.0 / self.scale)
+
+    def _feedforward_due(self, index: int, choice: Choice) -> bool:
+        """The feature points run on every FD frame, whose detection they correct, and
+        on other frames once ``interval`` frames have passed since they last ran."""
+        ff = self.params.feedforward
+        return ff.use_feedforward and (choice is Choice.FD or index - self._ff_frame >= ff.interval)
 
     def _correct(self, det: Detection, choice: Choice, anchor: tuple[float, float], flow: PointFlow | None,
                  rec: FrameRecord) -> tuple[Box, float]:
@@ -298,6 +314,7 @@ class HCLTracker:
         self.observer.reset(box)
         self._last_good = (self.frame_index, box, (0.0, 0.0))
         self.points.reset(work, box)
+        self._ff_frame, self._retention, self._ff_box = self.frame_index, (1.0, 0.0), box
         self.switch.reset()
         if self.recovery is not None:
             self.recovery.stop()
