@@ -106,9 +106,12 @@ def test_recovers_to_normal_after_good_frames():
         t.step(_frame())
     assert t.hysteresis.state.value == "LOST"
     rd.score = 1.0
-    states = [t.step(_frame()).state for _ in range(2)]
-    assert states == ["LOST", "NORMAL"]
+    records = [t.step(_frame()) for _ in range(2)]
+    assert [r.state for r in records] == ["LOST", "NORMAL"]
     assert fd.updates[-1][1] == 1.0  # FD re-initialised where tracking resumed
+    # Q_t restarts from the quality that ended the loss, not from the loss's low EMA
+    assert records[-1].q_t < records[-1].q_inst - 0.05  # the frame's EMA still lags ...
+    assert t.quality.q_t == pytest.approx(records[-1].q_inst)  # ... the next starts from Q_inst
 
 
 def test_record_columns_and_scaling():

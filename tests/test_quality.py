@@ -45,6 +45,17 @@ def test_ema_and_warmup_floor():
     assert qs.step(0.0, 1.0, 0.0).q_t == pytest.approx(0.696)
 
 
+def test_restart_sets_q_t_and_nan_leaves_it():
+    q = QualityScore(QualityParams(warmup_frames=0))
+    q.step(0.06, 0.0, 0.0)  # Q_t = 0.8·1 + 0.2·(0.1·0.5) = 0.81
+    q.restart(0.72)
+    assert q.q_t == 0.72
+    q.restart(math.nan)
+    assert q.q_t == 0.72
+    q.step(0.6, 1.0, 0.0)  # Q_inst = 1: Q_t = 0.8·0.72 + 0.2 = 0.776
+    assert q.q_t == pytest.approx(0.776)
+
+
 def test_hysteresis_needs_n_bad_consecutive_frames():
     hy = Hysteresis(HysteresisParams(theta_bad=0.3, theta_good=0.5, n_bad=3, m_good=2))
     for q in (0.1, 0.1, 0.4, 0.1, 0.1):  # a good frame resets the run

@@ -68,6 +68,14 @@ class QualityScore:
         self.q_t = self.params.q0
         self.frames = 0
 
+    def restart(self, quality: float) -> None:
+        """A new track starts here (LOST → NORMAL, or a recovery hand-back): ``Q_t``
+        restarts from the quality that confirmed it. Carried over, the loss's low values
+        would keep the confidence under the long-term threshold for the first frames
+        back on the target (β = 0.8: five frames from 0.2 to 0.5). NaN leaves it alone."""
+        if not math.isnan(quality):
+            self.q_t = quality
+
     @property
     def warming_up(self) -> bool:
         return self.frames <= self.params.warmup_frames

@@ -215,7 +215,8 @@ class DistractedSearch:
             self._thread.start()
 
     def step(self, frame: Frame, record: FrameRecord) -> Box | None:
-        """Hand over this LOST frame; a recovered box for it, if the search found one."""
+        """Hand over this LOST frame; a recovered box for it, if the search found one
+        (then ``record.q_cand`` is that box's ``Q_cand`` on this frame)."""
         if self._state is None:
             return None
         if not math.isnan(record.q_inst):
@@ -227,7 +228,11 @@ class DistractedSearch:
             self._offer((self._generation, frame, self._best_quality, self._k))
         self._fill(record)
         found = self._take_found()
-        return None if found is None else self._refine(frame, found)
+        refined = None if found is None else self._refine(frame, found)
+        if refined is None:
+            return None
+        box, record.q_cand = refined
+        return box
 
     def stop(self) -> None:
         with self._lock:
@@ -291,7 +296,7 @@ class DistractedSearch:
             if generation == self._generation:
                 return box
 
-    def _refine(self, frame: Frame, box: Box) -> Box | None:
+    def _refine(self, frame: Frame, box: Box) -> tuple[Box, float] | None:
         """An RD detection on the current frame at the carried position: the search's
         newest buffered frame may be a frame or two behind the loop, and the LK chain
         may have drifted a little, so a miss is tried once more with a search region half
@@ -299,8 +304,9 @@ class DistractedSearch:
         try:
             for scale in (1.0, 1.5):
                 det = self.rd.detect(frame, box.center, box.size, search_scale=scale)
-                if min(max(det.score / self.theta_p, 0.0), 1.0) >= self.params.accept_min:
-                    return det.box
+                q_cand = min(max(det.score / self.theta_p, 0.0), 1.0)
+                if q_cand >= self.params.accept_min:
+                    return det.box, q_cand
         except Exception as err:  # noqa: BLE001 - as in the worker: never take the loop down
             self.failures += 1
             self.last_error = f"{type(err).__name__}: {err}"

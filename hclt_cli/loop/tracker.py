@@ -60,7 +60,8 @@ class Recovery(Protocol):
 
     def step(self, frame: Frame, record: FrameRecord) -> Box | None:
         """Called once per LOST frame, must return quickly; a recovered box in this
-        frame's coordinates, or None. May fill the record's recovery fields."""
+        frame's coordinates, or None. May fill the record's recovery fields; with a
+        box, ``record.q_cand`` is its quality, which ``Q_t`` restarts from."""
 
     def stop(self) -> None: ...
 
@@ -266,6 +267,7 @@ class HCLTracker:
         if state is TrackState.NORMAL:
             if was_lost:
                 self._restart(work, box)
+                self.quality.restart(q_inst)
             else:
                 if p.observer.use_feedback:
                     self.observer.update(box, reliable=choice is Choice.RD)
@@ -301,6 +303,7 @@ class HCLTracker:
             found = self.recovery.step(work, rec)
             if found is not None:
                 self._restart(work, found)
+                self.quality.restart(rec.q_cand)
                 self.hysteresis.reset()
                 rec.recovered = True
                 return found
