@@ -62,6 +62,10 @@ def test_tracks_an_otb_folder_with_every_output(tmp_path, data_root, model_dir):
     assert report["profile"] == "pc" and "quality" in report["params"]
     # the stated end-to-end accuracy on this real sequence (RD alone scores about 0.7)
     assert mean_iou(rows, seq.gt) > 0.6
+    # the MCAP log is written by default, beside the rest, one state message per frame
+    with (out / "track.mcap").open("rb") as f:
+        topics = [channel.topic for _, channel, _ in make_reader(f).iter_messages()]
+    assert topics.count("/hclt/state") == len(seq.frames)
 
 
 def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
@@ -75,8 +79,9 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     box = seq.init_box
     out = tmp_path / "run"
     result = hclt("track", str(clip), "--init", f"{box.x},{box.y},{box.w},{box.h}", "--out", str(out),
-                  "--model-dir", str(model_dir), "--rd-share", "0.33")
+                  "--model-dir", str(model_dir), "--rd-share", "0.33", "--no-mcap")
     assert result.returncode == 0, result.stderr
+    assert not (out / "track.mcap").exists()
     rows = csv_rows(out / "track.csv")
     assert len(rows) == len(seq.frames) == video_frames(out / "track.mp4")
     detectors = {r["detector"] for r in rows[1:]}
@@ -92,6 +97,7 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     (["--init", "10,10,20,20", "--param", "nosuch=1"], "unknown parameter"),
     (["--init", "10,10,20,20", "--param", "beta=high"], "bad value"),
     (["--init", "10,10,20,20", "--rd", "kcf"], "not a reliable"),
+    (["--init", "10,10,20,20", "--mcap", "/tmp/x.mcap", "--no-mcap"], "exclude each other"),
     ([], "--init"),
 ])
 def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir):

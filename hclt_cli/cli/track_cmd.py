@@ -43,9 +43,11 @@ from hclt_cli.trackers import TrackerBuilder
 @click.option("--fd", default=None, help="Fast detector (default: the profile's).")
 @click.option("--param", "params", multiple=True, metavar="NAME=VALUE", help="Override a parameter (repeatable; see `hclt params`).")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
-              help="Output folder (default runs/<source>-<time>): track.mp4, track.csv, report.json.")
+              help="Output folder (default runs/<source>-<time>): track.mp4, track.csv, track.mcap, report.json.")
 @click.option("--no-video", is_flag=True, help="Do not write the annotated video.")
-@click.option("--mcap", "mcap_path", type=click.Path(path_type=Path), default=None, help="Also log the run to this MCAP file.")
+@click.option("--mcap", "mcap_path", type=click.Path(path_type=Path), default=None,
+              help="Write the MCAP log here instead of <out>/track.mcap.")
+@click.option("--no-mcap", is_flag=True, help="Do not write the MCAP log.")
 @click.option("--mcap-images", default="1", show_default=True, metavar="N|off",
               help="Put every N-th frame into the MCAP log as JPEG, or 'off'.")
 @click.option("--realtime", is_flag=True, help="Replay a file at its native rate through the live sampler.")
@@ -58,7 +60,8 @@ from hclt_cli.trackers import TrackerBuilder
               help="Ablation: RD on this share of frames (fixed schedule).")
 @model_dir_option
 def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
-          params: tuple[str, ...], out_dir: Path | None, no_video: bool, mcap_path: Path | None, mcap_images: str,
+          params: tuple[str, ...], out_dir: Path | None, no_video: bool, mcap_path: Path | None, no_mcap: bool,
+          mcap_images: str,
           realtime: bool, max_frames: int | None, no_feedforward: bool, no_feedback: bool, rd_only: bool,
           fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
     """Track one target in SOURCE: a video file, an image folder, a camera index or
@@ -70,6 +73,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     profile = load_profile(device)
     hclt_params = profile.params().with_values(overrides)
     image_every = _image_every(mcap_images)
+    if no_mcap and mcap_path is not None:
+        raise InputError("--mcap and --no-mcap exclude each other")
 
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
@@ -79,7 +84,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         tracker = _build_tracker(hclt_params, model_dir, console)
         stack.callback(tracker.close)
         out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
-        sinks = run_setup.sinks(out, src.fps, no_video, mcap_path, image_every, hclt_params, profile.name, src.description)
+        mcap = None if no_mcap else mcap_path or out / "track.mcap"
+        sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description)
         for sink in sinks:
             stack.callback(sink.close)
 
