@@ -1,4 +1,5 @@
-"""The MCAP log (``<out>/track.mcap``, or ``--mcap FILE``): a run that Foxglove opens and overlays with no setup.
+"""The MCAP log (``<out>/track.mcap``, or ``--mcap FILE``): a run that Foxglove opens and
+overlays with no setup.
 
 Three topics, all JSON-encoded with their JSON Schemas registered in the file:
 
