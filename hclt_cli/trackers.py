@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -171,21 +171,8 @@ class TrackerBuilder:
 
         rd = self.detector(params.runtime.rd, runtime, kind="rd")
         fd = self.detector(params.runtime.fd, runtime, kind="fd")
-        recovery = None
-        if params.recovery.use_recovery:
-            recovery = DistractedSearch(self._search_rd(rd, params, runtime), params.recovery, params.quality.theta_p)
+        recovery = DistractedSearch(rd, params.recovery, params.quality.theta_p) if params.recovery.use_recovery else None
         return HCLTracker(rd, fd, params, recovery=recovery, name=name or f"{HYBRID_PREFIX}{params.runtime.rd}")
-
-    def _search_rd(self, rd: Detector, params: Any, runtime: RuntimeConfig) -> Detector:
-        """The RD the recovery search verifies candidates with. A search on its worker
-        thread gets its own onnxruntime session with one thread: sharing the loop's
-        session, its calls and the loop's queued on one thread pool, and the loop's p95
-        step time while LOST was 1.43–1.64× that of normal tracking on yamaha (0.75–0.90×
-        with its own session). The inline search (eval) and the RKNN backend (one model
-        per NPU core, not duplicated untested) share the loop's RD."""
-        if params.recovery.worker != "thread" or runtime.backend != "onnxruntime":
-            return rd
-        return self.detector(params.runtime.rd, replace(runtime, intra_op_threads=1), kind="rd")
 
     def build(self, name: str, runtime: RuntimeConfig) -> Tracker:
         import hclt_cli.baselines  # noqa: F401

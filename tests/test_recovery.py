@@ -528,18 +528,3 @@ def test_a_hidden_target_is_recovered_after_it_reappears_elsewhere(model_dir):
     after = [by_frame[k].box.iou(truth[k]) > 0.5 for k in range(at, FRAMES)]
     assert sum(after) >= 0.8 * len(after), \
         f"on target on {sum(after)} of {len(after)} frames after recovery\n{table}"
-
-
-def test_a_threaded_search_verifies_with_its_own_one_thread_session(model_dir):
-    """On its worker thread the search must not queue its RD calls on the loop's
-    session; inline (eval) it reuses the loop's RD, so runs stay reproducible."""
-    builder = TrackerBuilder(model_dir)
-    runtime = RuntimeConfig(intra_op_threads=2)
-    threaded = builder.hybrid(load_profile("pc").params(), runtime)
-    inline = builder.hybrid(load_profile("pc").params().with_values({"recovery.worker": "inline"}), runtime)
-    try:
-        assert threaded.recovery.rd is not threaded.rd and threaded.recovery.rd.name == threaded.rd.name
-        assert inline.recovery.rd is inline.rd
-    finally:
-        threaded.close()
-        inline.close()
