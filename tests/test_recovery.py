@@ -528,3 +528,26 @@ def test_a_hidden_target_is_recovered_after_it_reappears_elsewhere(model_dir):
     after = [by_frame[k].box.iou(truth[k]) > 0.5 for k in range(at, FRAMES)]
     assert sum(after) >= 0.8 * len(after), \
         f"on target on {sum(after)} of {len(after)} frames after recovery\n{table}"
+
+
+@pytest.mark.slow
+def test_the_threaded_search_recovers_a_hidden_target_without_failures(model_dir):
+    """The same clip with the search on its worker thread, fed at a camera's pace: the
+    worker's verifications must work (no failure counted) and hand the target back."""
+    frames, truth = hidden_target_clip()
+    params = load_profile("pc").params()
+    assert params.recovery.worker == "thread"
+    tracker = TrackerBuilder(model_dir).hybrid(params, RuntimeConfig.from_params(params.runtime))
+    try:
+        tracker.init(frames[0], truth[0])
+        records = []
+        for k in range(1, FRAMES):
+            records.append(tracker.step(frames[k]))
+            time.sleep(1 / 60)  # a 60 FPS camera leaves the worker the rest of each frame
+    finally:
+        tracker.close()
+    table = _table(records, truth)
+    assert max(r.recovery_failures for r in records) == 0, f"the search failed\n{table}"
+    recovered = [r for r in records if r.recovered]
+    assert recovered and recovered[0].frame >= HIDDEN.stop, f"no recovery after the reappearance\n{table}"
+    assert recovered[0].box.iou(truth[recovered[0].frame]) > 0.5, f"recovered off the target\n{table}"
