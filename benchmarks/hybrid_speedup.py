@@ -4,13 +4,14 @@ For each RD, the RD alone (``hclt eval``'s plain tracker) and the hybrid ``hclt:
 with a fixed RD share track the same decoded frames of every sequence, frame by frame
 in alternation, so machine load hits both alike. Reported: tracker FPS of each (frames
 / time inside the tracker call, init excluded), their ratio, the sequence-mean success
-AUC of each, the hybrid's actual RD share (the quality gate and the FD fallback add RD
-frames to the fixed share), and the mean per-frame time of the hybrid's RD and FD
-frames. The FD (KCF) also runs one detection on each of the same frames, for the **ceiling**: the speed-up
-the hybrid would have at exactly the requested share if the loop cost nothing beyond its
-two detectors, ``t_RD / (share·t_RD + (1 − share)·t_FD)`` from the measured times of
-the RD alone and of that detection. The hybrid can only approach it; where the ceiling itself
-is below a target, no loop can reach that target with these detectors on this machine.
+AUC of each, the hybrid's actual RD share (the FD fallback, off by default, adds RD
+frames to the fixed share; the quality gate is off in fixed-share mode), and the mean
+per-frame time of the hybrid's RD and FD frames. The FD (KCF) also runs one detection
+on each of the same frames, for the **ceiling**: the speed-up the hybrid would have at
+exactly the requested share if the loop cost nothing beyond its two detectors,
+``t_RD / (share·t_RD + (1 − share)·t_FD)``, from the measured times of the RD alone and
+of that detection. The hybrid can only approach it; where the ceiling itself is below a
+target, no loop reaches that target with these detectors on this machine.
 Single-threaded (1 onnxruntime thread, 1 OpenCV thread), as on one core of a
 small board.
 

@@ -141,7 +141,7 @@ class FeedforwardParams:
     before (counting them in runs instead cost ViTTrack 0.02 AUC at share 1/3). 1 runs
     them on every frame. Measured at RD share 1/3, 14 sequences
     (``benchmarks/hybrid_speedup.py --param feedforward.interval=3`` against the default):
-    throughput over the RD alone 1.52× instead of 1.43× for ViTTrack (AUC 0.648 vs
+    throughput over the RD alone 1.52× instead of 1.40× for ViTTrack (AUC 0.648 vs
     0.651), 2.12× instead of 2.00× for FEAR-XS but AUC 0.658 vs 0.688 — the saving is
     real, what it costs depends on the RD, so it stays 1 by default."""
     m_max: int = 30

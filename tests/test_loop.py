@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from hclt_cli.detectors.base import Detection
+from hclt_cli.errors import ConfigError
 from hclt_cli.geometry import Box
 from hclt_cli.loop.record import COLUMNS, FrameRecord
 from hclt_cli.loop.tracker import HCLTracker
-from hclt_cli.errors import ConfigError
 from hclt_cli.params import HCLTParams
 
 

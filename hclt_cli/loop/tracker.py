@@ -116,8 +116,7 @@ class HCLTracker:
         self.fd.init(work, box)
         self.observer.reset(box)
         self.histogram.set_template(work, box)
-        self.points.reset(work, box)
-        self._ff_frame, self._retention, self._ff_box = frame_index, (1.0, 0.0), box
+        self._reset_points(work, box, frame_index)
         self.camera.reset()
         if self.params.observer.camera_motion:
             self.camera.estimate(work, box)
@@ -266,8 +265,7 @@ class HCLTracker:
         p = self.params
         if state is TrackState.NORMAL:
             if was_lost:
-                self._restart(work, box)
-                self.quality.restart(q_inst)
+                self._restart(work, box, q_inst)
             else:
                 if p.observer.use_feedback:
                     self.observer.update(box, reliable=choice is Choice.RD)
@@ -302,26 +300,31 @@ class HCLTracker:
             rec.recovery_active = True
             found = self.recovery.step(work, rec)
             if found is not None:
-                self._restart(work, found)
-                self.quality.restart(rec.q_cand)
+                self._restart(work, found, rec.q_cand)
                 self.hysteresis.reset()
                 rec.recovered = True
                 return found
         return out
 
-    def _restart(self, work: np.ndarray, box: Box) -> None:
-        """Tracking resumes at ``box`` (state back to NORMAL or a recovery hand-back):
-        FD re-initialised there, observer reset, points taken afresh."""
+    def _restart(self, work: np.ndarray, box: Box, quality: float) -> None:
+        """Tracking resumes at ``box`` (state back to NORMAL or a recovery hand-back),
+        confirmed with ``quality``: FD re-initialised there, observer reset, points taken
+        afresh, ``Q_t`` restarted from ``quality``."""
         self._fd_pending = None
         self.fd.update(work, box, rate=1.0)
         self.observer.reset(box)
         self._last_good = (self.frame_index, box, (0.0, 0.0))
-        self.points.reset(work, box)
-        self._ff_frame, self._retention, self._ff_box = self.frame_index, (1.0, 0.0), box
+        self._reset_points(work, box, self.frame_index)
+        self.quality.restart(quality)
         self.switch.reset()
         if self.recovery is not None:
             self.recovery.stop()
         self.loss = self._candidate = None
+
+    def _reset_points(self, work: np.ndarray, box: Box, frame_index: int) -> None:
+        """Fresh feature points on ``box``, with neutral retention terms until they run."""
+        self.points.reset(work, box)
+        self._ff_frame, self._retention, self._ff_box = frame_index, (1.0, 0.0), box
 
     def _retrain_fd(self, work: np.ndarray, box: Box, choice: Choice) -> None:
         """FD re-training from RD results. A full re-initialisation (rate 1) only matters
