@@ -23,7 +23,7 @@ from hclt_cli.cli.runtime_setup import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.eval.datasets import BENCHMARKS, Sequence, discover
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
-from hclt_cli.eval.longterm import LongTermReport, longterm_report, sequence_outcomes
+from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
 from hclt_cli.eval.longterm_plots import plot_longterm
 from hclt_cli.eval.redetection import CONVENTIONS as REDETECTION_CONVENTIONS
 from hclt_cli.eval.redetection import RedetectionReport, redetection_report
@@ -100,9 +100,9 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     reports = [analyse(n, seqs, results_dir, dataset) for n in names]
     extra = {"device": profile.name, "params_override": overrides,
              "hybrid_params": {n: builder.hybrid_params(n).as_dict() for n in names if n.startswith(HYBRID_PREFIX)}}
-    lt_reports = {rep.name: longterm_report(rep.results, seqs) for rep in reports} if longterm else {}
-    redetection = {rep.name: redetection_report(sequence_outcomes(rep.results, seqs), lt_reports[rep.name].overall.tau)
-                   for rep in reports} if longterm else {}
+    outcomes = {rep.name: sequence_outcomes(rep.results, seqs) for rep in reports} if longterm else {}
+    lt_reports = {name: outcomes_report(o) for name, o in outcomes.items()}
+    redetection = {name: redetection_report(o, lt_reports[name].overall.tau) for name, o in outcomes.items()}
     if lt_reports:
         extra["longterm"] = {"conventions": {**LT_CONVENTIONS, **REDETECTION_CONVENTIONS},
                              **{n: {**lt.as_dict(), "redetection": redetection[n].as_dict()}

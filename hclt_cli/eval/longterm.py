@@ -332,7 +332,13 @@ def longterm_report(results: Mapping[str, SequenceResult], sequences: Sequence[E
                     tau: float = QUALITY_THRESHOLD) -> LongTermReport:
     """One tracker's long-term scores from its stored results (``results[seq.name]``,
     as in :class:`hclt_cli.eval.report.TrackerReport`), init frames left out."""
-    outcomes = sequence_outcomes(results, sequences)
+    return outcomes_report(sequence_outcomes(results, sequences), resolution=resolution,
+                           failure_iou=failure_iou, tau=tau)
+
+
+def outcomes_report(outcomes: Mapping[str, FrameOutcomes], *, resolution: int = RESOLUTION,
+                    failure_iou: float = FAILURE_IOU, tau: float = QUALITY_THRESHOLD) -> LongTermReport:
+    """:func:`longterm_report` from per-sequence outcomes already at hand."""
     boxed = [o.confidences[o.has_box] for o in outcomes.values()]
     taus = thresholds(np.concatenate(boxed), resolution)
     per_seq = {}
