@@ -266,6 +266,39 @@ class RecoveryParams:
 
 
 @dataclass(frozen=True)
+class SweepParams:
+    """The global sweep (:mod:`hclt_cli.loop.sweep`): while the quality is doubtful, one
+    extra RD search per frame over tiles covering the image, which moves the track to a
+    clearly better place. Not in the paper: its distracted search only starts once LOST
+    is declared, and most losses on the recovery bench never are (docs/recovery-bench.md)."""
+
+    use_sweep: bool = True
+    """Off, a target that left the search region is found again only by the distracted
+    search, after LOST."""
+    below: float = 0.5
+    """The sweep runs on every frame with ``Q_t`` below this (``θ_good``: the track is not
+    sure of itself) and while LOST. Each such frame costs one more RD call (two when the
+    tile holds a candidate), so a higher value also sweeps frames of sequences that
+    track well."""
+    floor: float = 0.5
+    """Raw RD score a place must reach, in the wide tile search and again in the normal
+    search around it. ViTTrack scores background near 0.3 and its targets 0.5–0.9
+    (recovery bench F 0.613 at 0.5 and at 0.45 with the margin below; see
+    docs/recovery-bench.md for the runs)."""
+    margin: float = 0.1
+    """How much the tile's score must beat the current box's raw score: without it the
+    sweep trades a weak target for a slightly stronger distractor (recovery bench F
+    0.613 with 0.1, 0.609 with 0.2)."""
+    search_scale: float = 1.5
+    """Tile side in the RD's own search regions (``4·sqrt(w·h)`` each): the widest the
+    Siamese RDs still localise well at, so the fewest tiles cover the image."""
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.search_scale <= 3.0:
+            raise ConfigError(f"sweep search_scale {self.search_scale} is outside 1..3")
+
+
+@dataclass(frozen=True)
 class SamplerParams:
     """Stage 1 on live input (paper §3.1; DESIGN.md §2): sample at
     ``f_S = min(f_C, f_T + Δf)`` and drop blurred frames. Files and folders bypass it
@@ -393,6 +426,7 @@ class HCLTParams:
     observer: ObserverParams = field(default_factory=ObserverParams)
     drift_guard: DriftGuardParams = field(default_factory=DriftGuardParams)
     recovery: RecoveryParams = field(default_factory=RecoveryParams)
+    sweep: SweepParams = field(default_factory=SweepParams)
     sampler: SamplerParams = field(default_factory=SamplerParams)
     runtime: RuntimeParams = field(default_factory=RuntimeParams)
 

@@ -1,0 +1,121 @@
+"""The global sweep: one RD search per doubtful frame, over tiles that cover the image.
+
+Why it exists beside the distracted search. The fan search runs only once the hysteresis
+has declared LOST, and on the recovery bench most losses are never declared: while the
+target is hidden, ViTTrack settles on the background next to where it was, and its score
+there overlaps what the same targets score when visible (docs/recovery-bench.md). Worse,
+when the target comes back out of the Siamese search region (a jump, or a return after
+walking on while hidden), nothing ever looks where it is. The sweep looks everywhere, a
+tile per doubtful frame (``Q_t < below``, LOST or not), and moves the track only to a
+place whose RD score clearly beats the current box's.
+
+Tiles. The RD searches a square of side ``4·sqrt(w·h)·search_scale`` around a centre
+(``search_scale`` 1.5: the widest the Siamese RDs still localise well at). The tile
+centres form a grid whose neighbours are at most half a side apart, so every point between
+the outermost centres lies in the inner half of some tile, where the detectors' cosine
+window weighs little, and every point of the image lies in some tile.
+They are visited nearest-first from where the track was when the round began, because a
+target that was just lost is most likely close by, then round and round; a new track
+(a hand-over, the end of a loss) starts a new round.
+
+Acceptance, in two steps, both at the target size at init (the template's): the tile's
+best detection must reach ``floor`` and beat the current box's raw score by ``margin``;
+then the RD searches again at the normal scale, centred on that detection, and the result
+must still reach ``floor`` and lie elsewhere than the current box (IoU < 0.5). The second
+look is the RD's usual search, with the localisation the wide one lacks; the margin stops
+the sweep from trading a slightly weaker target for a slightly stronger distractor.
+
+Plain single-threaded code with no knowledge of the loop beyond an RD and numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hclt_cli.detectors.base import Frame, ReliableDetector
+from hclt_cli.geometry import Box
+from hclt_cli.params import SweepParams
+
+SAME_PLACE_IOU = 0.5
+"""A re-detection overlapping the current box this much is the current track, not a new
+place: the sweep has nothing to add there."""
+
+
+def search_side(size: tuple[float, float], search_scale: float) -> float:
+    """Side of the square the Siamese RDs search for a target of ``size``:
+    ``4·sqrt(w·h)·search_scale`` (OSTrack's and SiamRPN's search factor 4)."""
+    return 4.0 * math.sqrt(size[0] * size[1]) * search_scale
+
+
+def tile_centres(image_size: tuple[int, int], side: float, start: tuple[float, float]) -> list[tuple[float, float]]:
+    """Centres of square tiles of ``side`` covering an image of ``image_size`` = (W, H):
+    per axis, evenly spaced from ``side/2`` to ``length − side/2`` at most ``side/2``
+    apart (one centred tile where the image is not longer than a side); ordered by
+    distance from ``start``, nearest first."""
+
+    def axis(length: int) -> list[float]:
+        if length <= side:
+            return [length / 2.0]
+        count = math.ceil((length - side) / (side / 2.0)) + 1
+        return [float(v) for v in np.linspace(side / 2.0, length - side / 2.0, count)]
+
+    width, height = image_size
+    centres = [(x, y) for y in axis(height) for x in axis(width)]
+    return sorted(centres, key=lambda c: math.dist(c, start))
+
+
+@dataclass(frozen=True, slots=True)
+class SweepResult:
+    """One frame's sweep: the tile searched, its best raw score, and the box it moved
+    the track to (None when it did not)."""
+
+    center: tuple[float, float]
+    side: float
+    score: float
+    found: Box | None = None
+    q_cand: float = math.nan
+    """``clip(c_det/θ_p, 0, 1)`` of the re-detection that was accepted."""
+
+
+class GlobalSweep:
+    """Tile after tile on the frames the loop is in doubt, one round after another."""
+
+    def __init__(self, rd: ReliableDetector, params: SweepParams, theta_p: float) -> None:
+        self.rd, self.params, self.theta_p = rd, params, theta_p
+        self.size: tuple[float, float] | None = None
+        self._tiles: list[tuple[float, float]] = []
+        self._next = 0
+
+    def reset(self, size: tuple[float, float]) -> None:
+        """A new track: ``size`` is the target size the sweep searches with (the init
+        box's: sizes later in a sequence may already have shrunk onto the background)."""
+        self.size = size
+        self.stop()
+
+    def stop(self) -> None:
+        """End the round: the next :meth:`step` starts a new one, nearest its box first.
+        For a new track (a hand-over, the end of a loss), not for a confident frame."""
+        self._tiles, self._next = [], 0
+
+    def step(self, frame: Frame, box: Box, own_score: float) -> SweepResult:
+        """Search the next tile of ``frame``; ``box`` and ``own_score`` are the current
+        track's box and raw RD score. Starts a round from ``box`` if none is running."""
+        assert self.size is not None, "reset() first"
+        p = self.params
+        if not self._tiles:
+            h, w = frame.shape[:2]
+            self._tiles = tile_centres((w, h), search_side(self.size, p.search_scale), box.center)
+        center = self._tiles[self._next]
+        self._next = (self._next + 1) % len(self._tiles)
+        side = search_side(self.size, p.search_scale)
+        wide = self.rd.detect(frame, center, self.size, search_scale=p.search_scale)
+        if wide.score < p.floor or wide.score <= own_score + p.margin:
+            return SweepResult(center, side, wide.score)
+        near = self.rd.detect(frame, wide.box.center, self.size)
+        if near.score < p.floor or near.box.iou(box) >= SAME_PLACE_IOU:
+            return SweepResult(center, side, wide.score)
+        self.stop()
+        return SweepResult(center, side, wide.score, near.box, min(max(near.score / self.theta_p, 0.0), 1.0))
