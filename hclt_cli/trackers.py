@@ -167,11 +167,16 @@ class TrackerBuilder:
         """The closed loop over the RD and FD that ``params`` name, with the distracted
         search when it is on."""
         from hclt_cli.loop.recovery import DistractedSearch
+        from hclt_cli.loop.sweep import GlobalSweep
         from hclt_cli.loop.tracker import HCLTracker
 
         rd = self.detector(params.runtime.rd, runtime, kind="rd")
         fd = self.detector(params.runtime.fd, runtime, kind="fd")
-        recovery = DistractedSearch(rd, params.recovery, params.quality.theta_p) if params.recovery.use_recovery else None
+        theta_p = params.quality.theta_p
+        recovery = None
+        if params.recovery.use_recovery:
+            sweep = GlobalSweep(rd, params.sweep, theta_p) if params.sweep.use_sweep else None
+            recovery = DistractedSearch(rd, params.recovery, theta_p, sweep)
         return HCLTracker(rd, fd, params, recovery=recovery, name=name or f"{HYBRID_PREFIX}{params.runtime.rd}")
 
     def build(self, name: str, runtime: RuntimeConfig) -> Tracker:

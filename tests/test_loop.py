@@ -15,7 +15,8 @@ from hclt_cli.params import HCLTParams
 
 
 class Scripted:
-    """A detector whose answers the test dictates: a box offset from the search centre."""
+    """A detector whose answers the test dictates: a box offset from the search centre,
+    wherever it is pointed and however wide it searches."""
 
     def __init__(self, name, offset=(0.0, 0.0), score=1.0):
         self.name, self.offset, self.score = name, offset, score
@@ -25,7 +26,7 @@ class Scripted:
     def init(self, frame, box):
         self.size = box.size
 
-    def detect(self, frame, center, size):
+    def detect(self, frame, center, size, *, search_scale=1.0):
         w, h = self.size or size
         return Detection(
             Box.from_center(center[0] + self.offset[0], center[1] + self.offset[1], w, h),

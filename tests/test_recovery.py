@@ -499,8 +499,10 @@ def _table(records, truth):
 
 @pytest.mark.slow
 def test_a_hidden_target_is_recovered_after_it_reappears_elsewhere(model_dir):
+    """The distracted search on its own: the global sweep, which would find the target
+    first (tests/test_sweep.py), is off."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params().with_values({"recovery.worker": "inline"})
+    params = load_profile("pc").params().with_values({"recovery.worker": "inline", "use_sweep": "off"})
     tracker = TrackerBuilder(model_dir).hybrid(params, RuntimeConfig.from_params(params.runtime))
     try:
         tracker.init(frames[0], truth[0])
@@ -532,10 +534,11 @@ def test_a_hidden_target_is_recovered_after_it_reappears_elsewhere(model_dir):
 
 @pytest.mark.slow
 def test_the_threaded_search_recovers_a_hidden_target_without_failures(model_dir):
-    """The same clip with the search on its worker thread, fed at a camera's pace: the
-    worker's verifications must work (no failure counted) and hand the target back."""
+    """The same clip with the search on its worker thread, fed at a camera's pace (the
+    sweep off again): the worker's verifications must work (no failure counted) and hand
+    the target back."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params()
+    params = load_profile("pc").params().with_values({"use_sweep": "off"})
     assert params.recovery.worker == "thread"
     tracker = TrackerBuilder(model_dir).hybrid(params, RuntimeConfig.from_params(params.runtime))
     try:

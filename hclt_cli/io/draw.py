@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-from hclt_cli.io.overlays import candidate_point, fan_outline
+from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
 from hclt_cli.loop.record import FrameRecord
 
 GREEN = (60, 200, 60)
@@ -22,6 +22,8 @@ RED = (40, 40, 230)
 AMBER = (0, 170, 255)
 GREY = (170, 170, 170)
 MAGENTA = (220, 60, 220)
+CYAN = (220, 200, 40)
+"""The global sweep's tile (BGR)."""
 
 
 def state_colour(record: FrameRecord) -> tuple[int, int, int]:
@@ -43,6 +45,9 @@ def draw_record(frame: np.ndarray, record: FrameRecord) -> np.ndarray:
     cand = candidate_point(record)
     if cand is not None:
         cv2.circle(out, (int(round(cand[0])), int(round(cand[1]))), 5, MAGENTA, 2, cv2.LINE_AA)
+    tile = sweep_tile(record)
+    if tile is not None:
+        cv2.polylines(out, [np.round(np.array(tile)).astype(np.int32)], True, CYAN, 1, cv2.LINE_AA)
     colour = state_colour(record)
     if _finite(record.x, record.y, record.w, record.h):
         _rect(out, record.x, record.y, record.w, record.h, colour, 2)
@@ -52,6 +57,8 @@ def draw_record(frame: np.ndarray, record: FrameRecord) -> np.ndarray:
         label += f" search: {record.candidates_tried} tried"
     if record.recovered:
         label += " RECOVERED"
+    if record.swept:
+        label += " SWEPT"
     scale = max(0.4, min(out.shape[1] / 900.0, 1.2))
     (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
     cv2.rectangle(out, (4, 4), (12 + tw, 12 + th + base), (0, 0, 0), -1)

@@ -23,7 +23,8 @@ from hclt_cli.errors import OutputError
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.pipeline import RunStats
 
-STAGES = ("t_camera_ms", "t_predict_ms", "t_detect_ms", "t_feedforward_ms", "t_quality_ms", "t_update_ms", "t_step_ms")
+STAGES = ("t_camera_ms", "t_predict_ms", "t_detect_ms", "t_feedforward_ms", "t_quality_ms", "t_update_ms", "t_sweep_ms",
+          "t_step_ms")
 
 
 @dataclass
@@ -33,6 +34,8 @@ class RecordSummary:
     detectors: Counter[str] = field(default_factory=Counter)
     states: Counter[str] = field(default_factory=Counter)
     recoveries: int = 0
+    sweeps: int = 0
+    """Frames whose box came from the global sweep."""
     drift_guards: int = 0
     stage_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
     stage_ms_by_state: dict[str, list[float]] = field(default_factory=lambda: {"NORMAL": [], "LOST": []})
@@ -41,6 +44,7 @@ class RecordSummary:
         self.detectors[record.detector] += 1
         self.states[record.state] += 1
         self.recoveries += record.recovered
+        self.sweeps += record.swept
         self.drift_guards += record.drift_guard
         for stage in STAGES:
             self.stage_ms[stage].append(getattr(record, stage))
@@ -77,6 +81,7 @@ def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profil
         "fd_share": summary.detectors["FD"] / tracked if tracked else math.nan,
         "lost_frames": summary.states["LOST"],
         "recoveries": summary.recoveries,
+        "sweep_handovers": summary.sweeps,
         "drift_guard_frames": summary.drift_guards,
         "stages_ms": {
             "capture": percentiles(stats.capture_ms),

@@ -39,7 +39,7 @@ from hclt_cli import __version__
 from hclt_cli.errors import OutputError
 from hclt_cli.io import foxglove
 from hclt_cli.io.foxglove import RGBA, Circle, Polyline
-from hclt_cli.io.overlays import candidate_point, fan_outline
+from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import HCLTParams
 
@@ -56,6 +56,8 @@ SEARCH_COLOR: RGBA = (1.0, 0.85, 0.1, 0.8)
 TEXT_COLOR: RGBA = (1.0, 1.0, 1.0, 1.0)
 RECOVERY_COLOR: RGBA = (0.86, 0.24, 0.86, 0.9)
 """The recovery fan and candidates (magenta, as in the annotated video)."""
+SWEEP_COLOR: RGBA = (0.16, 0.78, 0.86, 0.8)
+"""The global sweep's tile (cyan, as in the annotated video)."""
 TEXT_BACKGROUND: RGBA = (0.0, 0.0, 0.0, 0.6)
 
 Extra = Polyline | Circle
@@ -131,7 +133,7 @@ class McapLog:
 
     def write(self, frame: np.ndarray, record: FrameRecord) -> None:
         """The pipeline sink's call: :meth:`log` with the recovery fan and its last
-        candidate as extra annotations while the search runs."""
+        candidate while the search runs, and the sweep's tile, as extra annotations."""
         extras: list[Extra] = []
         fan = fan_outline(record, frame.shape[1], frame.shape[0])
         if fan is not None:
@@ -139,6 +141,9 @@ class McapLog:
         cand = candidate_point(record)
         if cand is not None:
             extras.append(Circle(cand, 10.0, RECOVERY_COLOR, thickness=2.0))
+        tile = sweep_tile(record)
+        if tile is not None:
+            extras.append(Polyline(tile, SWEEP_COLOR, closed=True))
         self.log(frame, record, extras)
 
     def _write(self, channel: int, log_time: int, message: dict[str, Any]) -> None:

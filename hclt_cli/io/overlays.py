@@ -1,5 +1,5 @@
 """Shapes derived from a record for the overlays (annotated video and MCAP annotations),
-so that both draw the same recovery fan and candidate."""
+so that both draw the same recovery fan, candidate and sweep tile."""
 
 from __future__ import annotations
 
@@ -34,3 +34,13 @@ def candidate_point(record: FrameRecord) -> tuple[float, float] | None:
     if not record.recovery_active or not (math.isfinite(record.cand_x) and math.isfinite(record.cand_y)):
         return None
     return record.cand_x, record.cand_y
+
+
+def sweep_tile(record: FrameRecord) -> list[tuple[float, float]] | None:
+    """Corners of the square the global sweep searched this frame; None when it did not."""
+    if not record.sweep_active or not all(math.isfinite(v) for v in (record.sweep_cx, record.sweep_cy,
+                                                                        record.sweep_side)):
+        return None
+    half = record.sweep_side / 2
+    x1, y1, x2, y2 = record.sweep_cx - half, record.sweep_cy - half, record.sweep_cx + half, record.sweep_cy + half
+    return [(x1, y1), (x2, y1), (x2, y2), (x1, y2)]

@@ -110,12 +110,24 @@ class FrameRecord:
     """Best ``Q_cand`` since the loss."""
     recovery_failures: int = 0
     """Errors inside the search so far (each restarts it)."""
+    sweep_active: bool = False
+    """The global sweep searched a tile this frame (``Q_t`` below ``sweep.below``, or LOST)."""
+    sweep_cx: float = px()
+    """Centre of that tile."""
+    sweep_cy: float = px()
+    sweep_side: float = px()
+    """Side of the square the RD searched there."""
+    sweep_score: float = math.nan
+    """The RD's raw score in that tile."""
+    swept: bool = False
+    """This frame's box came from the sweep: tracking restarted there."""
     t_camera_ms: float = 0.0
     t_predict_ms: float = 0.0
     t_detect_ms: float = 0.0
     t_feedforward_ms: float = 0.0
     t_quality_ms: float = 0.0
     t_update_ms: float = 0.0
+    t_sweep_ms: float = 0.0
     t_step_ms: float = 0.0
     """The whole loop step (the tracker's share of the frame time)."""
 

@@ -33,8 +33,23 @@ from hclt_cli.detectors.base import Frame, ReliableDetector
 from hclt_cli.geometry import Box
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.search_geometry import Fan, Link, carry, carry_along, cluster_points, fan_at, fan_mask
+from hclt_cli.loop.sweep import GlobalSweep, SweepResult
 from hclt_cli.loop.tracker import LossInfo
 from hclt_cli.params import RecoveryParams
+
+
+@dataclass(frozen=True, slots=True)
+class _Work:
+    """One LOST frame handed to the search, with what the loop knew on it."""
+
+    generation: int
+    frame: Frame
+    best_quality: float
+    k: int
+    box: Box
+    """The loop's box on that frame (the sweep does not move the track onto it)."""
+    raw_score: float
+    """The RD's raw score there, which a sweep tile must clearly beat."""
 
 
 @dataclass
@@ -185,17 +200,25 @@ def _seed_points(gray: np.ndarray, box: Box, scale: float) -> np.ndarray:
 
 
 class DistractedSearch:
-    """The :class:`hclt_cli.loop.tracker.Recovery` of HCLT."""
+    """The :class:`hclt_cli.loop.tracker.Recovery` of HCLT.
 
-    def __init__(self, rd: ReliableDetector, params: RecoveryParams, theta_p: float) -> None:
+    With a ``sweep``, each frame's work also searches one tile of the global sweep
+    (:mod:`hclt_cli.loop.sweep`) when the fan gave no candidate, so that the sweep goes on
+    while LOST without costing the loop an RD call. It is the search's own sweep: its
+    round is not the loop's, and the two never touch the same state from two threads."""
+
+    def __init__(self, rd: ReliableDetector, params: RecoveryParams, theta_p: float,
+                 sweep: GlobalSweep | None = None) -> None:
         self.rd, self.params, self.theta_p = rd, params, theta_p
+        self.sweep = sweep
+        self._tile: SweepResult | None = None
         self.failures = 0
         self.last_error: str | None = None
         self._state: SearchState | None = None
         self._best_quality = 0.0
         self._generation = 0
         self._found: queue.Queue[tuple[int, Box]] = queue.Queue()
-        self._inbox: queue.Queue[tuple[int, Frame, float, int] | None] = queue.Queue(maxsize=1)
+        self._inbox: queue.Queue[_Work | None] = queue.Queue(maxsize=1)
         self._k = 0
         """Frames handed over since the last good frame of the current loss."""
         self._lock = threading.Lock()
@@ -210,6 +233,9 @@ class DistractedSearch:
             self._state = SearchState(self.rd, self.params, self.theta_p, loss, (w, h))
             self._best_quality = loss.best_quality
             self._k = max(loss.frames_since - 1, 0)
+            self._tile = None
+            if self.sweep is not None:
+                self.sweep.reset(loss.template_size or loss.box.size)
         if self.params.worker == "thread" and self._thread is None:
             self._thread = threading.Thread(target=self._work, name="hclt-recovery", daemon=True)
             self._thread.start()
@@ -222,10 +248,11 @@ class DistractedSearch:
         if not math.isnan(record.q_inst):
             self._best_quality = max(self._best_quality, record.q_inst)
         self._k += 1
+        work = _Work(self._generation, frame, self._best_quality, self._k, record.box, record.raw_score)
         if self.params.worker == "inline":
-            self._search(self._generation, frame, self._best_quality, self._k)
+            self._search(work)
         else:
-            self._offer((self._generation, frame, self._best_quality, self._k))
+            self._offer(work)
         self._fill(record)
         found = self._take_found()
         refined = None if found is None else self._refine(frame, found)
@@ -249,7 +276,7 @@ class DistractedSearch:
 
     # -- internals --------------------------------------------------------------------
 
-    def _offer(self, item: tuple[int, Frame, float, int] | None) -> None:
+    def _offer(self, item: _Work | None) -> None:
         """Put the newest frame in the one-slot inbox, dropping an unprocessed older one:
         the loop must never wait for the search."""
         while True:
@@ -267,16 +294,20 @@ class DistractedSearch:
             item = self._inbox.get()
             if item is None:
                 return
-            self._search(*item)
+            self._search(item)
 
-    def _search(self, generation: int, frame: Frame, best_quality: float, k: int) -> None:
+    def _search(self, work: _Work) -> None:
+        generation = work.generation
         with self._lock:
             state = self._state if generation == self._generation else None
         if state is None:
             return
         try:
-            state.add_frame(frame, k)
-            found = state.evaluate_one(best_quality)
+            state.add_frame(work.frame, work.k)
+            found = state.evaluate_one(work.best_quality)
+            if found is None and self.sweep is not None:
+                self._tile = self.sweep.step(work.frame, work.box, work.raw_score)
+                found = self._tile.found
         except Exception as err:  # noqa: BLE001 - the search must never take the loop down
             self.failures += 1
             self.last_error = f"{type(err).__name__}: {err}"
@@ -321,6 +352,10 @@ class DistractedSearch:
             record.fan_cx, record.fan_cy = fan.center
             record.fan_theta, record.fan_half_angle, record.fan_radius = fan.theta, fan.half_angle, fan.radius
             record.fan_whole_image = fan.whole_image
+        tile = self._tile
+        if tile is not None:
+            record.sweep_active, (record.sweep_cx, record.sweep_cy) = True, tile.center
+            record.sweep_side, record.sweep_score = tile.side, tile.score
         record.candidates_tried = state.tried
         record.best_q_cand = state.best_q_cand
         if state.last is not None:

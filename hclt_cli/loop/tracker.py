@@ -29,6 +29,7 @@ from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
 from hclt_cli.loop.observer import TrackingStateObserver
 from hclt_cli.loop.quality import HistogramSimilarity, Hysteresis, QualityScore, TrackState
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.sweep import GlobalSweep
 from hclt_cli.loop.switching import Choice, Switch
 from hclt_cli.params import HCLTParams
 from hclt_cli.trackers import TrackResult
@@ -51,6 +52,8 @@ class LossInfo:
     seen during the loss", which it raises as the loss goes on."""
     frames_since: int = 0
     """Frames from ``frame`` to the frame that declared the loss."""
+    template_size: tuple[float, float] | None = None
+    """The target size at init (the RD template's), which the global sweep searches with."""
 
 
 class Recovery(Protocol):
@@ -60,8 +63,9 @@ class Recovery(Protocol):
 
     def step(self, frame: Frame, record: FrameRecord) -> Box | None:
         """Called once per LOST frame, must return quickly; a recovered box in this
-        frame's coordinates, or None. May fill the record's recovery fields; with a
-        box, ``record.q_cand`` is its quality, which ``Q_t`` restarts from."""
+        frame's coordinates, or None. The record holds the frame's box and raw score so
+        far. May fill the record's recovery fields; with a box, ``record.q_cand`` is its
+        quality, which ``Q_t`` restarts from."""
 
     def stop(self) -> None: ...
 
@@ -88,6 +92,7 @@ class HCLTracker:
         self.histogram = HistogramSimilarity(params.quality)
         self.points = FeaturePoints(params.feedforward, params.quality)
         self.camera = CameraMotion(params.observer.camera_max_points)
+        self.sweep = GlobalSweep(rd, params.sweep, params.quality.theta_p) if params.sweep.use_sweep else None
         self.scale = params.runtime.input_scale
         self.box: Box | None = None
         """Last reported box, in working (scaled) coordinates."""
@@ -123,6 +128,8 @@ class HCLTracker:
         self.quality.reset()
         self.hysteresis.reset()
         self.switch.reset()
+        if self.sweep is not None:
+            self.sweep.reset(box.size)
         self._seed_times(work, box)
         self._fd_pending = None
         self.box, self.frame_index, self.loss, self._candidate = box, frame_index, None, None
@@ -221,6 +228,10 @@ class HCLTracker:
         out = self._settle_state(work, box, choice, lost, state, terms.q_inst, rec)
         rec.t_update_ms = _ms(t)
 
+        t = time.perf_counter()
+        out = self._sweep_step(work, out, det.score, rec)
+        rec.t_sweep_ms = _ms(t)
+
         self.box = out
         if flow is not None:
             self._ff_box = out
@@ -285,7 +296,8 @@ class HCLTracker:
             assert self._last_good is not None
             frame, last, velocity = self._last_good
             since = self.frame_index - frame
-            self.loss = LossInfo(frame, last, velocity, q_inst, since)
+            self.loss = LossInfo(frame, last, velocity, q_inst, since,
+                                 None if self.sweep is None else self.sweep.size)
             if self.recovery is not None:
                 self.recovery.start(work, self.loss)
         assert self.loss is not None
@@ -298,6 +310,7 @@ class HCLTracker:
             out = box
         if self.recovery is not None:
             rec.recovery_active = True
+            rec.x, rec.y, rec.w, rec.h = out.as_tuple()
             found = self.recovery.step(work, rec)
             if found is not None:
                 self._restart(work, found, rec.q_cand)
@@ -306,12 +319,40 @@ class HCLTracker:
                 return found
         return out
 
+    def _sweep_step(self, work: np.ndarray, box: Box, own_score: float, rec: FrameRecord) -> Box:
+        """The global sweep on a doubtful frame (``Q_t < sweep.below``, or LOST without a
+        distracted search, which otherwise runs the sweep's tiles on its own worker so
+        that a loss does not slow the loop), unless the search has just handed a box back; where the sweep finds a clearly
+        better place, tracking restarts there. Returns the box to report. Confident
+        frames pause the round rather than end it: where ``Q_t`` hovers around the
+        threshold, restarting from the nearest tile each time would rarely reach the far
+        ones (recovery bench: 85 % of the returns re-found against 81 %, F 0.611 and
+        0.613)."""
+        if self.sweep is None or rec.recovered:
+            return box
+        if self.hysteresis.state is TrackState.LOST:
+            if self.recovery is not None:
+                return box  # the distracted search sweeps on its worker, beside the loop
+        elif self.quality.q_t >= self.params.sweep.below:
+            return box
+        result = self.sweep.step(work, box, own_score)
+        rec.sweep_active, (rec.sweep_cx, rec.sweep_cy) = True, result.center
+        rec.sweep_side, rec.sweep_score = result.side, result.score
+        if result.found is None:
+            return box
+        self._restart(work, result.found, result.q_cand)
+        self.hysteresis.reset()
+        rec.swept = True
+        return result.found
+
     def _restart(self, work: np.ndarray, box: Box, quality: float) -> None:
         """Tracking resumes at ``box`` (state back to NORMAL or a recovery hand-back),
         confirmed with ``quality``: FD re-initialised there, observer reset, points taken
         afresh, ``Q_t`` restarted from ``quality``."""
         self._fd_pending = None
         self.fd.update(work, box, rate=1.0)
+        if self.sweep is not None:
+            self.sweep.stop()
         self.observer.reset(box)
         self._last_good = (self.frame_index, box, (0.0, 0.0))
         self._reset_points(work, box, self.frame_index)
