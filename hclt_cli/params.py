@@ -282,13 +282,14 @@ class SweepParams:
     track well."""
     floor: float = 0.5
     """Raw RD score a place must reach, in the wide tile search and again in the normal
-    search around it. ViTTrack scores background near 0.3 and its targets 0.5–0.9
-    (recovery bench F 0.613 at 0.5 and at 0.45 with the margin below; see
-    docs/recovery-bench.md for the runs)."""
+    search around it (ViTTrack scores background near 0.3). Recovery bench F: 0.611 at
+    0.5, 0.608 at 0.45, 0.603 at 0.6; 0.45 is better on the 14 sequences (AUC 0.659
+    against 0.655, all from yamaha), so the choice is close."""
     margin: float = 0.1
-    """How much the tile's score must beat the current box's raw score: without it the
-    sweep trades a weak target for a slightly stronger distractor (recovery bench F
-    0.613 with 0.1, 0.609 with 0.2)."""
+    """How much the tile's score must beat the current box's raw score, so that the sweep
+    does not trade a target for a distractor that scores about the same. A precaution:
+    0 and 0.1 gave the same scores on the recovery bench and the 14 sequences, 0.2 a bench
+    F of 0.608 against 0.611."""
     search_scale: float = 1.5
     """Tile side in the RD's own search regions (``4·sqrt(w·h)`` each): the widest the
     Siamese RDs still localise well at, so the fewest tiles cover the image."""

@@ -22,8 +22,8 @@ Acceptance, in two steps, both at the target size at init (the template's): the 
 best detection must reach ``floor`` and beat the current box's raw score by ``margin``;
 then the RD searches again at the normal scale, centred on that detection, and the result
 must still reach ``floor`` and lie elsewhere than the current box (IoU < 0.5). The second
-look is the RD's usual search, with the localisation the wide one lacks; the margin stops
-the sweep from trading a slightly weaker target for a slightly stronger distractor.
+look is the RD's usual search, with the localisation the wide one lacks; the margin is a
+precaution against trading the target for a distractor that scores about the same.
 
 Plain single-threaded code with no knowledge of the loop beyond an RD and numbers.
 """

@@ -326,8 +326,8 @@ class HCLTracker:
         better place, tracking restarts there. Returns the box to report. Confident
         frames pause the round rather than end it: where ``Q_t`` hovers around the
         threshold, restarting from the nearest tile each time would rarely reach the far
-        ones (recovery bench: 85 % of the returns re-found against 81 %, F 0.611 and
-        0.613)."""
+        ones (recovery bench, measured while the LOST-time tiles still ran in the loop:
+        85 % of the returns re-found against 81 %, F 0.611 and 0.613)."""
         if self.sweep is None or rec.recovered:
             return box
         if self.hysteresis.state is TrackState.LOST:
