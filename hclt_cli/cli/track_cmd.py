@@ -176,6 +176,7 @@ def _print_summary(console: Console, report: dict[str, Any], out: Path) -> None:
         ("pipeline FPS", f"{fps['pipeline']:.1f}"),
         ("RD / FD share", f"{_pct(report['rd_share'])} / {_pct(report['fd_share'])}"),
         ("frames LOST", f"{report['lost_frames']}"),
+        ("recoveries / sweep hand-overs", f"{report['recoveries']} / {report['sweep_handovers']}"),
         ("step p50 / p95 ms", f"{stages['step']['p50']:.2f} / {stages['step']['p95']:.2f}"),
     ]
     if "sampler" in report:

@@ -322,8 +322,9 @@ class HCLTracker:
     def _sweep_step(self, work: np.ndarray, box: Box, own_score: float, rec: FrameRecord) -> Box:
         """The global sweep on a doubtful frame (``Q_t < sweep.below``, or LOST without a
         distracted search, which otherwise runs the sweep's tiles on its own worker so
-        that a loss does not slow the loop), unless the search has just handed a box back; where the sweep finds a clearly
-        better place, tracking restarts there. Returns the box to report. Confident
+        that a loss does not slow the loop), unless the search has just handed a box
+        back; where the sweep finds a clearly better place, tracking restarts there.
+        Returns the box to report. Confident
         frames pause the round rather than end it: where ``Q_t`` hovers around the
         threshold, restarting from the nearest tile each time would rarely reach the far
         ones (recovery bench, measured while the LOST-time tiles still ran in the loop:
