@@ -243,3 +243,20 @@ def test_the_tile_is_drawn_only_while_the_sweep_runs():
         lit = drawn[region].reshape(-1, 3)
         assert np.abs(lit.max(axis=0).astype(int) - CYAN).max() <= 30  # the tile's colour, anti-aliased
     assert not draw_record(FRAME, idle)[top_edge].any()
+
+
+def test_the_recovery_p95_ratio_compares_lost_frames_with_confident_ones():
+    """Sweep frames in NORMAL carry an extra RD call; counted as "normal" they would make
+    the LOST frames look cheap, so the ratio's baseline leaves them out."""
+    from hclt_cli.io.fps_report import CONFIDENT, RecordSummary, build_report
+    from hclt_cli.pipeline import RunStats
+
+    summary, stats = RecordSummary(), RunStats()
+    for k in range(40):
+        summary.add(FrameRecord(k, 0.0, state="NORMAL", detector="RD", t_step_ms=4.0))
+        summary.add(FrameRecord(k, 0.0, state="NORMAL", detector="RD", t_step_ms=8.0, sweep_active=True))
+        summary.add(FrameRecord(k, 0.0, state="LOST", detector="RD", t_step_ms=5.0))
+    report = build_report(stats, summary, source="test", profile="pc", params={})
+    assert report["recovery_p95_ratio"] == pytest.approx(5.0 / 4.0)
+    assert report["step_ms_by_state"][CONFIDENT]["p95"] == pytest.approx(4.0)
+    assert report["step_ms_by_state"]["NORMAL"]["p95"] == pytest.approx(8.0)

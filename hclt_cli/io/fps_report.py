@@ -23,6 +23,9 @@ from hclt_cli.errors import OutputError
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.pipeline import RunStats
 
+CONFIDENT = "NORMAL without sweep"
+"""The ``step_ms_by_state`` key of NORMAL frames on which the global sweep did not run."""
+
 STAGES = ("t_camera_ms", "t_predict_ms", "t_detect_ms", "t_feedforward_ms", "t_quality_ms", "t_update_ms", "t_sweep_ms",
           "t_step_ms")
 
@@ -49,6 +52,8 @@ class RecordSummary:
         for stage in STAGES:
             self.stage_ms[stage].append(getattr(record, stage))
         self.stage_ms_by_state.setdefault(record.state, []).append(record.t_step_ms)
+        if record.state == "NORMAL" and not record.sweep_active:
+            self.stage_ms_by_state.setdefault(CONFIDENT, []).append(record.t_step_ms)
 
 
 def percentiles(values: list[float]) -> dict[str, float]:
@@ -98,8 +103,10 @@ def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profil
 
 def _p95_ratio(by_state: dict[str, list[float]]) -> float:
     """p95 of the loop step while LOST (the recovery search running beside it) over its
-    p95 while tracking normally: the cost the search puts on the loop (NaN without both)."""
-    lost, normal = by_state.get("LOST", []), by_state.get("NORMAL", [])
+    p95 while tracking normally and confidently (NORMAL frames without a sweep tile, whose
+    extra RD call would flatter the ratio): the cost the search puts on the loop (NaN
+    without both)."""
+    lost, normal = by_state.get("LOST", []), by_state.get(CONFIDENT, [])
     if not lost or not normal:
         return math.nan
     return float(np.percentile(lost, 95) / np.percentile(normal, 95))
