@@ -260,3 +260,16 @@ def test_the_recovery_p95_ratio_compares_lost_frames_with_confident_ones():
     assert report["recovery_p95_ratio"] == pytest.approx(5.0 / 4.0)
     assert report["step_ms_by_state"][CONFIDENT]["p95"] == pytest.approx(4.0)
     assert report["step_ms_by_state"]["NORMAL"]["p95"] == pytest.approx(8.0)
+
+
+def test_fd_frames_are_never_swept():
+    """The switch picks FD frames to save the RD's time; a sweep tile would spend it."""
+    rd, fd = LoopRD(target=(280.0, 200.0), miss=0.1), LoopRD(target=(280.0, 200.0), miss=0.1)
+    params = HCLTParams().with_values({"mode": "fd-only", "use_feedforward": "off", "use_recovery": "off",
+                                       "warmup_frames": 0})
+    tracker = HCLTracker(rd, fd, params)
+    tracker.init(FRAME, Box.from_center(40.0, 40.0, 20.0, 20.0))
+    records = [tracker.step(FRAME) for _ in range(30)]
+    assert min(r.q_t for r in records) < 0.5
+    assert all(r.detector == "FD" for r in records)
+    assert not any(r.sweep_active for r in records)

@@ -229,7 +229,7 @@ class HCLTracker:
         rec.t_update_ms = _ms(t)
 
         t = time.perf_counter()
-        out = self._sweep_step(work, out, det.score, rec)
+        out = self._sweep_step(work, out, choice, det.score, rec)
         rec.t_sweep_ms = _ms(t)
 
         self.box = out
@@ -319,17 +319,20 @@ class HCLTracker:
                 return found
         return out
 
-    def _sweep_step(self, work: np.ndarray, box: Box, own_score: float, rec: FrameRecord) -> Box:
-        """The global sweep on a doubtful frame (``Q_t < sweep.below``, or LOST without a
-        distracted search, which otherwise runs the sweep's tiles on its own worker so
+    def _sweep_step(self, work: np.ndarray, box: Box, choice: Choice, own_score: float, rec: FrameRecord) -> Box:
+        """The global sweep on a doubtful RD frame (``Q_t < sweep.below``, or LOST without
+        a distracted search, which otherwise runs the sweep's tiles on its own worker so
         that a loss does not slow the loop), unless the search has just handed a box
         back; where the sweep finds a clearly better place, tracking restarts there.
-        Returns the box to report. Confident
+        Returns the box to report. FD frames are left alone: the switch chose them to
+        save the RD's time, and a sweep tile would spend it (at a fixed RD share of 1/3
+        the sweep on every doubtful frame cut the speed-up over the RD alone from 1.46×
+        to 1.22×, benchmarks/hybrid_speedup.py). Confident
         frames pause the round rather than end it: where ``Q_t`` hovers around the
         threshold, restarting from the nearest tile each time would rarely reach the far
         ones (recovery bench, measured while the LOST-time tiles still ran in the loop:
         85 % of the returns re-found against 81 %, F 0.611 and 0.613)."""
-        if self.sweep is None or rec.recovered:
+        if self.sweep is None or rec.recovered or choice is not Choice.RD:
             return box
         if self.hysteresis.state is TrackState.LOST:
             if self.recovery is not None:
