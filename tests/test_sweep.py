@@ -169,17 +169,20 @@ def test_while_lost_the_distracted_search_runs_the_sweep_and_hands_its_find_back
 
 # -- in the loop ------------------------------------------------------------------------------
 
-class LoopRD(PlacedRD):
-    """The loop's RD: the target sits at ``target``; the main search around the old box
-    only ever sees background (``miss``)."""
+def _loop(miss, **values):
+    """A loop whose detectors see the target at (280, 200), far from the init box at
+    (40, 40), and only background (score ``miss``) around the old box; no feature points
+    and no distracted search, so only the sweep can move the track."""
+    rd, fd = PlacedRD(target=(280.0, 200.0), miss=miss), PlacedRD(target=(280.0, 200.0), miss=miss)
+    params = HCLTParams().with_values({"use_feedforward": "off", "use_recovery": "off", "warmup_frames": 0,
+                                       **values})
+    tracker = HCLTracker(rd, fd, params)
+    tracker.init(FRAME, Box.from_center(40.0, 40.0, 20.0, 20.0))
+    return tracker, rd
 
 
 def test_the_loop_sweeps_only_while_in_doubt_and_restarts_where_it_finds_the_target():
-    rd, fd = LoopRD(target=(280.0, 200.0), miss=0.9), LoopRD(target=(280.0, 200.0), miss=0.9)
-    params = HCLTParams().with_values({"mode": "rd-only", "use_feedforward": "off", "use_recovery": "off",
-                                       "warmup_frames": 0})
-    tracker = HCLTracker(rd, fd, params)
-    tracker.init(FRAME, Box.from_center(40.0, 40.0, 20.0, 20.0))
+    tracker, rd = _loop(miss=0.9, mode="rd-only")
     confident = [tracker.step(FRAME) for _ in range(3)]
     assert not any(r.sweep_active for r in confident)  # Q_t high: no extra RD call
     rd.miss = 0.1  # the target is gone from the old place
@@ -196,11 +199,7 @@ def test_the_loop_sweeps_only_while_in_doubt_and_restarts_where_it_finds_the_tar
 
 
 def test_the_sweep_can_be_switched_off():
-    rd = LoopRD(target=(280.0, 200.0), miss=0.1)
-    params = HCLTParams().with_values({"use_sweep": "off", "use_recovery": "off", "use_feedforward": "off",
-                                       "warmup_frames": 0})
-    tracker = HCLTracker(rd, LoopRD(target=(280.0, 200.0), miss=0.1), params)
-    tracker.init(FRAME, Box.from_center(40.0, 40.0, 20.0, 20.0))
+    tracker, _ = _loop(miss=0.1, use_sweep="off")
     records = [tracker.step(FRAME) for _ in range(30)]
     assert not any(r.sweep_active or r.swept for r in records)
 
@@ -264,11 +263,7 @@ def test_the_recovery_p95_ratio_compares_lost_frames_with_confident_ones():
 
 def test_fd_frames_are_never_swept():
     """The switch picks FD frames to save the RD's time; a sweep tile would spend it."""
-    rd, fd = LoopRD(target=(280.0, 200.0), miss=0.1), LoopRD(target=(280.0, 200.0), miss=0.1)
-    params = HCLTParams().with_values({"mode": "fd-only", "use_feedforward": "off", "use_recovery": "off",
-                                       "warmup_frames": 0})
-    tracker = HCLTracker(rd, fd, params)
-    tracker.init(FRAME, Box.from_center(40.0, 40.0, 20.0, 20.0))
+    tracker, _ = _loop(miss=0.1, mode="fd-only")
     records = [tracker.step(FRAME) for _ in range(30)]
     assert min(r.q_t for r in records) < 0.5
     assert all(r.detector == "FD" for r in records)
