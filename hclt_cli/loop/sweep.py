@@ -105,12 +105,12 @@ class GlobalSweep:
         track's box and raw RD score. Starts a round from ``box`` if none is running."""
         assert self.size is not None, "reset() first"
         p = self.params
+        side = search_side(self.size, p.search_scale)
         if not self._tiles:
             h, w = frame.shape[:2]
-            self._tiles = tile_centres((w, h), search_side(self.size, p.search_scale), box.center)
+            self._tiles = tile_centres((w, h), side, box.center)
         center = self._tiles[self._next]
         self._next = (self._next + 1) % len(self._tiles)
-        side = search_side(self.size, p.search_scale)
         wide = self.rd.detect(frame, center, self.size, search_scale=p.search_scale)
         if wide.score < p.floor or wide.score <= own_score + p.margin:
             return SweepResult(center, side, wide.score)
