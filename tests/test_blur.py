@@ -1,7 +1,7 @@
 """The FFT blur metric on synthetic images, then the sampler's blur rule on real frames.
 
-The real-data test plays the first 100 consecutive frames of each of the 14 sequences of
-``HCLT_DATA_ROOT`` through :class:`~hclt_cli.io.sampler.BlurGate` with the default
+The real-data test plays the first 100 consecutive frames of each sequence listed in
+the ``index.csv`` of ``HCLT_DATA_ROOT`` through :class:`~hclt_cli.io.sampler.BlurGate` with the default
 :class:`~hclt_cli.params.SamplerParams`, after replacing about a fifth of them, in runs of
 1 to 3, by blurred copies: Gaussian σ = 3, or a 15-px line kernel (motion blur) at 0°,
 45° or 90°. The gate must drop the blurred frames and keep the sharp ones. Run with
@@ -15,6 +15,7 @@ sharp frames dropped is looser than the overall one.
 
 from __future__ import annotations
 
+import csv
 import zlib
 from pathlib import Path
 
@@ -144,7 +145,9 @@ def blur_plan(name: str, n: int) -> list[str | None]:
 def streams(data_root: Path) -> dict[str, list[Row]]:
     """Per sequence, a :data:`Row` per frame."""
     sequences: list[Sequence] = discover(data_root / "otb", "otb") + discover(data_root / "vot", "vot")
-    assert len(sequences) == 14, f"expected the 14 shared sequences below {data_root}"
+    with (data_root / "index.csv").open(newline="") as fh:
+        listed = sorted(row["name"] for row in csv.DictReader(fh))
+    assert sorted(s.name for s in sequences) == listed, f"the sequences below {data_root} are not those of its index.csv"
     out = {}
     for seq in sequences:
         gate = BlurGate(SamplerParams())

@@ -415,7 +415,7 @@ def test_real_data_matches_index(data_root: Path) -> None:
     and a first frame that decodes at the listed resolution."""
     with (data_root / "index.csv").open(newline="") as fh:
         index = {row["name"]: row for row in csv.DictReader(fh)}
-    assert len(index) == 14
+    assert index, f"{data_root / 'index.csv'} lists no sequence"
     seqs = {s.name: s for s in discover(data_root)}
     assert sorted(seqs) == sorted(index)
     for name, row in index.items():
