@@ -52,6 +52,12 @@ class QualityParams:
     """Lower bound on ``Q_t`` during warm-up."""
     q0: float = 1.0
     """``Q_0``: the quality at init."""
+    handover_similarity: float = 0.6
+    """A hand-over (the sweep or the recovery moving the track) must show at least this
+    share of the ``H_k`` that the target showed on the track's confident frames
+    (:class:`~hclt_cli.loop.quality.AppearanceReference`): a similar object that the RD
+    scores as high as the target rarely matches its colours as well. Higher refuses more
+    distractors and more true returns under changed light; 0 turns the proof off."""
     hist_bins: tuple[int, int, int] = (8, 8, 4)
     """HSV histogram bins (H, S, V) for ``H_k``, the Bhattacharyya similarity of the box to
     the initial template (paper leaves the space open). V is kept so that gray and thermal
@@ -70,6 +76,19 @@ class HysteresisParams:
     """Consecutive bad frames that enter LOST. Lower reacts faster but flickers."""
     m_good: int = 3
     """Consecutive good frames that leave LOST."""
+    prove_jumps: bool = True
+    """After a bad frame (``Q_inst < θ_bad``: the target hidden, gone or blurred), a
+    detection more than one box diagonal from the last box must prove itself before it
+    moves the track: it must be good, and pass the appearance proof
+    (``handover_similarity``) — else it is a guess elsewhere or a look-alike the RD found
+    while the target was away, and the last box is reported again while the observer
+    coasts. Everything else is followed as the RD alone would follow it, so a target
+    that is still there under blur or fast motion is not given up. An extension of the
+    paper."""
+
+
+SCHEDULES = ("speed", "economy")
+CLOCKS = ("auto", "modelled", "measured")
 
 
 @dataclass(frozen=True)
@@ -95,16 +114,40 @@ class SwitchingParams:
     max_fd_run: int = 10
     """Longest run of FD frames between two RD frames, whatever the timing says: the FD is
     re-anchored by the RD at least this often, since it has no scale update."""
-    fd_fallback_score: float = 0.0
-    """An FD detection whose response peak is below this is replaced, on the same frame,
-    by an RD detection (an extension: the paper's gate acts on the smoothed ``Q_t``, which
-    reacts a few frames late, while a weak correlation peak already says the FD is
-    unsure). Raises the RD share on hard frames only; 0 turns it off."""
+    fd_fallback_score: float = 0.8
+    """An FD detection whose confidence (:mod:`hclt_cli.detectors.confidence`: for KCF,
+    the probability that it agrees with the RD, from its peak-to-sidelobe ratio) is
+    below this is replaced, on the same frame, by an RD detection (an extension: the
+    paper's gate acts on the smoothed ``Q_t``, which reacts a few frames late, while a
+    weak correlation peak already says the FD is unsure). Raises the RD share on hard
+    frames only; 0 turns it off."""
     time_ema: float = 0.9
     """EMA factor of the per-detector step times ``t_RD``, ``t_FD`` (paper leaves it open;
     0.9 follows a 10-frame window, enough to ride out a single slow frame)."""
     mode: str = "hybrid"
     """``hybrid``; ``rd-only`` or ``fd-only`` for ablations (the closed loop stays on)."""
+    schedule: str = "economy"
+    """How the hybrid spends the RD. ``speed`` (the paper): the RD on every frame it can
+    afford at ``f_target``, the FD only where the RD alone would be too slow.
+    ``economy``: the FD wherever it can be trusted, the RD where it is needed — when the
+    quality gate closes, when the FD doubts its own detection (``fd_fallback_score``),
+    when its box strays (the drift guard), and at least every ``max_fd_run + 1``
+    frames; in between, the FD runs for as many frames as it has lately agreed with the
+    RD (:class:`~hclt_cli.loop.switching.Switch`). Costs a fraction of the RD's compute
+    where the target is easy, the RD's own where it is not. The speed rule still bounds
+    both: the RD never runs more often than ``f_target`` allows, except where the gate
+    or a doubt asks for it."""
+    agree_iou: float = 0.8
+    """Economy: on each RD frame the FD also searches (it costs a tenth of the RD), and
+    it *agrees* when its box overlaps the RD's by at least this IoU. Each agreement lets
+    the next FD run last one frame longer, each disagreement halves it. Higher trusts the
+    FD less: shorter FD runs, more RD frames."""
+    clock: str = "auto"
+    """What the speed rule reads: ``measured`` step times (the wall clock), ``modelled``
+    ones (fixed costs per detector call from the device profile's ``[costs]`` table or a
+    calibration file, so that the schedule, and every box, is the same on a busy and an
+    idle machine), or ``auto``: measured for live input, modelled for files, folders
+    and evaluation (:mod:`hclt_cli.loop.clock`)."""
     fd_retrain_rate: float = 1.0
     """How the FD is re-trained from an RD result (paper: "RD-dependent template update";
     the rate is left open). 1.0 re-initialises the correlation filter at the RD box, so
@@ -118,6 +161,12 @@ class SwitchingParams:
         modes = ("hybrid", "rd-only", "fd-only")
         if self.mode not in modes:
             raise ConfigError(f"switching mode {self.mode!r} is not one of {', '.join(modes)}")
+        if self.schedule not in SCHEDULES:
+            raise ConfigError(f"schedule {self.schedule!r} is not one of {', '.join(SCHEDULES)}")
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"clock {self.clock!r} is not one of {', '.join(CLOCKS)}")
+        if not 0.0 < self.agree_iou <= 1.0:
+            raise ConfigError(f"agree_iou must be within (0, 1], got {self.agree_iou}")
         if not 0.0 <= self.rd_share <= 1.0:
             raise ConfigError(f"rd_share must be within [0, 1], got {self.rd_share}")
         if self.f_target <= 0:
@@ -130,7 +179,7 @@ class FeedforwardParams:
 
     use_feedforward: bool = True
     """FAST + LK feature points; off = ``r_f`` fixed at 1 and no FD correction (ablation)."""
-    interval: int = 1
+    interval: int = 3
     """The feature points always run on FD frames, whose detections they correct; on RD
     frames, where they only measure the retention ``r_f``, they run once this many frames
     have passed since they last ran (the paper: "in practical applications, the
@@ -150,7 +199,7 @@ class FeedforwardParams:
     """M_min, fewest surviving points for the FD offset correction to apply."""
     lk_window: int = 15
     """w_LK, Lucas–Kanade window side (15×15)."""
-    lk_levels: int = 2
+    lk_levels: int = 1
     """Pyramid levels of LK; more follows faster motion at a little more cost."""
     eta: float = 0.15
     """η, weight of the point-cloud correction on FD detections:
@@ -188,7 +237,7 @@ class ObserverParams:
     """Measurement noise of an RD box centre and diagonal, × d."""
     meas_std_fd: float = 0.08
     """Measurement noise of an FD box, × d: the FD is trusted less than the RD."""
-    velocity_gain: float = 1.0
+    velocity_gain: float = 0.0
     """How far the search centre moves from the last box towards the observer's
     prediction: 1 searches at the predicted centre (the paper), 0 at the last box.
     Below 1 trades anticipation of smooth motion for robustness to sudden reversals."""
@@ -222,7 +271,7 @@ class RecoveryParams:
 
     use_recovery: bool = True
     """Run the distracted search while LOST; off, the target is re-acquired only if the
-    detector finds it again around the coasting prediction."""
+    detector finds it again around the track."""
     alpha0: float = math.pi / 6
     """α₀, half-angle of the fan at loss (radians)."""
     r_alpha: float = math.pi / 30
@@ -267,19 +316,14 @@ class RecoveryParams:
 
 @dataclass(frozen=True)
 class SweepParams:
-    """The global sweep (:mod:`hclt_cli.loop.sweep`): while the quality is doubtful, one
-    extra RD search per frame over tiles covering the image, which moves the track to a
-    clearly better place. Not in the paper: its distracted search only starts once LOST
-    is declared, and most losses on the recovery bench never are (docs/recovery-bench.md)."""
+    """The global sweep (:mod:`hclt_cli.loop.sweep`): while the target is LOST, one extra
+    RD search per frame over tiles covering the image, which moves the track to a clearly
+    better place. Not in the paper, whose distracted search looks only around where the
+    target was lost: a target that comes back far from there is never looked for."""
 
     use_sweep: bool = True
     """Off, a target that left the search region is found again only by the distracted
     search, after LOST."""
-    below: float = 0.5
-    """The sweep runs on every frame with ``Q_t`` below this (``θ_good``: the track is not
-    sure of itself) and while LOST. Each such frame costs one more RD call (two when the
-    tile holds a candidate), so a higher value also sweeps frames of sequences that
-    track well."""
     floor: float = 0.5
     """Raw RD score a place must reach, in the wide tile search and again in the normal
     search around it (ViTTrack scores background near 0.3). Recovery bench F: 0.611 at
@@ -531,12 +575,16 @@ def builtin_profiles() -> dict[str, Path]:
 
 @dataclass(frozen=True)
 class Profile:
-    """A device profile: a name, where it came from, and the overrides it applies."""
+    """A device profile: a name, where it came from, the overrides it applies, and what
+    each detector call costs on that device (``[costs]``: detector name → milliseconds
+    per call, ``loop`` → milliseconds per step for the loop's own work), which the
+    modelled scheduling clock charges (:mod:`hclt_cli.loop.clock`)."""
 
     name: str
     path: Path | None
     description: str
     overrides: dict[str, Any]
+    costs: dict[str, float] = field(default_factory=dict)
 
     def params(self, base: HCLTParams | None = None) -> HCLTParams:
         return (base or HCLTParams()).with_values(self.overrides)
@@ -545,8 +593,9 @@ class Profile:
 def load_profile(name_or_path: str) -> Profile:
     """A built-in profile by name (``pc``, ``rk3588``) or a user's TOML file by path.
 
-    A profile file has an optional top-level ``description`` and one table per parameter
-    group (``[quality]``, ``[switching]``...) holding the values it overrides.
+    A profile file has an optional top-level ``description``, one table per parameter
+    group (``[quality]``, ``[switching]``...) holding the values it overrides, and an
+    optional ``[costs]`` table (see :class:`Profile`).
     """
     known = builtin_profiles()
     path = known.get(name_or_path) or Path(name_or_path)
@@ -557,6 +606,7 @@ def load_profile(name_or_path: str) -> Profile:
     except (OSError, tomllib.TOMLDecodeError) as err:
         raise ConfigError(f"cannot read profile {path}: {err}") from None
     description = str(data.pop("description", ""))
+    costs = _costs(path, data.pop("costs", {}))
     groups = _groups()
     overrides: dict[str, Any] = {}
     for group, values in data.items():
@@ -564,9 +614,21 @@ def load_profile(name_or_path: str) -> Profile:
             raise ConfigError(f"profile {path.name}: unknown section [{group}]; sections: {', '.join(groups)}")
         for name, value in values.items():
             overrides[f"{group}.{name}"] = value
-    profile = Profile(path.stem if path not in known.values() else name_or_path, path, description, overrides)
+    profile = Profile(path.stem if path not in known.values() else name_or_path, path, description, overrides, costs)
     profile.params()  # validate names and values now, with the profile named in the error
     return profile
+
+
+def _costs(path: Path, table: Any) -> dict[str, float]:
+    """The ``[costs]`` table of a profile: positive finite milliseconds by name."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"profile {path.name}: [costs] must be a table of detector = milliseconds")
+    costs = {}
+    for name, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ConfigError(f"profile {path.name}: [costs] {name} = {value!r} is not a time in milliseconds")
+        costs[str(name)] = float(value)
+    return costs
 
 
 def describe() -> list[tuple[str, str, Any, str]]:

@@ -133,12 +133,15 @@ class TrackerBuilder:
     ``model_dir`` overrides where models are looked for (``--model-dir``); None means
     ``HCLT_MODEL_DIR`` or the user cache (:class:`hclt_cli.modelstore.ModelStore`).
     ``profile`` and ``overrides`` configure ``hclt:<rd>`` trackers (device profile, then
-    ``--param`` values, then the name's own bracketed values).
+    ``--param`` values, then the name's own bracketed values). ``calibration`` is a
+    board's calibration file whose detector costs replace the profile's in the modelled
+    scheduling clock.
     """
 
     model_dir: Path | None = None
     profile: str = "pc"
     overrides: tuple[tuple[str, str], ...] = ()
+    calibration: Path | None = None
 
     def store(self) -> Any:
         from hclt_cli.modelstore import ModelStore
@@ -163,9 +166,24 @@ class TrackerBuilder:
             params = params.with_values({"runtime.rd": rd})
         return params
 
-    def hybrid(self, params: Any, runtime: RuntimeConfig, name: str | None = None) -> Any:
+    def clock(self, params: Any) -> Any:
+        """The scheduling clock ``params`` ask for: the wall clock for ``measured``, else
+        the modelled one with the profile's costs (and the calibration's over them)."""
+        from hclt_cli.loop.clock import MeasuredClock, modelled_clock
+        from hclt_cli.params import load_profile
+
+        if params.switching.clock == "measured":
+            return MeasuredClock()
+        tables: list[tuple[str, dict[str, float]]] = [(f"profile {self.profile}", load_profile(self.profile).costs)]
+        if self.calibration is not None:
+            from hclt_cli.device.calibration import load_calibration
+
+            tables.append((f"calibration {self.calibration}", load_calibration(self.calibration).detector_ms))
+        return modelled_clock(tables, params.runtime.rd, params.runtime.fd)
+
+    def hybrid(self, params: Any, runtime: RuntimeConfig, name: str | None = None, clock: Any = None) -> Any:
         """The closed loop over the RD and FD that ``params`` name, with the distracted
-        search when it is on."""
+        search when it is on, on ``clock`` (default: :meth:`clock`)."""
         from hclt_cli.loop.recovery import DistractedSearch
         from hclt_cli.loop.sweep import GlobalSweep
         from hclt_cli.loop.tracker import HCLTracker
@@ -177,7 +195,8 @@ class TrackerBuilder:
         if params.recovery.use_recovery:
             sweep = GlobalSweep(rd, params.sweep, theta_p) if params.sweep.use_sweep else None
             recovery = DistractedSearch(rd, params.recovery, theta_p, sweep)
-        return HCLTracker(rd, fd, params, recovery=recovery, name=name or f"{HYBRID_PREFIX}{params.runtime.rd}")
+        return HCLTracker(rd, fd, params, recovery=recovery, name=name or f"{HYBRID_PREFIX}{params.runtime.rd}",
+                          clock=clock or self.clock(params))
 
     def build(self, name: str, runtime: RuntimeConfig) -> Tracker:
         import hclt_cli.baselines  # noqa: F401

@@ -22,14 +22,17 @@ class Scripted:
         self.name, self.offset, self.score = name, offset, score
         self.updates: list[tuple[Box, float | None]] = []
         self.size = None
+        self.elapsed: list[int] = []
 
     def init(self, frame, box):
         self.size = box.size
 
-    def detect(self, frame, center, size, *, search_scale=1.0):
+    def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
+        self.elapsed.append(elapsed)
         w, h = self.size or size
         return Detection(
             Box.from_center(center[0] + self.offset[0], center[1] + self.offset[1], w, h),
+            self.score,
             self.score,
         )
 
@@ -172,3 +175,55 @@ def test_feedforward_interval_skips_rd_frames_but_never_fd_frames():
 def test_feedforward_interval_must_be_a_positive_frame_count():
     with pytest.raises(ConfigError):
         HCLTParams().with_values({"feedforward.interval": "0"})
+
+
+def _two_colour_frame():
+    """Grey everywhere, a red square at (100..140, 100..140): the target's colours."""
+    frame = np.full((240, 320, 3), 128, np.uint8)
+    frame[100:140, 100:140] = (0, 0, 255)
+    return frame
+
+
+def test_after_a_bad_frame_a_jump_to_a_place_that_does_not_look_like_the_target_is_not_followed():
+    frame = _two_colour_frame()
+    rd, fd = Scripted("rd"), Scripted("fd")
+    t = _tracker(rd, fd, mode="rd-only", use_feedforward="off", use_recovery="off", use_sweep="off")
+    t.init(frame, Box(100, 100, 40, 40))
+    for _ in range(3):
+        t.step(frame)  # confident frames: the appearance reference is the red square
+    rd.score = 0.01
+    bad = t.step(frame)
+    assert bad.q_inst < 0.3 and not bad.held  # no jump: followed, as the RD alone would
+    rd.score, rd.offset = 1.0, (120.0, 60.0)  # a confident detection on grey, far away
+    jump = t.step(frame)
+    assert jump.held and jump.box.center == pytest.approx((120.0, 120.0))
+    rd.offset = (0.0, 0.0)
+    back = t.step(frame)  # back on the red square: followed
+    assert not back.held and back.box.center == pytest.approx((120.0, 120.0))
+
+
+def test_a_confident_jump_is_followed_and_prove_jumps_can_be_switched_off():
+    frame = _two_colour_frame()
+    for prove, value in ((True, "on"), (False, "off")):
+        rd, fd = Scripted("rd", offset=(120.0, 60.0)), Scripted("fd")
+        t = _tracker(rd, fd, mode="rd-only", use_feedforward="off", use_recovery="off", use_sweep="off",
+                     prove_jumps=value)
+        t.init(frame, Box(100, 100, 40, 40))
+        rec = t.step(frame)  # no bad frame before it: fast motion, followed
+        assert not rec.held and rec.box.center == pytest.approx((240.0, 180.0)), prove
+
+
+def test_economy_rd_frames_after_an_fd_run_check_the_fd_and_catch_up_the_rd_size():
+    rd, fd = Scripted("rd"), Scripted("fd", offset=(2.0, 0.0))
+    t = _tracker(rd, fd, schedule="economy", use_feedforward="off", max_fd_run=4)
+    t.init(_frame(), Box(100, 100, 20, 20))
+    records = [t.step(_frame()) for _ in range(12)]
+    detectors = "".join(r.detector[0] for r in records)
+    assert detectors.startswith("RRRF"), detectors  # three RD frames, then a probe of the FD
+    after_fd = [r for prev, r in zip(records, records[1:]) if prev.detector == "FD" and r.detector == "RD"]
+    assert after_fd and all(0.0 < r.fd_check_iou < 1.0 for r in after_fd)  # the FD ran there too
+    assert all(math.isnan(r.fd_check_iou) for prev, r in zip(records, records[1:])
+               if prev.detector == "RD" and r.detector == "RD")
+    # the RD is told how many frames its size is old: 1 after an RD frame, k + 1 after k FD frames
+    runs = [len(run) for run in detectors.split("R") if run]
+    assert max(rd.elapsed) == max(runs) + 1 and 1 in rd.elapsed

@@ -152,7 +152,8 @@ def test_a_users_profile_with_fd_frames_splits_them_too(tmp_path, model_dir, dat
     """The built-in profiles pick the RD on every frame of these short clips; a user's
     profile with a fixed RD share exercises the FD's own row."""
     user = tmp_path / "third.toml"
-    user.write_text('description = "RD on a third of the frames"\n[switching]\nrd_share = 0.33\n')
+    user.write_text('description = "RD on a third of the frames"\n[switching]\nrd_share = 0.33\n'
+                    'fd_fallback_score = 0.0\n')
     doc, stdout = profile_run(tmp_path, model_dir, "--device", str(user), *crossing(data_root))
     check_common(doc, stdout)
     stages = {row["name"]: row for row in doc["stages"]}

@@ -93,7 +93,7 @@ class TargetRD:
     def update(self, frame, box, rate=None):
         pass
 
-    def detect(self, frame, center, size, *, search_scale=1.0):
+    def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
         self.calls.append((id(frame), (float(center[0]), float(center[1]))))
         self.threads.append(threading.current_thread().name)
         self.busy = True
@@ -108,8 +108,8 @@ class TargetRD:
                 raise RuntimeError("boom")
             target = self.target_of(frame)
             if target is not None and math.dist(center, target) <= self.reach:
-                return Detection(Box.from_center(*target, *size), self.hit)
-            return Detection(Box.from_center(*center, *size), self.miss)
+                return Detection(Box.from_center(*target, *size), self.hit, self.hit)
+            return Detection(Box.from_center(*center, *size), self.miss, self.miss)
         finally:
             self.busy = False
             self.returned += 1

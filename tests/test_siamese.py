@@ -23,7 +23,8 @@ from hclt_cli.detectors.nanotrack import (
     hanning_window,
     penalized_peak,
 )
-from hclt_cli.detectors.vittrack import MEAN, STD, _normalise, centred_hann, clip_box
+from hclt_cli.detectors.center_head import MEAN, STD, centred_hann, clip_box
+from hclt_cli.detectors.center_head import normalise as _normalise
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
 
@@ -178,7 +179,7 @@ def test_clips():
     frame = np.zeros((100, 200, 3), np.uint8)
     assert clip_state(-5, 120, 4, 300, frame) == (0, 100, 10, 100)
     assert all(type(v) is float for v in clip_state(*np.float32([5, 6, 20, 30]), frame))
-    assert clip_box(195, -20, 30, 25, frame) == Box(190, 0, 10, 10)
+    assert clip_box(195, -20, 30, 25, frame, 10.0) == Box(190, 0, 10, 10)
     assert clamp_box(-10.5, 20.7, 30.2, 1.0, frame) == (0, 20, 30, 3)
     assert clamp_box(199.0, 50.0, 1.0, 5.0, frame) == (197, 50, 3, 5)
 

@@ -79,13 +79,13 @@ class PlacedRD:
     def update(self, frame, box, rate=None):
         pass
 
-    def detect(self, frame, center, size, *, search_scale=1.0):
+    def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
         self.calls.append(((float(center[0]), float(center[1])), search_scale))
         half = search_side(size, search_scale) / 2
         if abs(center[0] - self.target[0]) <= half and abs(center[1] - self.target[1]) <= half:
             found = self.decoy if (self.decoy is not None and search_scale == 1.0) else self.target
-            return Detection(Box.from_center(*found, *size), self.hit)
-        return Detection(Box.from_center(*center, *size), self.miss)
+            return Detection(Box.from_center(*found, *size), self.hit, self.hit)
+        return Detection(Box.from_center(*center, *size), self.miss, self.miss)
 
 
 def _sweep(rd, **values):
@@ -181,21 +181,23 @@ def _loop(miss, **values):
     return tracker, rd
 
 
-def test_the_loop_sweeps_only_while_in_doubt_and_restarts_where_it_finds_the_target():
-    tracker, rd = _loop(miss=0.9, mode="rd-only")
+def test_the_loop_sweeps_only_while_lost_and_restarts_where_it_finds_the_target():
+    tracker, rd = _loop(miss=0.9, mode="rd-only", n_bad=3)
     confident = [tracker.step(FRAME) for _ in range(3)]
-    assert not any(r.sweep_active for r in confident)  # Q_t high: no extra RD call
+    assert not any(r.sweep_active for r in confident)  # on target: no extra RD call
     rd.miss = 0.1  # the target is gone from the old place
     records = [tracker.step(FRAME) for _ in range(40)]
     swept = [r for r in records if r.swept]
     assert swept, "the sweep never moved the track"
     first = swept[0]
-    assert all(r.sweep_active for r in records[:records.index(first) + 1] if r.q_t < 0.5)
+    before = records[:records.index(first)]
+    assert first.sweep_active and all(r.sweep_active == (r.state == "LOST") for r in before)
+    assert any(r.state == "NORMAL" and r.q_inst < 0.3 for r in before)  # bad but not lost: no sweep
     assert first.box.center == pytest.approx((280.0, 200.0))
     assert first.state == "NORMAL"
     after = records[records.index(first) + 1:]
     assert after and all(r.box.center == pytest.approx((280.0, 200.0)) for r in after)
-    assert not after[-1].sweep_active  # confident again: the sweep stopped
+    assert not after[-1].sweep_active  # back on target: the sweep stopped
 
 
 def test_the_sweep_can_be_switched_off():
@@ -261,10 +263,3 @@ def test_the_recovery_p95_ratio_compares_lost_frames_with_confident_ones():
     assert report["step_ms_by_state"]["NORMAL"]["p95"] == pytest.approx(8.0)
 
 
-def test_fd_frames_are_never_swept():
-    """The switch picks FD frames to save the RD's time; a sweep tile would spend it."""
-    tracker, _ = _loop(miss=0.1, mode="fd-only")
-    records = [tracker.step(FRAME) for _ in range(30)]
-    assert min(r.q_t for r in records) < 0.5
-    assert all(r.detector == "FD" for r in records)
-    assert not any(r.sweep_active for r in records)

@@ -38,7 +38,7 @@ def test_time_ema():
 
 
 def test_quality_gate_hysteresis():
-    sw = Switch(SwitchingParams(f_target=50.0, tau_low=0.4, tau_high=0.65))
+    sw = Switch(SwitchingParams(f_target=50.0, tau_low=0.4, tau_high=0.65, schedule="speed"))
     sw.observe(Choice.RD, 0.050)
     sw.observe(Choice.FD, 0.005)
     assert sw.choose(0.39).reason == "gate"
@@ -73,3 +73,61 @@ def test_fd_run_is_capped():
 def test_modes():
     assert set(_run(Switch(SwitchingParams(mode="rd-only")), 5)) == {Choice.RD}
     assert set(_run(Switch(SwitchingParams(mode="fd-only")), 5)) == {Choice.FD}
+
+
+# -- the economy schedule ------------------------------------------------------------------
+
+def _economy(**values) -> Switch:
+    sw = Switch(SwitchingParams(schedule="economy", **values))
+    sw.observe(Choice.RD, 0.004)  # the RD keeps up with 30 FPS: the speed rule allows every frame
+    sw.observe(Choice.FD, 0.0003)
+    return sw
+
+
+def test_economy_starts_on_the_rd_and_probes_the_fd_after_three_rd_frames():
+    sw = _economy()
+    assert _run(sw, 4) == [Choice.RD, Choice.RD, Choice.RD, Choice.FD]
+
+
+def test_economy_lengthens_fd_runs_on_agreement_and_halves_them_on_disagreement():
+    sw = _economy(max_fd_run=10)
+    sw.economy_interval = 2
+    for n in (3, 4, 5):
+        sw.agreement(True)
+        assert sw.economy_interval == n
+    assert _run(sw, 5) == [Choice.FD] * 4 + [Choice.RD]
+    sw.agreement(False)
+    assert sw.economy_interval == 2
+    sw.fallback()  # the FD doubted a detection: also halves
+    assert sw.economy_interval == 1
+
+
+def test_economy_runs_are_capped_by_max_fd_run():
+    sw = _economy(max_fd_run=3)
+    for _ in range(10):
+        sw.agreement(True)
+    assert sw.economy_interval == 4
+    assert _run(sw, 8) == [Choice.FD, Choice.FD, Choice.FD, Choice.RD] * 2
+
+
+def test_economy_never_runs_the_rd_more_often_than_the_speed_rule_allows():
+    sw = Switch(SwitchingParams(schedule="economy", f_target=50.0))  # τ = 20 ms
+    sw.observe(Choice.RD, 0.050)
+    sw.observe(Choice.FD, 0.005)  # speed rule: N = 3
+    assert sw.interval() == 3 and sw.economy_interval == 1
+    assert _run(sw, 6) == [Choice.FD, Choice.FD, Choice.RD] * 2
+
+
+def test_economy_yields_to_the_quality_gate_and_to_ablation_modes():
+    sw = _economy()
+    sw.economy_interval = 5
+    assert sw.choose(0.1).reason == "gate"
+    assert not Switch(SwitchingParams(schedule="economy", rd_share=0.3)).economy
+    assert not Switch(SwitchingParams(schedule="economy", mode="rd-only")).economy
+
+
+def test_a_reset_makes_the_fd_earn_its_runs_again():
+    sw = _economy()
+    sw.economy_interval = 6
+    sw.reset()
+    assert sw.economy_interval == 1

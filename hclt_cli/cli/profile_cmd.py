@@ -50,6 +50,7 @@ from hclt_cli.device.mode import (
 )
 from hclt_cli.device.probe import DeviceInfo, probe_device
 from hclt_cli.device.profiling import (
+    detector_costs,
     DrawClock,
     StageClock,
     StageSplit,
@@ -148,7 +149,7 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
     if save_calibration is not None:
         kernels = run_reference_kernels(reference_backbone(builder))
         write_calibration(Calibration(kernels, report.npu_medians(), run.device.as_dict(),
-                                      prof.name), save_calibration)
+                                      prof.name, detector_ms=run.detector_ms), save_calibration)
     if json_path is not None:
         write_json(json_path, result.as_dict())
     result.print(console)
@@ -175,6 +176,8 @@ class MeasuredRun:
     outputs: str
     signal: str | None
     """The signal that ended the run early, if one did."""
+    detector_ms: dict[str, float]
+    """Median cost per detector call and per loop step (:func:`detector_costs`)."""
 
 
 def _source_and_box(source: str | None, init_box: str | None,
@@ -245,7 +248,8 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
             _end_reason(stats, stopper, src.end_reason, limit),
             str(out) if out_dir else "video and CSV written to a temporary folder, then removed "
             "(--out keeps them)",
-            stopper.cause)
+            stopper.cause,
+            detector_costs(clock.steps, params.runtime.rd, params.runtime.fd))
 
 
 def _end_reason(stats: RunStats, stopper: GracefulStop, source_reason: str | None,

@@ -34,10 +34,14 @@ Frame = np.ndarray
 class Detection:
     """What one detector call found.
 
-    ``score`` is the paper's ``c_det``: the raw response peak at the chosen location —
-    the Siamese classification score for an RD, the correlation peak for the FD — never
-    a score already shaped by motion or size penalties (those go to ``penalized_score``),
-    so that the quality score sees what the network saw.
+    ``score`` is the raw response peak at the chosen location — the Siamese
+    classification score for an RD, the correlation peak for the FD — never a score
+    already shaped by motion or size penalties (those go to ``penalized_score``).
+
+    ``confidence`` is what that detection is worth on a scale shared by every detector:
+    the probability that the box is right, from the detector's own calibrated
+    :class:`~hclt_cli.detectors.confidence.ScoreScale`. It is the paper's ``c_det`` in the
+    closed loop, so that the loop's thresholds mean the same with any RD.
 
     ``time_s`` is the whole call. The network RDs also split it in ``extras``:
     ``crop_s``, cutting and preparing the search crop, and ``infer_s``, the networks
@@ -47,6 +51,7 @@ class Detection:
 
     box: Box
     score: float
+    confidence: float
     penalized_score: float | None = None
     time_s: float = 0.0
     extras: dict[str, float] = field(default_factory=dict)
@@ -77,9 +82,13 @@ class ReliableDetector(Detector, Protocol):
     recovery search uses to re-check a candidate that may have moved a little."""
 
     def detect(self, frame: Frame, center: tuple[float, float], size: tuple[float, float], *,
-               search_scale: float = 1.0) -> Detection:
+               search_scale: float = 1.0, elapsed: int = 1) -> Detection:
         """As :meth:`Detector.detect`, over a search region ``search_scale`` times wider
-        (resized to the network's input, so beyond ~1.5 localisation degrades)."""
+        (resized to the network's input, so beyond ~1.5 localisation degrades).
+
+        ``elapsed``: frames since ``size`` was this RD's own estimate (more than 1 when
+        another detector tracked in between). An RD that smooths its size from frame to
+        frame takes as much of the new size as that many of its own steps would have."""
 
 
 DetectorKind = Literal["rd", "fd"]

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
+from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.detectors.crops import fear_context, fear_crop, mean_colour
 from hclt_cli.detectors.nanotrack import STRIDE, sigmoid
 from hclt_cli.geometry import Box
@@ -44,6 +45,11 @@ def clamp_box(x: float, y: float, w: float, h: float, frame: Frame) -> tuple[int
         h = MIN_SIDE
         y1 -= max(0, y1 + h - frame_h)
     return x1, y1, w, h
+
+
+SCORE_SCALE = ScoreScale(center=2.055, width=1.834)
+"""Confidence from the classification logit at the arg-max (the graph outputs logits;
+their sigmoid rounds to 1.0 on most frames in float32)."""
 
 
 class FEAR:
@@ -82,6 +88,7 @@ class FEAR:
         size: tuple[float, float],
         *,
         search_scale: float = 1.0,
+        elapsed: int = 1,
     ) -> Detection:
         """Search the box at ``center``/``size`` grown to ``5w × 5h`` (``× search_scale``).
 
@@ -112,12 +119,14 @@ class FEAR:
         bw = max(MIN_SIDE, round((left + right) * sx))
         bh = max(MIN_SIDE, round((top + bottom) * sy))
         best = float(score[row, col])
+        evidence = float(logits[0, 0, row, col])
         return Detection(
             box=Box(*map(float, clamp_box(x, y, bw, bh, frame))),
             score=best,
+            confidence=SCORE_SCALE(evidence),
             penalized_score=best,
             time_s=time.perf_counter() - t0,
-            extras={"peak": best, "crop_s": t1 - t0, "infer_s": infer_s},
+            extras={"peak": best, "evidence": evidence, "crop_s": t1 - t0, "infer_s": infer_s},
         )
 
 

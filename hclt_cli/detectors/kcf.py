@@ -40,9 +40,14 @@ import cv2
 import numpy as np
 
 from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
+from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
+
+SCORE_SCALE = ScoreScale(center=2.224, width=0.553)
+"""Confidence from the log of the peak-to-sidelobe ratio: the probability that the box
+agrees with what the RD would find on the same frame (:mod:`hclt_cli.detectors.confidence`)."""
 
 _MIN_TEMPLATE_SIDE = 16
 """Smallest template side in pixels, for very elongated boxes: below it the Hann window
@@ -259,7 +264,9 @@ class KCF:
         w, h = self._size
         box = Box.from_center(center[0] + dx / sx, center[1] + dy / sy, w, h)
         psr = self._psr(response, row, col, peak)
-        return Detection(box, float(peak), time_s=time.perf_counter() - t0, extras={"psr": psr})
+        evidence = math.log(max(psr, 1e-3))
+        return Detection(box, float(peak), SCORE_SCALE(evidence), time_s=time.perf_counter() - t0,
+                         extras={"psr": psr, "evidence": evidence})
 
     def _set_size(self, w: float, h: float, *, reshape: bool) -> None:
         """Adopt a new box size: the image crop it implies and, on a full reset or the

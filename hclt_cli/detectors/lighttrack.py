@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
+from hclt_cli.detectors.confidence import ScoreScale, logit
 from hclt_cli.detectors.crops import context_side, mean_colour, siamfc_crop
 from hclt_cli.detectors.nanotrack import (
     PenaltyParams,
@@ -38,6 +39,10 @@ from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.runtime.onnx import make_session
 
 LIGHTTRACK_M = PenaltyParams(window_influence=0.38, penalty_k=0.062, lr=0.765)
+
+
+SCORE_SCALE = ScoreScale(center=6.159, width=1.060)
+"""Confidence from the logit of the raw peak (the graph applies the sigmoid)."""
 
 
 class LightTrack:
@@ -76,6 +81,7 @@ class LightTrack:
         size: tuple[float, float],
         *,
         search_scale: float = 1.0,
+        elapsed: int = 1,
     ) -> Detection:
         """Search a square of side ``2·s_z·search_scale`` around ``center``."""
         assert self._template is not None, "init() first"
@@ -96,7 +102,7 @@ class LightTrack:
         boxes = decode_ltrb(ltrb)
         peak = penalized_peak(score, boxes, (w * scale, h * scale), self._window, self.params)
         dx, dy, pred_w, pred_h = boxes[:, peak.index] / scale
-        lr = peak.penalty * peak.score * self.params.lr
+        lr = 1.0 - (1.0 - peak.penalty * peak.score * self.params.lr) ** elapsed
         # Ocean blends twice: res = pred·lr + old·(1 − lr), then new = old·(1 − lr) + res·lr.
         res_w, res_h = pred_w * lr + w * (1 - lr), pred_h * lr + h * (1 - lr)
         cx, cy, new_w, new_h = clip_state(
@@ -106,12 +112,14 @@ class LightTrack:
             h * (1 - lr) + res_h * lr,
             frame,
         )
+        evidence = logit(peak.score)
         return Detection(
             box=Box.from_center(cx, cy, new_w, new_h),
             score=peak.score,
+            confidence=SCORE_SCALE(evidence),
             penalized_score=peak.pscore,
             time_s=time.perf_counter() - t0,
-            extras={"peak": float(score.max()), "crop_s": t1 - t0, "infer_s": infer_s},
+            extras={"peak": float(score.max()), "evidence": evidence, "crop_s": t1 - t0, "infer_s": infer_s},
         )
 
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
+from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.detectors.crops import context_side, mean_colour, siamfc_crop
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.backends import ImageInput, ModelPart, open_sessions
@@ -68,6 +69,15 @@ class PenaltyParams:
 NANOTRACK_V1 = PenaltyParams(window_influence=0.462, penalty_k=0.148, lr=0.390)
 NANOTRACK_V2 = PenaltyParams(window_influence=0.490, penalty_k=0.150, lr=0.385)
 NANOTRACK_V3 = PenaltyParams(window_influence=0.455, penalty_k=0.138, lr=0.348)
+
+SCORE_SCALES = {
+    "nanotrack-v1": ScoreScale(center=3.632, width=1.629),
+    "nanotrack-v2": ScoreScale(center=4.413, width=1.300),
+    "nanotrack-v3": ScoreScale(center=4.908, width=1.702),
+}
+"""Confidence from the foreground-minus-background logit at the chosen cell, per
+version (:mod:`hclt_cli.detectors.confidence`). The logit is read from the head's output
+directly: the softmax score rounds to 1.0 on most frames in float32, the logit does not."""
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
@@ -175,6 +185,7 @@ class NanoTrack:
     ) -> None:
         self.name = name
         self.params = params
+        self.score_scale = SCORE_SCALES[name]
         sessions = open_sessions(model_parts(files), runtime)
         self._template_net = sessions["template"]
         self._search_net = sessions["search"]
@@ -202,6 +213,7 @@ class NanoTrack:
         size: tuple[float, float],
         *,
         search_scale: float = 1.0,
+        elapsed: int = 1,
     ) -> Detection:
         """Search a square of side ``s_x = s_z·255/127·search_scale`` around ``center``.
 
@@ -229,16 +241,18 @@ class NanoTrack:
         boxes = decode_ltrb(ltrb[0])
         peak = penalized_peak(score, boxes, (w * scale, h * scale), self._window, self.params)
         dx, dy, pred_w, pred_h = boxes[:, peak.index] / scale
-        lr = peak.penalty * peak.score * self.params.lr
+        lr = 1.0 - (1.0 - peak.penalty * peak.score * self.params.lr) ** elapsed
         cx, cy, new_w, new_h = clip_state(
             cx0 + dx, cy0 + dy, w * (1 - lr) + pred_w * lr, h * (1 - lr) + pred_h * lr, frame
         )
+        evidence = float(logits[0, 1].flat[peak.index]) - float(logits[0, 0].flat[peak.index])
         return Detection(
             box=Box.from_center(cx + 0.5, cy + 0.5, new_w, new_h),
             score=peak.score,
+            confidence=self.score_scale(evidence),
             penalized_score=peak.pscore,
             time_s=time.perf_counter() - t0,
-            extras={"peak": float(score.max()), "crop_s": t1 - t0, "infer_s": infer_s},
+            extras={"peak": float(score.max()), "evidence": evidence, "crop_s": t1 - t0, "infer_s": infer_s},
         )
 
     @staticmethod

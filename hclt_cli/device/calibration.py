@@ -20,7 +20,9 @@ from hclt_cli import __version__
 from hclt_cli.errors import InputError, OutputError
 
 FORMAT = "hclt-calibration"
-VERSION = 1
+VERSION = 2
+READABLE = (1, 2)
+"""Versions this hclt reads: 1 had no ``detector_ms``."""
 
 
 @dataclass(frozen=True)
@@ -29,7 +31,10 @@ class Calibration:
 
     ``kernels_ms``: median ms per reference kernel. ``npu_ms``: median ms per NPU stage
     of the profile run, keyed by the report's stage names. ``device``: the probe's facts
-    (:meth:`DeviceInfo.as_dict`) at the time. ``created``: ISO-8601 UTC timestamp.
+    (:meth:`DeviceInfo.as_dict`) at the time. ``detector_ms``: median ms per call of each
+    detector the run used and of the loop's own work per step (``loop``), which the
+    modelled scheduling clock charges, so that a host schedules as this board did.
+    ``created``: ISO-8601 UTC timestamp.
     """
 
     kernels_ms: dict[str, float]
@@ -38,6 +43,7 @@ class Calibration:
     profile: str
     created: str = field(default_factory=lambda: datetime.now(UTC).isoformat(timespec="seconds"))
     hclt_version: str = __version__
+    detector_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def date(self) -> str:
@@ -66,9 +72,10 @@ def load_calibration(path: Path) -> Calibration:
         raise InputError(f"calibration {path} is not JSON ({err.msg}, line {err.lineno})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InputError(f'{path} is not an hclt calibration file (no "format": "{FORMAT}")')
-    if data.get("version") != VERSION:
+    if data.get("version") not in READABLE:
         raise InputError(
-            f"calibration {path} has version {data.get('version')!r}; this hclt reads {VERSION}"
+            f"calibration {path} has version {data.get('version')!r}; this hclt reads "
+            f"{', '.join(map(str, READABLE))}"
         )
     try:
         return Calibration(
@@ -76,6 +83,7 @@ def load_calibration(path: Path) -> Calibration:
             npu_ms=_times(data["npu_ms"]),
             device=dict(data["device"]),
             profile=str(data["profile"]),
+            detector_ms=_times(data.get("detector_ms", {})),
             created=str(data["created"]),
             hclt_version=str(data["hclt_version"]),
         )

@@ -279,6 +279,22 @@ def _total(calls: Iterable[Call]) -> float:
     return sum(call.seconds for call in calls)
 
 
+def detector_costs(steps: Sequence[StepTimes], rd: str, fd: str) -> dict[str, float]:
+    """Median milliseconds per call of the RD's and the FD's ``detect``, and per step of
+    everything else (``loop``), over a run's steps: the costs a calibration file gives the
+    modelled scheduling clock (:mod:`hclt_cli.loop.clock`). Detectors that never ran are
+    left out."""
+    costs: dict[str, float] = {}
+    for name, calls in ((rd, [c.seconds for s in steps for c in s.rd if c.method == "detect"]),
+                        (fd, [c.seconds for s in steps for c in s.fd if c.method == "detect"])):
+        if calls:
+            costs[name] = float(np.median(calls)) * 1000.0
+    rest = [s.record.t_step_ms / 1000.0 - _total(c for c in (*s.rd, *s.fd) if c.method == "detect") for s in steps]
+    if rest:
+        costs["loop"] = max(float(np.median(rest)) * 1000.0, 0.0)
+    return costs
+
+
 def a76_cpus(device: DeviceInfo) -> tuple[int, ...]:
     """The CPUs of the Cortex-A76 cluster (empty when there is none): where a board run
     pins the loop, as the ``rk3588`` profile puts its CPU stages there."""

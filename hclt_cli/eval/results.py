@@ -9,8 +9,10 @@ tracker call, and the whole frame (decode + tracker). Frame 1 is the init frame:
 is the given one, its times are those of ``init``.
 
 Trackers that emit per-frame records (the hybrid) also get ``<sequence>_records.csv``,
-the full :class:`hclt_cli.loop.record.FrameRecord` of every frame (detector used,
-quality terms, state...), for long-term analysis and the RD share.
+the :class:`hclt_cli.loop.record.FrameRecord` of every frame (detector used, quality
+terms, state...) for long-term analysis and the RD share — without its wall-clock stage
+times, so that with a modelled scheduling clock every file but ``_time.txt`` is the same
+on every run, on a busy machine as on an idle one.
 
 Files are written to a temporary name and renamed, so an interrupted run never leaves a
 half-written result that a later run would mistake for a finished one.
@@ -29,7 +31,7 @@ import numpy as np
 
 from hclt_cli.geometry import Box
 from hclt_cli.io.csv_log import CsvRecordWriter, read_records
-from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.record import DECISION_COLUMNS, FrameRecord
 
 
 @dataclass(frozen=True)
@@ -78,7 +80,7 @@ def write_result(results_dir: Path, dataset: str, tracker: str, sequence: str, r
     if records:
         path = records_path(results_dir, dataset, tracker, sequence)
         tmp = path.with_name(path.name + ".tmp")
-        with CsvRecordWriter(tmp) as writer:
+        with CsvRecordWriter(tmp, DECISION_COLUMNS) as writer:
             for record in records:
                 writer.log(record)
         os.replace(tmp, path)

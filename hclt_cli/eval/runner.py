@@ -78,7 +78,9 @@ def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
 
     config: dict[str, Any] = {"tracker": name, "hclt": __version__}
     if name.startswith(HYBRID_PREFIX):
-        config["params"] = setup.builder.hybrid_params(name).as_dict()
+        params = setup.builder.hybrid_params(name)
+        config["params"] = params.as_dict()
+        config["clock"] = setup.builder.clock(params).describe()
     return json.loads(json.dumps(config))
 
 

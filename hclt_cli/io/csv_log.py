@@ -12,24 +12,28 @@ from pathlib import Path
 from typing import IO
 
 from hclt_cli.errors import OutputError
+from collections.abc import Sequence
+
 from hclt_cli.loop.record import COLUMNS, FrameRecord
 
 
 class CsvRecordWriter:
     """Append :class:`FrameRecord` rows to a CSV file with a header; also a pipeline
-    sink (``write(frame, record)``)."""
+    sink (``write(frame, record)``). ``columns``: the record fields to write, in order
+    (default: all of them)."""
 
     name = "csv"
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, columns: Sequence[str] = COLUMNS) -> None:
         self.path = path
+        self.columns = tuple(columns)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[str] | None = path.open("w", newline="")
         except OSError as err:
             raise OutputError(f"cannot write {path}: {err.strerror}") from None
         self._writer = csv.writer(self._file)
-        self._writer.writerow(COLUMNS)
+        self._writer.writerow(self.columns)
         self.rows = 0
 
     def write(self, frame: object, record: FrameRecord) -> None:
@@ -37,7 +41,7 @@ class CsvRecordWriter:
 
     def log(self, record: FrameRecord) -> None:
         assert self._file is not None, "writer is closed"
-        self._writer.writerow([_cell(getattr(record, c)) for c in COLUMNS])
+        self._writer.writerow([_cell(getattr(record, c)) for c in self.columns])
         self._file.flush()
         self.rows += 1
 

@@ -17,11 +17,13 @@ current frame by pyramidal Lucas–Kanade (15×15 window). Two things come out o
   ``r_f`` drops.
 
 Cost is kept independent of the frame size: all work happens on a gray crop three box
-sizes wide around the previous box, decimated so that the box is at most about
-``TARGET_SIDE`` pixels across (a large target has plenty of corners at that scale, and
-LK's cost grows with the crop area). Each frame is converted to gray once for the
-tracking and once for taking new corners; LK is seeded with the observer's predicted
-motion.
+sizes wide around the box, decimated so that the box is at most about ``TARGET_SIDE``
+pixels across (a large target has plenty of corners at that scale, and LK's cost grows
+with the crop area). The crop stays where it is while the box stays well inside it, so
+each frame is cut and converted to gray once, for LK and for the next frame alike; new
+FAST corners are looked for only when fewer than ``REFILL`` of ``M_max`` points survive
+(the strongest corners of a target are the ones LK keeps, so re-detecting them every
+frame finds the same points again). LK is seeded with the observer's predicted motion.
 """
 
 from __future__ import annotations
@@ -40,6 +42,11 @@ TARGET_SIDE = 48.0
 """Largest side, in working pixels, of the target in the feature-point crops."""
 REGION_FACTOR = 3.0
 """The crop spans this many box sizes around the previous box: room for the motion."""
+KEEP_FACTOR = 2.0
+"""The crop is kept for the next frame while the box grown this many times still fits in
+it (and the decimation step is unchanged): the motion keeps room on every side."""
+REFILL = 0.5
+"""New corners are detected when fewer than this share of ``M_max`` points survive."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,13 +89,22 @@ class _Patch:
 
     def same_region(self, frame: np.ndarray) -> np.ndarray:
         """The same crop of another frame, gray and subsampled like this one."""
-        x1, y1, x2, y2 = self.region
-        return _gray(frame[y1:y2:self.step, x1:x2:self.step])
+        return _gray(frame, self.region, self.step)
 
 
-def _gray(crop: np.ndarray) -> np.ndarray:
-    crop = np.ascontiguousarray(crop)
+def _gray(frame: np.ndarray, region: tuple[int, int, int, int], step: int) -> np.ndarray:
+    """``frame[y1:y2:step, x1:x2:step]`` in gray: the decimation is a nearest-neighbour
+    resize of the crop, which OpenCV does in place of numpy's much slower strided copy."""
+    x1, y1, x2, y2 = region
+    crop = frame[y1:y2, x1:x2]
+    if step > 1:  # with a scale of exactly 1/step, pixel i is crop pixel i·step
+        crop = cv2.resize(crop, (0, 0), fx=1.0 / step, fy=1.0 / step, interpolation=cv2.INTER_NEAREST)
     return crop if crop.ndim == 2 else cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
+
+
+def _step(box: Box) -> int:
+    """The decimation step that brings ``box`` to at most ``TARGET_SIDE`` pixels."""
+    return max(1, int(np.ceil(max(box.w, box.h) / TARGET_SIDE)))
 
 
 def _patch(frame: np.ndarray, box: Box) -> _Patch | None:
@@ -100,8 +116,18 @@ def _patch(frame: np.ndarray, box: Box) -> _Patch | None:
     x1, y1, x2, y2 = (int(v) for v in np.round(region.xyxy()))
     if x2 - x1 < 8 or y2 - y1 < 8:
         return None
-    step = max(1, int(np.ceil(max(box.w, box.h) / TARGET_SIDE)))
-    return _Patch(_gray(frame[y1:y2:step, x1:x2:step]), (x1, y1, x2, y2), step)
+    step = _step(box)
+    return _Patch(_gray(frame, (x1, y1, x2, y2), step), (x1, y1, x2, y2), step)
+
+
+def _still_fits(patch: _Patch, box: Box, frame: np.ndarray) -> bool:
+    """Whether ``patch``'s region can serve ``box`` too (see :data:`KEEP_FACTOR`)."""
+    if _step(box) != patch.step:
+        return False
+    h, w = frame.shape[:2]
+    x1, y1, x2, y2 = patch.region
+    bx1, by1, bx2, by2 = box.with_size(box.w * KEEP_FACTOR, box.h * KEEP_FACTOR).clipped(w, h).xyxy()
+    return x1 <= bx1 and y1 <= by1 and bx2 <= x2 and by2 <= y2
 
 
 class FeaturePoints:
@@ -123,6 +149,8 @@ class FeaturePoints:
         self._points = np.empty((0, 2), np.float32)
         self._box: Box | None = None
         self._prev: _Patch | None = None
+        self._followed: _Patch | None = None
+        """The last frame :meth:`follow` looked at, in the previous crop (for :meth:`settle`)."""
 
     def reset(self, frame: np.ndarray, box: Box) -> None:
         """Start over on ``box`` (init or after a recovery): fresh points, empty history."""
@@ -139,6 +167,7 @@ class FeaturePoints:
         if prev is None or box is None or len(self._points) == 0:
             return PointFlow(np.empty((0, 2), np.float32), None, 0)
         gray = prev.same_region(frame)
+        self._followed = _Patch(gray, prev.region, prev.step)
         p0 = prev.to_patch(self._points).reshape(-1, 1, 2)
         guess = p0 + np.array(expected_shift, np.float32) / prev.step
         p1, status, _ = cv2.calcOpticalFlowPyrLK(prev.gray, gray, p0, guess, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk)
@@ -168,7 +197,8 @@ class FeaturePoints:
         self._rf_history.append(r_f)
         full = len(self._rf_history) == self._rf_history.maxlen
         delta = r_f - self._rf_history[0] if full else 0.0
-        self._take(frame, box, flow.points[inside])
+        self._take(frame, box, flow.points[inside], self._followed)
+        self._followed = None
         return Retention(m, m_avg, r_f, delta)
 
     def hold(self, frame: np.ndarray, box: Box) -> None:
@@ -176,15 +206,20 @@ class FeaturePoints:
         tracking restarts here)."""
         self._take(frame, box, np.empty((0, 2), np.float32))
 
-    def _take(self, frame: np.ndarray, box: Box, keep: np.ndarray) -> None:
-        """The points for the next frame: ``keep`` plus the strongest new FAST corners in
-        the box interior, at most ``M_max``."""
+    def _take(self, frame: np.ndarray, box: Box, keep: np.ndarray, followed: _Patch | None = None) -> None:
+        """The points for the next frame: ``keep``, topped up to ``M_max`` with the
+        strongest new FAST corners of the box interior when fewer than ``REFILL`` of it
+        are left. ``followed``: this frame's gray crop from :meth:`follow`, reused when the
+        box still fits in it."""
         self._box = box
-        self._prev = patch = _patch(frame, box)
-        self._points = keep.astype(np.float32)
-        room = self.params.m_max - len(keep)
-        if patch is None or room <= 0:
-            self._points = self._points[: self.params.m_max]
+        if followed is not None and _still_fits(followed, box, frame):
+            patch: _Patch | None = followed
+        else:
+            patch = _patch(frame, box)
+        self._prev = patch
+        self._points = keep.astype(np.float32)[: self.params.m_max]
+        room = self.params.m_max - len(self._points)
+        if patch is None or len(self._points) >= REFILL * self.params.m_max:
             return
         m = self.params.inner_margin
         inner = patch.to_patch(np.array(box.with_size(box.w * (1 - 2 * m), box.h * (1 - 2 * m)).xyxy(),

@@ -19,6 +19,9 @@ formula can be pinned by a test with hand-computed values.
 from __future__ import annotations
 
 import math
+import statistics
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 
@@ -118,6 +121,45 @@ class Hysteresis:
             if self.good_run >= p.m_good:
                 self.state, self.bad_run, self.good_run = TrackState.NORMAL, 0, 0
         return self.state
+
+
+class AppearanceReference:
+    """How much the target resembles its initial template while the track is sure of it:
+    the median ``H_k`` of the last ``window`` confident frames.
+
+    A hand-over — the sweep or the recovery moving the track to a new place — is only as
+    good as the proof that the new place holds the target. The RD's confidence alone does
+    not prove it: a similar object (another person, another car) scores as high. Its
+    colours usually do not match as well, so a new place must also reach ``ratio`` of the
+    similarity the target itself showed (:meth:`test`). Relative to the track, not
+    absolute, because targets differ in how closely they keep their first appearance."""
+
+    def __init__(self, ratio: float, window: int = 50) -> None:
+        self.ratio = ratio
+        self._values: deque[float] = deque(maxlen=window)
+
+    def reset(self) -> None:
+        self._values.clear()
+
+    def add(self, h_k: float) -> None:
+        """A confident frame's ``H_k``."""
+        self._values.append(h_k)
+
+    @property
+    def level(self) -> float:
+        """The reference ``H_k`` (0 before any confident frame: nothing to hold a place to)."""
+        return statistics.median(self._values) if self._values else 0.0
+
+    def test(self, histogram: HistogramSimilarity) -> Callable[[np.ndarray, Box], bool]:
+        """A check of new places against the reference as it is now: true when the box's
+        ``H_k`` in that frame reaches ``ratio`` of it. The level is frozen in the check,
+        so a search thread can use it while the loop goes on."""
+        floor = self.ratio * self.level
+
+        def looks_like_target(frame: np.ndarray, box: Box) -> bool:
+            return histogram.similarity(frame, box) >= floor
+
+        return looks_like_target
 
 
 HIST_SIDE = 32

@@ -38,11 +38,17 @@ class FrameRecord:
     detector: str = "init"
     """RD, FD, or init."""
     switch_reason: str = ""
-    """Why the switch chose it: schedule, share, gate, cap, mode."""
+    """Why the switch chose it: schedule, economy, share, gate, cap, mode; fallback (the
+    FD doubted its detection) or drift (it strayed from the prediction) when an RD
+    detection replaced the FD's on the same frame."""
     interval: int = 1
     """Current interleaving N (one RD frame every N)."""
+    fd_check_iou: float = math.nan
+    """Economy schedule, RD frames: IoU of the FD's box, searched on the same frame, with
+    the RD's (the FD *agrees* at ``agree_iou`` or more)."""
     score: float = math.nan
-    """``c_det`` as used by the quality score (0.3 on a drift-guarded frame)."""
+    """``c_det`` as used by the quality score: the detector's calibrated confidence (0.3
+    on a drift-guarded frame)."""
     raw_score: float = math.nan
     """The detector's own raw peak score."""
     c_term: float = math.nan
@@ -63,6 +69,8 @@ class FrameRecord:
     """The FD box was corrected by the point flow."""
     ff_dx: float = px(0.0)
     ff_dy: float = px(0.0)
+    held: bool = False
+    """An unproven jump: the last box was reported again (``hysteresis.prove_jumps``)."""
     drift_guard: bool = False
     """The FD centre was too far from the prediction and was replaced by it."""
     search_cx: float = px()
@@ -111,14 +119,14 @@ class FrameRecord:
     recovery_failures: int = 0
     """Errors inside the search so far (each restarts it)."""
     sweep_active: bool = False
-    """The global sweep searched a tile this frame (``Q_t`` below ``sweep.below``, or LOST)."""
+    """The global sweep searched a tile this frame (the target is LOST)."""
     sweep_cx: float = px()
     """Centre of that tile."""
     sweep_cy: float = px()
     sweep_side: float = px()
     """Side of the square the RD searched there."""
     sweep_score: float = math.nan
-    """The RD's raw score in that tile."""
+    """The confidence of the RD's best detection in that tile."""
     swept: bool = False
     """This frame's box came from the sweep: tracking restarted there."""
     t_camera_ms: float = 0.0
@@ -152,3 +160,6 @@ class FrameRecord:
 
 POSITIONAL = tuple(f.name for f in dataclasses.fields(FrameRecord) if f.metadata.get("px"))
 COLUMNS = tuple(f.name for f in dataclasses.fields(FrameRecord))
+DECISION_COLUMNS = tuple(c for c in COLUMNS if not (c.startswith("t_") and c.endswith("_ms")))
+"""Every field but the wall-clock stage times: what the loop saw and decided, which is the
+same on every run of a modelled clock (an evaluation's stored records)."""

@@ -48,8 +48,8 @@ class _Work:
     k: int
     box: Box
     """The loop's box on that frame (the sweep does not move the track onto it)."""
-    raw_score: float
-    """The RD's raw score there, which a sweep tile must clearly beat."""
+    confidence: float
+    """The confidence of the loop's detection there, which a sweep tile must clearly beat."""
 
 
 @dataclass
@@ -132,10 +132,10 @@ class SearchState:
         oldest.next_cluster += 1
         centroid = tuple(float(v) for v in oldest.points[group].mean(axis=0))
         det = self.rd.detect(oldest.image, centroid, size)
-        q_cand = min(max(det.score / self.theta_p, 0.0), 1.0)
+        q_cand = min(max(det.confidence / self.theta_p, 0.0), 1.0)
         self.tried += 1
         self.best_q_cand = max(self.best_q_cand, q_cand)
-        accepted = q_cand > best_quality and q_cand >= self.params.accept_min
+        accepted = q_cand > best_quality and q_cand >= self.params.accept_min and self._looks_right(oldest.image, det.box)
         self.last = Candidate(centroid, q_cand, accepted)
         if not accepted:
             return None
@@ -143,6 +143,10 @@ class SearchState:
         carried = carry_along(det.box.center, links, radius=math.sqrt(size[0] * size[1]))
         return det.box.with_center(*carried)
 
+
+    def _looks_right(self, frame: Frame, box: Box) -> bool:
+        check = self.loss.looks_like_target
+        return check is None or check(frame, box)
 
     def _candidates(self, buffered: _Buffered, eps: float) -> list[np.ndarray]:
         """The clusters worth an RD call, most probable first: those with at least
@@ -248,7 +252,7 @@ class DistractedSearch:
         if not math.isnan(record.q_inst):
             self._best_quality = max(self._best_quality, record.q_inst)
         self._k += 1
-        work = _Work(self._generation, frame, self._best_quality, self._k, record.box, record.raw_score)
+        work = _Work(self._generation, frame, self._best_quality, self._k, record.box, record.score)
         if self.params.worker == "inline":
             self._search(work)
         else:
@@ -306,7 +310,7 @@ class DistractedSearch:
             state.add_frame(work.frame, work.k)
             found = state.evaluate_one(work.best_quality)
             if found is None and self.sweep is not None:
-                self._tile = self.sweep.step(work.frame, work.box, work.raw_score)
+                self._tile = self.sweep.step(work.frame, work.box, work.confidence, state.loss.looks_like_target)
                 found = self._tile.found
         except Exception as err:  # noqa: BLE001 - the search must never take the loop down
             self.failures += 1
@@ -331,12 +335,15 @@ class DistractedSearch:
         """An RD detection on the current frame at the carried position: the search's
         newest buffered frame may be a frame or two behind the loop, and the LK chain
         may have drifted a little, so a miss is tried once more with a search region half
-        as large again (the widest the Siamese RDs still localise well at)."""
+        as large again (the widest the Siamese RDs still localise well at). The box must
+        pass the loss's appearance proof again, on this frame."""
+        state = self._state
+        check = None if state is None else state.loss.looks_like_target
         try:
             for scale in (1.0, 1.5):
                 det = self.rd.detect(frame, box.center, box.size, search_scale=scale)
-                q_cand = min(max(det.score / self.theta_p, 0.0), 1.0)
-                if q_cand >= self.params.accept_min:
+                q_cand = min(max(det.confidence / self.theta_p, 0.0), 1.0)
+                if q_cand >= self.params.accept_min and (check is None or check(frame, det.box)):
                     return det.box, q_cand
         except Exception as err:  # noqa: BLE001 - as in the worker: never take the loop down
             self.failures += 1

@@ -31,6 +31,7 @@ Plain single-threaded code with no knowledge of the loop beyond an RD and number
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +76,7 @@ class SweepResult:
     center: tuple[float, float]
     side: float
     score: float
+    """The confidence of the tile's best detection."""
     found: Box | None = None
     q_cand: float = math.nan
     """``clip(c_det/θ_p, 0, 1)`` of the re-detection that was accepted."""
@@ -100,9 +102,13 @@ class GlobalSweep:
         For a new track (a hand-over, the end of a loss), not for a confident frame."""
         self._tiles, self._next = [], 0
 
-    def step(self, frame: Frame, box: Box, own_score: float) -> SweepResult:
-        """Search the next tile of ``frame``; ``box`` and ``own_score`` are the current
-        track's box and raw RD score. Starts a round from ``box`` if none is running."""
+    def step(self, frame: Frame, box: Box, own_confidence: float,
+             looks_like_target: Callable[[Frame, Box], bool] | None = None) -> SweepResult:
+        """Search the next tile of ``frame``; ``box`` and ``own_confidence`` are the
+        current track's box and its detection's confidence. Starts a round from ``box`` if
+        none is running. ``looks_like_target``: a further proof a found place must pass
+        (the loop's appearance check); a place that fails it is passed over and the round
+        goes on."""
         assert self.size is not None, "reset() first"
         p = self.params
         side = search_side(self.size, p.search_scale)
@@ -112,10 +118,13 @@ class GlobalSweep:
         center = self._tiles[self._next]
         self._next = (self._next + 1) % len(self._tiles)
         wide = self.rd.detect(frame, center, self.size, search_scale=p.search_scale)
-        if wide.score < p.floor or wide.score <= own_score + p.margin:
-            return SweepResult(center, side, wide.score)
+        if wide.confidence < p.floor or wide.confidence <= own_confidence + p.margin:
+            return SweepResult(center, side, wide.confidence)
         near = self.rd.detect(frame, wide.box.center, self.size)
-        if near.score < p.floor or near.box.iou(box) >= SAME_PLACE_IOU:
-            return SweepResult(center, side, wide.score)
+        if near.confidence < p.floor or near.box.iou(box) >= SAME_PLACE_IOU:
+            return SweepResult(center, side, wide.confidence)
+        if looks_like_target is not None and not looks_like_target(frame, near.box):
+            return SweepResult(center, side, wide.confidence)
         self.stop()
-        return SweepResult(center, side, wide.score, near.box, min(max(near.score / self.theta_p, 0.0), 1.0))
+        return SweepResult(center, side, wide.confidence, near.box,
+                           min(max(near.confidence / self.theta_p, 0.0), 1.0))

@@ -14,6 +14,18 @@ Two rules, combined as in the paper:
    the RD no longer refreshes from good boxes would spread the error — until ``Q_t``
    recovers above ``τ_high``. Not in fixed-share mode, which must hold its share: the
    gate adds RD frames exactly where the FD struggles, which is a different experiment.
+
+The **economy** schedule (an extension) replaces rule 1 where the RD could run on every
+frame: it spends the RD where it is needed rather than where it fits. The FD runs for
+``N_econ − 1`` frames between RD frames, and ``N_econ`` is learnt on the run: on the RD
+frame that ends an FD run the loop also runs the FD, still trained from before the run,
+and reports whether the two agreed (:meth:`Switch.agreement`); an agreement lengthens the
+next FD run by one frame (up to ``max_fd_run``), a disagreement — or an FD detection the
+loop had to replace by an RD one (:meth:`Switch.fallback`) — halves it. With no FD run to
+judge (``N_econ`` = 1), every ``PROBE_AFTER`` RD frames try a one-frame FD run again. So a sequence the FD follows well settles at
+long FD runs, one it does not (fast motion, rotation, clutter) at the RD on nearly every
+frame, with no threshold fitted to either. The speed rule's ``N`` still bounds it from
+below: the RD never runs more often than the frame budget allows.
 """
 
 from __future__ import annotations
@@ -23,6 +35,10 @@ from dataclasses import dataclass
 from enum import Enum
 
 from hclt_cli.params import SwitchingParams
+
+
+PROBE_AFTER = 3
+"""Economy: RD frames in a row after which a one-frame FD run is tried again."""
 
 
 class Choice(str, Enum):
@@ -44,10 +60,11 @@ def interleave_interval(t_rd: float, t_fd: float, tau: float, max_interval: int)
 class Decision:
     choice: Choice
     reason: str
-    """``schedule``, ``gate`` (quality gate forced RD), ``share`` (fixed schedule),
-    ``mode`` (rd-only / fd-only), ``cap`` (longest FD run reached)."""
+    """``schedule`` (speed rule), ``economy``, ``gate`` (quality gate forced RD), ``share``
+    (fixed schedule), ``mode`` (rd-only / fd-only), ``cap`` (longest FD run reached)."""
     interval: int
-    """The current interleaving ``N``."""
+    """The current interleaving ``N``: one RD frame every ``N`` (the economy's ``N_econ``
+    when that schedule runs)."""
 
 
 class Switch:
@@ -60,11 +77,34 @@ class Switch:
         self.gated = False
         self.since_rd = 0
         self._share_credit = 0.0
+        self.economy_interval = 1
+        """``N_econ``: one RD frame every this many frames (economy schedule)."""
+        self._rd_run = 0
+        """RD frames in a row at ``N_econ`` = 1, towards the next probe."""
 
     def reset(self) -> None:
+        """A new track (init, or a recovery hand-back): the FD has to earn its runs again."""
         self.gated = False
         self.since_rd = 0
         self._share_credit = 0.0
+        self.economy_interval = 1
+        self._rd_run = 0
+
+    @property
+    def economy(self) -> bool:
+        """The economy schedule is the one choosing (not an ablation mode or a fixed share)."""
+        p = self.params
+        return p.schedule == "economy" and p.mode == "hybrid" and p.rd_share == 0
+
+    def agreement(self, agrees: bool) -> None:
+        """On the RD frame that ends an FD run (economy schedule): whether the FD, run on
+        the same frame, agreed with the RD. Lengthens the next FD run by one frame, or
+        halves it."""
+        self._rd_run = 0
+        if agrees:
+            self.economy_interval = min(self.economy_interval + 1, self.params.max_fd_run + 1)
+        else:
+            self.economy_interval = max(1, self.economy_interval // 2)
 
     def observe(self, choice: Choice, seconds: float) -> None:
         """Fold one step's time into ``t_RD`` or ``t_FD`` (EMA)."""
@@ -86,6 +126,7 @@ class Switch:
         self.since_rd = 0
         if self.params.rd_share > 0:
             self._share_credit -= 1.0
+        self.economy_interval = max(1, self.economy_interval // 2)
 
     def update_gate(self, q_t: float) -> bool:
         """Hysteresis on ``Q_t``: gate on below ``τ_low``, off above ``τ_high``."""
@@ -112,12 +153,19 @@ class Switch:
             self._share_credit += p.rd_share
             take = self._share_credit >= 1.0 - 1e-9
             decision = Decision(Choice.RD if take else Choice.FD, "share", n)
+        elif self.economy:
+            every = max(n, self.economy_interval)
+            decision = Decision(Choice.RD if self.since_rd + 1 >= every else Choice.FD, "economy", every)
         else:
             decision = Decision(Choice.RD if self.since_rd + 1 >= n else Choice.FD, "schedule", n)
         if decision.choice is Choice.RD:
             self.since_rd = 0
             if decision.reason == "share":
                 self._share_credit -= 1.0
+            if decision.reason == "economy" and self.economy_interval == 1:
+                self._rd_run += 1
+                if self._rd_run >= PROBE_AFTER:
+                    self._rd_run, self.economy_interval = 0, 2
         else:
             self.since_rd += 1
         return decision

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -25,9 +26,10 @@ import numpy as np
 from hclt_cli.detectors.base import Detection, Detector, Frame
 from hclt_cli.geometry import Box
 from hclt_cli.loop.camera_motion import CameraMotion
+from hclt_cli.loop.clock import Clock, MeasuredClock
 from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
 from hclt_cli.loop.observer import TrackingStateObserver
-from hclt_cli.loop.quality import HistogramSimilarity, Hysteresis, QualityScore, TrackState
+from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hysteresis, QualityScore, TrackState
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.sweep import GlobalSweep
 from hclt_cli.loop.switching import Choice, Switch
@@ -54,6 +56,9 @@ class LossInfo:
     """Frames from ``frame`` to the frame that declared the loss."""
     template_size: tuple[float, float] | None = None
     """The target size at init (the RD template's), which the global sweep searches with."""
+    looks_like_target: Callable[[Frame, Box], bool] | None = None
+    """The appearance proof a recovered place must pass besides the RD's confidence
+    (:class:`~hclt_cli.loop.quality.AppearanceReference`), frozen at the loss."""
 
 
 class Recovery(Protocol):
@@ -81,25 +86,31 @@ class HCLTracker:
     """
 
     def __init__(self, rd: Detector, fd: Detector, params: HCLTParams, recovery: Recovery | None = None,
-                 name: str | None = None) -> None:
+                 name: str | None = None, clock: Clock | None = None) -> None:
         self.rd, self.fd, self.params = rd, fd, params
         self.recovery = recovery
+        self.clock = clock or MeasuredClock()
+        """What the switch is told each step cost (:mod:`hclt_cli.loop.clock`)."""
         self.name = name or f"hclt:{rd.name}"
         self.observer = TrackingStateObserver(params.observer)
         self.switch = Switch(params.switching)
         self.quality = QualityScore(params.quality)
         self.hysteresis = Hysteresis(params.hysteresis)
         self.histogram = HistogramSimilarity(params.quality)
+        self.appearance = AppearanceReference(params.quality.handover_similarity)
         self.points = FeaturePoints(params.feedforward, params.quality)
         self.camera = CameraMotion(params.observer.camera_max_points)
-        self.sweep = GlobalSweep(rd, params.sweep, params.quality.theta_p) if params.sweep.use_sweep else None
+        self.sweep = (GlobalSweep(rd, params.sweep, params.quality.theta_p)
+                      if params.sweep.use_sweep and recovery is None else None)
+        """The loop's own global sweep, while LOST, when there is no distracted search to
+        run it on its worker."""
+        self._init_size: tuple[float, float] = (0.0, 0.0)
+        """The target size at init, which the sweep searches with."""
         self.scale = params.runtime.input_scale
         self.box: Box | None = None
         """Last reported box, in working (scaled) coordinates."""
         self.frame_index = 0
         self.loss: LossInfo | None = None
-        self._candidate: Box | None = None
-        """While LOST: the last plausible detection, searched around next."""
         self._fd_pending: tuple[np.ndarray, Box] | None = None
         """A deferred FD re-initialisation from the last RD frame (see _retrain_fd)."""
         self._ff_frame = 0
@@ -108,6 +119,10 @@ class HCLTracker:
         """(r_f, Δr_f) of that frame: they hold until the points run again."""
         self._ff_box: Box | None = None
         """The box reported on that frame: LK is seeded with the motion predicted since."""
+        self._doubt = False
+        """The last frame was bad or held: a jump now must prove itself."""
+        self._rd_frame = 0
+        """The last frame on which the RD gave the track its box."""
         self._last_good: tuple[int, Box, tuple[float, float]] | None = None
         """(frame, box, velocity) of the last frame that was not bad: where a loss is
         taken to have happened."""
@@ -121,6 +136,7 @@ class HCLTracker:
         self.fd.init(work, box)
         self.observer.reset(box)
         self.histogram.set_template(work, box)
+        self.appearance.reset()
         self._reset_points(work, box, frame_index)
         self.camera.reset()
         if self.params.observer.camera_motion:
@@ -128,11 +144,14 @@ class HCLTracker:
         self.quality.reset()
         self.hysteresis.reset()
         self.switch.reset()
+        self._init_size = box.size
         if self.sweep is not None:
             self.sweep.reset(box.size)
         self._seed_times(work, box)
         self._fd_pending = None
-        self.box, self.frame_index, self.loss, self._candidate = box, frame_index, None, None
+        self.box, self.frame_index, self.loss = box, frame_index, None
+        self._rd_frame = frame_index
+        self._doubt = False
         self._last_good = (frame_index, box, (0.0, 0.0))
         post = self.observer.posterior
         record = FrameRecord(frame_index, timestamp, box.x, box.y, box.w, box.h, q_t=self.quality.q_t,
@@ -179,27 +198,17 @@ class HCLTracker:
         else:
             center = self.box.center
         anchor = (rec.pred_cx, rec.pred_cy) if p.observer.use_feedback else center
-        if lost and self._candidate is not None:
-            center = self._candidate.center
+        if lost:
+            center = self.box.center  # the observer only coasts while LOST: nothing to predict from
         rec.t_predict_ms = _ms(t)
 
         decision = self.switch.choose(self.quality.q_t)
         rec.detector, rec.switch_reason, rec.interval = decision.choice.value, decision.reason, decision.interval
         size = self.box.size
-        if lost and self._candidate is None and self.loss is not None:
-            size = self.loss.box.size
         rec.search_cx, rec.search_cy, rec.search_w, rec.search_h = center[0], center[1], size[0], size[1]
 
         t = time.perf_counter()
-        choice = decision.choice
-        if choice is Choice.FD:
-            self._fd_ready()
-        det = (self.rd if choice is Choice.RD else self.fd).detect(work, center, size)
-        if choice is Choice.FD and det.score < p.switching.fd_fallback_score:
-            choice = Choice.RD
-            det = self.rd.detect(work, center, size)
-            rec.detector, rec.switch_reason = choice.value, "fallback"
-            self.switch.fallback()
+        choice, det, calls = self._detect(work, decision.choice, center, size, anchor, lost, rec)
         rec.t_detect_ms = _ms(t)
 
         t = time.perf_counter()
@@ -229,7 +238,7 @@ class HCLTracker:
         rec.t_update_ms = _ms(t)
 
         t = time.perf_counter()
-        out = self._sweep_step(work, out, choice, det.score, rec)
+        out = self._sweep_step(work, out, c_det, rec)
         rec.t_sweep_ms = _ms(t)
 
         self.box = out
@@ -241,9 +250,52 @@ class HCLTracker:
             post.cx, post.cy, post.d, post.vcx, post.vcy, post.vd)
         rec.state = self.hysteresis.state.value
         step_s = time.perf_counter() - t_start
-        self.switch.observe(choice, step_s)
+        self.switch.observe(choice, self.clock.step_seconds(calls, step_s))
         rec.t_step_ms = step_s * 1000.0
         return rec.scaled(1.0 / self.scale)
+
+    def _detect(self, work: np.ndarray, choice: Choice, center: tuple[float, float], size: tuple[float, float],
+                anchor: tuple[float, float], lost: bool, rec: FrameRecord) -> tuple[Choice, Detection, list[Choice]]:
+        """Run the chosen detector: ``(choice, detection, calls)``, ``calls`` being every
+        detector call made, in order.
+
+        An FD detection that doubts itself (confidence below ``fd_fallback_score``) or, in
+        the economy schedule, strays from the prediction (the drift guard) is replaced by
+        an RD detection on the same frame. On an economy RD frame the FD searches too, and
+        whether its box agreed with the RD's sets how long the next FD run may be (only
+        after an FD run: there is nothing to judge after an RD frame)."""
+        sw = self.params.switching
+        if choice is Choice.FD:
+            self._fd_ready()
+            det = self.fd.detect(work, center, size)
+            stray = self.switch.economy and self._strays(det.box, anchor)
+            if det.confidence >= sw.fd_fallback_score and not stray:
+                return Choice.FD, det, [Choice.FD]
+            rec.detector, rec.switch_reason = Choice.RD.value, "drift" if stray else "fallback"
+            self.switch.fallback()
+            return Choice.RD, self.rd.detect(work, center, size, elapsed=self._rd_elapsed()), [Choice.FD, Choice.RD]
+        elapsed = self._rd_elapsed()
+        det = self.rd.detect(work, center, size, elapsed=elapsed)
+        if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
+            return Choice.RD, det, [Choice.RD]
+        self._fd_ready()
+        check = self.fd.detect(work, center, size)
+        rec.fd_check_iou = check.box.iou(det.box)
+        self.switch.agreement(rec.fd_check_iou >= sw.agree_iou)
+        return Choice.RD, det, [Choice.RD, Choice.FD]
+
+    def _rd_elapsed(self) -> int:
+        """Frames since the RD last gave the track its size (its size smoothing catches up
+        on them); from now on, this frame."""
+        elapsed = max(self.frame_index - self._rd_frame, 1)
+        self._rd_frame = self.frame_index
+        return elapsed
+
+    def _strays(self, box: Box, anchor: tuple[float, float]) -> bool:
+        """The drift guard's test: ``box`` is more than ``γ`` diagonals from ``anchor``,
+        the observer's prediction (never, without feedback)."""
+        guard = self.params.drift_guard
+        return self.params.observer.use_feedback and math.dist(box.center, anchor) > guard.gamma * box.diag
 
     def _feedforward_due(self, index: int, choice: Choice) -> bool:
         """The feature points run on every FD frame, whose detection they correct, and
@@ -255,7 +307,7 @@ class HCLTracker:
                  rec: FrameRecord) -> tuple[Box, float]:
         """Feedforward correction and drift guard, both on FD detections only; the guard
         measures the FD centre against ``anchor``, the observer's predicted centre."""
-        box, c_det = det.box, det.score
+        box, c_det = det.box, det.confidence
         if choice is not Choice.FD:
             return box, c_det
         ff = self.params.feedforward
@@ -264,9 +316,8 @@ class HCLTracker:
             cy = (1 - ff.eta) * box.cy + ff.eta * flow.flow_center[1]
             rec.feedforward, rec.ff_dx, rec.ff_dy = True, cx - box.cx, cy - box.cy
             box = box.with_center(cx, cy)
-        guard = self.params.drift_guard
-        if self.params.observer.use_feedback and math.dist(box.center, anchor) > guard.gamma * box.diag:
-            box, c_det = box.with_center(*anchor), guard.c_det_override
+        if self._strays(box, anchor):
+            box, c_det = box.with_center(*anchor), self.params.drift_guard.c_det_override
             rec.drift_guard = True
         return box, c_det
 
@@ -277,37 +328,44 @@ class HCLTracker:
         if state is TrackState.NORMAL:
             if was_lost:
                 self._restart(work, box, q_inst)
+            elif self._holds(work, box, q_inst):
+                assert self.box is not None
+                if p.observer.use_feedback:
+                    self.observer.coast()
+                rec.held = self._doubt = True
+                return self.box
             else:
                 if p.observer.use_feedback:
                     self.observer.update(box, reliable=choice is Choice.RD)
                 self._retrain_fd(work, box, choice)
             if q_inst >= p.hysteresis.theta_bad:
                 self._last_good = (self.frame_index, box, self.observer.velocity)
+            if q_inst >= p.hysteresis.theta_good:
+                self.appearance.add(rec.h_k)
             if p.observer.output_filtered and p.observer.use_feedback:
                 post = self.observer.posterior
                 return box.with_center(post.cx, post.cy).with_diag(post.d)
             return box
 
-        # LOST: coast, keep the target size at loss, and let recovery look for it. The
-        # reported box is the best estimate there is: a plausible candidate (Q_inst ≥
-        # θ_bad) if the detector found one, else the coasting prediction; the confidence
-        # is 0 either way.
+        # LOST: the observer coasts and the recovery looks for the target. The box goes
+        # where the RD's search went, as it would for the RD alone, unless that is an
+        # unproven jump (_holds); the confidence is 0 either way.
         if not was_lost:
             assert self._last_good is not None
             frame, last, velocity = self._last_good
             since = self.frame_index - frame
             self.loss = LossInfo(frame, last, velocity, q_inst, since,
-                                 None if self.sweep is None else self.sweep.size)
+                                 self._init_size if p.sweep.use_sweep else None,
+                                 self.appearance.test(self.histogram))
             if self.recovery is not None:
                 self.recovery.start(work, self.loss)
-        assert self.loss is not None
-        out = self.loss.box  # without feedback (ablation) there is no prediction to coast on
+        assert self.loss is not None and self.box is not None
         if p.observer.use_feedback:
-            coast = self.observer.coast()
-            out = out.with_center(*_clamp_center((coast.cx, coast.cy), work))
-        self._candidate = box if q_inst >= p.hysteresis.theta_bad else None
-        if self._candidate is not None:
-            out = box
+            self.observer.coast()
+        out = box
+        if self._holds(work, box, q_inst):
+            out = self.box
+            rec.held = self._doubt = True
         if self.recovery is not None:
             rec.recovery_active = True
             rec.x, rec.y, rec.w, rec.h = out.as_tuple()
@@ -319,27 +377,32 @@ class HCLTracker:
                 return found
         return out
 
-    def _sweep_step(self, work: np.ndarray, box: Box, choice: Choice, own_score: float, rec: FrameRecord) -> Box:
-        """The global sweep on a doubtful RD frame (``Q_t < sweep.below``, or LOST without
-        a distracted search, which otherwise runs the sweep's tiles on its own worker so
-        that a loss does not slow the loop), unless the search has just handed a box
-        back; where the sweep finds a clearly better place, tracking restarts there.
-        Returns the box to report. FD frames are left alone: the switch chose them to
-        save the RD's time, and a sweep tile would spend it (at a fixed RD share of 1/3
-        the sweep on every doubtful frame cut the speed-up over the RD alone from 1.46×
-        to 1.22×, benchmarks/hybrid_speedup.py). Confident
-        frames pause the round rather than end it: where ``Q_t`` hovers around the
-        threshold, restarting from the nearest tile each time would rarely reach the far
-        ones (recovery bench, measured while the LOST-time tiles still ran in the loop:
-        85 % of the returns re-found against 81 %, F 0.611 and 0.613)."""
-        if self.sweep is None or rec.recovered or choice is not Choice.RD:
+    def _holds(self, work: np.ndarray, box: Box, q_inst: float) -> bool:
+        """``hysteresis.prove_jumps``: whether this frame's detection must not move the track.
+        After a bad or held frame, a detection that jumps more than a diagonal from the
+        last box is not followed when it is bad too (a guess elsewhere) or fails the
+        appearance proof (a look-alike the RD found while the target was away). Anything
+        else is followed, as the RD alone would follow it."""
+        p = self.params
+        bad = q_inst < p.hysteresis.theta_bad
+        doubt, self._doubt = self._doubt, bad
+        if not p.hysteresis.prove_jumps:
+            return False
+        assert self.box is not None
+        if not doubt or math.dist(box.center, self.box.center) <= self.box.diag:
+            return False
+        return bad or not self.appearance.test(self.histogram)(work, box)
+
+    def _sweep_step(self, work: np.ndarray, box: Box, own_confidence: float, rec: FrameRecord) -> Box:
+        """The global sweep while LOST, when there is no distracted search to run it on its
+        worker, unless the loss just ended; where it finds a clearly better place that
+        passes the appearance proof, tracking restarts there. Returns the box to report.
+        While NORMAL it does not run: a hand-over from a doubtful but not lost track
+        traded a partly right box for a look-alike more often than it found the target
+        (``docs/design-choices.md``)."""
+        if self.sweep is None or rec.recovered or self.hysteresis.state is not TrackState.LOST:
             return box
-        if self.hysteresis.state is TrackState.LOST:
-            if self.recovery is not None:
-                return box  # the distracted search sweeps on its worker, beside the loop
-        elif self.quality.q_t >= self.params.sweep.below:
-            return box
-        result = self.sweep.step(work, box, own_score)
+        result = self.sweep.step(work, box, own_confidence, self.appearance.test(self.histogram))
         rec.sweep_active, (rec.sweep_cx, rec.sweep_cy) = True, result.center
         rec.sweep_side, rec.sweep_score = result.side, result.score
         if result.found is None:
@@ -359,12 +422,14 @@ class HCLTracker:
             self.sweep.stop()
         self.observer.reset(box)
         self._last_good = (self.frame_index, box, (0.0, 0.0))
+        self._doubt = False
+        self._rd_frame = self.frame_index
         self._reset_points(work, box, self.frame_index)
         self.quality.restart(quality)
         self.switch.reset()
         if self.recovery is not None:
             self.recovery.stop()
-        self.loss = self._candidate = None
+        self.loss = None
 
     def _reset_points(self, work: np.ndarray, box: Box, frame_index: int) -> None:
         """Fresh feature points on ``box``, with neutral retention terms until they run."""
@@ -395,14 +460,19 @@ class HCLTracker:
             self._fd_pending = None
 
     def _seed_times(self, work: np.ndarray, box: Box) -> None:
-        """Time an RD and an FD call at the init box, so the first schedule is informed.
-        Each runs twice and the second call is kept: the first pays for the inference
-        session's warm-up and would make the RD look slower than it is."""
+        """Time RD and FD calls at the init box, so the first schedule is informed (and a
+        modelled clock without a cost for a detector can freeze one). The first call of
+        each pays for the inference session's warm-up and would make the RD look slower
+        than it is, so it is not timed; the median of the next three counts."""
         for choice, detector in ((Choice.RD, self.rd), (Choice.FD, self.fd)):
             detector.detect(work, box.center, box.size)
-            t = time.perf_counter()
-            detector.detect(work, box.center, box.size)
-            self.switch.observe(choice, time.perf_counter() - t)
+            times = []
+            for _ in range(SEED_CALLS):
+                t = time.perf_counter()
+                detector.detect(work, box.center, box.size)
+                times.append(time.perf_counter() - t)
+                self.clock.seed(choice, times[-1])
+            self.switch.observe(choice, self.clock.step_seconds([choice], sorted(times)[len(times) // 2]))
 
     def _work(self, frame: Frame) -> np.ndarray:
         if self.scale == 1.0:
@@ -410,6 +480,10 @@ class HCLTracker:
         h, w = frame.shape[:2]
         size = (max(1, int(round(w * self.scale))), max(1, int(round(h * self.scale))))
         return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
+
+
+SEED_CALLS = 3
+"""Timed calls of each detector at init (after one untimed warm-up call)."""
 
 
 def _scale_box(box: Box, s: float) -> Box:
