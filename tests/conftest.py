@@ -39,6 +39,30 @@ def data_root() -> Path:
 
 
 @pytest.fixture(scope="session")
+def converted_cache(model_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A model cache holding the models hclt converts itself (LightFC fp32), made once
+    per session by ``hclt models pull``'s code from the sources in ``HCLT_MODEL_DIR``,
+    as a user's first pull makes them."""
+    from hclt_cli.modelstore import ModelStore
+    from hclt_cli.modelstore.pull import pull_model
+
+    cache = tmp_path_factory.mktemp("converted-cache")
+    store = ModelStore(model_dir=model_dir, cache_dir=cache)
+    for name, entry in store.manifest.models.items():
+        if entry.convert is not None:
+            pull_model(store, name)
+    return cache
+
+
+@pytest.fixture
+def converted_env(converted_cache: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """``HCLT_CACHE_DIR`` pointed at :func:`converted_cache`, for commands run in or below
+    the test process that need a converted model."""
+    monkeypatch.setenv("HCLT_CACHE_DIR", str(converted_cache))
+    return converted_cache
+
+
+@pytest.fixture(scope="session")
 def sample_dir() -> Path:
     """The project's own synthetic clip (samples/), available without ../shared."""
     return REPO / "samples"

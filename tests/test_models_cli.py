@@ -52,20 +52,20 @@ def copy_of_v1(model_dir: Path, tmp_path: Path) -> Path:
     return root
 
 
-def test_list_shows_every_real_model_verified(model_dir: Path, cache: Path) -> None:
-    result = hclt("list", model_dir=model_dir, cache_dir=cache)
+def test_list_shows_every_real_model_verified(model_dir: Path, converted_cache: Path) -> None:
+    result = hclt("list", model_dir=model_dir, cache_dir=converted_cache)
     assert result.returncode == 0 and result.stderr == ""
     rows = [line for line in result.stdout.splitlines() if "verified" in line]
-    assert len(rows) == 6
+    assert len(rows) == 8
     for name in ("nanotrack_v1", "nanotrack_v3", "vittrack_2023", "fear_xs", "lighttrack_m"):
         assert name in result.stdout
     assert "Apache-2.0" in result.stdout and "MIT" in result.stdout
 
 
-def test_verify_passes_on_the_real_models(model_dir: Path, cache: Path) -> None:
-    result = hclt("verify", model_dir=model_dir, cache_dir=cache)
+def test_verify_passes_on_the_real_models(model_dir: Path, converted_cache: Path) -> None:
+    result = hclt("verify", model_dir=model_dir, cache_dir=converted_cache)
     assert result.returncode == 0 and result.stderr == ""
-    assert result.stdout.count("verified") == 6
+    assert result.stdout.count("verified") == 8
 
 
 def test_path_prints_the_model_folder(model_dir: Path, cache: Path) -> None:

@@ -71,9 +71,11 @@ def dirs(tmp_path: Path) -> tuple[Path, Path]:
 # --- the real manifest ---------------------------------------------------------------------
 
 
-def test_real_manifest_matches_every_shared_model(model_dir: Path, tmp_path: Path) -> None:
-    """Every size and sha256 in models/manifest.toml is the one of the file on disk."""
-    store = ModelStore(model_dir=model_dir, cache_dir=tmp_path / "empty-cache")
+def test_real_manifest_matches_every_shared_model(model_dir: Path, converted_cache: Path) -> None:
+    """Every size and sha256 in models/manifest.toml is the one of the file on disk: in the
+    model directory, or, for the model hclt converts itself, as its converter made it
+    from the sources there."""
+    store = ModelStore(model_dir=model_dir, cache_dir=converted_cache)
     expected = {
         "nanotrack_v1": {"backbone", "head"},
         "nanotrack_v2": {"backbone", "head"},
@@ -81,12 +83,15 @@ def test_real_manifest_matches_every_shared_model(model_dir: Path, tmp_path: Pat
         "vittrack_2023": {"vitTracker"},
         "fear_xs": {"init", "track"},
         "lighttrack_m": {"z_feature", "x_feature", "head"},
+        "lightfc_w8a8": {"backbone", "tracking"},
+        "lightfc_fp32": {"lightfc_search", "lightfc_fusion", "lightfc_score", "lightfc_size", "lightfc_offset"},
     }
     assert store.names == list(expected)
     for name, stems in expected.items():
         files = store.files(name)
         assert set(files) == stems
-        assert all(path.parent == model_dir / name for path in files.values())
+        home = converted_cache if store.manifest.get(name).convert else model_dir
+        assert all(path.parent == home / name for path in files.values())
 
 
 def test_real_manifest_pins_upstream_and_marks_hand_converted_models() -> None:
@@ -101,6 +106,10 @@ def test_real_manifest_pins_upstream_and_marks_hand_converted_models() -> None:
     for name in ("fear_xs", "lighttrack_m"):
         entry = manifest.get(name)
         assert not entry.downloadable and entry.source_note
+    lightfc = manifest.get("lightfc_fp32")  # made by hclt from pinned upstream sources
+    assert lightfc.downloadable and lightfc.convert == "ncnn" and lightfc.source_note
+    assert all(s.url and s.url.startswith(f"https://github.com/{lightfc.repo}/raw/{lightfc.commit}/")
+               for s in lightfc.sources)
     v3_head = next(f for f in manifest.get("nanotrack_v3").files if f.stem == "head")
     assert v3_head.url and v3_head.url.endswith("nanotrackv3/nanotrack_head.onnx")
     assert v3_head.outputs[0].shape == (1, 2, 15, 15)

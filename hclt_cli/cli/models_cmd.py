@@ -339,6 +339,7 @@ def _print_outcomes(name: str, outcomes: list[PullOutcome]) -> None:
         "downloaded": "downloaded, verified",
         "kept": "already verified",
         "in model-dir": "verified in model dir",
+        "converted": "converted with hclt's ncnn converter, verified",
     }
     for outcome in outcomes:
         click.echo(f"{name}/{outcome.file.name}: {verbs[outcome.action]} ({outcome.path})")

@@ -22,13 +22,18 @@ _PLAIN_NAME = re.compile(r"[A-Za-z0-9_.-]+")
 _PACKAGE_DIR = Path(hclt_cli.__file__).resolve().parent
 
 
+CONVERTERS = ("ncnn",)
+"""What ``convert`` may name: how hclt makes a model's files from its ``sources``."""
+
+
 @dataclass(frozen=True)
 class TensorSpec:
-    """One graph input or output, as the detector that feeds the file must shape it."""
+    """One graph input or output, as the detector that feeds the file must shape it (a
+    dimension given as a name is dynamic)."""
 
     name: str
     dtype: str
-    shape: tuple[int, ...]
+    shape: tuple[int | str, ...]
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,9 @@ class ModelFile:
     url: str | None
     inputs: tuple[TensorSpec, ...]
     outputs: tuple[TensorSpec, ...]
+    source: str | None = None
+    """For a converted model: the source files this one is made from (their common
+    prefix, ``ncnn/lightfc_search.ncnn`` for ``.param`` and ``.bin``)."""
 
     @property
     def stem(self) -> str:
@@ -60,9 +68,15 @@ class ModelEntry:
     commit: str
     files: tuple[ModelFile, ...]
     source_note: str | None = None
+    sources: tuple[ModelFile, ...] = ()
+    """Upstream files that hclt converts into ``files`` (``convert`` says how)."""
+    convert: str | None = None
 
     @property
     def downloadable(self) -> bool:
+        """Every file can be fetched, or made from sources that can be fetched."""
+        if self.convert is not None:
+            return all(s.url for s in self.sources)
         return all(f.url for f in self.files)
 
 
@@ -113,13 +127,24 @@ def load_manifest(path: Path | None = None) -> Manifest:
 
 
 def _entry(name: str, raw: dict[str, Any]) -> ModelEntry:
-    if not _PLAIN_NAME.fullmatch(name):
-        raise ValueError("a model name is a folder name: letters, digits, '_', '-', '.'")
+    if not _PLAIN_NAME.fullmatch(name) or name.startswith("."):
+        raise ValueError("a model name is a folder name: letters, digits, '_', '-', '.', not starting with '.'")
     files = tuple(_file(i, f) for i, f in enumerate(raw["files"]))
     if not files:
         raise ValueError("no files")
     if len({f.stem for f in files}) != len(files):
         raise ValueError("two files share a stem, which is the key detectors ask for")
+    convert = raw.get("convert")
+    sources = tuple(_file(i, f, "sources", nested=True) for i, f in enumerate(raw.get("sources", [])))
+    if convert is not None:
+        if convert not in CONVERTERS:
+            raise ValueError(f"convert must be one of {', '.join(CONVERTERS)}")
+        names = {s.name for s in sources}
+        for f in files:
+            if f.source is None or not {f"{f.source}.param", f"{f.source}.bin"} <= names:
+                raise ValueError(f"{f.name}: a converted file needs a 'source' whose .param and .bin are sources")
+    elif sources:
+        raise ValueError("sources without convert")
     return ModelEntry(
         name=name,
         tracker=_str(raw, "tracker"),
@@ -129,16 +154,20 @@ def _entry(name: str, raw: dict[str, Any]) -> ModelEntry:
         commit=_str(raw, "commit"),
         files=files,
         source_note=raw.get("source_note"),
+        sources=sources,
+        convert=convert,
     )
 
 
-def _file(index: int, raw: dict[str, Any]) -> ModelFile:
-    where = f"files[{index}]"
+def _file(index: int, raw: dict[str, Any], table: str = "files", nested: bool = False) -> ModelFile:
+    """One file row; ``nested`` allows one sub-folder level (``ncnn/x.param``) for sources."""
+    where = f"{table}[{index}]"
     sha = _str(raw, "sha256").lower()
     if len(sha) != 64 or set(sha) - set("0123456789abcdef"):
         raise ValueError(f"{where}.sha256 is not a sha256 hex digest")
     name = _str(raw, "name")
-    if not _PLAIN_NAME.fullmatch(name) or name.startswith("."):
+    parts = name.split("/")
+    if len(parts) > (2 if nested else 1) or any(not _PLAIN_NAME.fullmatch(p) or p.startswith(".") for p in parts):
         raise ValueError(f"{where}.name must be a plain file name")
     size = raw["size"]
     if not isinstance(size, int) or size <= 0:
@@ -148,13 +177,15 @@ def _file(index: int, raw: dict[str, Any]) -> ModelFile:
         size=size,
         sha256=sha,
         url=raw.get("url"),
-        inputs=tuple(_tensor(t) for t in raw["inputs"]),
-        outputs=tuple(_tensor(t) for t in raw["outputs"]),
+        inputs=tuple(_tensor(t) for t in raw.get("inputs", [])),
+        outputs=tuple(_tensor(t) for t in raw.get("outputs", [])),
+        source=raw.get("source"),
     )
 
 
 def _tensor(raw: dict[str, Any]) -> TensorSpec:
-    return TensorSpec(_str(raw, "name"), _str(raw, "dtype"), tuple(int(d) for d in raw["shape"]))
+    shape = tuple(d if isinstance(d, str) else int(d) for d in raw["shape"])
+    return TensorSpec(_str(raw, "name"), _str(raw, "dtype"), shape)
 
 
 def _str(raw: dict[str, Any], key: str) -> str:

@@ -3,19 +3,26 @@ fetch them into the user cache, and say what was done.
 
 Files already in the cache and verified are kept (``force`` re-fetches them), and a model
 already verified in the ``--model-dir`` is left alone, since the store would read that
-copy anyway. A mirror (``HCLT_MODEL_MIRROR``, or ``--mirror``) replaces every upstream
+copy anyway. A model whose files hclt makes itself (``convert`` in the manifest) has its
+sources fetched — or taken from the ``--model-dir``, where they are verified in place —
+and converted into the cache; the converted files must match the manifest's sha256, and
+are moved into place only when every one of them does, so a failed pull leaves nothing
+half-written. A mirror (``HCLT_MODEL_MIRROR``, or ``--mirror``) replaces every upstream
 URL by ``<mirror>/<model>/<file name>``: the layout of ``../shared/models``, so serving
 such a folder over HTTP is a working mirror.
 """
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Literal
 
+from hclt_cli.errors import ModelCorruptError
 from hclt_cli.modelstore.download import DEFAULT_POLICY, DownloadPolicy, download
 from hclt_cli.modelstore.manifest import ModelEntry, ModelFile
 from hclt_cli.modelstore.store import ModelStore, NotDownloadableError, placement_hint
@@ -26,7 +33,7 @@ MIRROR_ENV = "HCLT_MODEL_MIRROR"
 PullProgress = Callable[[str, int, int], None]
 """``(label "model/file", bytes done, total bytes)``; see :data:`download.ProgressCallback`."""
 
-PullAction = Literal["downloaded", "kept", "in model-dir"]
+PullAction = Literal["downloaded", "kept", "in model-dir", "converted"]
 
 
 @dataclass(frozen=True)
@@ -64,22 +71,59 @@ def pull_model(
     if not entry.downloadable:
         raise NotDownloadableError(f"model {name}: {placement_hint(entry)}")
     folder = store.cache_folder(name)
+    if entry.convert is not None:
+        return _pull_converted(store, entry, folder, force, mirror, policy, progress)
+    return [_fetch(entry, spec, folder, force, mirror, policy, progress) for spec in entry.files]
+
+
+def _fetch(entry: ModelEntry, spec: ModelFile, folder: Path, force: bool, mirror: str | None,
+           policy: DownloadPolicy, progress: PullProgress | None) -> PullOutcome:
+    """One file into ``folder``: kept when already verified there, else downloaded."""
+    dest = folder / spec.name
+    if not force and check_file(dest, spec).ok:
+        return PullOutcome(spec, dest, "kept")
+    url = file_url(entry, spec, mirror)
+    assert url is not None, "a downloadable model has a URL for every file it fetches"
+    label = f"{entry.name}/{spec.name}"
+    download(url, dest, spec, policy=policy, progress=partial(progress, label) if progress else None,
+             fresh=force)
+    return PullOutcome(spec, dest, "downloaded")
+
+
+def _pull_converted(store: ModelStore, entry: ModelEntry, folder: Path, force: bool, mirror: str | None,
+                    policy: DownloadPolicy, progress: PullProgress | None) -> list[PullOutcome]:
+    """Sources from the model directory (when verified there) or fetched into the cache,
+    then every file converted in a scratch folder, checked, and moved into place."""
+    from hclt_cli.export.ncnn import TensorIO, convert_files
+
+    sources: dict[str, Path] = {}
     outcomes = []
-    for spec in entry.files:
-        dest = folder / spec.name
-        if not force and check_file(dest, spec).ok:
-            outcomes.append(PullOutcome(spec, dest, "kept"))
-            continue
-        url = file_url(entry, spec, mirror)
-        assert url is not None, "a downloadable model has a URL for every file"
-        label = f"{name}/{spec.name}"
-        download(
-            url,
-            dest,
-            spec,
-            policy=policy,
-            progress=partial(progress, label) if progress else None,
-            fresh=force,
-        )
-        outcomes.append(PullOutcome(spec, dest, "downloaded"))
+    for spec in entry.sources:
+        local = store.model_dir / entry.name / spec.name if store.model_dir else None
+        if local is not None and check_file(local, spec).ok:
+            sources[spec.name] = local
+            outcomes.append(PullOutcome(spec, local, "in model-dir"))
+        else:
+            outcome = _fetch(entry, spec, folder, force, mirror, policy, progress)
+            sources[spec.name] = outcome.path
+            outcomes.append(outcome)
+    folder.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=".converting-", dir=folder))
+    try:
+        for spec in entry.files:
+            assert spec.source is not None, "the manifest checks that converted files name their source"
+            made = scratch / spec.name
+            convert_files(sources[f"{spec.source}.param"], sources[f"{spec.source}.bin"], made,
+                          [TensorIO(t.name, t.shape) for t in spec.inputs],
+                          [TensorIO(t.name, t.shape) for t in spec.outputs])
+            check = check_file(made, spec)
+            if not check.ok:
+                raise ModelCorruptError(f"model {entry.name}: the converted {spec.name} does not match the "
+                                        f"manifest ({check.problem}); its sources verified, so this hclt's "
+                                        "converter and the manifest disagree")
+        for spec in entry.files:
+            (scratch / spec.name).replace(folder / spec.name)
+            outcomes.append(PullOutcome(spec, folder / spec.name, "converted"))
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     return outcomes
