@@ -51,6 +51,8 @@ class RunStats:
     frame_ms: list[float] = field(default_factory=list)
     """Whole frame: capture + track + every sink."""
     wall_s: float = 0.0
+    cpu_s: float = 0.0
+    """Process CPU time (all threads) over the run."""
     end_reason: str = ""
 
     @property
@@ -69,7 +71,7 @@ def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink],
     """
     for sink in sinks:
         stats.sink_ms.setdefault(sink.name, [])
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     try:
         while not stop.is_set():
             t0 = time.perf_counter()
@@ -94,3 +96,4 @@ def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink],
             stats.end_reason = "stopped"
     finally:
         stats.wall_s = time.perf_counter() - start
+        stats.cpu_s = time.process_time() - cpu_start

@@ -54,12 +54,24 @@ def converted_cache(model_dir: Path, tmp_path_factory: pytest.TempPathFactory) -
     return cache
 
 
-@pytest.fixture
-def converted_env(converted_cache: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """``HCLT_CACHE_DIR`` pointed at :func:`converted_cache`, for commands run in or below
-    the test process that need a converted model."""
-    monkeypatch.setenv("HCLT_CACHE_DIR", str(converted_cache))
-    return converted_cache
+@pytest.fixture(scope="session", autouse=True)
+def _converted_models_in_the_default_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Point ``HCLT_CACHE_DIR`` at a session cache holding the converted models, so that
+    every command a test runs (in process or as a subprocess) finds them as a user who
+    ran ``hclt models pull`` does. Without ``HCLT_MODEL_DIR`` there is nothing to convert
+    from; the tests that need models then fail through :func:`model_dir`."""
+    value = os.environ.get("HCLT_MODEL_DIR")
+    if not value or not Path(value).is_dir():
+        return
+    from hclt_cli.modelstore import ModelStore
+    from hclt_cli.modelstore.pull import pull_model
+
+    cache = tmp_path_factory.mktemp("default-cache")
+    store = ModelStore(model_dir=Path(value), cache_dir=cache)
+    for name, entry in store.manifest.models.items():
+        if entry.convert is not None:
+            pull_model(store, name)
+    os.environ["HCLT_CACHE_DIR"] = str(cache)
 
 
 @pytest.fixture(scope="session")

@@ -91,7 +91,7 @@ def crossing(data_root: Path) -> list[str]:
 def test_pc_on_the_sample_is_measured_here_without_estimates(tmp_path, model_dir):
     doc, stdout = profile_run(tmp_path, model_dir, "--device", "pc")
     check_common(doc, stdout)
-    assert doc["profile"]["rd"] == "vittrack" and doc["runtime"]["backend"] == "onnxruntime"
+    assert doc["profile"]["rd"] == "lightfc" and doc["runtime"]["backend"] == "onnxruntime"
     assert "clip.mp4" in doc["source"]["description"]
     # a pc profile targets this kind of machine: its host numbers are the answer
     assert doc["estimate_basis"] is None and doc["unavailable_off_board"] == []
@@ -170,7 +170,7 @@ def test_list_shows_the_profiles_and_a_users_file(tmp_path):
     result = hclt("profile", "--list", "--device", str(user))
     assert result.returncode == 0, result.stderr
     out = result.stdout
-    for text in ("pc", "rk3588", "jetson", "my board", "vittrack / kcf", "nanotrack-v2 / kcf",
+    for text in ("pc", "rk3588", "jetson", "my board", "lightfc / kcf", "nanotrack-v2 / kcf",
                  "rknn", "onnxruntime", "0/1/2", "60 FPS", "30 FPS", "4 / auto"):
         assert text in out, text
 

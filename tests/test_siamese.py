@@ -26,30 +26,19 @@ from hclt_cli.detectors.nanotrack import (
 from hclt_cli.detectors.center_head import MEAN, STD, centred_hann, clip_box
 from hclt_cli.detectors.center_head import normalise as _normalise
 from hclt_cli.geometry import Box
+from hclt_cli.modelstore import ModelStore
 from hclt_cli.runtime.config import RuntimeConfig
 
-RDS = ["nanotrack-v1", "nanotrack-v2", "nanotrack-v3", "vittrack", "fear-xs", "lighttrack-m"]
-ROLES = {
-    "nanotrack_v1": ("backbone", "head"),
-    "nanotrack_v2": ("backbone", "head"),
-    "nanotrack_v3": ("backbone", "head"),
-    "vittrack_2023": ("vitTracker",),
-    "fear_xs": ("init", "track"),
-    "lighttrack_m": ("z_feature", "x_feature", "head"),
-}
+RDS = ["nanotrack-v1", "nanotrack-v2", "nanotrack-v3", "vittrack", "fear-xs", "lighttrack-m", "lightfc", "lightfc-w8a8"]
 TARGET = Box(160, 83, 56, 65)
 FAR = (240.0, 120.0)
 """A move that puts the target ~270 px from where the template was taken."""
 
 
 def model_files(model_dir: Path, model: str) -> dict[str, Path]:
-    """The model's upstream files by role, as the model store hands them out."""
-    folder = model_dir / model
-    files = {p.stem: p for p in folder.glob("*.onnx") if p.stem != "backbone_dyn"}
-    missing = [f"{role}.onnx" for role in ROLES[model] if role not in files]
-    if missing:
-        pytest.fail(f"{folder} lacks {', '.join(missing)}", pytrace=False)
-    return files
+    """The model's files by role, as the model store hands them to ``hclt`` (LightFC fp32
+    from the session's converted cache, the others from ``model_dir``)."""
+    return ModelStore.from_env(model_dir).files(model)
 
 
 @pytest.fixture(scope="module")

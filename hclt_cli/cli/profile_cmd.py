@@ -64,7 +64,8 @@ from hclt_cli.device.report import assemble_report
 from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
-from hclt_cli.io.fps_report import RecordSummary, write_json
+from hclt_cli.io.fps_report import RecordSummary
+from hclt_cli.io.json_out import write_json
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.params import HCLTParams, Profile, builtin_profiles, load_profile
 from hclt_cli.pipeline import RunStats

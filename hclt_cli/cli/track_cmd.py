@@ -24,7 +24,8 @@ from hclt_cli.cli.runtime_setup import runtime_for_here
 from hclt_cli.cli import run_setup
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.errors import InputError
-from hclt_cli.io.fps_report import RecordSummary, build_report, write_json
+from hclt_cli.io.fps_report import RecordSummary, build_report
+from hclt_cli.io.json_out import write_json
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, load_profile, parse_assignments
 from hclt_cli.pipeline import RunStats

@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from hclt_cli import __version__
-from hclt_cli.errors import InputError, OutputError
+from hclt_cli.io.json_out import write_json
+from hclt_cli.errors import InputError
 
 FORMAT = "hclt-calibration"
 VERSION = 2
@@ -53,12 +54,7 @@ class Calibration:
 
 def save_calibration(calibration: Calibration, path: Path) -> None:
     """Write ``calibration`` as JSON at ``path`` (parents created)."""
-    data = {"format": FORMAT, "version": VERSION, **asdict(calibration)}
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    except OSError as err:
-        raise OutputError(f"cannot write calibration {path}: {err.strerror or err}") from None
+    write_json(path, {"format": FORMAT, "version": VERSION, **asdict(calibration)}, sort_keys=True)
 
 
 def load_calibration(path: Path) -> Calibration:

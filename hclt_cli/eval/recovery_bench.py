@@ -40,6 +40,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from hclt_cli.io.json_out import write_json
 from hclt_cli.errors import InputError, OutputError
 from hclt_cli.eval.datasets import Sequence, discover, read_frame
 from hclt_cli.geometry import Box
@@ -158,7 +159,7 @@ def make_recovery_bench(source_root: Path, out: Path, sequences: list[str] | Non
             write_case(case, seq, rules)
         cases.extend(planned)
     manifest = _manifest(cases, chosen, source_root, dataset, rules, seed, skipped)
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    write_json(out / MANIFEST, manifest)
     return cases
 
 

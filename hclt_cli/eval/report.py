@@ -6,7 +6,6 @@ re-made, re-plotted or re-scored under another convention at no cost.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from hclt_cli.io.json_out import write_json
 from hclt_cli.errors import DatasetError
 from hclt_cli.eval.datasets import Sequence
 from hclt_cli.eval.metrics import OverallMetrics, OverallScores, SequenceMetrics, overall_metrics, sequence_metrics
@@ -109,5 +109,6 @@ def report_dict(reports: list[TrackerReport], *, dataset: str, root: Path, extra
 
 
 def write_report(path: Path, report: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report, indent=2, allow_nan=True) + "\n")
+    """Strict JSON, written atomically (:mod:`hclt_cli.io.json_out`): an unbounded
+    threshold (the long-term ``±inf``) or an undefined score is ``null``."""
+    write_json(path, report)

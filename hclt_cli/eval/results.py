@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from hclt_cli.geometry import Box
+from hclt_cli.io.json_out import write_json
 from hclt_cli.io.csv_log import CsvRecordWriter, read_records
 from hclt_cli.loop.record import DECISION_COLUMNS, FrameRecord
 
@@ -127,7 +128,7 @@ def write_config(results_dir: Path, dataset: str, tracker: str, config: dict[str
         for old in path.parent.glob("*.txt"):
             old.unlink()
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomic(path, json.dumps(config, indent=2, sort_keys=True) + "\n")
+    write_json(path, config, sort_keys=True)
 
 
 def _write_atomic(path: Path, text: str) -> None:

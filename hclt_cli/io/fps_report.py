@@ -1,25 +1,24 @@
 """The FPS report of a run: how fast, where the time went, how tracking went, and why
-the run ended — written as JSON next to the video and CSV.
+the run ended — written as JSON next to the video and CSV (:mod:`hclt_cli.io.json_out`).
 
 Two rates are reported because they answer different questions: the *tracker* FPS
 (frames / time inside the loop step) is what the hybrid controls; the *pipeline* FPS
 (frames / wall time) includes capture, decoding, drawing and writing, and is what a user
-sees.
+sees. ``cpu_ms_per_frame`` is the process's CPU time (every thread: capture, sampler,
+tracker, recovery, sinks) per tracked frame: what the run costs a machine that has other
+work to do, which a paced live run does not show in its FPS.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hclt_cli.errors import OutputError
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.pipeline import RunStats
 
@@ -82,6 +81,7 @@ def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profil
             "tracker": frames / track_s if track_s > 0 else math.nan,
             "pipeline": frames / stats.wall_s if stats.wall_s > 0 else math.nan,
         },
+        "cpu_ms_per_frame": stats.cpu_s * 1000.0 / frames if frames else math.nan,
         "rd_share": summary.detectors["RD"] / tracked if tracked else math.nan,
         "fd_share": summary.detectors["FD"] / tracked if tracked else math.nan,
         "lost_frames": summary.states["LOST"],
@@ -112,11 +112,3 @@ def _p95_ratio(by_state: dict[str, list[float]]) -> float:
     return float(np.percentile(lost, 95) / np.percentile(normal, 95))
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(data, indent=2) + "\n")
-        tmp.replace(path)
-    except OSError as err:
-        raise OutputError(f"cannot write {path}: {err.strerror}") from None

@@ -1,0 +1,50 @@
+"""Every JSON file hclt writes goes through here: strict JSON, written atomically.
+
+Python's ``json`` writes ``NaN`` and ``Infinity`` by default, which ``JSON.parse``, ``jq``
+and most parsers refuse; a report with "no LOST frame" in it must still load. Non-finite
+numbers are written as ``null`` (the absence of a value, which is what they mean here).
+The file is written beside its name and renamed, so a reader never sees half a report and
+an interrupted or failed write leaves the previous file (or none), never an empty one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from hclt_cli.errors import OutputError
+
+
+def strict(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (dicts, lists, tuples)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict(v) for v in value]
+    return value
+
+
+def dumps(value: Any, **kwargs: Any) -> str:
+    """Strict JSON text of ``value`` (see :func:`strict`)."""
+    return json.dumps(strict(value), allow_nan=False, **kwargs)
+
+
+def write_json(path: Path, data: Any, *, sort_keys: bool = False) -> None:
+    """Write ``data`` as indented strict JSON at ``path``, atomically; an
+    :class:`OutputError` line when the disk refuses."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tmp.open("w", encoding="utf-8") as fh:
+            fh.write(dumps(data, indent=2, sort_keys=sort_keys) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        tmp.replace(path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {path}: {err.strerror or err}") from None
