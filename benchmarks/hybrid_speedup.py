@@ -1,24 +1,30 @@
-"""Tracker throughput and accuracy of HCLT against its RD alone, side by side in one run.
+"""Tracker throughput and accuracy of HCLT against its RD alone, side by side in one run,
+with the loop's own work per FD frame split by stage.
 
 For each RD, the RD alone (``hclt eval``'s plain tracker) and the hybrid ``hclt:<rd>``
-with a fixed RD share track the same decoded frames of every sequence, frame by frame
-in alternation, so machine load hits both alike. Reported: tracker FPS of each (frames
-/ time inside the tracker call, init excluded), their ratio, the sequence-mean success
-AUC of each, the hybrid's actual RD share (the FD fallback, off by default, adds RD
-frames to the fixed share; the quality gate is off in fixed-share mode), and the mean
-per-frame time of the hybrid's RD and FD frames. The FD (KCF) also runs one detection
-on each of the same frames, for the **ceiling**: the speed-up the hybrid would have at
-exactly the requested share if the loop cost nothing beyond its two detectors,
-``t_RD / (share·t_RD + (1 − share)·t_FD)``, from the measured times of the RD alone and
-of that detection. The hybrid can only approach it; where the ceiling itself is below a
-target, no loop reaches that target with these detectors on this machine.
-Single-threaded (1 onnxruntime thread, 1 OpenCV thread), as on one core of a
-small board.
+(the ``pc`` profile with that RD: the economy schedule; ``--share S`` for a fixed RD
+share instead) track the same decoded frames of every sequence, frame by frame in
+alternation, so machine load hits both alike. Reported per RD:
 
-    python benchmarks/hybrid_speedup.py [--rds vittrack,nanotrack-v3,fear-xs,lighttrack-m]
-        [--share 0.33] [--param name=value ...] [--json out.json]
+- tracker FPS of each (frames / time inside the tracker call, init excluded), their ratio,
+  the sequence-mean success AUC of each, and the hybrid's RD share;
+- the **ceiling**: the speed-up the hybrid would have at the RD share it ran with if the
+  loop cost nothing beyond its two detectors, ``t_RD / (s·t_RD + (1 − s)·t_FD)``, from the
+  RD alone's time and the FD's own detection time, both measured in this run;
+- the **loop's own work per FD frame**: the step less every detector call made in it
+  (the FD's detection, and an RD detection where the FD was doubted), split by the
+  record's stage brackets — predict, feature points (``feedforward``: LK and the FD
+  correction), quality (histogram, retention, ``Q_t``, hysteresis), update (observer,
+  state machine, recovery hand-over) — with the FD's re-training from the last RD box
+  apart; what no bracket holds (the switch, the record) is ``other``.
 
-Models and data come from ``HCLT_MODEL_DIR`` and ``HCLT_DATA_ROOT``.
+Single-threaded (1 onnxruntime thread, 1 OpenCV thread), as on one core of a small board.
+
+    python benchmarks/hybrid_speedup.py [--rds vittrack,nanotrack-v2] [--share 0.33]
+        [--param name=value ...] [--json out.json]
+
+Models and data come from ``HCLT_MODEL_DIR`` and ``HCLT_DATA_ROOT`` (LightFC fp32 from the
+user cache after ``hclt models pull lightfc_fp32``).
 """
 
 from __future__ import annotations
@@ -27,7 +33,9 @@ import argparse
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -40,15 +48,46 @@ from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 
+STAGES = ("predict", "feedforward", "quality", "update")
+"""The record's brackets (``t_<stage>_ms``) the loop's own work is split into."""
 
-def measure(rd: str, share: float, overrides: dict[str, str], builder: TrackerBuilder, sequences: list) -> dict:
+
+class Timed:
+    """A detector whose ``detect`` and ``update`` calls are timed into ``calls``."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.calls: list[tuple[str, float]] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def _timed(self, method: str) -> Callable[..., Any]:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            out = getattr(self.inner, method)(*args, **kwargs)
+            self.calls.append((method, time.perf_counter() - t0))
+            return out
+        return call
+
+    def detect(self, *args: Any, **kwargs: Any) -> Any:
+        return self._timed("detect")(*args, **kwargs)
+
+    def update(self, *args: Any, **kwargs: Any) -> Any:
+        return self._timed("update")(*args, **kwargs)
+
+    def take(self) -> list[tuple[str, float]]:
+        calls, self.calls = self.calls, []
+        return calls
+
+
+def measure(rd: str, overrides: dict[str, str], builder: TrackerBuilder, sequences: list) -> dict:
     runtime = RuntimeConfig(intra_op_threads=1, opencv_threads=1)
     runtime.apply_opencv()
-    values = {"runtime.rd": rd, "rd_share": str(share), "recovery.worker": "inline", **overrides}
-    params = load_profile("pc").params().with_values(values)
+    params = load_profile("pc").params().with_values({"runtime.rd": rd, "recovery.worker": "inline", **overrides})
     alone_s = hybrid_s = fd_s = 0.0
-    frames = rd_frames = 0
-    step_ms: dict[str, list[float]] = {"RD": [], "FD": []}
+    frames = rd_frames = fd_frames = 0
+    own: dict[str, list[float]] = {s: [] for s in (*STAGES, "FD re-training", "other", "total")}
     alone_metrics, hybrid_metrics = [], []
     for seq in sequences:
         images = [read_frame(p) for p in seq.frames]
@@ -57,6 +96,7 @@ def measure(rd: str, share: float, overrides: dict[str, str], builder: TrackerBu
         fd = builder.detector(params.runtime.fd, runtime, kind="fd")
         alone.init(images[0], seq.init_box)
         hybrid.init(images[0], seq.init_box)
+        hybrid.rd, hybrid.fd = Timed(hybrid.rd), Timed(hybrid.fd)
         fd.init(images[0], seq.init_box)
         boxes_alone, boxes_hybrid = [seq.init_box], [seq.init_box]
         for image in images[1:]:
@@ -72,30 +112,49 @@ def measure(rd: str, share: float, overrides: dict[str, str], builder: TrackerBu
             hybrid_s += t2 - t1
             fd_s += t3 - t2
             record = result.info["record"]
-            step_ms[record.detector].append((t2 - t1) * 1000.0)
+            calls = hybrid.rd.take() + hybrid.fd.take()
             rd_frames += record.detector == "RD"
             frames += 1
+            if record.detector == "FD" and record.state == "NORMAL":
+                fd_frames += 1
+                _split_own(record, calls, own)
         hybrid.close()
         alone_metrics.append(sequence_metrics(seq.name, boxes_alone, seq.gt))
         hybrid_metrics.append(sequence_metrics(seq.name, boxes_hybrid, seq.gt))
     auc_alone = overall_metrics(alone_metrics).sequence_mean.auc
     auc_hybrid = overall_metrics(hybrid_metrics).sequence_mean.auc
-    t_rd, t_fd = alone_s / frames, fd_s / frames
+    t_rd, t_fd, share = alone_s / frames, fd_s / frames, rd_frames / frames
     return {
-        "rd": rd, "share": share, "frames": frames,
+        "rd": rd, "frames": frames, "rd_share": share,
         "fps_alone": frames / alone_s, "fps_hybrid": frames / hybrid_s, "speedup": alone_s / hybrid_s,
-        "fd_alone_ms": t_fd * 1000.0, "ceiling": t_rd / (share * t_rd + (1.0 - share) * t_fd),
+        "fd_alone_ms": t_fd * 1000.0, "rd_alone_ms": t_rd * 1000.0,
+        "ceiling": t_rd / (share * t_rd + (1.0 - share) * t_fd),
         "auc_alone": auc_alone, "auc_hybrid": auc_hybrid, "delta_auc": auc_hybrid - auc_alone,
-        "rd_share": rd_frames / frames,
-        "rd_frame_ms": float(np.mean(step_ms["RD"])) if step_ms["RD"] else float("nan"),
-        "fd_frame_ms": float(np.mean(step_ms["FD"])) if step_ms["FD"] else float("nan"),
+        "fd_frames": fd_frames,
+        "own_ms_per_fd_frame": {k: float(np.mean(v)) if v else float("nan") for k, v in own.items()},
     }
+
+
+def _split_own(record: Any, calls: list[tuple[str, float]], own: dict[str, list[float]]) -> None:
+    """One NORMAL FD frame's own work (ms): the step less its detector calls, by bracket.
+    On such a frame the FD's only re-training is the one deferred from the last RD frame,
+    which runs inside the detect bracket, so what the four brackets and it do not hold is
+    the loop's glue (``other``)."""
+    detect_ms = sum(s for m, s in calls if m == "detect") * 1000.0
+    retrain_ms = sum(s for m, s in calls if m == "update") * 1000.0
+    total = record.t_step_ms - detect_ms
+    brackets = [getattr(record, f"t_{stage}_ms") for stage in STAGES]
+    for stage, ms in zip(STAGES, brackets):
+        own[stage].append(ms)
+    own["FD re-training"].append(retrain_ms)
+    own["other"].append(total - retrain_ms - sum(brackets))
+    own["total"].append(total)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rds", default="vittrack,nanotrack-v3,fear-xs,lighttrack-m")
-    parser.add_argument("--share", type=float, default=1 / 3)
+    parser.add_argument("--rds", default="vittrack,nanotrack-v2,nanotrack-v3,fear-xs,lighttrack-m,lightfc")
+    parser.add_argument("--share", type=float, default=None, help="a fixed RD share instead of the economy schedule")
     parser.add_argument("--param", action="append", default=[])
     parser.add_argument("--sequences", default=None)
     parser.add_argument("--json", type=Path, default=None)
@@ -106,20 +165,30 @@ def main() -> None:
         wanted = set(args.sequences.split(","))
         sequences = [s for s in sequences if s.name in wanted]
     overrides = parse_assignments(args.param)
-    rows = [measure(rd, args.share, overrides, builder, sequences) for rd in args.rds.split(",")]
-    table = Table(title=f"RD alone vs hclt:<rd> at RD share {args.share:.2f}, side by side, "
-                        f"{rows[0]['frames']} frames of {len(sequences)} sequences, 1 thread "
-                        f"({os.cpu_count()} cores, OpenCV {cv2.__version__})")
+    if args.share is not None:
+        overrides["rd_share"] = str(args.share)
+    rows = [measure(rd, overrides, builder, sequences) for rd in args.rds.split(",")]
+    schedule = f"RD share {args.share:.2f}" if args.share is not None else "the economy schedule (pc defaults)"
+    console = Console(width=180)
+    table = Table(title=f"RD alone vs hclt:<rd> with {schedule}, side by side, {rows[0]['frames']} frames of "
+                        f"{len(sequences)} sequences, 1 thread ({os.cpu_count()} cores, OpenCV {cv2.__version__})")
     for col in ("RD", "RD FPS", "hybrid FPS", "speed-up", "ceiling", "AUC RD", "AUC hybrid", "ΔAUC", "RD share",
-                "RD frame ms", "FD frame ms", "FD alone ms"):
+                "RD ms", "FD ms", "own ms / FD frame"):
         table.add_column(col, justify="left" if col == "RD" else "right")
     for r in rows:
         table.add_row(r["rd"], f"{r['fps_alone']:.0f}", f"{r['fps_hybrid']:.0f}", f"{r['speedup']:.2f}×",
-                      f"{r['ceiling']:.2f}×",
-                      f"{r['auc_alone']:.3f}", f"{r['auc_hybrid']:.3f}", f"{r['delta_auc']:+.3f}",
-                      f"{r['rd_share']:.0%}", f"{r['rd_frame_ms']:.2f}", f"{r['fd_frame_ms']:.2f}",
-                      f"{r['fd_alone_ms']:.2f}")
-    Console(width=160).print(table)
+                      f"{r['ceiling']:.2f}×", f"{r['auc_alone']:.3f}", f"{r['auc_hybrid']:.3f}",
+                      f"{r['delta_auc']:+.3f}", f"{r['rd_share']:.0%}", f"{r['rd_alone_ms']:.2f}",
+                      f"{r['fd_alone_ms']:.2f}", f"{r['own_ms_per_fd_frame']['total']:.3f}")
+    console.print(table)
+    split = Table(title="The loop's own work per FD frame (ms): the step less its detector calls, by stage")
+    split.add_column("RD")
+    keys = (*STAGES, "FD re-training", "other", "total")
+    for key in keys:
+        split.add_column(key, justify="right")
+    for r in rows:
+        split.add_row(r["rd"], *(f"{r['own_ms_per_fd_frame'][k]:.3f}" for k in keys))
+    console.print(split)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"share": args.share, "overrides": overrides, "rows": rows}, indent=2) + "\n")

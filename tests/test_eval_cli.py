@@ -93,3 +93,41 @@ def test_bad_input_gives_one_line(case, message, small_root, tmp_path, model_dir
     lines = result.stderr.strip().splitlines()
     assert result.returncode != 0 and len(lines) == 1, result.stderr
     assert message in lines[0] and "Traceback" not in result.stderr
+
+
+def test_a_change_to_the_loop_invalidates_stored_results(tmp_path, small_root, model_dir):
+    """One changed line in hclt_cli/loop/ gives the package another fingerprint, and
+    results stored under another fingerprint are run again."""
+    import hclt_cli
+    import numpy as np
+
+    from hclt_cli.eval.datasets import discover
+    from hclt_cli.eval.results import SequenceResult, write_result
+    from hclt_cli.eval.runner import EvalSetup, mark_configs, package_fingerprint, pending_jobs
+    from hclt_cli.modelstore.manifest import find_manifest
+    from hclt_cli.runtime.config import RuntimeConfig
+    from hclt_cli.trackers import TrackerBuilder
+
+    copy = tmp_path / "hclt_cli"
+    shutil.copytree(Path(hclt_cli.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = package_fingerprint(copy, find_manifest())
+    tracker = copy / "loop" / "tracker.py"
+    tracker.write_text(tracker.read_text().replace("SEED_CALLS = 3", "SEED_CALLS = 4"))
+    changed = package_fingerprint(copy, find_manifest())
+    assert changed != before
+
+    setup = EvalSetup("otb", tmp_path / "results", TrackerBuilder(model_dir), RuntimeConfig())
+    seqs = discover(small_root)
+    mark_configs(["hclt:vittrack"], setup)
+    for seq in seqs:  # finished results, made with the configuration of now
+        n = len(seq.frames)
+        write_result(setup.results_dir, "otb", "hclt:vittrack", seq.name,
+                     SequenceResult(tuple([seq.init_box] * n), np.ones(n), np.zeros(n), np.zeros(n)))
+    assert pending_jobs(["hclt:vittrack"], seqs, setup)[0] == []
+    config = setup.results_dir / "otb" / "hclt_vittrack" / "config.json"
+    stored = json.loads(config.read_text())
+    assert stored["source"] and stored["models"]["vittrack"] and stored["libraries"]["onnxruntime"]
+    stored["source"] = changed  # the same results, as if made by the changed package
+    config.write_text(json.dumps(stored))
+    todo, done = pending_jobs(["hclt:vittrack"], seqs, setup)
+    assert len(todo) == len(seqs) and not done

@@ -38,7 +38,8 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 
 
 @click.command("eval")
-@click.option("--dataset", "dataset", type=click.Choice(sorted(BENCHMARKS)), default="otb", show_default=True,
+@click.option("--dataset", "dataset", type=click.Choice(sorted(BENCHMARKS), case_sensitive=False), default="otb",
+              show_default=True,
               help="Benchmark whose conventions apply (OTB-100 quirks for otb).")
 @click.option("--root", type=click.Path(path_type=Path), envvar=DATA_ROOT_ENV, show_envvar=True,
               help="Dataset root: sequences of OTB and VOT layout, in nested folders.")

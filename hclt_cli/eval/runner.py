@@ -9,6 +9,8 @@ the thread budget so that ``--jobs`` never oversubscribes the cores.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import multiprocessing as mp
 import queue
@@ -56,9 +58,10 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
     """Split the (tracker, sequence) pairs into (to run, already finished).
 
     A tracker's stored results count only if they were made with the configuration it
-    has now (its ``config.json`` fingerprint: the hybrid's full parameters after profile
-    and ``--param``, the hclt version); otherwise its folder is stale and every sequence
-    runs again, so a changed profile never silently reuses old boxes.
+    has now (its ``config.json`` fingerprint, :func:`tracker_config`: the code, the
+    libraries, the model files, and the hybrid's parameters and clock); otherwise its
+    folder is stale and every sequence runs again, so a changed loop, model or profile
+    never silently reuses old boxes.
     """
     todo, done = [], []
     for name in trackers:
@@ -72,16 +75,62 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
 
 
 def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
-    """What determines a tracker's output, as stored beside its results."""
-    from hclt_cli import __version__
+    """What determines a tracker's output, as stored beside its results: its name, the
+    package's source (:func:`source_fingerprint`), the library versions, the sha256 of the
+    model files it loads, and for a hybrid its full parameters and scheduling clock."""
     from hclt_cli.trackers import HYBRID_PREFIX
 
-    config: dict[str, Any] = {"tracker": name, "hclt": __version__}
+    config: dict[str, Any] = {"tracker": name, "source": source_fingerprint(), "libraries": library_versions()}
+    detectors = [name]
     if name.startswith(HYBRID_PREFIX):
         params = setup.builder.hybrid_params(name)
         config["params"] = params.as_dict()
         config["clock"] = setup.builder.clock(params).describe()
+        detectors = [params.runtime.rd, params.runtime.fd]
+    config["models"] = _model_digests(detectors, setup.builder)
     return json.loads(json.dumps(config))
+
+
+@functools.cache
+def source_fingerprint() -> str:
+    """The fingerprint of this installation's package (:func:`package_fingerprint`)."""
+    from hclt_cli.modelstore.manifest import find_manifest
+
+    return package_fingerprint(Path(__file__).resolve().parents[1], find_manifest())
+
+
+def package_fingerprint(package: Path, manifest: Path) -> str:
+    """sha256 over every source file of ``package`` (its ``.py`` files and profiles, by
+    relative path and content) and the model ``manifest``: any change to the code may
+    change the boxes, so it invalidates stored results."""
+    digest = hashlib.sha256()
+    for path in sorted(p for pattern in ("*.py", "*.toml") for p in package.rglob(pattern)):
+        digest.update(str(path.relative_to(package)).encode() + b"\0" + path.read_bytes())
+    digest.update(b"manifest\0" + manifest.read_bytes())
+    return digest.hexdigest()
+
+
+def library_versions() -> dict[str, str]:
+    """The numerical libraries whose versions can change a result."""
+    import cv2
+    import onnxruntime
+
+    return {"numpy": np.__version__, "opencv": cv2.__version__, "onnxruntime": onnxruntime.__version__}
+
+
+def _model_digests(detectors: list[str], builder: TrackerBuilder) -> dict[str, list[str]]:
+    """sha256 of each model file the detectors load, from the manifest (the store refuses
+    any file that does not match it)."""
+    from hclt_cli.detectors.base import detector_specs
+
+    specs = detector_specs()
+    digests = {}
+    for name in detectors:
+        spec = specs.get(name)
+        if spec is not None and spec.model:
+            entry = builder.store().manifest.get(spec.model)
+            digests[name] = [f.sha256 for f in entry.files]
+    return digests
 
 
 def mark_configs(trackers: list[str], setup: EvalSetup) -> None:

@@ -1,0 +1,101 @@
+"""How much one run says: each RD and its hybrid from slightly different first boxes.
+
+A one-pass score of a single sequence is one draw from a chaotic process: a tracker that
+loses the target at a distractor, a border or an occlusion, or does not, can move the
+sequence's AUC by 0.3 or more on a change nobody would call a change. This script runs
+each RD alone and ``hclt:<rd>`` (the ``pc`` profile with that RD) from the ground-truth
+first box and from four perturbations of it — shifted by half a pixel (right and down,
+left and down) and scaled by 1.01 and 0.99 — on every sequence below the data root, as
+OTB's spatial robustness evaluation (SRE) does with larger perturbations, and prints per
+sequence the mean AUC of each over the five runs, the difference of the means, and each
+one's range. A per-sequence difference smaller than the RD's own range is a draw, not a
+property of the hybrid.
+
+    python benchmarks/init_jitter.py [--rds vittrack,nanotrack-v2] [--jobs 2] [--json out.json]
+
+Models and data come from ``HCLT_MODEL_DIR`` and ``HCLT_DATA_ROOT`` (the converted LightFC
+from the user cache, ``HCLT_CACHE_DIR``). 1 onnxruntime thread per job; the recovery
+search runs inline, as in ``hclt eval``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from hclt_cli.eval.datasets import Sequence, discover, read_frame
+from hclt_cli.eval.metrics import sequence_metrics
+from hclt_cli.geometry import Box
+from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.trackers import TrackerBuilder
+
+JITTERS = ((0.0, 0.0, 1.0), (0.5, 0.5, 1.0), (-0.5, 0.5, 1.0), (0.0, 0.0, 1.01), (0.0, 0.0, 0.99))
+"""(dx, dy, scale) of the first box: the ground truth, then four perturbations."""
+
+
+def jittered(box: Box, dx: float, dy: float, scale: float) -> Box:
+    return Box.from_center(box.cx + dx, box.cy + dy, box.w * scale, box.h * scale)
+
+
+def run(job: tuple[str, Sequence]) -> tuple[str, str, list[float]]:
+    """AUCs of one tracker on one sequence, one per jitter."""
+    name, seq = job
+    runtime = RuntimeConfig(intra_op_threads=1, opencv_threads=1)
+    runtime.apply_opencv()
+    builder = TrackerBuilder(Path(os.environ["HCLT_MODEL_DIR"]), "pc", (("recovery.worker", "inline"),))
+    frames = [read_frame(p) for p in seq.frames]
+    aucs = []
+    for dx, dy, scale in JITTERS:
+        tracker = builder.build(name, runtime)
+        tracker.init(frames[0], jittered(seq.init_box, dx, dy, scale))
+        boxes = [seq.init_box] + [tracker.track(f).box for f in frames[1:]]
+        close = getattr(tracker, "close", None)
+        if close is not None:
+            close()
+        aucs.append(sequence_metrics(seq.name, boxes, seq.gt).auc)
+    return name, seq.name, aucs
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rds", default="vittrack,nanotrack-v2,fear-xs")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    sequences = discover(Path(os.environ["HCLT_DATA_ROOT"]))
+    names = [n for rd in args.rds.split(",") for n in (rd, f"hclt:{rd}")]
+    jobs = [(name, seq) for name in names for seq in sequences]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = {(name, seq): aucs for name, seq, aucs in pool.map(run, jobs)}
+    console = Console(width=170)
+    summary = {}
+    for rd in args.rds.split(","):
+        table = Table(title=f"{rd} alone vs hclt:{rd}, AUC over {len(JITTERS)} first boxes (ground truth, ±0.5 px, ×1.01, ×0.99)")
+        for col in ("sequence", "RD mean", "RD range", "hybrid mean", "hybrid range", "Δ of means", "Δ at GT box"):
+            table.add_column(col, justify="left" if col == "sequence" else "right")
+        deltas, gt_deltas = [], []
+        for seq in sequences:
+            a, h = np.array(results[(rd, seq.name)]), np.array(results[(f"hclt:{rd}", seq.name)])
+            deltas.append(h.mean() - a.mean())
+            gt_deltas.append(h[0] - a[0])
+            table.add_row(seq.name, f"{a.mean():.3f}", f"{a.min():.3f}–{a.max():.3f}", f"{h.mean():.3f}",
+                          f"{h.min():.3f}–{h.max():.3f}", f"{deltas[-1]:+.3f}", f"{gt_deltas[-1]:+.3f}")
+        table.add_row("mean", "", "", "", "", f"{np.mean(deltas):+.3f}", f"{np.mean(gt_deltas):+.3f}")
+        table.add_row("worst", "", "", "", "", f"{min(deltas):+.3f}", f"{min(gt_deltas):+.3f}")
+        console.print(table)
+        summary[rd] = {seq.name: {"rd": results[(rd, seq.name)], "hybrid": results[(f"hclt:{rd}", seq.name)]}
+                       for seq in sequences}
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"jitters": JITTERS, "auc": summary}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
