@@ -115,12 +115,13 @@ class SwitchingParams:
     """Longest run of FD frames between two RD frames, whatever the timing says: the FD is
     re-anchored by the RD at least this often, since it has no scale update."""
     fd_fallback_score: float = 0.8
-    """An FD detection whose confidence (:mod:`hclt_cli.detectors.confidence`: for KCF,
+    """The confidence the switch trusts a detection at. An FD detection whose confidence (:mod:`hclt_cli.detectors.confidence`: for KCF,
     the probability that it agrees with the RD, from its peak-to-sidelobe ratio) is
     below this is replaced, on the same frame, by an RD detection (an extension: the
     paper's gate acts on the smoothed ``Q_t``, which reacts a few frames late, while a
-    weak correlation peak already says the FD is unsure). Raises the RD share on hard
-    frames only; 0 turns it off."""
+    weak correlation peak already says the FD is unsure). In the economy schedule an FD
+    run also starts only after an RD detection at least this confident. Raises the RD
+    share on hard frames only; 0 turns it off."""
     time_ema: float = 0.9
     """EMA factor of the per-detector step times ``t_RD``, ``t_FD`` (paper leaves it open;
     0.9 follows a 10-frame window, enough to ride out a single slow frame)."""
@@ -180,19 +181,15 @@ class FeedforwardParams:
     use_feedforward: bool = True
     """FAST + LK feature points; off = ``r_f`` fixed at 1 and no FD correction (ablation)."""
     interval: int = 3
-    """The feature points always run on FD frames, whose detections they correct; on RD
-    frames, where they only measure the retention ``r_f``, they run once this many frames
-    have passed since they last ran (the paper: "in practical applications, the
-    feedforward regulation is typically applied every few frames"). The points are then
-    followed from the frame they last ran on, LK seeded with the motion predicted since;
-    in between, the last retention terms hold, and the ``r_f`` windows (``rf_window``,
-    ``rf_lookback``) are shortened by the interval to span about as many frames as
-    before (counting them in runs instead cost ViTTrack 0.02 AUC at share 1/3). 1 runs
-    them on every frame. Measured at RD share 1/3, 14 sequences
-    (``benchmarks/hybrid_speedup.py --param feedforward.interval=3`` against the default):
-    throughput over the RD alone 1.52× instead of 1.40× for ViTTrack (AUC 0.648 vs
-    0.651), 2.12× instead of 2.00× for FEAR-XS but AUC 0.658 vs 0.688 — the saving is
-    real, what it costs depends on the RD, so it stays 1 by default."""
+    """The feature points run once this many frames have passed since they last ran, on
+    RD and FD frames alike (the paper: "in practical applications, the feedforward
+    regulation is typically applied every few frames"). They are then followed from the
+    frame they last ran on, LK seeded with the motion predicted since; in between, the
+    last retention terms hold, FD boxes are not corrected, and the ``r_f`` windows
+    (``rf_window``, ``rf_lookback``) are shortened by the interval to span about as many
+    frames as before. 1 runs them on every frame. LK is the largest part of the loop's
+    own work, and the correction it gives FD boxes did not change the accuracy on the
+    shared sequences (``docs/design-choices.md``)."""
     m_max: int = 30
     """M_max, most feature points kept on the target (strongest FAST responses)."""
     m_min: int = 5

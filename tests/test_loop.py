@@ -83,7 +83,7 @@ def test_feedforward_corrects_fd_towards_point_flow():
     centre and an FD that claims a 10 px move is pulled back by η."""
     frame = _frame(1)
     rd, fd = Scripted("rd"), Scripted("fd", offset=(10.0, 0.0))
-    t = _tracker(rd, fd, mode="fd-only", eta=0.2, use_feedback="off")
+    t = _tracker(rd, fd, mode="fd-only", eta=0.2, use_feedback="off", interval="1")
     t.init(frame, Box(100, 80, 60, 60))
     rec = t.step(frame)
     assert rec.feedforward
@@ -155,21 +155,20 @@ def test_fd_reinitialisation_is_deferred_to_the_fd_frame_that_needs_it():
     assert fd.updates[1][0].x == pytest.approx(records[1].x)
 
 
-def test_feedforward_interval_skips_rd_frames_but_never_fd_frames():
-    """feedforward.interval = 3: on RD frames the points run every third frame only,
-    their retention terms held in between; on FD frames they always run."""
+def test_feedforward_interval_runs_the_points_every_few_frames_whatever_the_detector():
+    """feedforward.interval = 3: the points run every third frame only, on RD and FD
+    frames alike, their retention terms held in between; FD boxes are corrected only on
+    the frames they ran."""
     frame = _frame(1)
-    rd, fd = Scripted("rd"), Scripted("fd")
-    t = _tracker(rd, fd, mode="rd-only", interval="3")
-    t.init(frame, Box(100, 100, 40, 40))
-    records = [t.step(frame) for _ in range(7)]
-    ran = [r.points_tracked > 0 for r in records]
-    assert ran == [False, False, True, False, False, True, False]  # frames 3 and 6
-    assert all(r.r_f == records[2].r_f for r in records[2:5])  # held until frame 6
-    t.params = t.params.with_values({"mode": "fd-only"})
-    t.switch.params = t.params.switching
-    fd_records = [t.step(frame) for _ in range(3)]
-    assert all(r.detector == "FD" and r.points_tracked > 0 for r in fd_records)
+    for mode in ("rd-only", "fd-only"):
+        rd, fd = Scripted("rd"), Scripted("fd", offset=(4.0, 0.0))
+        t = _tracker(rd, fd, mode=mode, interval="3")
+        t.init(frame, Box(100, 100, 40, 40))
+        records = [t.step(frame) for _ in range(7)]
+        ran = [r.points_tracked > 0 for r in records]
+        assert ran == [False, False, True, False, False, True, False], mode  # frames 3 and 6
+        assert all(r.r_f == records[2].r_f for r in records[2:5])  # held until frame 6
+        assert [r.feedforward for r in records] == (ran if mode == "fd-only" else [False] * 7)
 
 
 def test_feedforward_interval_must_be_a_positive_frame_count():

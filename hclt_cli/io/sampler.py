@@ -241,12 +241,17 @@ class Sampler(Source):
         """Frames waiting in the queue (the last term of the counters' balance)."""
         return len(self._queue)
 
-    def report(self) -> dict[str, int | float | None]:
+    def report(self) -> dict[str, int | float | bool | None]:
         """For the run report: the sampler's counters and ``queued``, the grabber's
-        (``grabbed``, ``overwritten``, ``reconnects``), and the last ``f_c``, ``f_s``."""
-        out: dict[str, int | float | None] = {**self.counters, "queued": self.queued}
+        (``grabbed``, ``overwritten``, ``reconnects``), the last ``f_c``, ``f_s``, and
+        ``kept_up``: whether the tracker kept up with the stream — no frame dropped by the
+        rate rule, as late from the queue, or overwritten in the grabber before it was
+        read (blurred frames do not count: they are dropped whatever the speed)."""
+        out: dict[str, int | float | bool | None] = {**self.counters, "queued": self.queued}
         out.update((k, v) for k, v in self.source.counters.items() if k != "delivered")
         out.update(f_c=self.f_c, f_s=self.f_s)
+        lost_to_speed = self.counters["dropped_rate"] + self.counters["dropped_late"]
+        out["kept_up"] = lost_to_speed + int(self.source.counters.get("overwritten", 0)) == 0
         return out
 
     def frames(self) -> Iterator[SourceFrame]:

@@ -22,7 +22,10 @@ frame that ends an FD run the loop also runs the FD, still trained from before t
 and reports whether the two agreed (:meth:`Switch.agreement`); an agreement lengthens the
 next FD run by one frame (up to ``max_fd_run``), a disagreement — or an FD detection the
 loop had to replace by an RD one (:meth:`Switch.fallback`) — halves it. With no FD run to
-judge (``N_econ`` = 1), every ``PROBE_AFTER`` RD frames try a one-frame FD run again. So a sequence the FD follows well settles at
+judge (``N_econ`` = 1), every ``PROBE_AFTER`` RD frames try a one-frame FD run again. And
+an FD run starts only from an RD frame whose detection was confident (:meth:`Switch.vouch`):
+the FD is re-trained on that box, and a doubtful one — the target half hidden, a
+look-alike, an occluder the RD has begun to follow — would teach it the wrong thing. So a sequence the FD follows well settles at
 long FD runs, one it does not (fast motion, rotation, clutter) at the RD on nearly every
 frame, with no threshold fitted to either. The speed rule's ``N`` still bounds it from
 below: the RD never runs more often than the frame budget allows.
@@ -81,6 +84,8 @@ class Switch:
         """``N_econ``: one RD frame every this many frames (economy schedule)."""
         self._rd_run = 0
         """RD frames in a row at ``N_econ`` = 1, towards the next probe."""
+        self._vouched = True
+        """The last RD detection was confident enough for the FD to take over from it."""
 
     def reset(self) -> None:
         """A new track (init, or a recovery hand-back): the FD has to earn its runs again."""
@@ -89,6 +94,7 @@ class Switch:
         self._share_credit = 0.0
         self.economy_interval = 1
         self._rd_run = 0
+        self._vouched = True
 
     @property
     def economy(self) -> bool:
@@ -118,6 +124,11 @@ class Switch:
         if self.t_rd is None or self.t_fd is None:
             return 1
         return interleave_interval(self.t_rd, self.t_fd, 1.0 / self.params.f_target, self.params.max_fd_run + 1)
+
+    def vouch(self, confident: bool) -> None:
+        """After an RD frame: whether its detection was confident. The economy schedule
+        lets the FD take over on the next frame only from a confident one."""
+        self._vouched = confident
 
     def fallback(self) -> None:
         """The loop replaced an uncertain FD detection by an RD one on this frame: it
@@ -155,7 +166,8 @@ class Switch:
             decision = Decision(Choice.RD if take else Choice.FD, "share", n)
         elif self.economy:
             every = max(n, self.economy_interval)
-            decision = Decision(Choice.RD if self.since_rd + 1 >= every else Choice.FD, "economy", every)
+            due = self.since_rd + 1 >= every or (self.since_rd == 0 and not self._vouched)
+            decision = Decision(Choice.RD if due else Choice.FD, "economy", every)
         else:
             decision = Decision(Choice.RD if self.since_rd + 1 >= n else Choice.FD, "schedule", n)
         if decision.choice is Choice.RD:

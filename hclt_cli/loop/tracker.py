@@ -213,7 +213,7 @@ class HCLTracker:
 
         t = time.perf_counter()
         flow = None
-        if self._feedforward_due(index, choice):
+        if self._feedforward_due(index):
             since = self._ff_box or self.box
             flow = self.points.follow(work, (center[0] - since.cx, center[1] - since.cy))
         box, c_det = self._correct(det, choice, anchor, flow, rec)
@@ -273,9 +273,12 @@ class HCLTracker:
                 return Choice.FD, det, [Choice.FD]
             rec.detector, rec.switch_reason = Choice.RD.value, "drift" if stray else "fallback"
             self.switch.fallback()
-            return Choice.RD, self.rd.detect(work, center, size, elapsed=self._rd_elapsed()), [Choice.FD, Choice.RD]
+            det = self.rd.detect(work, center, size, elapsed=self._rd_elapsed())
+            self.switch.vouch(det.confidence >= sw.fd_fallback_score)
+            return Choice.RD, det, [Choice.FD, Choice.RD]
         elapsed = self._rd_elapsed()
         det = self.rd.detect(work, center, size, elapsed=elapsed)
+        self.switch.vouch(det.confidence >= sw.fd_fallback_score)
         if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
             return Choice.RD, det, [Choice.RD]
         self._fd_ready()
@@ -297,11 +300,11 @@ class HCLTracker:
         guard = self.params.drift_guard
         return self.params.observer.use_feedback and math.dist(box.center, anchor) > guard.gamma * box.diag
 
-    def _feedforward_due(self, index: int, choice: Choice) -> bool:
-        """The feature points run on every FD frame, whose detection they correct, and
-        on other frames once ``interval`` frames have passed since they last ran."""
+    def _feedforward_due(self, index: int) -> bool:
+        """The feature points run once ``interval`` frames have passed since they last ran
+        (every frame at 1), on RD and FD frames alike."""
         ff = self.params.feedforward
-        return ff.use_feedforward and (choice is Choice.FD or index - self._ff_frame >= ff.interval)
+        return ff.use_feedforward and index - self._ff_frame >= ff.interval
 
     def _correct(self, det: Detection, choice: Choice, anchor: tuple[float, float], flow: PointFlow | None,
                  rec: FrameRecord) -> tuple[Box, float]:
