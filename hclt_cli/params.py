@@ -235,9 +235,12 @@ class ObserverParams:
     meas_std_fd: float = 0.08
     """Measurement noise of an FD box, × d: the FD is trusted less than the RD."""
     velocity_gain: float = 0.0
-    """How far the search centre moves from the last box towards the observer's
-    prediction: 1 searches at the predicted centre (the paper), 0 at the last box.
-    Below 1 trades anticipation of smooth motion for robustness to sudden reversals."""
+    """How far the search centre moves from the last box (shifted by the camera's motion
+    when ``camera_motion`` is on) towards the observer's prediction: 1 searches at the
+    predicted centre (the paper), 0 at the last box, as the RD alone does. 0 by default:
+    a Siamese RD's window pulls each measurement towards the search centre, so the
+    prediction fed the detector's own drift back into the next search and lost whole
+    sequences the RD alone tracks (``docs/design-choices.md``)."""
     coast_velocity_decay: float = 0.9
     """While LOST the observer coasts (predict only); its velocity is multiplied by this
     each frame so a stale velocity does not carry the prediction off the image."""

@@ -18,9 +18,9 @@ real sequences (``benchmarks/score_calibration.py``: for a Siamese RD, "right" i
 0.5 with the ground truth, an absent target counting as wrong; for the FD, an IoU of at
 least 0.6 with what the RD finds on the same frame), so they describe the model, not a
 sequence: two numbers per model, fitted on thousands of frames. Calibrating on each run
-instead (say, from its first frames) was tried: it ranks good against bad frames worse
-than the raw score does (ROC AUC 0.90 against 0.94 for ViTTrack), because it maps a
-sequence whose target scores low from the start onto the same scale as an easy one.
+instead (say, from its first frames) ranks good against bad frames worse than the raw
+score does, because it maps a sequence whose target scores low from the start onto the
+same scale as an easy one (``docs/design-choices.md``).
 """
 
 from __future__ import annotations

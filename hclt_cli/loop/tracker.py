@@ -188,15 +188,20 @@ class HCLTracker:
         rec.t_camera_ms = _ms(t)
 
         t = time.perf_counter()
+        # The search starts where the camera moved the last box (measured on the
+        # background, so it carries none of the detector's own drift), and goes
+        # velocity_gain of the way on to the observer's prediction.
+        base = self.box.center
+        if v_cam is not None:
+            base = (base[0] + float(v_cam[0]) * dt, base[1] + float(v_cam[1]) * dt)
         if p.observer.use_feedback:
             prior = self.observer.predict(dt, v_cam)
             g = p.observer.velocity_gain
-            center = _clamp_center((self.box.cx + g * (prior.cx - self.box.cx),
-                                    self.box.cy + g * (prior.cy - self.box.cy)), work)
+            center = _clamp_center((base[0] + g * (prior.cx - base[0]), base[1] + g * (prior.cy - base[1])), work)
             rec.pred_cx, rec.pred_cy, rec.pred_d = prior.cx, prior.cy, prior.d
             rec.u_x, rec.u_y, rec.u_s = (float(v) for v in self.observer.u)
         else:
-            center = self.box.center
+            center = _clamp_center(base, work)
         anchor = (rec.pred_cx, rec.pred_cy) if p.observer.use_feedback else center
         if lost:
             center = self.box.center  # the observer only coasts while LOST: nothing to predict from
