@@ -60,3 +60,21 @@ def test_with_a_modelled_clock_the_schedule_does_not_depend_on_the_measured_time
         return choices
     assert run(0.001) == run(0.5)
     assert run(0.001).count(Choice.RD) < 20  # the modelled RD is too slow for 50 FPS
+
+
+def test_a_board_calibration_sets_the_costs_a_host_schedules_with(tmp_path):
+    """--device rk3588 with a board's calibration file: the board's measured costs, not the
+    profile's estimates, drive the modelled clock."""
+    from hclt_cli.device.calibration import Calibration, load_calibration, save_calibration
+    from hclt_cli.trackers import TrackerBuilder
+
+    path = tmp_path / "board.json"
+    save_calibration(Calibration({"dft64": 0.05}, {}, {"soc": "rk3588"}, "rk3588",
+                                 detector_ms={"nanotrack-v2": 9.5, "kcf": 1.2, "loop": 2.5}), path)
+    assert load_calibration(path).detector_ms["nanotrack-v2"] == 9.5
+    builder = TrackerBuilder(profile="rk3588", calibration=path)
+    described = builder.clock(builder.hybrid_params("hclt:nanotrack-v2")).describe()
+    assert (described["rd_ms"], described["fd_ms"], described["loop_ms"]) == (9.5, 1.2, 2.5)
+    assert set(described["sources"].values()) == {f"calibration {path}"}
+    estimated = TrackerBuilder(profile="rk3588").clock(builder.hybrid_params("hclt:nanotrack-v2")).describe()
+    assert estimated["sources"]["rd"] == "profile rk3588" and estimated["rd_ms"] != 9.5

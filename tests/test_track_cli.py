@@ -60,6 +60,9 @@ def test_tracks_an_otb_folder_with_every_output(tmp_path, data_root, model_dir):
     assert report["fps"]["tracker"] > 0 and 0 <= report["rd_share"] <= 1
     assert {"detect", "feedforward", "step", "capture"} <= set(report["stages_ms"])
     assert report["profile"] == "pc" and "quality" in report["params"]
+    # a folder is tracked as fast as it goes: the schedule reads the modelled clock
+    assert report["clock"]["kind"] == "modelled" and report["clock"]["sources"]["rd"] == "profile pc"
+    assert report["cpu_ms_per_frame"] > 0
     # the stated end-to-end accuracy on this real sequence (RD alone scores about 0.7)
     assert mean_iou(rows, seq.gt) > 0.6
     # the MCAP log is written by default, beside the rest, one state message per frame
@@ -182,3 +185,5 @@ def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, 
     assert len(rows) == report["frames"] == video_frames(out / "track.mp4")
     assert report["frames"] == counters["delivered"]  # every frame the sampler let through was tracked
     assert report["params"]["observer"]["camera_motion"] is True  # on by default for live input
+    assert report["clock"] == {"kind": "measured"}  # live, the tracker must keep up with real frames
+    assert isinstance(counters["kept_up"], bool)

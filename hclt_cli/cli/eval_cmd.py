@@ -54,6 +54,9 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
               help="Device profile for hclt:* trackers and thread budgets (pc, rk3588, or a .toml path).")
 @click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
               help="Override an HCLT parameter for every hclt:* tracker (repeatable).")
+@click.option("--calibration", type=click.Path(path_type=Path, dir_okay=False), default=None,
+              help="A board's calibration file (hclt profile --save-calibration): its detector costs drive "
+                   "the modelled scheduling clock, so hybrids schedule as on that board.")
 @click.option("--rerun", is_flag=True, help="Run again even where results exist.")
 @click.option("--per-sequence", is_flag=True, help="Also print a per-sequence AUC table.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write success.png and precision.png.")
@@ -63,7 +66,7 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 @click.option("--list", "list_trackers", is_flag=True, help="List tracker names and exit.")
 @model_dir_option
 def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None, jobs: int, results_dir: Path,
-          device: str, params: tuple[str, ...], rerun: bool, per_sequence: bool, plots: bool, longterm: bool,
+          device: str, params: tuple[str, ...], calibration: Path | None, rerun: bool, per_sequence: bool, plots: bool, longterm: bool,
           list_trackers: bool, model_dir: Path | None) -> None:
     """Evaluate trackers on every sequence below a dataset root (one-pass, from the first
     ground-truth box) and report success AUC, precision and speed."""
@@ -82,7 +85,7 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     # whose progress depends on the machine's load (unless asked otherwise).
     if not any(k in overrides for k in ("worker", "recovery.worker")):
         overrides["recovery.worker"] = "inline"
-    builder = TrackerBuilder(model_dir, device, tuple(overrides.items()))
+    builder = TrackerBuilder(model_dir, device, tuple(overrides.items()), calibration)
     runtime, note = runtime_for_here(profile.params().with_values(overrides))
     if note:
         console.print(f"[yellow]note:[/] {note}")

@@ -59,13 +59,18 @@ def open_frames(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[s
 
     Live input (or ``realtime``) turns camera-motion compensation on unless the profile
     or ``--param`` set it (``explicit`` holds the names they set): a live camera moves, a
-    dataset's frames carry no camera motion the paper compensates.
+    dataset's frames carry no camera motion the paper compensates. It also makes the
+    ``auto`` scheduling clock the measured one: live, the tracker must keep up with the
+    frames it really gets; a file tracked as fast as possible schedules on the modelled
+    clock, so that it gives the same boxes on every machine load.
     """
     from hclt_cli.io.sources import open_source
 
     src = stack.enter_context(open_source(spec, params=params.sampler))
     if (src.live or realtime) and not explicit & {"camera_motion", "observer.camera_motion"}:
         params = params.with_values({"observer.camera_motion": True})
+    if (src.live or realtime) and params.switching.clock == "auto":
+        params = params.with_values({"switching.clock": "measured"})
     stream, sampler = frames(src, params, realtime, stack)
     first = next(stream, None)
     if first is None:

@@ -52,6 +52,8 @@ from hclt_cli.trackers import TrackerBuilder
 @click.option("--mcap-images", default="1", show_default=True, metavar="N|off",
               help="Put every N-th frame into the MCAP log as JPEG, or 'off'.")
 @click.option("--realtime", is_flag=True, help="Replay a file at its native rate through the live sampler.")
+@click.option("--calibration", type=click.Path(path_type=Path, dir_okay=False), default=None,
+              help="A board's calibration file: its detector costs drive the modelled scheduling clock.")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
 @click.option("--no-feedforward", is_flag=True, help="Ablation: no feature points (r_f = 1, no FD correction).")
 @click.option("--no-feedback", is_flag=True, help="Ablation: no observer (search at the last box).")
@@ -63,7 +65,7 @@ from hclt_cli.trackers import TrackerBuilder
 def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
           params: tuple[str, ...], out_dir: Path | None, no_video: bool, mcap_path: Path | None, no_mcap: bool,
           mcap_images: str,
-          realtime: bool, max_frames: int | None, no_feedforward: bool, no_feedback: bool, rd_only: bool,
+          realtime: bool, calibration: Path | None, max_frames: int | None, no_feedforward: bool, no_feedback: bool, rd_only: bool,
           fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
     """Track one target in SOURCE: a video file, an image folder, a camera index or
     /dev/video device, an rtsp:// or http:// stream, or a GStreamer pipeline."""
@@ -82,7 +84,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         src, frames, sampler, first, hclt_params = run_setup.open_frames(stack, source, hclt_params, explicit, realtime)
         run_setup.check_box(box, first.image)
 
-        tracker = _build_tracker(hclt_params, model_dir, console)
+        tracker = _build_tracker(hclt_params, TrackerBuilder(model_dir, device, calibration=calibration), console)
         stack.callback(tracker.close)
         out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
         mcap = None if no_mcap else mcap_path or out / "track.mcap"
@@ -107,7 +109,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
                 stats.end_reason = src.end_reason or "end of input"
             elif stats.end_reason == "stopped":
                 stats.end_reason = f"stopped by {stopper.cause}" if stopper.cause else "stopped"
-            extra: dict[str, Any] = {"output": {s.name: str(getattr(s, "path", "")) for s in sinks}}
+            extra: dict[str, Any] = {"output": {s.name: str(getattr(s, "path", "")) for s in sinks},
+                                     "clock": tracker.clock.describe()}
             if sampler is not None:
                 extra["sampler"] = sampler.report()
             report = build_report(stats, summary, source=src.description, profile=profile.name,
@@ -118,12 +121,12 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         raise click.exceptions.Exit(SIGNAL_EXIT.get(stopper.cause, 1))
 
 
-def _build_tracker(params: HCLTParams, model_dir: Path | None, console: Console) -> HCLTracker:
+def _build_tracker(params: HCLTParams, builder: TrackerBuilder, console: Console) -> HCLTracker:
     runtime, note = runtime_for_here(params)
     if note:
         console.print(f"[yellow]note:[/] {note}")
     runtime.apply_opencv()
-    return TrackerBuilder(model_dir).hybrid(params, runtime)
+    return builder.hybrid(params, runtime)
 
 
 def _ablations(rd: str | None, fd: str | None, no_ff: bool, no_fb: bool, rd_only: bool, fd_only: bool,
