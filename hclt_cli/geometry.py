@@ -108,5 +108,10 @@ def parse_box(text: str) -> Box:
     parts = text.replace(",", " ").replace("\t", " ").split()
     if len(parts) != 4:
         raise ValueError(f"expected 4 numbers x,y,w,h, got {text!r}")
-    x, y, w, h = (float(p) for p in parts)
+    try:
+        x, y, w, h = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"expected 4 numbers x,y,w,h, got {text!r}") from None
+    if not all(math.isfinite(v) for v in (x, y, w, h)):
+        raise ValueError(f"every value must be a finite number, got {text!r}")
     return Box(x, y, w, h)

@@ -28,31 +28,75 @@ _NPU_CORES = NpuCores()
 """The per-role NPU core defaults, whose one home is :class:`NpuCores`."""
 
 
+def bounded(default: Any, *, low: float | None = None, high: float | None = None,
+            low_open: bool = False, high_open: bool = False) -> Any:
+    """A parameter's default and the range it must lie in, declared beside it: the one
+    place :func:`check_ranges` (every parameter group, whatever set the value) and
+    ``hclt params`` read it from."""
+    return field(default=default, metadata={"range": (low, high, low_open, high_open)})
+
+
+def range_text(f: dataclasses.Field[Any]) -> str:
+    """``"0 ≤ x < 1"`` style text of a field's range ('' when it has none)."""
+    bounds = f.metadata.get("range")
+    if bounds is None:
+        return ""
+    low, high, low_open, high_open = bounds
+    text = f.name
+    if low is not None:
+        text = f"{low:g} {'<' if low_open else '≤'} {text}"
+    if high is not None:
+        text = f"{text} {'<' if high_open else '≤'} {high:g}"
+    return text
+
+
+def check_ranges(group: Any) -> None:
+    """Raise :class:`ConfigError` for the first field of ``group`` outside its range."""
+    for f in fields(group):
+        bounds = f.metadata.get("range")
+        if bounds is None:
+            continue
+        value = getattr(group, f.name)
+        low, high, low_open, high_open = bounds
+        bad = (not math.isfinite(value)
+               or (low is not None and (value < low or (low_open and value == low)))
+               or (high is not None and (value > high or (high_open and value == high))))
+        if bad:
+            raise ConfigError(f"{f.name} = {value:g} is out of range: need {range_text(f)}")
+
+
+class ParamGroup:
+    """Base of the parameter groups: their ranges are checked on construction."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+
 @dataclass(frozen=True)
-class QualityParams:
+class QualityParams(ParamGroup):
     """Quality score ``Q_inst`` / ``Q_t`` (paper §3.4.1, eq. for Q_inst; Table 1)."""
 
-    beta: float = 0.80
+    beta: float = bounded(0.80, low=0.0, high=1.0, high_open=True)
     """EMA factor of ``Q_t = β·Q_{t−1} + (1−β)·Q_inst``. Higher: smoother ``Q_t``, slower to
     react to a loss (β = 0.8 is a window of about 5 frames)."""
-    theta_p: float = 0.6
+    theta_p: float = bounded(0.6, low=0.0, high=1.0, low_open=True)
     """Detector peak that counts as full confidence: ``clip(c_det/θ_p, 0, 1)``. Lower makes
     weak peaks count as good."""
-    lam: float = 0.5
+    lam: float = bounded(0.5, low=0.0)
     """Penalty strength λ for losing feature points, ``exp(λ·min(Δr_f, 0))``. Higher: a
     drop in tracked points pulls the quality down harder."""
-    rf_window: int = 15
+    rf_window: int = bounded(15, low=1, high=10000)
     """K, frames in the sliding mean ``M_avg`` of tracked-point counts."""
-    rf_lookback: int = 10
+    rf_lookback: int = bounded(10, low=1, high=10000)
     """τ_r, look-back of ``Δr_f = r_f(k) − r_f(k−τ_r)``. Longer catches slower losses."""
-    warmup_frames: int = 20
+    warmup_frames: int = bounded(20, low=0, high=100000)
     """Frames after init during which ``Q_t ≥ warmup_floor`` and the LOST/NORMAL state
     machine does not count bad frames (the templates and ``M_avg`` are still settling)."""
-    warmup_floor: float = 0.9
+    warmup_floor: float = bounded(0.9, low=0.0, high=1.0)
     """Lower bound on ``Q_t`` during warm-up."""
-    q0: float = 1.0
+    q0: float = bounded(1.0, low=0.0, high=1.0)
     """``Q_0``: the quality at init."""
-    handover_similarity: float = 0.6
+    handover_similarity: float = bounded(0.6, low=0.0, high=1.0)
     """A hand-over (the sweep or the recovery moving the track) must show at least this
     share of the ``H_k`` that the target showed on the track's confident frames
     (:class:`~hclt_cli.loop.quality.AppearanceReference`): a similar object that the RD
@@ -63,18 +107,23 @@ class QualityParams:
     the initial template (paper leaves the space open). V is kept so that gray and thermal
     frames, whose H and S are 0, still compare; coarse bins tolerate lighting change."""
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if len(self.hist_bins) != 3 or not all(1 <= b <= 256 for b in self.hist_bins):
+            raise ConfigError(f"hist_bins must be three bin counts from 1 to 256, got {self.hist_bins}")
+
 
 @dataclass(frozen=True)
-class HysteresisParams:
+class HysteresisParams(ParamGroup):
     """LOST/NORMAL state machine on ``Q_inst`` (paper §3.4.1; Table 1)."""
 
-    theta_bad: float = 0.30
+    theta_bad: float = bounded(0.30, low=0.0, high=1.0)
     """``Q_inst`` below this is a bad frame. Higher declares LOST sooner."""
-    theta_good: float = 0.50
+    theta_good: float = bounded(0.50, low=0.0, high=1.0)
     """``Q_inst`` at or above this is a good frame while LOST."""
-    n_bad: int = 8
+    n_bad: int = bounded(8, low=1, high=100000)
     """Consecutive bad frames that enter LOST. Lower reacts faster but flickers."""
-    m_good: int = 3
+    m_good: int = bounded(3, low=1, high=100000)
     """Consecutive good frames that leave LOST."""
     prove_jumps: bool = True
     """After a bad frame (``Q_inst < θ_bad``: the target hidden, gone or blurred), a
@@ -86,35 +135,40 @@ class HysteresisParams:
     that is still there under blur or fast motion is not given up. An extension of the
     paper."""
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.theta_bad > self.theta_good:
+            raise ConfigError(f"theta_bad ({self.theta_bad:g}) must not exceed theta_good ({self.theta_good:g})")
+
 
 SCHEDULES = ("speed", "economy")
 CLOCKS = ("auto", "modelled", "measured")
 
 
 @dataclass(frozen=True)
-class SwitchingParams:
+class SwitchingParams(ParamGroup):
     """RD/FD switching module S (paper §3.1, Stage 2; Table 1)."""
 
-    tau_low: float = 0.40
+    tau_low: float = bounded(0.40, low=0.0, high=1.0)
     """FD is suppressed (RD only) while ``Q_t < τ_low``..."""
-    tau_high: float = 0.65
+    tau_high: float = bounded(0.65, low=0.0, high=1.0)
     """...until ``Q_t`` recovers above ``τ_high`` (hysteresis, so the switch does not
     oscillate at one threshold)."""
-    f_target: float = 30.0
+    f_target: float = bounded(30.0, low=0.0, high=10000.0, low_open=True)
     """Target tracking rate (FPS). Speed-aware interleaving runs one RD frame every
     ``N = ceil((t_RD − t_FD)/(τ − t_FD))`` frames, ``τ = 1/f_target``, whenever RD alone
     cannot meet ``τ``; RD every frame when it can. Higher: fewer RD frames, faster, less
     accurate. Table 1 gives 30–60."""
-    rd_share: float = 0.0
+    rd_share: float = bounded(0.0, low=0.0, high=1.0)
     """Fixed-schedule mode for ablations: when > 0, RD runs on this share of frames, spread
     evenly (0.3 = RD on 30 % of frames), instead of the speed-aware schedule. The quality
     gate is off in this mode, so that the share holds: with it, the gate's extra RD
     frames (where ``Q_t < τ_low``) raised RD on 33 % to 42 % of the frames for
     ViTTrack on the project sequences (``benchmarks/hybrid_speedup.py``)."""
-    max_fd_run: int = 10
+    max_fd_run: int = bounded(10, low=0, high=10000)
     """Longest run of FD frames between two RD frames, whatever the timing says: the FD is
     re-anchored by the RD at least this often, since it has no scale update."""
-    fd_fallback_score: float = 0.8
+    fd_fallback_score: float = bounded(0.8, low=0.0, high=1.0)
     """The confidence the switch trusts a detection at. An FD detection whose confidence (:mod:`hclt_cli.detectors.confidence`: for KCF,
     the probability that it agrees with the RD, from its peak-to-sidelobe ratio) is
     below this is replaced, on the same frame, by an RD detection (an extension: the
@@ -122,7 +176,7 @@ class SwitchingParams:
     weak correlation peak already says the FD is unsure). In the economy schedule an FD
     run also starts only after an RD detection at least this confident. Raises the RD
     share on hard frames only; 0 turns it off."""
-    time_ema: float = 0.9
+    time_ema: float = bounded(0.9, low=0.0, high=1.0, high_open=True)
     """EMA factor of the per-detector step times ``t_RD``, ``t_FD`` (paper leaves it open;
     0.9 follows a 10-frame window, enough to ride out a single slow frame)."""
     mode: str = "hybrid"
@@ -138,7 +192,7 @@ class SwitchingParams:
     where the target is easy, the RD's own where it is not. The speed rule still bounds
     both: the RD never runs more often than ``f_target`` allows, except where the gate
     or a doubt asks for it."""
-    agree_iou: float = 0.8
+    agree_iou: float = bounded(0.8, low=0.0, high=1.0, low_open=True)
     """Economy: on each RD frame the FD also searches (it costs a tenth of the RD), and
     it *agrees* when its box overlaps the RD's by at least this IoU. Each agreement lets
     the next FD run last one frame longer, each disagreement halves it. Higher trusts the
@@ -149,16 +203,17 @@ class SwitchingParams:
     calibration file, so that the schedule, and every box, is the same on a busy and an
     idle machine), or ``auto``: measured for live input, modelled for files, folders
     and evaluation (:mod:`hclt_cli.loop.clock`)."""
-    fd_retrain_rate: float = 1.0
+    fd_retrain_rate: float = bounded(1.0, low=0.0, high=1.0)
     """How the FD is re-trained from an RD result (paper: "RD-dependent template update";
     the rate is left open). 1.0 re-initialises the correlation filter at the RD box, so
     the FD never carries its own drift past an RD frame; lower values blend old and new."""
-    fd_self_update_rate: float = 0.0
+    fd_self_update_rate: float = bounded(0.0, low=0.0, high=1.0)
     """Interpolation rate of the FD's own update on FD frames. 0 keeps the FD template as
     the RD left it (no error propagation between RD frames); KCF's classic value is 0.02.
     In ``fd-only`` mode, where no RD refreshes it, 0 means the FD's own default rate."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         modes = ("hybrid", "rd-only", "fd-only")
         if self.mode not in modes:
             raise ConfigError(f"switching mode {self.mode!r} is not one of {', '.join(modes)}")
@@ -166,21 +221,17 @@ class SwitchingParams:
             raise ConfigError(f"schedule {self.schedule!r} is not one of {', '.join(SCHEDULES)}")
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock {self.clock!r} is not one of {', '.join(CLOCKS)}")
-        if not 0.0 < self.agree_iou <= 1.0:
-            raise ConfigError(f"agree_iou must be within (0, 1], got {self.agree_iou}")
-        if not 0.0 <= self.rd_share <= 1.0:
-            raise ConfigError(f"rd_share must be within [0, 1], got {self.rd_share}")
-        if self.f_target <= 0:
-            raise ConfigError(f"f_target must be > 0, got {self.f_target}")
+        if self.tau_low > self.tau_high:
+            raise ConfigError(f"tau_low ({self.tau_low:g}) must not exceed tau_high ({self.tau_high:g})")
 
 
 @dataclass(frozen=True)
-class FeedforwardParams:
+class FeedforwardParams(ParamGroup):
     """Feature points (paper §3.3, feedforward; Table 1)."""
 
     use_feedforward: bool = True
     """FAST + LK feature points; off = ``r_f`` fixed at 1 and no FD correction (ablation)."""
-    interval: int = 3
+    interval: int = bounded(3, low=1, high=10000)
     """The feature points run once this many frames have passed since they last ran, on
     RD and FD frames alike (the paper: "in practical applications, the feedforward
     regulation is typically applied every few frames"). They are then followed from the
@@ -190,34 +241,35 @@ class FeedforwardParams:
     frames as before. 1 runs them on every frame. LK is the largest part of the loop's
     own work, and the correction it gives FD boxes did not change the accuracy on the
     shared sequences (``docs/design-choices.md``)."""
-    m_max: int = 30
+    m_max: int = bounded(30, low=1, high=10000)
     """M_max, most feature points kept on the target (strongest FAST responses)."""
-    m_min: int = 5
+    m_min: int = bounded(5, low=1, high=10000)
     """M_min, fewest surviving points for the FD offset correction to apply."""
-    lk_window: int = 15
+    lk_window: int = bounded(15, low=3, high=101)
     """w_LK, Lucas–Kanade window side (15×15)."""
-    lk_levels: int = 1
+    lk_levels: int = bounded(1, low=0, high=8)
     """Pyramid levels of LK; more follows faster motion at a little more cost."""
-    eta: float = 0.15
+    eta: float = bounded(0.15, low=0.0, high=1.0)
     """η, weight of the point-cloud correction on FD detections:
     ``c = (1−η)·c_FD + η·c_flow``. Higher trusts the points more than the filter."""
-    fast_threshold: int = 12
+    fast_threshold: int = bounded(12, low=1, high=255)
     """FAST intensity threshold. Lower finds more (weaker) corners on low-contrast targets."""
-    fb_max_error: float = 0.0
+    fb_max_error: float = bounded(0.0, low=0.0)
     """Forward–backward LK check: a point whose backward track returns farther than this
     (px) does not survive. 0 turns the check off, which halves the LK cost; the median
     flow and the inside-the-box count already discard most bad tracks."""
-    inner_margin: float = 0.1
+    inner_margin: float = bounded(0.1, low=0.0, high=0.5, high_open=True)
     """Points are taken from the box shrunk by this share of its size per side, so that
     background corners at the edge do not count as target points."""
 
     def __post_init__(self) -> None:
-        if self.interval < 1:
-            raise ConfigError(f"feedforward interval must be >= 1 frame, got {self.interval}")
+        super().__post_init__()
+        if self.m_min > self.m_max:
+            raise ConfigError(f"m_min ({self.m_min}) must not exceed m_max ({self.m_max})")
 
 
 @dataclass(frozen=True)
-class ObserverParams:
+class ObserverParams(ParamGroup):
     """Tracking State Observer: the 6-state Kalman filter (paper §3.2). The paper does
     not give Q and R; these are relative to the target diagonal ``d`` so one setting
     serves small and large targets."""
@@ -225,29 +277,29 @@ class ObserverParams:
     use_feedback: bool = True
     """Feedback on: the KF prediction is the search centre and the drift-guard anchor.
     Off (ablation): the last box is."""
-    accel_std: float = 0.03
+    accel_std: float = bounded(0.03, low=0.0)
     """Process noise: std of the target's acceleration per frame, × d. Higher follows
     sudden turns faster but smooths less."""
-    scale_accel_std: float = 0.01
+    scale_accel_std: float = bounded(0.01, low=0.0)
     """Process noise on the diagonal's rate of change, × d."""
-    meas_std_rd: float = 0.04
+    meas_std_rd: float = bounded(0.04, low=0.0, low_open=True)
     """Measurement noise of an RD box centre and diagonal, × d."""
-    meas_std_fd: float = 0.08
+    meas_std_fd: float = bounded(0.08, low=0.0, low_open=True)
     """Measurement noise of an FD box, × d: the FD is trusted less than the RD."""
-    velocity_gain: float = 0.0
+    velocity_gain: float = bounded(0.0, low=0.0, high=1.0)
     """How far the search centre moves from the last box (shifted by the camera's motion
     when ``camera_motion`` is on) towards the observer's prediction: 1 searches at the
     predicted centre (the paper), 0 at the last box, as the RD alone does. 0 by default:
     a Siamese RD's window pulls each measurement towards the search centre, so the
     prediction fed the detector's own drift back into the next search and lost whole
     sequences the RD alone tracks (``docs/design-choices.md``)."""
-    coast_velocity_decay: float = 0.9
+    coast_velocity_decay: float = bounded(0.9, low=0.0, high=1.0)
     """While LOST the observer coasts (predict only); its velocity is multiplied by this
     each frame so a stale velocity does not carry the prediction off the image."""
     camera_motion: bool = False
     """Estimate camera motion from background LK flow and feed it as the control input
     ``u``. Off on datasets (the paper's ``u = 0``); live profiles turn it on."""
-    camera_max_points: int = 80
+    camera_max_points: int = bounded(80, low=6, high=100000)
     """Background corners used for the camera-motion estimate."""
     output_filtered: bool = False
     """Report the observer's filtered centre and diagonal as the box instead of the
@@ -255,53 +307,53 @@ class ObserverParams:
 
 
 @dataclass(frozen=True)
-class DriftGuardParams:
+class DriftGuardParams(ParamGroup):
     """Drift guard on FD detections (paper §3.1)."""
 
-    gamma: float = 3.0
+    gamma: float = bounded(3.0, low=0.0, low_open=True)
     """γ: an FD centre farther than γ target diagonals from the prediction is replaced by
     the prediction."""
-    c_det_override: float = 0.3
+    c_det_override: float = bounded(0.3, low=0.0, high=1.0)
     """``c_det`` reported for a guarded frame."""
 
 
 @dataclass(frozen=True)
-class RecoveryParams:
+class RecoveryParams(ParamGroup):
     """The distracted search that re-finds a LOST target (paper §3.4.2; DESIGN.md §3)."""
 
     use_recovery: bool = True
     """Run the distracted search while LOST; off, the target is re-acquired only if the
     detector finds it again around the track."""
-    alpha0: float = math.pi / 6
+    alpha0: float = bounded(math.pi / 6, low=0.0, high=math.pi, low_open=True)
     """α₀, half-angle of the fan at loss (radians)."""
-    r_alpha: float = math.pi / 30
+    r_alpha: float = bounded(math.pi / 30, low=0.0)
     """r_α, growth of the half-angle per frame since loss: ``α_k = α₀ + r_α·k``. Faster
     growth covers sudden turns sooner but spreads the search thinner."""
-    rho0: float = 2.0
+    rho0: float = bounded(2.0, low=0.0, low_open=True)
     """ρ₀, fan radius at loss in target diagonals: ``R_k = d·(ρ₀ + r_ρ·k)``."""
-    r_rho: float = 0.5
+    r_rho: float = bounded(0.5, low=0.0)
     """r_ρ, growth of the radius per frame, in target diagonals."""
-    whole_image_area: float = 0.3
+    whole_image_area: float = bounded(0.3, low=0.0, high=1.0, low_open=True)
     """The fan becomes the whole image when the target covers more than this share of
     it (a large target can reappear anywhere) or when ``α_k ≥ π``."""
-    min_speed: float = 0.5
+    min_speed: float = bounded(0.5, low=0.0)
     """Below this speed at loss (px/frame) the direction is meaningless: the fan is a
     full disc around the predicted position."""
-    m_rec: int = 80
+    m_rec: int = bounded(80, low=1, high=100000)
     """M_rec, most FAST points taken in the fan per buffered frame."""
-    buffer_frames: int = 30
+    buffer_frames: int = bounded(30, low=1, high=10000)
     """Frames kept in the search buffer (their points, LK links and images)."""
-    min_buffered: int = 5
+    min_buffered: int = bounded(5, low=1, high=10000)
     """Frames to accumulate before candidates are evaluated (paper's M_min_acc)."""
-    min_cluster_points: int = 3
+    min_cluster_points: int = bounded(3, low=1, high=10000)
     """Clusters with fewer corners are not verified: isolated corners are texture."""
-    accept_min: float = 0.8
+    accept_min: float = bounded(0.8, low=0.0, high=1.0)
     """A candidate must also reach this ``Q_cand`` (besides beating the best quality of
     the loss), so that weak distractors are not accepted early in a loss, when the best
     quality so far is still low (``Q_cand`` has no histogram or point factor, so it runs
     higher than the ``Q_inst`` it is compared with). 0.8 is a raw peak of 0.48 at
     ``θ_p = 0.6``: ViTTrack scores background near 0.3, its target near 0.7."""
-    work_width: int = 640
+    work_width: int = bounded(640, low=16, high=100000)
     """Frames are downscaled to at most this width for the search's corners and LK; the
     RD verifies candidates on the full frame."""
     worker: str = "thread"
@@ -310,12 +362,15 @@ class RecoveryParams:
     reproducible (``hclt eval``)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.min_buffered > self.buffer_frames:
+            raise ConfigError(f"min_buffered ({self.min_buffered}) must not exceed buffer_frames ({self.buffer_frames})")
         if self.worker not in ("thread", "inline"):
             raise ConfigError(f"recovery worker {self.worker!r} is not thread or inline")
 
 
 @dataclass(frozen=True)
-class SweepParams:
+class SweepParams(ParamGroup):
     """The global sweep (:mod:`hclt_cli.loop.sweep`): while the target is LOST, one extra
     RD search per frame over tiles covering the image, which moves the track to a clearly
     better place. Not in the paper, whose distracted search looks only around where the
@@ -324,38 +379,34 @@ class SweepParams:
     use_sweep: bool = True
     """Off, a target that left the search region is found again only by the distracted
     search, after LOST."""
-    floor: float = 0.5
+    floor: float = bounded(0.5, low=0.0, high=1.0)
     """Raw RD score a place must reach, in the wide tile search and again in the normal
     search around it (ViTTrack scores background near 0.3). Recovery bench F: 0.611 at
     0.5, 0.608 at 0.45, 0.603 at 0.6; 0.45 is better on the 14 sequences (AUC 0.659
     against 0.655, all from yamaha), so the choice is close."""
-    margin: float = 0.1
+    margin: float = bounded(0.1, low=0.0, high=1.0)
     """How much the tile's score must beat the current box's raw score, so that the sweep
     does not trade a target for a distractor that scores about the same. A precaution:
     0 and 0.1 gave the same scores on the recovery bench and the 14 sequences, 0.2 a bench
     F of 0.608 against 0.611."""
-    search_scale: float = 1.5
+    search_scale: float = bounded(1.5, low=1.0, high=3.0)
     """Tile side in the RD's own search regions (``4·sqrt(w·h)`` each): the widest the
     Siamese RDs still localise well at, so the fewest tiles cover the image."""
 
-    def __post_init__(self) -> None:
-        if not 1.0 <= self.search_scale <= 3.0:
-            raise ConfigError(f"sweep search_scale {self.search_scale} is outside 1..3")
-
 
 @dataclass(frozen=True)
-class SamplerParams:
+class SamplerParams(ParamGroup):
     """Stage 1 on live input (paper §3.1; DESIGN.md §2): sample at
     ``f_S = min(f_C, f_T + Δf)`` and drop blurred frames. Files and folders bypass it
     (every frame is tracked) unless ``--realtime`` replays them at their native rate."""
 
-    delta_f: float = 2.0
+    delta_f: float = bounded(2.0, low=0.0)
     """Δf, FPS above the tracking rate ``f_T`` at which frames are offered, so the queue
     never runs dry but does not overflow either. Higher keeps the tracker busier and
     the queue fuller (more late drops)."""
-    rate_window: int = 30
+    rate_window: int = bounded(30, low=1, high=100000)
     """Inter-frame intervals in the moving average that estimates the camera rate f_C."""
-    blur_ratio: float = 1.2
+    blur_ratio: float = bounded(1.2, low=1.0, low_open=True)
     """A sampled frame is dropped as blurred when its blur metric ``B_fft`` exceeds this
     many times the median ``B_fft`` of the stream's last ``blur_window`` kept frames: a
     stream's scene shifts ``B_fft`` more than blur does, so a frame is judged against its
@@ -364,7 +415,7 @@ class SamplerParams:
     higher lets milder blur through (at 1.3, 0.6 % of Gaussian σ = 3 and 15-px
     motion-blurred copies pass, 5 % of one sequence's). Must be above 1; 1.2 is the
     middle of the range that dropped every blurred copy (``tests/test_blur.py``)."""
-    blur_window: int = 9
+    blur_window: int = bounded(9, low=1, high=100000)
     """Kept frames whose ``B_fft`` make the reference median. Shorter follows a changing
     scene sooner (fewer sharp frames dropped when the view turns to sky or water) but
     lets a few frames of unusual content move the median; longer is steadier but lags a
@@ -373,18 +424,18 @@ class SamplerParams:
     ratio in a row, the stream is taken to have changed (a new view, refocusing) and
     those frames become the reference, so a short window would adopt a long burst of
     blur."""
-    blur_warmup: int = 5
+    blur_warmup: int = bounded(5, low=1, high=100000)
     """Kept frames needed before the relative rule applies (a value above
     ``blur_window`` counts as ``blur_window``); until then only ``blur_threshold``
     drops frames. Fewer judges blur sooner after a stream starts, but on a median of
     fewer frames, which a blurred one among them moves more."""
-    blur_threshold: float = 1.0
+    blur_threshold: float = bounded(1.0, low=0.0, high=1.0, low_open=True)
     """Absolute ceiling: a frame whose ``B_fft`` exceeds this is dropped whatever the
     stream's median (a covered lens, a camera that shows a flat frame). 1.0, the
     default, turns it off: ``B_fft`` of sharp frames ranges from 0.15 (a street) to 0.55
     (sea and sky) between scenes, and blurred ones start at 0.28, so no one value suits
     every camera; a deployment whose scene is known can set one. Lower drops more."""
-    blur_size: int = 320
+    blur_size: int = bounded(320, low=8, high=100000)
     """Longest side of the gray frame the blur FFT runs on: the frame is reduced by
     powers of two until it fits, so 1280×720 and 640×360 become 320×180. Smaller is
     cheaper but blind to fine blur: at 160 the 720p sequences keep up to 35 % of their
@@ -392,34 +443,23 @@ class SamplerParams:
     (``benchmarks/blur_cost.py``). Larger costs more and, as ``B_fft`` of sharp frames
     then nears 1/``blur_ratio``, leaves the ratio less room (at 640 most blurred copies
     of the ``yamaha`` sequence pass)."""
-    blur_radius: float = 0.2
+    blur_radius: float = bounded(0.2, low=0.0, high=1.0, low_open=True, high_open=True)
     """Radius of the low-frequency disc, as a fraction of the half-spectrum; energy
     outside it counts as detail. Larger counts only the finest detail and starts to miss
     mild blur (at 0.25, 2 % of the blurred copies pass at ``blur_ratio`` 1.25, none at
     0.2); smaller counts coarse structure, which varies with the scene, as detail (at
     0.15, 1.7 % of the sharp frames are dropped instead of 0.9 %)."""
-    queue_size: int = 2
+    queue_size: int = bounded(2, low=1, high=10000)
     """Frames buffered between the sampler and the loop; the oldest is dropped (late)
     when full, so the loop always works on recent frames."""
-    reconnect_attempts: int = 3
+    reconnect_attempts: int = bounded(3, low=0, high=100000)
     """Times a live source that stops delivering is reopened before the run ends."""
-    reconnect_delay_s: float = 1.0
+    reconnect_delay_s: float = bounded(1.0, low=0.0)
     """Wait between reconnection attempts, seconds."""
-
-    def __post_init__(self) -> None:
-        if not self.blur_ratio > 1.0:
-            raise ConfigError(f"blur_ratio must be > 1, got {self.blur_ratio}")
-        for name in ("blur_window", "blur_warmup"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.blur_size < 8:
-            raise ConfigError(f"blur_size must be at least 8, got {self.blur_size}")
-        if not 0.0 < self.blur_radius < 1.0:
-            raise ConfigError(f"blur_radius must be within (0, 1), got {self.blur_radius}")
 
 
 @dataclass(frozen=True)
-class RuntimeParams:
+class RuntimeParams(ParamGroup):
     """Where and how fast the detectors run; set by the device profile."""
 
     backend: str = "onnxruntime"
@@ -437,19 +477,20 @@ class RuntimeParams:
     rknn_int8_search: bool = False
     """Run the int8 search backbone (``export-rknn --int8``) instead of the fp16 one:
     a few FPS more, at the price of occasional one-cell (≈8 px) peak shifts."""
-    intra_op_threads: int = 2
+    intra_op_threads: int = bounded(2, low=1, high=256)
     """onnxruntime intra-op threads of each RD session."""
-    opencv_threads: int = 0
+    opencv_threads: int = bounded(0, low=0, high=256)
     """``cv2.setNumThreads``; 0 lets OpenCV choose."""
     rd: str = "nanotrack-v3"
     """The Reliable Detector."""
     fd: str = "kcf"
     """The Fast Detector."""
-    input_scale: float = 1.0
+    input_scale: float = bounded(1.0, low=0.0, high=4.0, low_open=True)
     """Frames are resized by this factor before tracking (boxes are reported in the
     original frame); 0.5 quarters the pixel work on 1080p input."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend {self.backend!r} is not one of {', '.join(BACKENDS)}")
         for role in ("template", "search", "head"):
@@ -482,12 +523,13 @@ class HCLTParams:
     def with_values(self, values: dict[str, Any]) -> HCLTParams:
         """A copy with ``{name or group.name: value}`` applied (values already typed or
         strings to be parsed); raises ConfigError on unknown names or bad values."""
-        groups = {g.name: getattr(self, g.name) for g in fields(self)}
+        changes: dict[str, dict[str, Any]] = {}
         for key, raw in values.items():
             group_name, name = _locate(key)
-            group = groups[group_name]
-            groups[group_name] = replace(group, **{name: _coerce(group, name, raw)})
-        return replace(self, **groups)
+            changes.setdefault(group_name, {})[name] = _coerce(getattr(self, group_name), name, raw)
+        # each group is rebuilt once, with all its changes: its cross-checks (tau_low ≤
+        # tau_high...) see the new values together, whatever order they were given in
+        return replace(self, **{g: replace(getattr(self, g), **c) for g, c in changes.items()})
 
 
 def _groups() -> dict[str, type]:
@@ -600,9 +642,13 @@ def load_profile(name_or_path: str) -> Profile:
     known = builtin_profiles()
     path = known.get(name_or_path) or Path(name_or_path)
     if not path.is_file():
+        if name_or_path.endswith(".toml") or "/" in name_or_path:
+            raise ConfigError(f"profile file {name_or_path} does not exist")
         raise ConfigError(f"unknown profile {name_or_path!r}; built-in: {', '.join(sorted(known))}, or give a .toml path")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"cannot read profile {path}: it is not UTF-8 text") from None
     except (OSError, tomllib.TOMLDecodeError) as err:
         raise ConfigError(f"cannot read profile {path}: {err}") from None
     description = str(data.pop("description", ""))
@@ -631,8 +677,9 @@ def _costs(path: Path, table: Any) -> dict[str, float]:
     return costs
 
 
-def describe() -> list[tuple[str, str, Any, str]]:
-    """(group, name, default, doc) for every parameter: what ``hclt params`` prints."""
+def describe() -> list[tuple[str, str, Any, str, str]]:
+    """(group, name, default, range, doc) for every parameter: what ``hclt params``
+    prints."""
     import ast
     import inspect
 
@@ -641,7 +688,7 @@ def describe() -> list[tuple[str, str, Any, str]]:
         docs = _field_docs(cls, ast, inspect)
         for f in fields(cls):
             default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-            rows.append((group, f.name, default, docs.get(f.name, "")))
+            rows.append((group, f.name, default, range_text(f), docs.get(f.name, "")))
     return rows
 
 

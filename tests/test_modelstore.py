@@ -278,3 +278,12 @@ def test_a_file_is_hashed_once_until_it_changes(demo_manifest, dirs, monkeypatch
     os.utime(folder / "head.onnx", ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
     store.files("demo")
     assert len(calls) == 3
+
+
+@pytest.mark.parametrize("name", ['".."', '"."', '".hidden"'])
+def test_manifest_rejects_model_names_that_are_not_plain_folder_names(tmp_path: Path, name: str) -> None:
+    # `hclt models pull ..` with a user's manifest would otherwise write beside the cache
+    path = write_manifest(tmp_path / "m.toml", {"demo": DEMO})
+    path.write_text(path.read_text().replace("models.demo", f"models.{name}"))
+    with pytest.raises(ModelError, match="a model name is a folder name"):
+        load_manifest(path)

@@ -9,12 +9,12 @@ from hclt_cli.params import HCLTParams, builtin_profiles, describe, load_profile
 
 
 def test_names_are_unique_across_groups():
-    names = [name for _, name, _, _ in describe()]
+    names = [name for _, name, _, _, _ in describe()]
     assert len(names) == len(set(names))
 
 
 def test_every_parameter_is_documented():
-    missing = [f"{g}.{n}" for g, n, _, doc in describe() if not doc]
+    missing = [f"{g}.{n}" for g, n, _, _, doc in describe() if not doc]
     assert missing == []
 
 
@@ -98,3 +98,56 @@ def test_as_dict_round_trips():
     d = p.as_dict()
     assert d["quality"]["beta"] == 0.75
     assert set(d) == {f.name for f in fields(HCLTParams)}
+
+
+@pytest.mark.parametrize("values, message", [
+    # the values hclt was attacked with: each once crashed deep in the loop or ran on silently
+    ({"quality.theta_p": "0"}, "theta_p = 0 is out of range: need 0 < theta_p ≤ 1"),
+    ({"quality.hist_bins": "0,0,0"}, "hist_bins must be three bin counts"),
+    ({"hysteresis.theta_bad": "-0.5"}, "theta_bad = -0.5 is out of range"),
+    ({"hysteresis.n_bad": "0"}, "n_bad = 0 is out of range"),
+    ({"hysteresis.n_bad": str(10**20)}, "n_bad = 1e+20 is out of range"),
+    ({"quality.rf_window": "0"}, "rf_window = 0 is out of range"),
+    ({"runtime.intra_op_threads": "-1"}, "intra_op_threads = -1 is out of range"),
+    ({"tau_low": "0.9", "tau_high": "0.1"}, "tau_low (0.9) must not exceed tau_high (0.1)"),
+    ({"quality.beta": "2"}, "beta = 2 is out of range: need 0 ≤ beta < 1"),
+    ({"quality.beta": "nan"}, "bad value 'nan' for parameter 'beta'"),
+    ({"tau_low": "0.8", "tau_high": "0.9"}, None),  # both raised at once: checked together
+    ({"m_min": "40"}, "m_min (40) must not exceed m_max (30)"),
+])
+def test_out_of_range_values_are_refused_by_name(values, message):
+    if message is None:
+        HCLTParams().with_values(values)
+        return
+    with pytest.raises(ConfigError) as err:
+        HCLTParams().with_values(values)
+    assert message in str(err.value)
+
+
+def test_ranges_hold_for_the_library_api_and_profiles_too(tmp_path):
+    from hclt_cli.params import QualityParams
+
+    with pytest.raises(ConfigError, match="beta = 2"):
+        QualityParams(beta=2.0)  # constructed in code, no --param parsing involved
+    path = tmp_path / "mine.toml"
+    path.write_text("[hysteresis]\nn_bad = 0\n")
+    with pytest.raises(ConfigError, match="n_bad = 0 is out of range"):
+        load_profile(str(path))
+
+
+def test_every_default_is_in_its_range_and_every_number_has_one():
+    HCLTParams()  # the defaults pass their own checks
+    rows = describe()
+    numeric = [(g, n) for g, n, default, _, _ in rows
+               if isinstance(default, (int, float)) and not isinstance(default, bool)]
+    unbounded = [f"{g}.{n}" for g, n, _, allowed, _ in rows if (g, n) in numeric and not allowed]
+    assert numeric and unbounded == []
+
+
+def test_profile_files_that_cannot_be_read_are_named(tmp_path):
+    with pytest.raises(ConfigError, match="profile file .*missing.toml does not exist"):
+        load_profile(str(tmp_path / "missing.toml"))
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes('description = "caméra"\n'.encode("latin-1"))
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        load_profile(str(latin))

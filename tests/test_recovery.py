@@ -272,7 +272,7 @@ def test_the_buffer_never_exceeds_buffer_frames():
         state.evaluate_one(0.0)
         assert len(state.buffer) <= 6
     # never evaluates: only the bound pops
-    idle = _state(scene, rd, buffer_frames=6, min_buffered=50)
+    idle = _state(scene, rd, buffer_frames=6, min_buffered=6)
     for k in range(1, 30):
         idle.add_frame(scene.frames[k])
     assert [scene.index(b.image) for b in idle.buffer] == list(range(24, 30))

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from strict_json import load_strict
 
 from hclt_cli.eval.datasets import load_sequence, read_frame
 from hclt_cli.geometry import Box
@@ -55,7 +56,7 @@ def test_tracks_an_otb_folder_with_every_output(tmp_path, data_root, model_dir):
     assert result.returncode == 0, result.stderr
     rows = csv_rows(out / "track.csv")
     assert len(rows) == len(seq.frames) == video_frames(out / "track.mp4")
-    report = json.loads((out / "report.json").read_text())
+    report = load_strict(out / "report.json")  # no LOST frame here: no NaN either
     assert report["frames"] == len(seq.frames) and report["end_reason"] == "end of input"
     assert report["fps"]["tracker"] > 0 and 0 <= report["rd_share"] <= 1
     assert {"detect", "feedforward", "step", "capture"} <= set(report["stages_ms"])
@@ -96,6 +97,13 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     (["--init", "1000,10,20,20"], "outside"),
     (["--init", "10,10,0,20"], "no area"),
     (["--init", "10,10,20"], "4 numbers"),
+    (["--init", "nan,10,20,20"], "finite number"),
+    (["--init", "a,b,c,d"], "4 numbers"),
+    (["--init-from", "/tmp"], "is a folder"),
+    (["--init", "10,10,20,20", "--device", "/nonexistent/mine.toml"], "does not exist"),
+    (["--init", "10,10,20,20", "--param", "quality.theta_p=0"], "out of range"),
+    (["--init", "10,10,20,20", "--param", "quality.hist_bins=0,0,0"], "hist_bins"),
+    (["--init", "10,10,20,20", "--param", "tau_low=0.9", "--param", "tau_high=0.1"], "must not exceed"),
     (["--init", "10,10,20,20", "--device", "nosuch"], "unknown profile"),
     (["--init", "10,10,20,20", "--param", "nosuch=1"], "unknown parameter"),
     (["--init", "10,10,20,20", "--param", "beta=high"], "bad value"),
@@ -119,6 +127,26 @@ def test_bad_sources_give_one_line(tmp_path, model_dir):
         lines = result.stderr.strip().splitlines()
         assert result.returncode != 0 and len(lines) == 1, result.stderr
         assert lines[0].startswith("hclt: error:")
+
+
+def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_root, model_dir):
+    """The run stops with one line, and its outputs say it failed: nothing passes for
+    a finished short run."""
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for index, frame in enumerate(seq.frames[:12]):
+        (folder / f"{index:04d}.jpg").write_bytes(frame.read_bytes())
+    (folder / "0007.jpg").write_bytes(b"\xff\xd8 not really a jpeg")
+    out = tmp_path / "run"
+    result = hclt("track", str(folder), "--init", ",".join(f"{v:g}" for v in seq.init_box.as_tuple()), "--out", str(out),
+                  "--model-dir", str(model_dir))
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and lines[-1].startswith("hclt: error:"), result.stderr
+    assert "Traceback" not in result.stderr
+    report = load_strict(out / "report.json")
+    assert report["end_reason"].startswith("failed after 7 frames"), report["end_reason"]
+    assert len(csv_rows(out / "track.csv")) == 7 == video_frames(out / "track.mp4")
 
 
 def test_sigint_mid_run_leaves_complete_outputs(tmp_path, data_root, model_dir):

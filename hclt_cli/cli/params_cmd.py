@@ -1,4 +1,5 @@
-"""``hclt params``: every parameter, its default, the profile's value and what it does."""
+"""``hclt params``: every parameter, its default, the profile's value, its allowed range
+and what it does."""
 
 from __future__ import annotations
 
@@ -18,10 +19,10 @@ def params(device: str) -> None:
     profile = load_profile(device)
     values = profile.params().as_dict()
     table = Table(title=f"HCLT parameters (profile {profile.name}: {profile.description})")
-    for col in ("name", "default", profile.name, "what it does"):
+    for col in ("name", "default", profile.name, "range", "what it does"):
         table.add_column(col, overflow="fold")
-    for group, name, default, doc in describe():
+    for group, name, default, allowed, doc in describe():
         value = values[group][name]
         shown = f"[bold]{value}[/]" if value != default else str(value)
-        table.add_row(f"{group}.{name}", str(default), shown, doc)
+        table.add_row(f"{group}.{name}", str(default), shown, allowed, doc)
     Console(width=None if sys.stdout.isatty() else 200).print(table)

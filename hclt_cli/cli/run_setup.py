@@ -36,6 +36,9 @@ def init_box(text: str | None, path: Path | None) -> Box:
         except ValueError as err:
             raise InputError(f"--init: {err}") from None
     assert path is not None
+    if path.is_dir():
+        raise InputError(f"--init-from: {path} is a folder; give its ground-truth file "
+                         "(groundtruth_rect.txt or groundtruth.txt)")
     if not path.is_file():
         raise InputError(f"--init-from: no such file {path}")
     first = read_ground_truth(path)[0]

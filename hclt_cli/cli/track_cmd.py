@@ -104,6 +104,10 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         except KeyboardInterrupt:
             stats.end_reason = "interrupted (Ctrl-C pressed twice)"
             raise
+        except Exception as err:
+            # The outputs are closed and kept, but must not pass for a finished run.
+            stats.end_reason = f"failed after {stats.frames + 1} frames: {_first_line(err)}"
+            raise
         finally:
             if not stats.end_reason:
                 stats.end_reason = src.end_reason or "end of input"
@@ -119,6 +123,11 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     _print_summary(console, report, out)
     if stopper.cause is not None:
         raise click.exceptions.Exit(SIGNAL_EXIT.get(stopper.cause, 1))
+
+
+def _first_line(err: Exception) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
 
 
 def _build_tracker(params: HCLTParams, builder: TrackerBuilder, console: Console) -> HCLTracker:

@@ -94,17 +94,24 @@ def write_result(results_dir: Path, dataset: str, tracker: str, sequence: str, r
 
 
 def read_result(results_dir: Path, dataset: str, tracker: str, sequence: str) -> SequenceResult | None:
-    """The stored result, or None when it is absent or incomplete."""
+    """The stored result, or None when it is absent, incomplete or unreadable (a file
+    that is not the rows this module writes is as good as none: the run is made again)."""
     boxes_path, time_path = result_paths(results_dir, dataset, tracker, sequence)
     if not (boxes_path.is_file() and time_path.is_file()):
         return None
-    rows = np.loadtxt(boxes_path, delimiter=",", ndmin=2)
-    times = np.loadtxt(time_path, delimiter=",", ndmin=2)
-    if rows.shape[1] != 5 or times.shape != (rows.shape[0], 2):
+    try:
+        rows = np.loadtxt(boxes_path, delimiter=",", ndmin=2)
+        times = np.loadtxt(time_path, delimiter=",", ndmin=2)
+    except (OSError, ValueError):
+        return None
+    if rows.ndim != 2 or rows.shape[1] != 5 or times.shape != (rows.shape[0], 2):
         return None
     boxes = tuple(Box(*map(float, r[:4])) for r in rows)
     rec_path = records_path(results_dir, dataset, tracker, sequence)
-    rd_frames = sum(r["detector"] == "RD" for r in read_records(rec_path)) if rec_path.is_file() else None
+    try:
+        rd_frames = sum(r["detector"] == "RD" for r in read_records(rec_path)) if rec_path.is_file() else None
+    except (OSError, ValueError, KeyError):
+        return None
     return SequenceResult(boxes, rows[:, 4].copy(), times[:, 0].copy(), times[:, 1].copy(), rd_frames)
 
 
