@@ -50,7 +50,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import argparse
 import datetime
-import json
 import platform
 import sys
 import time
@@ -70,6 +69,7 @@ from hclt_cli.errors import HcltError
 from hclt_cli.eval.datasets import Sequence, discover, read_frame
 from hclt_cli.eval.metrics import overall_metrics, sequence_metrics
 from hclt_cli.geometry import Box
+from hclt_cli.io.json_out import write_json
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import DetectorTracker, TrackerBuilder
 
@@ -720,7 +720,7 @@ def main() -> None:
         )
     print_verdict(console, report)
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(report, indent=1) + "\n")
+    write_json(args.output, report)
     console.print(f"wrote {args.output}")
 
 

@@ -30,7 +30,6 @@ user cache after ``hclt models pull lightfc_fp32``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from collections.abc import Callable
@@ -44,6 +43,7 @@ from rich.table import Table
 
 from hclt_cli.eval.datasets import discover, read_frame
 from hclt_cli.eval.metrics import overall_metrics, sequence_metrics
+from hclt_cli.io.json_out import write_json
 from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
@@ -190,8 +190,7 @@ def main() -> None:
         split.add_row(r["rd"], *(f"{r['own_ms_per_fd_frame'][k]:.3f}" for k in keys))
     console.print(split)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"share": args.share, "overrides": overrides, "rows": rows}, indent=2) + "\n")
+        write_json(args.json, {"share": args.share, "overrides": overrides, "rows": rows})
 
 
 if __name__ == "__main__":

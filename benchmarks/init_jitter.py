@@ -21,7 +21,6 @@ search runs inline, as in ``hclt eval``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -33,6 +32,7 @@ from rich.table import Table
 from hclt_cli.eval.datasets import Sequence, discover, read_frame
 from hclt_cli.eval.metrics import sequence_metrics
 from hclt_cli.geometry import Box
+from hclt_cli.io.json_out import write_json
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 
@@ -93,8 +93,7 @@ def main() -> None:
         summary[rd] = {seq.name: {"rd": results[(rd, seq.name)], "hybrid": results[(f"hclt:{rd}", seq.name)]}
                        for seq in sequences}
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"jitters": JITTERS, "auc": summary}, indent=2) + "\n")
+        write_json(args.json, {"jitters": JITTERS, "auc": summary})
 
 
 if __name__ == "__main__":

@@ -28,7 +28,6 @@ Models and data come from ``HCLT_MODEL_DIR`` and ``HCLT_DATA_ROOT``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from pathlib import Path
 
@@ -38,6 +37,7 @@ from rich.progress import Progress
 from rich.table import Table
 
 from hclt_cli.eval.datasets import Sequence, discover, read_frame
+from hclt_cli.io.json_out import write_json
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 
@@ -154,8 +154,7 @@ def main() -> None:
                       f"{r['width_range'][0]:.2f}…{r['width_range'][1]:.2f}")
     Console(width=160).print(table)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
+        write_json(args.json, {"rows": rows})
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from strict_json import load_strict
 
 pytestmark = pytest.mark.slow
 
@@ -48,7 +49,7 @@ def test_runs_caches_and_reports(small_root, tmp_path, model_dir):
             assert len(rows) == 40 and len(rows[0].split(",")) == 5
             assert (results / "otb" / tracker / f"{seq}_time.txt").is_file()
     assert (results / "otb" / "hclt_vittrack" / "Crossing_records.csv").is_file()
-    report = json.loads((results / "otb" / "report.json").read_text())
+    report = load_strict(results / "otb" / "report.json")  # --longterm scores have ±inf thresholds
     assert set(report["trackers"]) == {"kcf", "vittrack", "hclt:vittrack"}
     assert 0 < report["trackers"]["vittrack"]["sequence_mean"]["auc"] <= 20 / 21
     assert "hclt:vittrack" in report["longterm"]
@@ -98,9 +99,9 @@ def test_bad_input_gives_one_line(case, message, small_root, tmp_path, model_dir
 def test_a_change_to_the_loop_invalidates_stored_results(tmp_path, small_root, model_dir):
     """One changed line in hclt_cli/loop/ gives the package another fingerprint, and
     results stored under another fingerprint are run again."""
-    import hclt_cli
     import numpy as np
 
+    import hclt_cli
     from hclt_cli.eval.datasets import discover
     from hclt_cli.eval.results import SequenceResult, write_result
     from hclt_cli.eval.runner import EvalSetup, mark_configs, package_fingerprint, pending_jobs

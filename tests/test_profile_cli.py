@@ -6,7 +6,6 @@ The runs are bounded with ``--frames`` so the file stays well under a minute."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import subprocess
@@ -15,12 +14,13 @@ from pathlib import Path
 
 import pytest
 from rich.console import Console
+from strict_json import load_strict
 
 from hclt_cli.cli import main, profile_cmd
 from hclt_cli.cli.profile_view import ProfileResult
 from hclt_cli.device.calibration import Calibration, save_calibration
 from hclt_cli.device.mode import ModeDecision
-from hclt_cli.device.probe import CpuCluster, CpuFreqPolicy, DeviceInfo, DevfreqDevice, ThermalZone
+from hclt_cli.device.probe import CpuCluster, CpuFreqPolicy, DevfreqDevice, DeviceInfo, ThermalZone
 from hclt_cli.device.profiling import (
     NOT_RUN,
     RD_INFERENCE,
@@ -55,7 +55,7 @@ def profile_run(tmp_path: Path, model_dir: Path, *args: str) -> tuple[dict, str]
     result = hclt("profile", *args, "--frames", str(FRAMES), "--json", str(out),
                   "--model-dir", str(model_dir))
     assert result.returncode == 0, result.stderr
-    return json.loads(out.read_text()), result.stdout
+    return load_strict(out), result.stdout
 
 
 def check_common(doc: dict, stdout: str) -> None:

@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from strict_json import load_strict
 
 from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import discover, load_sequence, read_frame
@@ -129,7 +130,7 @@ def test_the_bench_files(tmp_path: Path) -> None:
     assert list(jump.gt) == [src.gt[i] for i in kept]
     assert jump.frames[48].read_bytes() == src.frames[64].read_bytes()  # the jump
 
-    manifest = json.loads((out / MANIFEST).read_text())
+    manifest = load_strict(out / MANIFEST)
     assert manifest["seed"] is None and manifest["skipped"] == {}
     entry = manifest["cases"][2]
     assert entry == {
