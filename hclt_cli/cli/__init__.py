@@ -6,6 +6,7 @@ non-zero exit here, at the edge; nothing below prints or exits.
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 
@@ -21,24 +22,46 @@ from hclt_cli import __version__
 from hclt_cli.errors import HcltError
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "bench": ("bench_cmd", "bench", "Benchmarks that hclt generates from real sequences."),
+    "eval": ("eval_cmd", "eval_", "Evaluate trackers on every sequence below a dataset root."),
+    "models": ("models_cmd", "models", "List, fetch and verify model weights."),
+    "params": ("params_cmd", "params", "List HCLT's parameters (names for --param and profile files)."),
+    "profile": ("profile_cmd", "profile", "Per-stage latency and FPS of a device profile."),
+    "track": ("track_cmd", "track", "Track one target in a video, image folder, camera or stream."),
+}
+"""Command name → (module under ``hclt_cli.cli``, attribute, one-line help for ``--help``)."""
+
+
+class LazyGroup(click.Group):
+    """A group that imports a command's module only when that command runs.
+
+    The commands pull in onnxruntime, OpenCV, onnx, filterpy and matplotlib; importing all
+    of them for ``hclt --version``, ``--help`` or a mistyped option took seconds. The
+    listing in ``--help`` reads the one-line help from :data:`COMMANDS` instead.
+    """
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in COMMANDS:
+            return None
+        module_name, attribute, _ = COMMANDS[cmd_name]
+        module = importlib.import_module(f"hclt_cli.cli.{module_name}")
+        command = getattr(module, attribute)
+        assert isinstance(command, click.Command)
+        return command
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, COMMANDS[name][2]) for name in self.list_commands(ctx)])
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="hclt")
 def cli() -> None:
     """hclt: fast, robust single-object tracking (Hybrid Closed-Loop Tracker)."""
-
-
-def _register_commands() -> None:
-    from hclt_cli.cli import bench_cmd, eval_cmd, models_cmd, params_cmd, profile_cmd, track_cmd
-
-    cli.add_command(track_cmd.track)
-    cli.add_command(eval_cmd.eval_)
-    cli.add_command(profile_cmd.profile)
-    cli.add_command(models_cmd.models)
-    cli.add_command(params_cmd.params)
-    cli.add_command(bench_cmd.bench)
-
-
-_register_commands()
 
 
 def main(argv: list[str] | None = None) -> None:
