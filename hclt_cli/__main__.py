@@ -1,3 +1,3 @@
-from hclt_cli.cli import main
+from hclt_cli.entry import main
 
 main()

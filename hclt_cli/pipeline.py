@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -61,13 +62,15 @@ class RunStats:
 
 
 def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink], stats: RunStats, *,
-               stop: threading.Event, on_record: Callable[[FrameRecord], None] | None = None) -> None:
+               stop: threading.Event, on_record: Callable[[FrameRecord], None] | None = None,
+               whole: Callable[[], AbstractContextManager[object]] = nullcontext) -> None:
     """Track every frame ``frames`` yields until it ends or ``stop`` is set, filling the
     caller's ``stats`` as it goes (so they are there even when a sink raises).
 
     ``stats.end_reason`` becomes ``"stopped"`` when ``stop`` ended the run; otherwise
     the caller fills it from the source. Exceptions propagate; the caller closes the
-    sinks in ``finally``.
+    sinks in ``finally``. Each frame's writes run inside ``whole()``, which the caller can
+    use to keep an abort from splitting them, so every sink ends on the same frame.
     """
     for sink in sinks:
         stats.sink_ms.setdefault(sink.name, [])
@@ -82,14 +85,15 @@ def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink],
             record = tracker.step(item.image, item.index, item.timestamp)
             t2 = time.perf_counter()
             t_prev = t2
-            for sink in sinks:
-                sink.write(item.image, record)
-                now = time.perf_counter()
-                stats.sink_ms[sink.name].append((now - t_prev) * 1000.0)
-                t_prev = now
-            stats.capture_ms.append((t1 - t0) * 1000.0)
-            stats.track_ms.append((t2 - t1) * 1000.0)
-            stats.frame_ms.append((t_prev - t0) * 1000.0)
+            with whole():
+                for sink in sinks:
+                    sink.write(item.image, record)
+                    now = time.perf_counter()
+                    stats.sink_ms[sink.name].append((now - t_prev) * 1000.0)
+                    t_prev = now
+                stats.capture_ms.append((t1 - t0) * 1000.0)
+                stats.track_ms.append((t2 - t1) * 1000.0)
+                stats.frame_ms.append((t_prev - t0) * 1000.0)
             if on_record is not None:
                 on_record(record)
         if stop.is_set():

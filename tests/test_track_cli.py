@@ -149,7 +149,10 @@ def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_ro
     assert len(csv_rows(out / "track.csv")) == 7 == video_frames(out / "track.mp4")
 
 
-def test_sigint_mid_run_leaves_complete_outputs(tmp_path, data_root, model_dir):
+@pytest.mark.parametrize("second_after_s", [None, 0.005, 0.05])
+def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_root, model_dir):
+    """One Ctrl-C stops after the current frame; a second one, wherever it lands, aborts
+    without leaving one output a frame ahead of another."""
     seq = load_sequence(data_root / "vot" / "yamaha", dataset="vot")
     out = tmp_path / "run"
     mcap_path = out / "run.mcap"
@@ -164,12 +167,16 @@ def test_sigint_mid_run_leaves_complete_outputs(tmp_path, data_root, model_dir):
             break
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
+    if second_after_s is not None:
+        time.sleep(second_after_s)
+        proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == 130 or (second_after_s and proc.returncode == -signal.SIGINT), stderr
     assert "Traceback" not in stderr
-    report = json.loads((out / "report.json").read_text())
+    report = load_strict(out / "report.json")
     rows = csv_rows(csv_path)
-    assert report["end_reason"] == "stopped by SIGINT"
+    expected = {"stopped by SIGINT"} | ({"interrupted (Ctrl-C pressed twice)"} if second_after_s else set())
+    assert report["end_reason"] in expected
     assert 60 < len(rows) < len(seq.frames)
     assert len(rows) == report["frames"] == video_frames(out / "track.mp4")
     with mcap_path.open("rb") as f:
@@ -204,7 +211,7 @@ def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, 
     finally:
         server.close()
     assert result.returncode == 0, result.stderr
-    report = json.loads((out / "report.json").read_text())
+    report = load_strict(out / "report.json")
     counters = report["sampler"]
     assert "stream" in report["end_reason"] or "reconnect" in report["end_reason"], report["end_reason"]
     assert counters["received"] == counters["sampled"] + counters["dropped_rate"]

@@ -235,7 +235,7 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
         stderr = Console(stderr=True)
         stderr.print(f"profiling {prof.name} in {decision.mode} mode on {src.description}",
                      style="dim", highlight=False)
-        run_setup.run(stderr, run_setup.limited(frames, limit), clock, timed, stats, summary, stopper.event, src,
+        run_setup.run(stderr, run_setup.limited(frames, limit), clock, timed, stats, summary, stopper, src,
              sampler)
         if stats.frames == 0:
             raise InputError(f"{spec}: no frame after the first, nothing to profile")

@@ -4,7 +4,6 @@ sampler for live input), the sinks, and the progress-reporting run loop."""
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterator
 from contextlib import ExitStack
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from hclt_cli.cli.signals import GracefulStop
 from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box, parse_box
@@ -105,7 +105,7 @@ def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, 
 
 
 def run(console: Console, frames: Iterator[Any], tracker: HCLTracker, sinks: list[Sink], stats: RunStats,
-         summary: RecordSummary, stop: threading.Event, src: Any, sampler: Any) -> None:
+         summary: RecordSummary, stopper: GracefulStop, src: Any, sampler: Any) -> None:
     columns = [TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[fps]} FPS  {task.fields[state]}"), TimeElapsedColumn()]
     with Progress(*columns, console=console, transient=False) as bar:
@@ -123,7 +123,7 @@ def run(console: Console, frames: Iterator[Any], tracker: HCLTracker, sinks: lis
                 bar.update(task, advance=5, fps=f"{1.0 / ema[0]:.0f}" if ema[0] > 0 else "-",
                            state=f"{record.state} Q={record.q_t:.2f}")
 
-        run_frames(frames, tracker, sinks, stats, stop=stop, on_record=on_record)
+        run_frames(frames, tracker, sinks, stats, stop=stopper.event, on_record=on_record, whole=stopper.deferred)
         bar.update(task, completed=stats.frames)
 
 

@@ -88,19 +88,21 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         stack.callback(tracker.close)
         out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
         mcap = None if no_mcap else mcap_path or out / "track.mcap"
+        # Entered before the sinks so that it is still in force while they close.
+        stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
         sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description)
         for sink in sinks:
             stack.callback(sink.close)
+        stack.callback(stopper.hold)
 
         summary, stats = RecordSummary(), RunStats()
-        stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
         init_record = tracker.init(first.image, box, first.index, first.timestamp)
         for sink in sinks:
             sink.write(first.image, init_record)
         remaining = run_setup.limited(frames, max_frames - 1 if max_frames else None)
         console.print(f"[bold]hclt track[/] {src.description} → {out}/  (profile {profile.name}, RD {hclt_params.runtime.rd}, FD {hclt_params.runtime.fd})")
         try:
-            run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper.event, src, sampler)
+            run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper, src, sampler)
         except KeyboardInterrupt:
             stats.end_reason = "interrupted (Ctrl-C pressed twice)"
             raise
@@ -109,6 +111,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
             stats.end_reason = f"failed after {stats.frames + 1} frames: {_first_line(err)}"
             raise
         finally:
+            stopper.hold()
             if not stats.end_reason:
                 stats.end_reason = src.end_reason or "end of input"
             elif stats.end_reason == "stopped":

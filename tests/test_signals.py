@@ -1,0 +1,56 @@
+"""Ctrl-C at the edges of a run: before the command has loaded, and a second Ctrl-C while
+a frame is being written to the outputs."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from hclt_cli.cli.signals import GracefulStop
+
+
+def test_a_second_ctrl_c_inside_a_frame_write_aborts_after_it():
+    written = []
+    with GracefulStop() as stopper:
+        with pytest.raises(KeyboardInterrupt):
+            with stopper.deferred():
+                os.kill(os.getpid(), signal.SIGINT)  # first: stop after this frame
+                written.append("csv")
+                os.kill(os.getpid(), signal.SIGINT)  # second: abort, but not mid-frame
+                written.append("video")
+                written.append("mcap")
+    assert stopper.event.is_set() and stopper.cause == "SIGINT"
+    assert written == ["csv", "video", "mcap"]
+
+
+def test_a_second_ctrl_c_outside_a_frame_write_aborts_at_once():
+    with GracefulStop() as stopper:
+        os.kill(os.getpid(), signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the handler runs before this returns
+    assert stopper.event.is_set()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay_s", [0.05, 0.15, 0.3, 0.6])
+def test_ctrl_c_while_the_command_loads_gives_one_line(delay_s, sample_dir, tmp_path):
+    """Wherever the interrupt lands — interpreter start, imports, model loading — the
+    user sees at most one line from hclt and an interrupted exit status, never a
+    traceback."""
+    clip = sample_dir / "synthetic"
+    proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(clip / "clip.mp4"),
+                             "--init-from", str(clip / "groundtruth_rect.txt"), "--out", str(tmp_path / "run")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert "Traceback" not in stderr, stderr
+    # 130 from hclt's handler; -SIGINT when Python itself re-raises the signal on exit
+    # (the shell shows 130 for both).
+    assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
