@@ -149,6 +149,55 @@ def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_ro
     assert len(csv_rows(out / "track.csv")) == 7 == video_frames(out / "track.mp4")
 
 
+def test_outputs_never_mix_runs_or_outlive_a_failed_start(tmp_path, sample_dir, model_dir):
+    clip = sample_dir / "synthetic"
+    args = ("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"),
+            "--max-frames", "5", "--model-dir", str(model_dir))
+    out = tmp_path / "run"
+    assert hclt(*args, "--out", str(out)).returncode == 0
+    assert {p.name for p in out.iterdir()} == {"track.csv", "track.mp4", "track.mcap", "report.json"}
+    again = hclt(*args, "--out", str(out), "--no-video", "--no-mcap")
+    assert again.returncode == 0, again.stderr
+    assert {p.name for p in out.iterdir()} == {"track.csv", "report.json"}
+    failed = tmp_path / "failed"
+    (tmp_path / "a-file").write_text("")
+    result = hclt(*args, "--out", str(failed), "--mcap", str(tmp_path / "a-file" / "x.mcap"))
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert not (failed / "track.csv").exists() and not (failed / "track.mp4").exists()
+
+
+def test_a_truncated_video_is_reported_as_ended_early(tmp_path, sample_dir, model_dir):
+    """OpenCV's read fails alike at the end of a file and at its cut: the container's
+    frame count tells them apart, and the run says so in its report and exit status."""
+    capture = cv2.VideoCapture(str(sample_dir / "synthetic" / "clip.mp4"))
+    whole = tmp_path / "whole.avi"
+    writer = None
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        if writer is None:
+            writer = cv2.VideoWriter(str(whole), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, frame.shape[1::-1])
+        writer.write(frame)
+    assert writer is not None
+    writer.release()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
+    gt = (sample_dir / "synthetic" / "groundtruth_rect.txt").read_text().splitlines()[0]
+    runs = {}
+    for video in (whole, cut):
+        out = tmp_path / video.stem
+        runs[video.stem] = hclt("track", str(video), "--init", gt, "--out", str(out), "--no-mcap",
+                                "--model-dir", str(model_dir))
+    assert runs["whole"].returncode == 0, runs["whole"].stderr
+    assert load_strict(tmp_path / "whole" / "report.json")["end_reason"] == "end of input"
+    assert runs["cut"].returncode == 3, runs["cut"].stderr
+    report = load_strict(tmp_path / "cut" / "report.json")
+    assert report["end_reason"].startswith("input ended early:"), report["end_reason"]
+    assert f"of the {video_frames(whole)} frames" in report["end_reason"]
+    assert report["frames"] == len(csv_rows(tmp_path / "cut" / "track.csv")) < video_frames(whole)
+
+
 @pytest.mark.parametrize("second_after_s", [None, 0.005, 0.05])
 def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_root, model_dir):
     """One Ctrl-C stops after the current frame; a second one, wherever it lands, aborts
@@ -210,7 +259,8 @@ def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, 
                       "--param", "reconnect_attempts=1", "--param", "reconnect_delay_s=0.2")
     finally:
         server.close()
-    assert result.returncode == 0, result.stderr
+    assert result.returncode == 3, result.stderr  # complete outputs, but not the end asked for
+    assert "hclt: warning:" in result.stderr and "Traceback" not in result.stderr
     report = load_strict(out / "report.json")
     counters = report["sampler"]
     assert "stream" in report["end_reason"] or "reconnect" in report["end_reason"], report["end_reason"]

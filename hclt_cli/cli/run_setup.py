@@ -94,14 +94,29 @@ def frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack) -> tu
 
 def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, image_every: int | None,
            params: HCLTParams, profile: str, source: str) -> list[Sink]:
-    sinks: list[Sink] = [CsvRecordWriter(out / "track.csv")]
-    if not no_video:
-        sinks.append(AnnotatedVideoSink(out / "track.mp4", fps or 30.0))
-    if mcap_path is not None:
-        from hclt_cli.io.mcap_log import McapSink
+    """The run's outputs in ``out``, all opened or none: a sink that cannot be opened
+    removes the files the others had created. The default video and MCAP files a previous
+    run left in ``out`` are removed when this run does not write them, so the folder never
+    mixes two runs."""
+    for path, kept in ((out / "track.mp4", not no_video), (out / "track.mcap", mcap_path == out / "track.mcap")):
+        if not kept:
+            path.unlink(missing_ok=True)
+    opened: list[tuple[Sink, Path]] = []
+    try:
+        opened.append((CsvRecordWriter(out / "track.csv"), out / "track.csv"))
+        if not no_video:
+            opened.append((AnnotatedVideoSink(out / "track.mp4", fps or 30.0), out / "track.mp4"))
+        if mcap_path is not None:
+            from hclt_cli.io.mcap_log import McapSink
 
-        sinks.append(McapSink(mcap_path, params=params, profile=profile, source=source, image_every=image_every))
-    return sinks
+            mcap = McapSink(mcap_path, params=params, profile=profile, source=source, image_every=image_every)
+            opened.append((mcap, mcap_path))
+    except BaseException:
+        for sink, path in opened:
+            sink.close()
+            path.unlink(missing_ok=True)
+        raise
+    return [sink for sink, _ in opened]
 
 
 def run(console: Console, frames: Iterator[Any], tracker: HCLTracker, sinks: list[Sink], stats: RunStats,

@@ -26,13 +26,15 @@ from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.errors import InputError
 from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.json_out import write_json
+from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, load_profile, parse_assignments
 from hclt_cli.pipeline import RunStats
 from hclt_cli.trackers import TrackerBuilder
 
-
-
+EARLY_END_EXIT = 3
+"""Exit status of a run whose input ended without being asked to (a stream that died, a
+truncated file): its outputs are complete, but scripts must not take it for a full run."""
 
 
 @click.command()
@@ -113,7 +115,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         finally:
             stopper.hold()
             if not stats.end_reason:
-                stats.end_reason = src.end_reason or "end of input"
+                stats.end_reason = src.end_reason or (f"--max-frames {max_frames} reached" if max_frames
+                                                      else END_OF_INPUT)
             elif stats.end_reason == "stopped":
                 stats.end_reason = f"stopped by {stopper.cause}" if stopper.cause else "stopped"
             extra: dict[str, Any] = {"output": {s.name: str(getattr(s, "path", "")) for s in sinks},
@@ -126,6 +129,9 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     _print_summary(console, report, out)
     if stopper.cause is not None:
         raise click.exceptions.Exit(SIGNAL_EXIT.get(stopper.cause, 1))
+    if src.end_reason is not None and not ended_as_asked(src.end_reason):
+        console.print(f"hclt: warning: {src.end_reason}", style="yellow", highlight=False)
+        raise click.exceptions.Exit(EARLY_END_EXIT)
 
 
 def _first_line(err: Exception) -> str:

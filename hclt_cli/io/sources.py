@@ -66,6 +66,23 @@ class SourceFrame:
     timestamp: float
 
 
+END_OF_INPUT = "end of input"
+STOPPED = "stopped"
+
+
+def ended_as_asked(end_reason: str | None) -> bool:
+    """Whether a source's ``end_reason`` is a normal end: the whole file or folder was
+    read, or the run asked it to stop. Anything else (a stream that died, a file that
+    decoded fewer frames than it announced) means the run did not end by choice."""
+    return end_reason in (END_OF_INPUT, STOPPED)
+
+
+TRUNCATION_TOLERANCE = 0.01
+"""Share of a video's announced frame count that may be missing before its end counts
+as early: containers estimate the count from duration and rate, which can be off by a
+frame or two on a file that is whole."""
+
+
 class Source(ABC):
     """Frames from one input, with what the user should know about it.
 
@@ -147,16 +164,26 @@ class VideoFileSource(Source):
         try:
             while image is not None:
                 if self._stop.is_set():
-                    self.end_reason = "stopped"
+                    self.end_reason = STOPPED
                     return
                 self.counters["delivered"] += 1
                 yield SourceFrame(image, index, index / self._media_fps)
                 index += 1
                 ok, raw = self._capture.read()
                 image = _to_bgr8(raw, self.path) if ok and raw is not None else None
-            self.end_reason = "end of input"
+            self.end_reason = self._early_end(index) or END_OF_INPUT
         finally:
             self._capture.release()
+
+    def _early_end(self, decoded: int) -> str | None:
+        """Why a file that stopped decoding after ``decoded`` frames ended early, if it did:
+        OpenCV's ``read`` fails the same way at the end of a file and at a corrupt or
+        missing part, so the container's own count is the only witness."""
+        announced = self.frame_count
+        if announced is None or decoded >= announced - max(2, TRUNCATION_TOLERANCE * announced):
+            return None
+        return (f"input ended early: {decoded} of the {announced} frames {self.path.name} announces "
+                "could be decoded (a truncated or corrupt file)")
 
     def close(self) -> None:
         super().close()
@@ -190,7 +217,7 @@ class FolderSource(Source):
         shape = self._first.shape
         for index, path in enumerate(self.files):
             if self._stop.is_set():
-                self.end_reason = "stopped"
+                self.end_reason = STOPPED
                 return
             image = self._first if index == 0 else _read_image(path)
             if image.shape != shape:
@@ -200,7 +227,7 @@ class FolderSource(Source):
                 )
             self.counters["delivered"] += 1
             yield SourceFrame(image, index, index / self.fps)
-        self.end_reason = "end of input"
+        self.end_reason = END_OF_INPUT
 
 
 def _folder_images(folder: Path) -> list[Path]:
