@@ -65,7 +65,7 @@ def _opencv(name: str, runtime: RuntimeConfig, tracker: Any, *, scored: bool) ->
 @register_tracker("cv2-nano", "OpenCV TrackerNano with the NanoTrack v2 weights (baseline)")
 def cv2_nano(store: Any, runtime: RuntimeConfig) -> OpenCVTracker:
     files = store.files("nanotrack_v2")
-    params = cv2.TrackerNano_Params()
+    params = cv2.TrackerNano.Params()
     params.backbone = str(files["backbone"])
     params.neckhead = str(files["head"])
     return _opencv("cv2-nano", runtime, cv2.TrackerNano.create(params), scored=True)
@@ -73,7 +73,7 @@ def cv2_nano(store: Any, runtime: RuntimeConfig) -> OpenCVTracker:
 
 @register_tracker("cv2-vit", "OpenCV TrackerVit with the ViTTrack 2023 weights (baseline)")
 def cv2_vit(store: Any, runtime: RuntimeConfig) -> OpenCVTracker:
-    params = cv2.TrackerVit_Params()
+    params = cv2.TrackerVit.Params()
     params.net = str(store.files("vittrack_2023")["vitTracker"])
     return _opencv("cv2-vit", runtime, cv2.TrackerVit.create(params), scored=True)
 

@@ -571,10 +571,10 @@ def _coerce(group: Any, name: str, raw: Any) -> Any:
                 raise ValueError(raw)
             return value
         if hint is float:
-            value = float(raw)
-            if not math.isfinite(value):
+            number = float(raw)
+            if not math.isfinite(number):
                 raise ValueError(raw)
-            return value
+            return number
         if hint is str:
             return str(raw)
         if typing.get_origin(hint) is tuple:
@@ -687,7 +687,7 @@ def describe() -> list[tuple[str, str, Any, str, str]]:
     for group, cls in _groups().items():
         docs = _field_docs(cls, ast, inspect)
         for f in fields(cls):
-            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc, operator]
             rows.append((group, f.name, default, range_text(f), docs.get(f.name, "")))
     return rows
 

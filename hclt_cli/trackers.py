@@ -12,9 +12,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
-from hclt_cli.detectors.base import Detector, Frame, detector_specs, get_spec
+from hclt_cli.detectors.base import Detector, FastDetector, Frame, ReliableDetector, detector_specs, get_spec
 from hclt_cli.errors import ConfigError
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
@@ -188,8 +188,9 @@ class TrackerBuilder:
         from hclt_cli.loop.sweep import GlobalSweep
         from hclt_cli.loop.tracker import HCLTracker
 
-        rd = self.detector(params.runtime.rd, runtime, kind="rd")
-        fd = self.detector(params.runtime.fd, runtime, kind="fd")
+        # The registry's kind check makes these the protocols the loop needs.
+        rd = cast(ReliableDetector, self.detector(params.runtime.rd, runtime, kind="rd"))
+        fd = cast(FastDetector, self.detector(params.runtime.fd, runtime, kind="fd"))
         theta_p = params.quality.theta_p
         recovery = None
         if params.recovery.use_recovery:

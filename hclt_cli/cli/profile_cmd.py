@@ -272,7 +272,7 @@ def _estimator(decision: ModeDecision, prof: Profile, builder: TrackerBuilder,
         return None, None, ()
     if board is not None and path is not None:
         host_kernels = run_reference_kernels(reference_backbone(builder))
-        notes = ()
+        notes: tuple[str, ...] = ()
         if board.profile != prof.name:
             notes = (f"note: the calibration's NPU latencies were measured with profile "
                      f"{board.profile}, this run is {prof.name}",)

@@ -19,9 +19,8 @@ from hclt_cli.geometry import Box, parse_box
 from hclt_cli.io.csv_log import CsvRecordWriter
 from hclt_cli.io.fps_report import RecordSummary
 from hclt_cli.io.video_sink import AnnotatedVideoSink
-from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams
-from hclt_cli.pipeline import RunStats, Sink, run_frames
+from hclt_cli.pipeline import RunStats, Sink, Stepper, run_frames
 
 MIN_INSIDE = 0.5
 """Share of the init box that must lie inside the first frame."""
@@ -119,7 +118,7 @@ def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, 
     return [sink for sink, _ in opened]
 
 
-def run(console: Console, frames: Iterator[Any], tracker: HCLTracker, sinks: list[Sink], stats: RunStats,
+def run(console: Console, frames: Iterator[Any], tracker: Stepper, sinks: list[Sink], stats: RunStats,
          summary: RecordSummary, stopper: GracefulStop, src: Any, sampler: Any) -> None:
     columns = [TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[fps]} FPS  {task.fields[state]}"), TimeElapsedColumn()]

@@ -91,6 +91,15 @@ class ReliableDetector(Detector, Protocol):
         frame takes as much of the new size as that many of its own steps would have."""
 
 
+class FastDetector(Detector, Protocol):
+    """An FD: a :class:`Detector` whose model the loop re-trains at a rate it chooses
+    (fully on the box of an RD frame, not at all on its own frames)."""
+
+    def update(self, frame: Frame, box: Box, rate: float | None = None) -> None:
+        """Re-train on the target at ``box``, blending the new model in at ``rate``
+        (``1.0`` replaces the model; ``None`` takes the detector's own rate)."""
+
+
 DetectorKind = Literal["rd", "fd"]
 ModelFiles = Mapping[str, Path]
 """A model's files by role (the file stem in the manifest: ``backbone``, ``head``...)."""

@@ -224,16 +224,17 @@ class KCF:
             raise ValueError(f"kcf: update rate must be in [0, 1], got {rate}")
         if self._alphaf is None:
             eta = 1.0
-        self._set_size(box.w, box.h, reshape=eta == 1.0)
+        grid = self._set_size(box.w, box.h, reshape=eta == 1.0)
         x, _ = self._features(frame, box.center)
         xf = cv2.dft(x, flags=cv2.DFT_COMPLEX_OUTPUT)
         xx = float(np.dot(x.ravel(), x.ravel()))
         kf = self._kernel_correlation(xf, xx, xf, xx)
-        alphaf = _to_complex(self._grid.yf) / (_to_complex(kf) + self.params.lambda_)
+        alphaf = _to_complex(grid.yf) / (_to_complex(kf) + self.params.lambda_)
         alphaf = _to_opencv(alphaf)
         if eta == 1.0:
             self._xf, self._alphaf = xf, alphaf
         else:
+            assert self._xf is not None and self._alphaf is not None  # eta < 1 only once trained
             self._xf = cv2.addWeighted(self._xf, 1.0 - eta, xf, eta, 0.0)
             self._alphaf = cv2.addWeighted(self._alphaf, 1.0 - eta, alphaf, eta, 0.0)
         # ‖x‖² of the interpolated template, by Parseval (the DFT is unnormalised).
@@ -249,28 +250,29 @@ class KCF:
         response peak; ``score`` is the peak value (about 1 on the training patch),
         ``extras["psr"]`` the peak-to-sidelobe ratio.
         """
-        if self._alphaf is None:
+        xf, alphaf, trained_size = self._xf, self._alphaf, self._size
+        if xf is None or alphaf is None or trained_size is None:
             raise RuntimeError("kcf: detect() before init()")
         t0 = time.perf_counter()
         z, (sx, sy) = self._features(frame, center)
         zf = cv2.dft(z, flags=cv2.DFT_COMPLEX_OUTPUT)
         zz = float(np.dot(z.ravel(), z.ravel()))
-        kzf = self._kernel_correlation(zf, zz, self._xf, self._xx)
+        kzf = self._kernel_correlation(zf, zz, xf, self._xx)
         response = cv2.idft(
-            cv2.mulSpectrums(kzf, self._alphaf, 0), flags=cv2.DFT_SCALE | cv2.DFT_REAL_OUTPUT
+            cv2.mulSpectrums(kzf, alphaf, 0), flags=cv2.DFT_SCALE | cv2.DFT_REAL_OUTPUT
         )
         _, peak, _, (col, row) = cv2.minMaxLoc(response)
         dx, dy = self._subpixel_shift(response, row, col)
-        w, h = self._size
+        w, h = trained_size
         box = Box.from_center(center[0] + dx / sx, center[1] + dy / sy, w, h)
         psr = self._psr(response, row, col, peak)
         evidence = math.log(max(psr, 1e-3))
         return Detection(box, float(peak), SCORE_SCALE(evidence), time_s=time.perf_counter() - t0,
                          extras={"psr": psr, "evidence": evidence})
 
-    def _set_size(self, w: float, h: float, *, reshape: bool) -> None:
+    def _set_size(self, w: float, h: float, *, reshape: bool) -> _Grid:
         """Adopt a new box size: the image crop it implies and, on a full reset or the
-        first training, the template shape and its window and target."""
+        first training, the template shape and its window and target (returned)."""
         p = self.params
         self._size = (float(w), float(h))
         patch_w, patch_h = p.padding * w, p.padding * h
@@ -285,6 +287,7 @@ class KCF:
         self._halvings = math.floor(math.log2(ratio)) if ratio >= 2.0 else 0
         step = 2**self._halvings
         self._crop = (step * max(1, round(patch_w / step)), step * max(1, round(patch_h / step)))
+        return self._grid
 
     def _features(
         self, frame: Frame, center: tuple[float, float]
@@ -316,11 +319,13 @@ class KCF:
             patch = cv2.resize(patch, half, interpolation=cv2.INTER_AREA)
         shrink = patch.shape[0] * patch.shape[1] > rows * cols
         interpolation = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
-        patch = cv2.resize(patch, (cols, rows), interpolation=interpolation)
-        patch *= 1.0 / 255.0
-        patch -= float(patch.mean())
-        patch *= self._grid.window
-        return patch, (cols / crop_w, rows / crop_h)
+        # getRectSubPix made it float32 already; asarray only tells the type checker so.
+        features = np.asarray(cv2.resize(patch, (cols, rows), interpolation=interpolation), dtype=np.float32)
+        features *= 1.0 / 255.0
+        features -= float(features.mean())
+        assert self._grid is not None  # _set_size ran before any crop
+        features *= self._grid.window
+        return features, (cols / crop_w, rows / crop_h)
 
     @staticmethod
     def _span(c: float, n: int, limit: int) -> tuple[int, int]:

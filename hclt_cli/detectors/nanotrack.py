@@ -38,6 +38,7 @@ import numpy as np
 from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
 from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.detectors.crops import context_side, mean_colour, siamfc_crop
+from hclt_cli.errors import ModelError
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.backends import ImageInput, ModelPart, open_sessions
 from hclt_cli.runtime.config import RuntimeConfig
@@ -144,7 +145,7 @@ def penalized_peak(
     return Peak(best, float(score[best]), float(penalty[best]), float(pscore[best]))
 
 
-def _change(ratio: np.ndarray) -> np.ndarray:
+def _change(ratio: np.ndarray | float) -> np.ndarray:
     return np.maximum(ratio, 1.0 / ratio)
 
 
@@ -190,7 +191,10 @@ class NanoTrack:
         self._template_net = sessions["template"]
         self._search_net = sessions["search"]
         self._head = sessions["head"]
-        self.score_size = int(self._head.outputs[0].shape[-1])
+        score_size = self._head.outputs[0].shape[-1]
+        if not isinstance(score_size, int):
+            raise ModelError(f"{name}: the head's score map has no fixed size ({score_size!r})")
+        self.score_size = score_size
         self._window = hanning_window(self.score_size)
         self._template: np.ndarray | None = None
         self._fill = (0, 0, 0)

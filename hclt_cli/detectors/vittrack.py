@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
 from hclt_cli.detectors.center_head import centred_hann, clip_box, decode, normalise
 from hclt_cli.detectors.confidence import ScoreScale, logit
@@ -48,7 +50,7 @@ class ViTTrack:
         self.name = name
         self._net = make_session(files["vitTracker"], runtime)
         self._window = centred_hann(int(self._net.get_outputs()[0].shape[-1]))
-        self._template = None
+        self._template: np.ndarray | None = None
 
     def init(self, frame: Frame, box: Box) -> None:
         """Take the template: a ``2·sqrt(w·h)`` square around ``box``, resized to 128."""

@@ -28,11 +28,13 @@ def plot_success_precision(reports: list[TrackerReport], out_dir: Path, title: s
         ranked = sorted(reports, key=lambda r: -_score(r, kind))
         for i, rep in enumerate(ranked):
             m = rep.metrics.sequence_mean
-            style = {"color": COLOURS(i % 10), "linestyle": "-" if i < 10 else "--"}
+            colour, linestyle = COLOURS(i % 10), "-" if i < 10 else "--"
             if kind == "success":
-                ax.plot(SUCCESS_THRESHOLDS, m.success_curve, label=f"{rep.name} [{m.auc:.3f}]", **style)
+                ax.plot(SUCCESS_THRESHOLDS, m.success_curve, label=f"{rep.name} [{m.auc:.3f}]",
+                        color=colour, linestyle=linestyle)
             else:
-                ax.plot(PRECISION_THRESHOLDS, m.precision_curve, label=f"{rep.name} [{m.precision:.3f}]", **style)
+                ax.plot(PRECISION_THRESHOLDS, m.precision_curve, label=f"{rep.name} [{m.precision:.3f}]",
+                        color=colour, linestyle=linestyle)
         if kind == "success":
             ax.set(xlabel="Overlap threshold", ylabel="Success rate", xlim=(0, 1), ylim=(0, 1.0),
                    title=f"Success plots of OPE — {title}")

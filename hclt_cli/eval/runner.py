@@ -63,7 +63,8 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
     folder is stale and every sequence runs again, so a changed loop, model or profile
     never silently reuses old boxes.
     """
-    todo, done = [], []
+    todo: list[Job] = []
+    done: list[Job] = []
     for name in trackers:
         config = tracker_config(name, setup)
         fresh = read_config(setup.results_dir, setup.dataset, name) == config
@@ -184,7 +185,7 @@ def run_jobs(jobs: list[Job], setup: EvalSetup, workers: int, progress: Progress
     ``intra_op_threads // workers`` threads (at least 1). Errors in a worker re-raise here."""
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:
-            run_job(job, setup, lambda n, job=job: progress(job, n))
+            run_job(job, setup, functools.partial(progress, job))
         return
     share = max(1, setup.runtime.intra_op_threads // workers)
     worker_setup = replace(setup, runtime=replace(setup.runtime, intra_op_threads=share, opencv_threads=1))

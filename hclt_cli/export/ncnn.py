@@ -38,6 +38,7 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnx
@@ -176,9 +177,17 @@ class _Builder:
         self.initializers.append(numpy_helper.from_array(array, name))
         return name
 
-    def node(self, op: str, inputs: Sequence[str], output: str, name: str, **attrs: object) -> str:
+    def node(self, op: str, inputs: Sequence[str], output: str, name: str, **attrs: Any) -> str:
         self.nodes.append(helper.make_node(op, list(inputs), [output], name=name, **attrs))
         return output
+
+    def number(self, layer: Layer, key: int, default: float | None = None) -> float:
+        """Scalar parameter ``key`` of ``layer`` (``default`` when absent); an array or a
+        missing required value there is a malformed file."""
+        value = layer.params.get(key, default)
+        if value is None or isinstance(value, tuple):
+            raise self.fail(layer, f"parameter {key} must be one number")
+        return value
 
     def fail(self, layer: Layer, what: str) -> ConversionError:
         return ConversionError(f"{self.label} line {layer.line}: {layer.type} {layer.name}: {what}")
@@ -260,35 +269,34 @@ def _only(b: _Builder, layer: Layer, allowed: dict[int, object]) -> None:
 
 
 def _convolution(b: _Builder, layer: Layer, reader: WeightReader) -> None:
-    p = layer.params
     _only(b, layer, {0: None, 1: None, 11: None, 2: None, 12: None, 3: None, 13: None, 4: None, 14: None,
                      15: None, 16: None, 5: None, 6: None, 7: None, 8: 0, 9: None, 10: None, 18: 0.0, 19: 0})
-    out_c = int(p[0])
-    kw = int(p.get(1, 0))
-    kh = int(p.get(11, kw))
-    group = int(p.get(7, 1)) if layer.type == "ConvolutionDepthWise" else 1
-    size = int(p[6])
+    out_c = int(b.number(layer, 0))
+    kw = int(b.number(layer, 1, 0))
+    kh = int(b.number(layer, 11, kw))
+    group = int(b.number(layer, 7, 1)) if layer.type == "ConvolutionDepthWise" else 1
+    size = int(b.number(layer, 6))
     if kw <= 0 or out_c <= 0 or size % (out_c * kw * kh):
         raise b.fail(layer, f"weight_data_size {size} does not fit {out_c} outputs of {kh}×{kw}")
     in_c = size // (out_c * kw * kh)  # per group
-    pad_l, pad_t = int(p.get(4, 0)), int(p.get(14, p.get(4, 0)))
-    pad_r, pad_b = int(p.get(15, pad_l)), int(p.get(16, pad_t))
+    pad_l, pad_t = int(b.number(layer, 4, 0)), int(b.number(layer, 14, b.number(layer, 4, 0)))
+    pad_r, pad_b = int(b.number(layer, 15, pad_l)), int(b.number(layer, 16, pad_t))
     if min(pad_l, pad_t, pad_r, pad_b) < 0:
         raise b.fail(layer, "automatic ('same') padding is not supported")
     weight = reader.tagged(size, f"{layer.name} weights").reshape(out_c, in_c, kh, kw)
     inputs = [b.value(layer.inputs[0]), b.const(f"{layer.name}.weight", weight)]
-    if int(p.get(5, 0)):
+    if int(b.number(layer, 5, 0)):
         inputs.append(b.const(f"{layer.name}.bias", reader.raw(out_c, f"{layer.name} bias")))
-    conv = layer.outputs[0] if int(p.get(9, 0)) == 0 else f"{layer.name}.conv"
+    conv = layer.outputs[0] if int(b.number(layer, 9, 0)) == 0 else f"{layer.name}.conv"
     b.node("Conv", inputs, conv, layer.name, kernel_shape=[kh, kw], group=group,
-           dilations=[int(p.get(12, p.get(2, 1))), int(p.get(2, 1))],
-           strides=[int(p.get(13, p.get(3, 1))), int(p.get(3, 1))], pads=[pad_t, pad_l, pad_b, pad_r])
+           dilations=[int(b.number(layer, 12, b.number(layer, 2, 1))), int(b.number(layer, 2, 1))],
+           strides=[int(b.number(layer, 13, b.number(layer, 3, 1))), int(b.number(layer, 3, 1))], pads=[pad_t, pad_l, pad_b, pad_r])
     _activation(b, layer, conv, layer.outputs[0])
     b.rank[layer.outputs[0]] = 3
 
 
 def _activation(b: _Builder, layer: Layer, src: str, dst: str) -> None:
-    kind = int(layer.params.get(9, 0))
+    kind = int(b.number(layer, 9, 0))
     if kind == 0:
         return
     if kind == 1:
@@ -321,7 +329,7 @@ _BINARY = {0: "Add", 1: "Sub", 2: "Mul", 3: "Div"}
 
 def _binary(b: _Builder, layer: Layer, reader: WeightReader) -> None:
     _only(b, layer, {0: None})
-    op = _BINARY.get(int(layer.params.get(0, 0)))
+    op = _BINARY.get(int(b.number(layer, 0, 0)))
     if op is None or len(layer.inputs) != 2:
         raise b.fail(layer, f"only add, sub, mul and div of two blobs are supported (op {layer.params.get(0, 0)})")
     b.node(op, [b.value(i) for i in layer.inputs], layer.outputs[0], layer.name)
@@ -338,7 +346,7 @@ def _pooling(b: _Builder, layer: Layer, reader: WeightReader) -> None:
 
 def _reshape(b: _Builder, layer: Layer, reader: WeightReader) -> None:
     _only(b, layer, {0: None, 1: None, 2: None})
-    dims = [int(layer.params[k]) for k in (2, 1, 0) if k in layer.params]  # c, h, w present
+    dims = [int(b.number(layer, k)) for k in (2, 1, 0) if k in layer.params]  # c, h, w present
     if not dims or 0 in dims or any(d < -1 for d in dims):
         raise b.fail(layer, "only explicit sizes and -1 are supported")
     shape = b.const(f"{layer.name}.shape", np.array([1, *dims], np.int64))
@@ -375,7 +383,7 @@ def _gelu(b: _Builder, layer: Layer, reader: WeightReader) -> None:
 
 def _concat(b: _Builder, layer: Layer, reader: WeightReader) -> None:
     _only(b, layer, {0: None})
-    axis = int(layer.params.get(0, 0))
+    axis = int(b.number(layer, 0, 0))
     rank = b.rank[layer.inputs[0]]
     if not 0 <= axis < rank:
         raise b.fail(layer, f"axis {axis} is not one of the blob's {rank} axes")
@@ -386,7 +394,7 @@ def _concat(b: _Builder, layer: Layer, reader: WeightReader) -> None:
 def _clip_layer(b: _Builder, layer: Layer, reader: WeightReader) -> None:
     _only(b, layer, {0: None, 1: None})
     _clip(b, layer.name, b.value(layer.inputs[0]), layer.outputs[0],
-          float(layer.params.get(0, -math.inf)), float(layer.params.get(1, math.inf)))
+          float(b.number(layer, 0, -math.inf)), float(b.number(layer, 1, math.inf)))
     b.rank[layer.outputs[0]] = b.rank[layer.inputs[0]]
 
 

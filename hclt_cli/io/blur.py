@@ -198,4 +198,4 @@ def _weights(h: int, w: int, radius: float) -> tuple[tuple[np.ndarray, np.ndarra
     mirrored = np.where((k == 0) | (k == h // 2), 1.0, 2.0)
     first = (mirrored * ((k > 0) & (ky <= radius / 2)), mirrored * (k > 0))
     last = (mirrored * (np.hypot(ky, 0.5) <= radius / 2), mirrored)
-    return tuple(tuple(a.astype(np.float32) for a in part) for part in (inner, first, last))
+    return tuple((np.asarray(on, np.float32), np.asarray(every, np.float32)) for on, every in (inner, first, last))

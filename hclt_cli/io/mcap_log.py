@@ -127,7 +127,7 @@ class McapLog:
             if not ok:
                 raise RuntimeError("OpenCV could not JPEG-encode the frame")
             self._write(self._image, log_time, foxglove.compressed_image(stamp, jpeg.tobytes(), FRAME_ID))
-        self._write(self._annotations, log_time, annotations(stamp, record, extra_annotations or ()))
+        self._write(self._annotations, log_time, image_annotations(stamp, record, extra_annotations or ()))
         self._write(self._state, log_time, record_message(record))
         self.frames += 1
 
@@ -193,7 +193,7 @@ def run_metadata(params: HCLTParams, profile: str, source: str) -> dict[str, dic
 # -- message contents ---------------------------------------------------------------------
 
 
-def annotations(
+def image_annotations(
     stamp: dict[str, int], record: FrameRecord, extras: Iterable[Extra]
 ) -> dict[str, Any]:
     """``foxglove.ImageAnnotations`` for one record.

@@ -27,7 +27,7 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Self
@@ -204,7 +204,7 @@ class FolderSource(Source):
         super().__init__()
         self.folder = folder
         self.files = _folder_images(folder)
-        self.fps = folder_fps
+        self.fps = self._rate = folder_fps
         self.frame_count = len(self.files)
         self._first = _read_image(self.files[0])
         h, w = self._first.shape[:2]
@@ -226,7 +226,7 @@ class FolderSource(Source):
                     f"({self.files[0].name}) is {_size(self._first)}; all frames must have one size"
                 )
             self.counters["delivered"] += 1
-            yield SourceFrame(image, index, index / self.fps)
+            yield SourceFrame(image, index, index / self._rate)
         self.end_reason = END_OF_INPUT
 
 
@@ -441,6 +441,7 @@ class RealtimeReplay(LatestFrameSource):
         start: float | None = None
         first = 0.0
         frames = self.inner.frames()
+        assert isinstance(frames, Generator)  # every Source.frames is a generator function
         try:
             for frame in frames:
                 if start is None:

@@ -51,7 +51,7 @@ class AnnotatedVideoSink:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise OutputError(f"cannot create {self.path.parent}: {err.strerror}") from None
-        fourcc = cv2.VideoWriter_fourcc(*FOURCC[self.path.suffix.lower()])
+        fourcc = cv2.VideoWriter.fourcc(*FOURCC[self.path.suffix.lower()])
         writer = cv2.VideoWriter(str(self.path), fourcc, self.fps, (width, height))
         if not writer.isOpened():
             raise OutputError(f"cannot write video {self.path}")

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -135,8 +136,8 @@ class FeaturePoints:
 
     def __init__(self, params: FeedforwardParams, quality: QualityParams) -> None:
         self.params = params
-        self.fast = cv2.FastFeatureDetector_create(params.fast_threshold, nonmaxSuppression=True)
-        self.lk = {
+        self.fast = cv2.FastFeatureDetector.create(params.fast_threshold, nonmaxSuppression=True)
+        self.lk: dict[str, Any] = {
             "winSize": (params.lk_window, params.lk_window),
             "maxLevel": params.lk_levels,
             "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03),

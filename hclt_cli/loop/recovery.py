@@ -96,7 +96,7 @@ class SearchState:
         self.k = max(self.loss.frames_since - 1, 0)
         w = self.image_size[0]
         self.scale = min(1.0, self.params.work_width / w)
-        self.fast = cv2.FastFeatureDetector_create(12, nonmaxSuppression=True)
+        self.fast = cv2.FastFeatureDetector.create(12, nonmaxSuppression=True)
 
     def add_frame(self, frame: Frame, k: int | None = None) -> None:
         """A frame since the loss (the ``k``-th from the last good frame; default: the
@@ -130,7 +130,8 @@ class SearchState:
             return None
         group = oldest.clusters[oldest.next_cluster]
         oldest.next_cluster += 1
-        centroid = tuple(float(v) for v in oldest.points[group].mean(axis=0))
+        mean_x, mean_y = oldest.points[group].mean(axis=0)
+        centroid = (float(mean_x), float(mean_y))
         det = self.rd.detect(oldest.image, centroid, size)
         q_cand = min(max(det.confidence / self.theta_p, 0.0), 1.0)
         self.tried += 1

@@ -23,7 +23,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from hclt_cli.detectors.base import Detection, Detector, Frame
+from hclt_cli.detectors.base import Detection, FastDetector, Frame, ReliableDetector
 from hclt_cli.geometry import Box
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
@@ -85,7 +85,7 @@ class HCLTracker:
     0 while LOST.
     """
 
-    def __init__(self, rd: Detector, fd: Detector, params: HCLTParams, recovery: Recovery | None = None,
+    def __init__(self, rd: ReliableDetector, fd: FastDetector, params: HCLTParams, recovery: Recovery | None = None,
                  name: str | None = None, clock: Clock | None = None) -> None:
         self.rd, self.fd, self.params = rd, fd, params
         self.recovery = recovery
