@@ -5,3 +5,18 @@ the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` 
 """
 
 __version__ = "0.1.0"
+
+_API = ("Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker")
+"""The library API (:mod:`hclt_cli.api`), loaded on first use: ``import hclt_cli`` (and
+so the ``hclt`` command's start-up) must not pull in OpenCV and onnxruntime."""
+
+
+def __getattr__(name: str) -> object:
+    if name in _API:
+        from hclt_cli import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'hclt_cli' has no attribute {name!r}")
+
+
+__all__ = ["__version__", *_API]

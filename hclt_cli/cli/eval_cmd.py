@@ -19,7 +19,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
-from hclt_cli.cli.runtime_setup import runtime_for_here
+from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.eval.datasets import BENCHMARKS, Sequence, discover
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS

@@ -20,7 +20,7 @@ from rich.console import Console
 from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
-from hclt_cli.cli.runtime_setup import runtime_for_here
+from hclt_cli.device.here import runtime_for_here
 from hclt_cli.cli import run_setup
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.errors import InputError

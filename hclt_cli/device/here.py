@@ -1,7 +1,7 @@
-"""The runtime a command actually gets from a profile on this machine.
+"""The runtime a tracker actually gets from a profile on this machine.
 
 A profile states what its device should use (``rk3588`` says RKNN on the NPU). On any
-other machine there is no NPU, so ``track`` and ``eval`` run the same profile — its
+other machine there is no NPU, so ``track``, ``eval`` and the library run the same profile — its
 parameters, thread budget and detectors — with the RD on onnxruntime, and say so, rather
 than refusing. ``hclt profile`` makes the same decision explicit with ``--mode``.
 """

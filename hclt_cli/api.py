@@ -1,0 +1,150 @@
+"""hclt as a Python library: build a tracker by name, start it on a box, feed it frames.
+
+    from hclt_cli import HybridTracker
+
+    with HybridTracker(rd="vittrack") as tracker:
+        tracker.init(first_frame, (x, y, w, h))
+        for frame in frames:
+            result = tracker.update(frame)   # result.box, result.score, result.lost
+
+The names, parameters and device profiles are the command line's (``hclt eval --list``,
+``hclt params``): ``HybridTracker()`` is exactly what ``hclt track`` runs at the ``pc``
+profile. Nothing here prints, opens an output file or reads the terminal; bad names,
+boxes or values raise :class:`hclt_cli.errors.HcltError` subclasses whose message is
+one line.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from hclt_cli.detectors.base import Frame
+from hclt_cli.device.here import runtime_for_here
+from hclt_cli.errors import InputError
+from hclt_cli.geometry import Box
+from hclt_cli.loop.record import FrameRecord
+from hclt_cli.params import HCLTParams, load_profile
+from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder
+
+BoxLike = Box | Sequence[float]
+"""A :class:`Box` or any ``(x, y, w, h)`` sequence: top-left corner and size, pixels."""
+
+
+def as_box(box: BoxLike) -> Box:
+    """``box`` as a :class:`Box`; four finite numbers with a positive width and height."""
+    values: tuple[float, ...]
+    if isinstance(box, Box):
+        values = box.as_tuple()
+    else:
+        try:
+            values = tuple(float(v) for v in box)
+        except (TypeError, ValueError):
+            raise InputError(f"box {box!r}: expected (x, y, w, h) numbers") from None
+        if len(values) != 4:
+            raise InputError(f"box {box!r}: expected 4 values (x, y, w, h), got {len(values)}")
+    if not all(math.isfinite(v) for v in values):
+        raise InputError(f"box {values}: every value must be a finite number")
+    if values[2] <= 0 or values[3] <= 0:
+        raise InputError(f"box {values}: width and height must be positive")
+    return Box(*values)
+
+
+def checked_frame(frame: Any) -> Frame:
+    """``frame`` if it is an image the detectors can read: a BGR ``uint8`` array of shape
+    (H, W, 3), as OpenCV decodes it."""
+    if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 \
+            or frame.shape[2] != 3 or frame.size == 0:
+        kind = f"{frame.dtype} array of shape {frame.shape}" if isinstance(frame, np.ndarray) else type(frame).__name__
+        raise InputError(f"a frame must be a BGR (H, W, 3) uint8 image, got {kind}")
+    return frame
+
+
+@dataclass(frozen=True, slots=True)
+class Update:
+    """One frame's answer. ``score`` is the tracker's confidence (for the hybrid ``Q_t``,
+    0 while LOST); ``record`` is the hybrid's full per-frame record (None for a plain
+    detector), the same one its CSV and MCAP logs are written from."""
+
+    box: Box
+    score: float
+    lost: bool
+    record: FrameRecord | None = None
+
+
+class TrackerHandle:
+    """Any tracker hclt knows, by its command-line name: ``kcf``, ``lightfc``,
+    ``vittrack``, ``cv2-nano``, ``hclt:vittrack[quality.beta=0.7]``...
+
+    ``params`` (names as in ``hclt params``) apply to hybrids on top of the ``device``
+    profile. Use it as a context manager, or call :meth:`close`: the hybrid's recovery
+    search runs on a worker thread.
+    """
+
+    def __init__(self, name: str, *, device: str = "pc", params: Mapping[str, Any] | None = None,
+                 model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
+        overrides = tuple((key, str(value)) for key, value in (params or {}).items())
+        builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides,
+                                 Path(calibration) if calibration else None)
+        self.params: HCLTParams | None = builder.hybrid_params(name) if name.startswith(HYBRID_PREFIX) else None
+        """The hybrid's parameters (None for a plain tracker)."""
+        runtime, self.note = runtime_for_here(self.params or load_profile(device).params())
+        """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
+        runtime.apply_opencv()
+        self._tracker: Tracker = builder.build(name, runtime)
+        self.name = name
+        self._started = False
+
+    def init(self, frame: Frame, box: BoxLike) -> Update:
+        """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it)."""
+        start = as_box(box)
+        record = self._tracker.init(checked_frame(frame), start)
+        self._started = True
+        return Update(start, 1.0, False, record if isinstance(record, FrameRecord) else None)
+
+    def update(self, frame: Frame) -> Update:
+        """Track the next frame."""
+        if not self._started:
+            raise InputError(f"{self.name}: update() before init()")
+        result = self._tracker.track(checked_frame(frame))
+        record = result.info.get("record")
+        if isinstance(record, FrameRecord):
+            return Update(result.box, result.score, record.state == "LOST", record)
+        return Update(result.box, result.score, False)
+
+    def close(self) -> None:
+        """Release the tracker's worker thread, if it has one (idempotent)."""
+        close = getattr(self._tracker, "close", None)
+        if close is not None:
+            close()
+
+    def __enter__(self) -> TrackerHandle:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        self.close()
+
+
+class HybridTracker(TrackerHandle):
+    """The hybrid closed loop ``hclt:<rd>`` with the ``device`` profile's defaults;
+    ``rd=None`` takes the profile's RD (LightFC for ``pc``)."""
+
+    def __init__(self, rd: str | None = None, *, device: str = "pc", params: Mapping[str, Any] | None = None,
+                 model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
+        name = f"{HYBRID_PREFIX}{rd or load_profile(device).params().runtime.rd}"
+        super().__init__(name, device=device, params=params, model_dir=model_dir, calibration=calibration)
+
+
+def create_tracker(name: str, **options: Any) -> TrackerHandle:
+    """The tracker called ``name`` on the command line (see :class:`TrackerHandle`)."""
+    return TrackerHandle(name, **options)
+
+
+__all__ = ["Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker"]

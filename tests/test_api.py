@@ -1,0 +1,100 @@
+"""The library API as a user meets it: the README's example, tuple boxes, a ``with``
+block, every tracker name, and bad input as one-line errors."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import hclt_cli
+from hclt_cli.errors import ConfigError, InputError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def readme_example() -> str:
+    text = (REPO / "README.md").read_text()
+    match = re.search(r"<!-- library example -->\s*```python\n(.*?)```", text, re.S)
+    assert match, "README.md has no library example"
+    return match.group(1)
+
+
+def first_frames(n: int) -> list[np.ndarray]:
+    clip = cv2.VideoCapture(str(REPO / "samples" / "synthetic" / "clip.mp4"))
+    frames = []
+    while len(frames) < n:
+        ok, frame = clip.read()
+        assert ok
+        frames.append(frame)
+    return frames
+
+
+def test_the_readme_example_runs_and_tracks(model_dir):
+    result = subprocess.run([sys.executable, "-c", readme_example()], cwd=REPO, capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert re.match(r"mean IoU 0\.\d\d over 159 frames", result.stdout), result.stdout
+
+
+def test_a_tracker_takes_a_tuple_or_a_box_and_closes_in_a_with_block(model_dir):
+    frames = first_frames(6)
+    start = (120.0, 80.0, 40.0, 60.0)
+    noise = np.random.default_rng(0)
+    with hclt_cli.HybridTracker(rd="vittrack", model_dir=model_dir) as tracker:
+        assert tracker.name == "hclt:vittrack" and tracker.params is not None
+        first = tracker.init(frames[0], start)
+        assert first.box == hclt_cli.Box(*start) and first.record is not None
+        updates = [tracker.update(frame) for frame in frames[1:]]
+        assert all(u.record is not None and u.record.frame == i for i, u in enumerate(updates, start=1))
+        # Noise instead of the scene: the target is lost and the recovery worker starts.
+        for _ in range(100):
+            if tracker.update(noise.integers(0, 255, frames[0].shape, dtype=np.uint8)).lost:
+                break
+        assert tracker.update(frames[0]).record is not None
+        assert any(t.name == "hclt-recovery" for t in threading.enumerate())
+    assert not any(t.name == "hclt-recovery" for t in threading.enumerate())  # the with block closed it
+    with hclt_cli.create_tracker("kcf") as kcf:
+        kcf.init(frames[0], hclt_cli.Box(*start))
+        plain = kcf.update(frames[1])
+    assert plain.record is None and not plain.lost and 0.0 <= plain.score <= 1.0
+
+
+def test_the_default_hybrid_is_the_pc_profiles(model_dir):
+    with hclt_cli.HybridTracker(model_dir=model_dir) as tracker:
+        assert tracker.name == "hclt:lightfc"
+        with hclt_cli.HybridTracker(rd="lightfc", params={"quality.beta": 0.7}, model_dir=model_dir) as tuned:
+            assert tuned.params is not None and tuned.params.quality.beta == 0.7
+            assert tracker.params is not None and tracker.params.quality.beta != 0.7
+
+
+@pytest.mark.parametrize("box, message", [
+    ((1, 2, 3), "expected 4 values"),
+    ((1, 2, float("nan"), 3), "finite"),
+    ((1, 2, 0, 3), "positive"),
+    ("abcd", "numbers"),
+])
+def test_bad_boxes_are_one_line_errors(box, message):
+    with hclt_cli.create_tracker("kcf") as kcf:
+        with pytest.raises(InputError, match=message):
+            kcf.init(first_frames(1)[0], box)
+
+
+def test_bad_frames_names_and_order_are_clear_errors():
+    with hclt_cli.create_tracker("kcf") as kcf:
+        with pytest.raises(InputError, match="before init"):
+            kcf.update(first_frames(1)[0])
+        kcf.init(first_frames(1)[0], (10, 10, 20, 20))
+        for frame in (None, np.zeros((20, 20), np.uint8), np.zeros((20, 20, 3), np.float32)):
+            with pytest.raises(InputError, match="BGR"):
+                kcf.update(frame)
+    with pytest.raises(ConfigError, match="unknown tracker"):
+        hclt_cli.create_tracker("no-such-tracker")
+    with pytest.raises(ConfigError):
+        hclt_cli.HybridTracker(rd="vittrack", params={"quality.theta_p": 0})
