@@ -1,8 +1,8 @@
 """Every tunable value of HCLT, in one place, with the paper's defaults.
 
 The defaults are Table 1 of the paper (Wei, Li, Lu, Electronics 2026) where it gives one;
-the values the paper leaves open (``../shared/DESIGN.md`` §4) carry the choice made here
-and the reason. Each field's docstring says what raising or lowering it does to the
+the values the paper leaves open carry the choice made here and the reason
+(``docs/design-choices.md``). Each field's docstring says what raising or lowering it does to the
 result. A device profile (``hclt_cli/profiles/<name>.toml``) overrides any of them, and
 ``--param name=value`` overrides the profile. Names are unique across the groups, so one
 name identifies a value everywhere: in code, in profile files, on the command line and in
@@ -319,7 +319,7 @@ class DriftGuardParams(ParamGroup):
 
 @dataclass(frozen=True)
 class RecoveryParams(ParamGroup):
-    """The distracted search that re-finds a LOST target (paper §3.4.2; DESIGN.md §3)."""
+    """The distracted search that re-finds a LOST target (paper §3.4.2)."""
 
     use_recovery: bool = True
     """Run the distracted search while LOST; off, the target is re-acquired only if the
@@ -381,9 +381,9 @@ class SweepParams(ParamGroup):
     search, after LOST."""
     floor: float = bounded(0.5, low=0.0, high=1.0)
     """Raw RD score a place must reach, in the wide tile search and again in the normal
-    search around it (ViTTrack scores background near 0.3). Recovery bench F: 0.611 at
-    0.5, 0.608 at 0.45, 0.603 at 0.6; 0.45 is better on the 14 sequences (AUC 0.659
-    against 0.655, all from yamaha), so the choice is close."""
+    search around it (ViTTrack scores background near 0.3). Lower re-finds more and
+    accepts more distractors; 0.45–0.6 scored within a few thousandths of each other
+    (``docs/recovery-bench.md``), so the choice is close."""
     margin: float = bounded(0.1, low=0.0, high=1.0)
     """How much the tile's score must beat the current box's raw score, so that the sweep
     does not trade a target for a distractor that scores about the same. A precaution:
@@ -396,7 +396,7 @@ class SweepParams(ParamGroup):
 
 @dataclass(frozen=True)
 class SamplerParams(ParamGroup):
-    """Stage 1 on live input (paper §3.1; DESIGN.md §2): sample at
+    """Stage 1 on live input (paper §3.1): sample at
     ``f_S = min(f_C, f_T + Δf)`` and drop blurred frames. Files and folders bypass it
     (every frame is tracked) unless ``--realtime`` replays them at their native rate."""
 
@@ -411,9 +411,8 @@ class SamplerParams(ParamGroup):
     many times the median ``B_fft`` of the stream's last ``blur_window`` kept frames: a
     stream's scene shifts ``B_fft`` more than blur does, so a frame is judged against its
     own stream (:class:`~hclt_cli.io.sampler.BlurGate`). Lower drops more, sharp frames
-    too (at 1.15, 3 % of the sharp frames of ``../shared/data``, 12 % of one sequence's);
-    higher lets milder blur through (at 1.3, 0.6 % of Gaussian σ = 3 and 15-px
-    motion-blurred copies pass, 5 % of one sequence's). Must be above 1; 1.2 is the
+    too; higher lets milder blur through (``tests/test_blur.py`` measures both on the
+    benchmark sequences). Must be above 1; 1.2 is the
     middle of the range that dropped every blurred copy (``tests/test_blur.py``)."""
     blur_window: int = bounded(9, low=1, high=100000)
     """Kept frames whose ``B_fft`` make the reference median. Shorter follows a changing

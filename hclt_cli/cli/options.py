@@ -25,6 +25,6 @@ def model_dir_option(command: F) -> F:
         type=click.Path(path_type=Path),
         envvar=MODEL_DIR_ENV,
         show_envvar=True,
-        help="A folder laid out like ../shared/models (one sub-folder per model), "
-        "searched before the user cache.",
+        help="A folder of models, one sub-folder per model named as in `hclt models list` "
+        "(the user cache's layout), searched before the user cache.",
     )(command)

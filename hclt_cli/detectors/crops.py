@@ -1,5 +1,4 @@
-"""The three crop schemes the Siamese RDs were trained with (MODELS.md, "Common crop
-conventions").
+"""The three crop schemes the Siamese RDs were trained with.
 
 A Siamese network only works on crops cut the way its training cut them: the same
 context around the target, the same corner rounding, the same colour outside the image.

@@ -1,5 +1,5 @@
 """FEAR-XS (PinataFarms/FEARTracker, ECCV'22) on onnxruntime, from the CoreML demo
-weights converted to ONNX (MODELS.md §3).
+weights converted to ONNX.
 
 What sets it apart from the other RDs: its crops are **anisotropic** (the box grown by
 a fraction of its own width and height, stretched to a square), and with the repository

@@ -1,5 +1,5 @@
 """LightTrack-Mobile (researchmm/LightTrack, CVPR'21) on onnxruntime, from the OpenVINO
-IR of the official weights converted to ONNX (MODELS.md §4).
+IR of the official weights converted to ONNX.
 
 Its post-processing is Ocean's, the same penalties and cosine window as NanoTrack, so
 it reuses :func:`~hclt_cli.detectors.nanotrack.penalized_peak`. What differs:
@@ -15,7 +15,7 @@ it reuses :func:`~hclt_cli.detectors.nanotrack.penalized_peak`. What differs:
   half-pixel slip is reproduced, not corrected: it is what the weights were tuned with.
 
 Hyper-parameters are the config defaults (penalty_k 0.062, window influence 0.38,
-lr 0.765), with which MODELS.md measured its benchmark numbers.
+lr 0.765), with which the reference benchmark numbers were measured.
 """
 
 from __future__ import annotations

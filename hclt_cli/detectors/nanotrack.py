@@ -6,7 +6,7 @@ hyper-parameters of ``configv{1,2,3}.yaml`` (:class:`PenaltyParams`) and the sco
 size, which is read from the head's output shape (16 for v1/v2, 15 for v3) rather than
 configured, so a re-exported head cannot disagree with its grid.
 
-Files (MODELS.md §1): the upstream ``backbone.onnx``, whose input is fixed at 255×255, and
+Files: the upstream ``backbone.onnx``, whose input is fixed at 255×255, and
 ``head.onnx``. The detector asks :func:`~hclt_cli.runtime.backends.open_sessions` for three
 roles (:func:`model_parts`): template backbone, search backbone, head. On onnxruntime the
 two backbone roles are one session whose input is made dynamic at load time, so it
@@ -17,8 +17,8 @@ download only the upstream files.
 
 Channel order: **BGR**, as the frames arrive. The upstream PyTorch tracker and its
 training read images with ``cv2.imread``, so the network learnt BGR; OpenCV's
-TrackerNano feeds RGB. MODELS.md measured no consistent winner (BGR better for v1, RGB
-for v2 by 0.015 AUC, equal for v3), too small to justify departing from training.
+TrackerNano feeds RGB. Neither order won consistently across v1–v3 on the benchmark
+sequences, too small a difference to justify departing from training.
 
 Coordinates: upstream starts from the pysot centre ``x + (w − 1)/2`` and keeps its
 state in that convention; hclt centres are ``x + w/2``. :meth:`NanoTrack.detect`
@@ -48,7 +48,7 @@ STRIDE = 16
 """Total stride of the backbone: one score cell per 16 crop pixels."""
 
 MIN_SIDE = 10.0
-"""Smallest box side the Ocean/pysot clip allows (step 10 of MODELS.md §1)."""
+"""Smallest box side the Ocean/pysot clip allows (pysot's ``_bbox_clip``)."""
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,7 @@ def penalized_peak(
     window: np.ndarray,
     params: PenaltyParams,
 ) -> Peak:
-    """Pick the cell the SiamFC/Ocean way (MODELS.md §1, steps 4–8).
+    """Pick the cell the SiamFC/Ocean way (pysot's ``SiamRPNTracker.track``).
 
     ``score`` (S·S,) and ``boxes`` (4, S·S) as from :func:`decode_ltrb`; ``ref_size`` is
     the given target size in crop pixels. Each cell's score is multiplied by

@@ -2,13 +2,13 @@
 
 An OSTrack-style one-stream transformer: template and search crop go through one graph
 on every call, and a centre head gives a score map, the box size and a sub-cell offset
-(MODELS.md §2). Post-processing is OSTrack's: a centred Hann window *multiplies* the
+Post-processing is OSTrack's: a centred Hann window *multiplies* the
 score map, the arg-max cell gives the box, no shape penalty and no size smoothing.
 
 Choices:
 
 - **RGB** input with ImageNet mean/std, as the OSTrack harness feeds it (OpenCV's
-  TrackerVit feeds BGR; MODELS.md measured RGB better, 0.639 vs 0.626 AUC).
+  TrackerVit feeds BGR; RGB measured better on the benchmark sequences).
 - **No lost gate.** OpenCV freezes its state when the windowed score is below 0.2;
   that cost 0.08 AUC on the benchmark. Losing the target is the closed loop's decision,
   which gets the score instead.

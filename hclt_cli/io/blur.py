@@ -1,4 +1,4 @@
-"""The FFT blur metric ``B_fft`` of Stage 1 (paper §3.1; DESIGN.md §2 and §4).
+"""The FFT blur metric ``B_fft`` of Stage 1 (paper §3.1).
 
 The paper says only that each sampled frame "undergoes a Fast Fourier Transform to compute
 a blur metric B_fft" and that frames above a threshold are dropped; the metric itself is
@@ -13,9 +13,9 @@ balance towards the disc and ``B_fft`` rises towards 1; a uniform frame (no deta
 all) is 1 by definition.
 
 **How it is used.** The metric depends on the scene as much as on the blur: the sharp
-frames of the 14 sequences of ``../shared/data`` score from 0.15 (a street) to 0.55 (sea
-and sky), their blurred copies from 0.28, so no one threshold separates sharp from
-blurred across scenes (one per sequence would, in 13 of the 14). Within a stream the
+frames of the benchmark sequences range from a street's low score to sea and sky's high
+one, above the low end of their blurred copies, so no one threshold separates sharp from
+blurred across scenes (one per sequence nearly always would). Within a stream the
 scene changes slowly and blur is a jump, so the sampler judges each frame against the
 median of the stream's recent sharp frames
 (:class:`~hclt_cli.io.sampler.BlurGate`, ``blur_ratio`` 1.2): in 100-frame streams of

@@ -5,7 +5,7 @@ a file that is not a video, an empty folder or a camera that cannot be opened is
 one-line :class:`~hclt_cli.errors.InputError` before any tracking starts.
 
 * **Files and folders** yield every frame, with the media time ``index / fps`` as
-  timestamp: evaluation must see every frame (DESIGN.md §2).
+  timestamp: evaluation must see every frame.
 * **Live input** (cameras, network streams, GStreamer pipelines) is read by a grabber
   thread that keeps only the newest frame. OpenCV's capture buffers a few frames inside
   the driver or demuxer; a consumer slower than the camera would otherwise be handed

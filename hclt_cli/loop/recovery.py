@@ -1,5 +1,4 @@
-"""The distracted search: re-finding a LOST target beside the main loop (paper §3.4.2,
-DESIGN.md §3).
+"""The distracted search: re-finding a LOST target beside the main loop (paper §3.4.2).
 
 From the loss on, every frame adds to a bounded buffer: FAST corners inside the fan
 (:mod:`hclt_cli.loop.search_geometry`) and a downscaled gray copy for the Lucas–Kanade

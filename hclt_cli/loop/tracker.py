@@ -1,4 +1,4 @@
-"""The HCLT per-frame closed loop (paper Algorithm 1, as restated in DESIGN.md §1).
+"""The HCLT per-frame closed loop (paper Algorithm 1, with its formulas repaired).
 
 For each frame: predict with the observer (feedback) → choose RD or FD (switching) →
 detect around the predicted centre → follow the feature points (feedforward) and, on FD

@@ -8,7 +8,7 @@ sources fetched — or taken from the ``--model-dir``, where they are verified i
 and converted into the cache; the converted files must match the manifest's sha256, and
 are moved into place only when every one of them does, so a failed pull leaves nothing
 half-written. A mirror (``HCLT_MODEL_MIRROR``, or ``--mirror``) replaces every upstream
-URL by ``<mirror>/<model>/<file name>``: the layout of ``../shared/models``, so serving
+URL by ``<mirror>/<model>/<file name>``: the layout of a model folder, so serving
 such a folder over HTTP is a working mirror.
 """
 

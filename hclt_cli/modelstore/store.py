@@ -1,8 +1,7 @@
 """Where model files live, and the promise that :meth:`ModelStore.files` hands out only
 files that match the manifest.
 
-Two roots are searched, each laid out like ``../shared/models`` (one folder per model,
-named as in the manifest):
+Two roots are searched, each with one folder per model, named as in the manifest:
 
 1. the *model directory* given by ``--model-dir`` or ``HCLT_MODEL_DIR``: a shared or
    read-only copy the user points at on purpose, so it must exist;
