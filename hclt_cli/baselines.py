@@ -10,7 +10,7 @@ Scores: TrackerNano and TrackerVit report ``getTrackingScore()``, which in both 
 penalised/windowed score that chose the box (our RDs report the raw one as ``score``).
 TrackerMIL has no score, so it reports 1.0 while tracking. Whenever ``update()`` returns
 False (TrackerVit below its 0.2 threshold) the score is 0, the long-term "lost"
-convention of :class:`~hclt_cli.trackers.TrackResult`, and the box is OpenCV's last one.
+convention of :class:`~hclt_cli.tracking.TrackResult`, and the box is OpenCV's last one.
 
 Boxes: OpenCV trackers take and return integer ``Rect``\\s; the given float box is
 rounded on the way in and the returned one converted to a float :class:`Box`.
@@ -26,11 +26,11 @@ import cv2
 from hclt_cli.detectors.base import Frame
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
-from hclt_cli.trackers import TrackResult, register_tracker
+from hclt_cli.tracking import TrackResult, register_tracker
 
 
 class OpenCVTracker:
-    """A ``cv2.Tracker`` behind hclt's :class:`~hclt_cli.trackers.Tracker` contract.
+    """A ``cv2.Tracker`` behind hclt's :class:`~hclt_cli.tracking.Tracker` contract.
 
     ``scored``: whether the tracker has ``getTrackingScore()``.
     """

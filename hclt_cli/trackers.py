@@ -9,35 +9,15 @@ baselines (:mod:`hclt_cli.baselines`); ``hclt:<rd>`` is the hybrid closed loop.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, cast
+from typing import Any, cast
 
 from hclt_cli.detectors.base import Detector, FastDetector, Frame, ReliableDetector, detector_specs, get_spec
 from hclt_cli.errors import ConfigError
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
-
-
-@dataclass(slots=True)
-class TrackResult:
-    """One frame's answer: the box, a confidence for long-term evaluation (0 when the
-    tracker says the target is lost), the time of the tracker call, and open extras."""
-
-    box: Box
-    score: float
-    time_s: float
-    info: dict[str, Any] = field(default_factory=dict)
-
-
-class Tracker(Protocol):
-    name: str
-
-    def init(self, frame: Frame, box: Box) -> Any:
-        """Start on ``box``; may return the init frame's record (the hybrid does)."""
-
-    def track(self, frame: Frame) -> TrackResult: ...
+from hclt_cli.tracking import Tracker, TrackResult, registered_trackers
 
 
 class DetectorTracker:
@@ -64,28 +44,12 @@ class DetectorTracker:
         return TrackResult(det.box, det.score, elapsed, {"penalized_score": det.penalized_score})
 
 
-TrackerFactory = Callable[[Any, RuntimeConfig], Tracker]
-"""``(model_store, runtime) -> Tracker``."""
-
-_EXTRA: dict[str, tuple[TrackerFactory, str]] = {}
-
-
-def register_tracker(name: str, summary: str = ""):
-    """Register a whole tracker that is not a single detector (the OpenCV baselines)."""
-
-    def wrap(factory: TrackerFactory) -> TrackerFactory:
-        _EXTRA[name] = (factory, summary)
-        return factory
-
-    return wrap
-
-
 def tracker_names() -> dict[str, str]:
     """Every name ``hclt eval --trackers`` accepts, with a one-line summary."""
     import hclt_cli.baselines  # noqa: F401  (registers cv2-*)
 
     names = {name: spec.summary for name, spec in detector_specs().items()}
-    names.update({name: summary for name, (_, summary) in _EXTRA.items()})
+    names.update({name: summary for name, (_, summary) in registered_trackers().items()})
     return dict(sorted(names.items()))
 
 
@@ -204,8 +168,8 @@ class TrackerBuilder:
 
         if name.startswith(HYBRID_PREFIX):
             return self.hybrid(self.hybrid_params(name), runtime, name)
-        if name in _EXTRA:
-            return _EXTRA[name][0](self.store(), runtime)
+        if name in registered_trackers():
+            return registered_trackers()[name][0](self.store(), runtime)
         if name in detector_specs():
             return DetectorTracker(self.detector(name, runtime))
         raise ConfigError(f"unknown tracker {name!r}; known: {', '.join(tracker_names())}, or hclt:<rd>")

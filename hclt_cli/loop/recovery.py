@@ -33,7 +33,7 @@ from hclt_cli.geometry import Box
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.search_geometry import Fan, Link, carry, carry_along, cluster_points, fan_at, fan_mask
 from hclt_cli.loop.sweep import GlobalSweep, SweepResult
-from hclt_cli.loop.tracker import LossInfo
+from hclt_cli.loop.loss import LossInfo
 from hclt_cli.params import RecoveryParams
 
 

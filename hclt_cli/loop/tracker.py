@@ -16,9 +16,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
 
 import cv2
 import numpy as np
@@ -28,59 +25,20 @@ from hclt_cli.geometry import Box
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
 from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
+from hclt_cli.loop.loss import LossInfo, Recovery
 from hclt_cli.loop.observer import TrackingStateObserver
 from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hysteresis, QualityScore, TrackState
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.sweep import GlobalSweep
 from hclt_cli.loop.switching import Choice, Switch
 from hclt_cli.params import HCLTParams
-from hclt_cli.trackers import TrackResult
-
-
-@dataclass(frozen=True, slots=True)
-class LossInfo:
-    """What the loop knew when it declared LOST: where the recovery search starts."""
-
-    frame: int
-    """The last good frame: the one before the run of bad frames that ended in LOST. The
-    loss happened there, ``N_bad`` frames before it was declared; the box of the frame
-    that declared it is already the detector's wrong guess."""
-    box: Box
-    """The box on that frame (its size is the target size at loss)."""
-    velocity: tuple[float, float]
-    """Smoothed image velocity of the centre on that frame, px/frame."""
-    best_quality: float
-    """``Q_inst`` on the frame that declared the loss: the recovery's first "best quality
-    seen during the loss", which it raises as the loss goes on."""
-    frames_since: int = 0
-    """Frames from ``frame`` to the frame that declared the loss."""
-    template_size: tuple[float, float] | None = None
-    """The target size at init (the RD template's), which the global sweep searches with."""
-    looks_like_target: Callable[[Frame, Box], bool] | None = None
-    """The appearance proof a recovered place must pass besides the RD's confidence
-    (:class:`~hclt_cli.loop.quality.AppearanceReference`), frozen at the loss."""
-
-
-class Recovery(Protocol):
-    """A distracted search that runs beside the loop while the target is LOST."""
-
-    def start(self, frame: Frame, loss: LossInfo) -> None: ...
-
-    def step(self, frame: Frame, record: FrameRecord) -> Box | None:
-        """Called once per LOST frame, must return quickly; a recovered box in this
-        frame's coordinates, or None. The record holds the frame's box and raw score so
-        far. May fill the record's recovery fields; with a box, ``record.q_cand`` is its
-        quality, which ``Q_t`` restarts from."""
-
-    def stop(self) -> None: ...
-
-    def close(self) -> None: ...
+from hclt_cli.tracking import TrackResult
 
 
 class HCLTracker:
     """Hybrid Closed-Loop Tracker over one RD and one FD.
 
-    Also a :class:`hclt_cli.trackers.Tracker` (``init`` / ``track``), so ``hclt eval``
+    Also a :class:`hclt_cli.tracking.Tracker` (``init`` / ``track``), so ``hclt eval``
     scores it beside the plain detectors; ``track`` returns ``Q_t`` as the confidence,
     0 while LOST.
     """

@@ -1,0 +1,53 @@
+"""The contract between the loop and its recovery: what the loop knew when it declared
+LOST, and the search it hands that to. A leaf module, so that the loop and the
+recovery both depend on it and not on each other."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from hclt_cli.detectors.base import Frame
+from hclt_cli.geometry import Box
+from hclt_cli.loop.record import FrameRecord
+
+
+@dataclass(frozen=True, slots=True)
+class LossInfo:
+    """What the loop knew when it declared LOST: where the recovery search starts."""
+
+    frame: int
+    """The last good frame: the one before the run of bad frames that ended in LOST. The
+    loss happened there, ``N_bad`` frames before it was declared; the box of the frame
+    that declared it is already the detector's wrong guess."""
+    box: Box
+    """The box on that frame (its size is the target size at loss)."""
+    velocity: tuple[float, float]
+    """Smoothed image velocity of the centre on that frame, px/frame."""
+    best_quality: float
+    """``Q_inst`` on the frame that declared the loss: the recovery's first "best quality
+    seen during the loss", which it raises as the loss goes on."""
+    frames_since: int = 0
+    """Frames from ``frame`` to the frame that declared the loss."""
+    template_size: tuple[float, float] | None = None
+    """The target size at init (the RD template's), which the global sweep searches with."""
+    looks_like_target: Callable[[Frame, Box], bool] | None = None
+    """The appearance proof a recovered place must pass besides the RD's confidence
+    (:class:`~hclt_cli.loop.quality.AppearanceReference`), frozen at the loss."""
+
+
+class Recovery(Protocol):
+    """A distracted search that runs beside the loop while the target is LOST."""
+
+    def start(self, frame: Frame, loss: LossInfo) -> None: ...
+
+    def step(self, frame: Frame, record: FrameRecord) -> Box | None:
+        """Called once per LOST frame, must return quickly; a recovered box in this
+        frame's coordinates, or None. The record holds the frame's box and raw score so
+        far. May fill the record's recovery fields; with a box, ``record.q_cand`` is its
+        quality, which ``Q_t`` restarts from."""
+
+    def stop(self) -> None: ...
+
+    def close(self) -> None: ...
