@@ -12,6 +12,7 @@ the logs (``quality.beta`` and ``beta`` name the same field).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import tomllib
 import types
@@ -169,10 +170,10 @@ class SwitchingParams(ParamGroup):
     """Longest run of FD frames between two RD frames, whatever the timing says: the FD is
     re-anchored by the RD at least this often, since it has no scale update."""
     fd_fallback_score: float = bounded(0.8, low=0.0, high=1.0)
-    """The confidence the switch trusts a detection at. An FD detection whose confidence (:mod:`hclt_cli.detectors.confidence`: for KCF,
-    the probability that it agrees with the RD, from its peak-to-sidelobe ratio) is
-    below this is replaced, on the same frame, by an RD detection (an extension: the
-    paper's gate acts on the smoothed ``Q_t``, which reacts a few frames late, while a
+    """The confidence the switch trusts a detection at. An FD detection whose confidence
+    (:mod:`hclt_cli.detectors.confidence`: for KCF, the probability that it agrees with the
+    RD, from its peak-to-sidelobe ratio) is below this is replaced, on the same frame, by an
+    RD detection (an extension: the paper's gate acts on the smoothed ``Q_t``, which reacts a few frames late, while a
     weak correlation peak already says the FD is unsure). In the economy schedule an FD
     run also starts only after an RD detection at least this confident. Raises the RD
     share on hard frames only; 0 turns it off."""
@@ -364,7 +365,8 @@ class RecoveryParams(ParamGroup):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.min_buffered > self.buffer_frames:
-            raise ConfigError(f"min_buffered ({self.min_buffered}) must not exceed buffer_frames ({self.buffer_frames})")
+            raise ConfigError(f"min_buffered ({self.min_buffered}) must not exceed "
+                              f"buffer_frames ({self.buffer_frames})")
         if self.worker not in ("thread", "inline"):
             raise ConfigError(f"recovery worker {self.worker!r} is not thread or inline")
 
@@ -643,7 +645,8 @@ def load_profile(name_or_path: str) -> Profile:
     if not path.is_file():
         if name_or_path.endswith(".toml") or "/" in name_or_path:
             raise ConfigError(f"profile file {name_or_path} does not exist")
-        raise ConfigError(f"unknown profile {name_or_path!r}; built-in: {', '.join(sorted(known))}, or give a .toml path")
+        raise ConfigError(f"unknown profile {name_or_path!r}; built-in: {', '.join(sorted(known))}, "
+                          "or give a .toml path")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
@@ -696,7 +699,7 @@ def _field_docs(cls: type, ast: Any, inspect: Any) -> dict[str, str]:
     tree = ast.parse(inspect.getsource(cls))
     body = tree.body[0].body
     docs = {}
-    for node, nxt in zip(body, body[1:]):
+    for node, nxt in itertools.pairwise(body):
         if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
             docs[node.target.id] = " ".join(str(nxt.value.value).split())
     return docs

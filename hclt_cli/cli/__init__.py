@@ -21,7 +21,6 @@ import click
 from hclt_cli import __version__
 from hclt_cli.errors import HcltError
 
-
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "bench": ("bench_cmd", "bench", "Benchmarks that hclt generates from real sequences."),
     "eval": ("eval_cmd", "eval_", "Evaluate trackers on every sequence below a dataset root."),

@@ -25,9 +25,9 @@ from hclt_cli.eval.datasets import BENCHMARKS, Sequence, discover
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
 from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
 from hclt_cli.eval.longterm_plots import plot_longterm
+from hclt_cli.eval.plots import plot_success_precision
 from hclt_cli.eval.redetection import CONVENTIONS as REDETECTION_CONVENTIONS
 from hclt_cli.eval.redetection import RedetectionReport, redetection_report
-from hclt_cli.eval.plots import plot_success_precision
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
 from hclt_cli.params import load_profile, parse_assignments
@@ -66,8 +66,8 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 @click.option("--list", "list_trackers", is_flag=True, help="List tracker names and exit.")
 @model_dir_option
 def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None, jobs: int, results_dir: Path,
-          device: str, params: tuple[str, ...], calibration: Path | None, rerun: bool, per_sequence: bool, plots: bool, longterm: bool,
-          list_trackers: bool, model_dir: Path | None) -> None:
+          device: str, params: tuple[str, ...], calibration: Path | None, rerun: bool, per_sequence: bool,
+          plots: bool, longterm: bool, list_trackers: bool, model_dir: Path | None) -> None:
     """Evaluate trackers on every sequence below a dataset root (one-pass, from the first
     ground-truth box) and report success AUC, precision and speed."""
     console = Console(width=None if sys.stdout.isatty() else 160)
@@ -154,7 +154,8 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
     if not todo:
         return
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=False, disable=not console.is_terminal and "CI" in os.environ) as bar:
+    quiet = not console.is_terminal and "CI" in os.environ
+    with Progress(*columns, console=console, transient=False, disable=quiet) as bar:
         tasks = {}
         for name in dict.fromkeys(j.tracker for j in todo):
             total = sum(len(j.sequence.frames) for j in todo if j.tracker == name)

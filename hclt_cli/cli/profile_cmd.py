@@ -31,12 +31,11 @@ from typing import Any, cast
 import click
 from rich.console import Console
 
+# The run is wired exactly as ``hclt track`` wires it: its own helpers, not copies.
+from hclt_cli.cli import run_setup
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.profile_view import ProfileResult, profiles_table
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
-
-# The run is wired exactly as ``hclt track`` wires it: its own helpers, not copies.
-from hclt_cli.cli import run_setup
 from hclt_cli.device.calibration import Calibration, load_calibration
 from hclt_cli.device.calibration import save_calibration as write_calibration
 from hclt_cli.device.estimate import Estimator, calibrated_estimator, default_estimator
@@ -50,11 +49,11 @@ from hclt_cli.device.mode import (
 )
 from hclt_cli.device.probe import DeviceInfo, probe_device
 from hclt_cli.device.profiling import (
-    detector_costs,
     DrawClock,
     StageClock,
     StageSplit,
     a76_cpus,
+    detector_costs,
     rd_npu_check,
     reference_backbone,
     rknn_sdk_version,

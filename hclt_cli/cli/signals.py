@@ -16,7 +16,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 
-
 SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
 """Exit status after a run that a signal ended cleanly (the shell's 128 + signal), so
 scripts can tell an interrupted run from a finished one."""

@@ -19,10 +19,10 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from hclt_cli.cli.options import model_dir_option
-from hclt_cli.device.here import runtime_for_here
 from hclt_cli.cli import run_setup
+from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
+from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError
 from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.json_out import write_json
@@ -40,11 +40,13 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.command()
 @click.argument("source")
 @click.option("--init", "init_box", metavar="X,Y,W,H", help="Target box on the first frame (pixels, top-left + size).")
-@click.option("--init-from", type=click.Path(path_type=Path), help="Take the box from the first line of an OTB/VOT ground-truth file.")
+@click.option("--init-from", type=click.Path(path_type=Path),
+              help="Take the box from the first line of an OTB/VOT ground-truth file.")
 @click.option("--device", default="pc", show_default=True, help="Device profile: pc, rk3588, or a .toml file.")
 @click.option("--rd", default=None, help="Reliable detector (default: the profile's).")
 @click.option("--fd", default=None, help="Fast detector (default: the profile's).")
-@click.option("--param", "params", multiple=True, metavar="NAME=VALUE", help="Override a parameter (repeatable; see `hclt params`).")
+@click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
+              help="Override a parameter (repeatable; see `hclt params`).")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
               help="Output folder (default runs/<source>-<time>): track.mp4, track.csv, track.mcap, report.json.")
 @click.option("--no-video", is_flag=True, help="Do not write the annotated video.")
@@ -67,8 +69,8 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
           params: tuple[str, ...], out_dir: Path | None, no_video: bool, mcap_path: Path | None, no_mcap: bool,
           mcap_images: str,
-          realtime: bool, calibration: Path | None, max_frames: int | None, no_feedforward: bool, no_feedback: bool, rd_only: bool,
-          fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
+          realtime: bool, calibration: Path | None, max_frames: int | None, no_feedforward: bool, no_feedback: bool,
+          rd_only: bool, fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
     """Track one target in SOURCE: a video file, an image folder, a camera index or
     /dev/video device, an rtsp:// or http:// stream, or a GStreamer pipeline."""
     console = Console(stderr=True)
@@ -102,7 +104,9 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         for sink in sinks:
             sink.write(first.image, init_record)
         remaining = run_setup.limited(frames, max_frames - 1 if max_frames else None)
-        console.print(f"[bold]hclt track[/] {src.description} → {out}/  (profile {profile.name}, RD {hclt_params.runtime.rd}, FD {hclt_params.runtime.fd})")
+        runtime = hclt_params.runtime
+        console.print(f"[bold]hclt track[/] {src.description} → {out}/  "
+                      f"(profile {profile.name}, RD {runtime.rd}, FD {runtime.fd})")
         try:
             run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper, src, sampler)
         except KeyboardInterrupt:

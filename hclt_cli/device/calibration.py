@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from hclt_cli import __version__
-from hclt_cli.io.json_out import write_json
 from hclt_cli.errors import InputError
+from hclt_cli.io.json_out import write_json
 
 FORMAT = "hclt-calibration"
 VERSION = 2

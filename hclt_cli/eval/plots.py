@@ -14,7 +14,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 from hclt_cli.eval.metrics import PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS  # noqa: E402
 from hclt_cli.eval.report import TrackerReport  # noqa: E402
 
-
 COLOURS = plt.get_cmap("tab10")
 """Ten distinct colours; curves past the tenth are dashed so no two look alike."""
 

@@ -40,10 +40,10 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from hclt_cli.io.json_out import write_json
 from hclt_cli.errors import InputError, OutputError
 from hclt_cli.eval.datasets import Sequence, discover, read_frame
 from hclt_cli.geometry import Box
+from hclt_cli.io.json_out import write_json
 
 MANIFEST = "bench.json"
 KINDS = ("hide", "jump", "hide-jump")

@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from hclt_cli.io.json_out import write_json
 from hclt_cli.errors import DatasetError
 from hclt_cli.eval.datasets import Sequence
 from hclt_cli.eval.metrics import OverallMetrics, OverallScores, SequenceMetrics, overall_metrics, sequence_metrics
 from hclt_cli.eval.results import SequenceResult, read_result
+from hclt_cli.io.json_out import write_json
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,8 @@ def analyse(tracker: str, sequences: list[Sequence], results_dir: Path, dataset:
     for seq in sequences:
         result = read_result(results_dir, dataset, tracker, seq.name)
         if result is None or len(result.boxes) != len(seq.frames):
-            raise DatasetError(f"no complete result for {tracker} on {seq.name} in {results_dir}; run the evaluation first")
+            raise DatasetError(f"no complete result for {tracker} on {seq.name} in {results_dir}; "
+                               "run the evaluation first")
         results[seq.name] = result
         per_seq.append(sequence_metrics(seq.name, list(result.boxes), list(seq.gt), otb_plus_one=otb_plus_one))
     return TrackerReport(tracker, overall_metrics(per_seq), results)
@@ -101,7 +102,8 @@ def report_dict(reports: list[TrackerReport], *, dataset: str, root: Path, extra
             "iou": "continuous boxes, centre x + w/2 (docs/conventions.md)",
             "absent_frames": "excluded",
             "first_frame": "the given GT box, scored",
-            "fps": "frames after the init frame / time inside the tracker call (tracking_fps) or per whole frame incl. decoding (frame_fps)",
+            "fps": ("frames after the init frame / time inside the tracker call (tracking_fps) "
+                    "or per whole frame incl. decoding (frame_fps)"),
         },
         **extra,
         "trackers": trackers,

@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from hclt_cli.geometry import Box
-from hclt_cli.io.json_out import write_json
 from hclt_cli.io.csv_log import CsvRecordWriter, read_records
+from hclt_cli.io.json_out import write_json
 from hclt_cli.loop.record import DECISION_COLUMNS, FrameRecord
 
 
@@ -86,9 +86,9 @@ def write_result(results_dir: Path, dataset: str, tracker: str, sequence: str, r
                 writer.log(record)
         os.replace(tmp, path)
     box_lines = [
-        f"{b.x:.3f},{b.y:.3f},{b.w:.3f},{b.h:.3f},{s:.5f}" for b, s in zip(result.boxes, result.scores)
+        f"{b.x:.3f},{b.y:.3f},{b.w:.3f},{b.h:.3f},{s:.5f}" for b, s in zip(result.boxes, result.scores, strict=True)
     ]
-    time_lines = [f"{t:.6f},{f:.6f}" for t, f in zip(result.tracker_s, result.frame_s)]
+    time_lines = [f"{t:.6f},{f:.6f}" for t, f in zip(result.tracker_s, result.frame_s, strict=True)]
     _write_atomic(time_path, "\n".join(time_lines) + "\n")
     _write_atomic(boxes_path, "\n".join(box_lines) + "\n")
 

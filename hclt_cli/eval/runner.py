@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from hclt_cli.eval.datasets import Sequence, read_frame
-from hclt_cli.loop.record import FrameRecord
 from hclt_cli.eval.results import SequenceResult, read_config, read_result, write_config, write_result
+from hclt_cli.loop.record import FrameRecord
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 

@@ -205,7 +205,7 @@ def convert(param_text: str, weights: bytes, inputs: Sequence[TensorIO], outputs
     if len(input_layers) != len(inputs):
         raise ConversionError(f"{label}: the graph has {len(input_layers)} inputs, {len(inputs)} were named")
     graph_inputs = []
-    for layer, spec in zip(input_layers, inputs):
+    for layer, spec in zip(input_layers, inputs, strict=True):
         b.alias[layer.outputs[0]] = spec.name
         b.rank[layer.outputs[0]] = len(spec.shape) - 1
         graph_inputs.append(helper.make_tensor_value_info(spec.name, TensorProto.FLOAT, list(spec.shape)))
@@ -218,7 +218,7 @@ def convert(param_text: str, weights: bytes, inputs: Sequence[TensorIO], outputs
     if len(finals) != len(outputs):
         raise ConversionError(f"{label}: the graph has {len(finals)} outputs, {len(outputs)} were named")
     graph_outputs = []
-    for blob, spec in zip(finals, outputs):
+    for blob, spec in zip(finals, outputs, strict=True):
         b.node("Identity", [b.value(blob)], spec.name, f"output_{spec.name}")
         graph_outputs.append(helper.make_tensor_value_info(spec.name, TensorProto.FLOAT, list(spec.shape)))
     graph = helper.make_graph(b.nodes, label, graph_inputs, graph_outputs, b.initializers)
@@ -290,7 +290,8 @@ def _convolution(b: _Builder, layer: Layer, reader: WeightReader) -> None:
     conv = layer.outputs[0] if int(b.number(layer, 9, 0)) == 0 else f"{layer.name}.conv"
     b.node("Conv", inputs, conv, layer.name, kernel_shape=[kh, kw], group=group,
            dilations=[int(b.number(layer, 12, b.number(layer, 2, 1))), int(b.number(layer, 2, 1))],
-           strides=[int(b.number(layer, 13, b.number(layer, 3, 1))), int(b.number(layer, 3, 1))], pads=[pad_t, pad_l, pad_b, pad_r])
+           strides=[int(b.number(layer, 13, b.number(layer, 3, 1))), int(b.number(layer, 3, 1))],
+           pads=[pad_t, pad_l, pad_b, pad_r])
     _activation(b, layer, conv, layer.outputs[0])
     b.rank[layer.outputs[0]] = 3
 

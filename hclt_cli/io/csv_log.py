@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
 
 from hclt_cli.errors import OutputError
-from collections.abc import Sequence
-
 from hclt_cli.loop.record import COLUMNS, FrameRecord
 
 

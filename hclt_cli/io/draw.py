@@ -70,7 +70,8 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def _rect(img: np.ndarray, x: float, y: float, w: float, h: float, colour: tuple[int, int, int], thickness: int) -> None:
+def _rect(img: np.ndarray, x: float, y: float, w: float, h: float, colour: tuple[int, int, int],
+          thickness: int) -> None:
     p1 = (int(round(x)), int(round(y)))
     p2 = (int(round(x + w)), int(round(y + h)))
     cv2.rectangle(img, p1, p2, colour, thickness, cv2.LINE_AA)

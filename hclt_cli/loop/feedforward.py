@@ -171,7 +171,8 @@ class FeaturePoints:
         self._followed = _Patch(gray, prev.region, prev.step)
         p0 = prev.to_patch(self._points).reshape(-1, 1, 2)
         guess = p0 + np.array(expected_shift, np.float32) / prev.step
-        p1, status, _ = cv2.calcOpticalFlowPyrLK(prev.gray, gray, p0, guess, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk)
+        p1, status, _ = cv2.calcOpticalFlowPyrLK(prev.gray, gray, p0, guess, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                                 **self.lk)
         ok = status.ravel() == 1
         if self.params.fb_max_error > 0:
             back, status_back, _ = cv2.calcOpticalFlowPyrLK(gray, prev.gray, p1, p0.copy(),

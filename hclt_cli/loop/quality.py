@@ -51,7 +51,8 @@ class QualityTerms:
     q_t: float
 
 
-def instantaneous_quality(c_det: float, h_k: float, delta_rf: float, theta_p: float, lam: float) -> tuple[float, float, float, float]:
+def instantaneous_quality(c_det: float, h_k: float, delta_rf: float, theta_p: float,
+                          lam: float) -> tuple[float, float, float, float]:
     """``(Q_inst, c_term, h_term, rf_term)`` for one frame."""
     c_term = min(max(c_det / theta_p, 0.0), 1.0)
     h_term = (1.0 + min(max(h_k, 0.0), 1.0)) / 2.0

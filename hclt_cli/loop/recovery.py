@@ -7,9 +7,10 @@ are clustered (``ε = sqrt(w·h)`` of the target at loss) and one cluster per fr
 verified by the RD, on that frame, at the cluster centroid with the target size at loss:
 ``Q_cand = clip(c_det/θ_p, 0, 1)``. A candidate that beats the best quality seen during
 the loss (and reaches ``accept_min``) is carried to the newest buffered frame along an
-LK chain through the buffered frames (built for that candidate, from corners around it), refined there by one more RD detection on the current frame, and handed back
-to the loop. When a frame's clusters are used up it leaves the buffer; the next oldest
-is evaluated; frames keep accumulating meanwhile.
+LK chain through the buffered frames (built for that candidate, from corners around it),
+refined there by one more RD detection on the current frame, and handed back to the loop.
+When a frame's clusters are used up it leaves the buffer; the next oldest is evaluated;
+frames keep accumulating meanwhile.
 
 The search state (:class:`SearchState`) is plain single-threaded code. :class:`DistractedSearch`
 runs it either on a worker thread — the loop hands over the newest frame and never waits,
@@ -20,6 +21,7 @@ and the search starts over on the next frame; it never reaches the loop.
 
 from __future__ import annotations
 
+import itertools
 import math
 import queue
 import threading
@@ -30,10 +32,10 @@ import numpy as np
 
 from hclt_cli.detectors.base import Frame, ReliableDetector
 from hclt_cli.geometry import Box
+from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.search_geometry import Fan, Link, carry, carry_along, cluster_points, fan_at, fan_mask
 from hclt_cli.loop.sweep import GlobalSweep, SweepResult
-from hclt_cli.loop.loss import LossInfo
 from hclt_cli.params import RecoveryParams
 
 
@@ -135,7 +137,8 @@ class SearchState:
         q_cand = min(max(det.confidence / self.theta_p, 0.0), 1.0)
         self.tried += 1
         self.best_q_cand = max(self.best_q_cand, q_cand)
-        accepted = q_cand > best_quality and q_cand >= self.params.accept_min and self._looks_right(oldest.image, det.box)
+        accepted = (q_cand > best_quality and q_cand >= self.params.accept_min
+                    and self._looks_right(oldest.image, det.box))
         self.last = Candidate(centroid, q_cand, accepted)
         if not accepted:
             return None
@@ -175,7 +178,7 @@ def lk_chain(grays: list[np.ndarray], box: Box, scale: float) -> list[Link]:
     links: list[Link] = []
     position = box.center
     pts = _seed_points(grays[0], box, scale)
-    for prev, cur in zip(grays, grays[1:]):
+    for prev, cur in itertools.pairwise(grays):
         if len(pts) < 3:
             pts = _seed_points(prev, box.with_center(*position), scale)
         p1, status, _ = cv2.calcOpticalFlowPyrLK(prev, cur, (pts * scale).astype(np.float32).reshape(-1, 1, 2),

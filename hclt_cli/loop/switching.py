@@ -25,10 +25,11 @@ loop had to replace by an RD one (:meth:`Switch.fallback`) — halves it. With n
 judge (``N_econ`` = 1), every ``PROBE_AFTER`` RD frames try a one-frame FD run again. And
 an FD run starts only from an RD frame whose detection was confident (:meth:`Switch.vouch`):
 the FD is re-trained on that box, and a doubtful one — the target half hidden, a
-look-alike, an occluder the RD has begun to follow — would teach it the wrong thing. So a sequence the FD follows well settles at
-long FD runs, one it does not (fast motion, rotation, clutter) at the RD on nearly every
-frame, with no threshold fitted to either. The speed rule's ``N`` still bounds it from
-below: the RD never runs more often than the frame budget allows.
+look-alike, an occluder the RD has begun to follow — would teach it the wrong thing. So a
+sequence the FD follows well settles at long FD runs, one it does not (fast motion,
+rotation, clutter) at the RD on nearly every frame, with no threshold fitted to either.
+The speed rule's ``N`` still bounds it from below: the RD never runs more often than the
+frame budget allows.
 """
 
 from __future__ import annotations
@@ -38,7 +39,6 @@ from dataclasses import dataclass
 from enum import Enum
 
 from hclt_cli.params import SwitchingParams
-
 
 PROBE_AFTER = 3
 """Economy: RD frames in a row after which a one-frame FD run is tried again."""
