@@ -40,9 +40,13 @@ def test_a_second_ctrl_c_outside_a_frame_write_aborts_at_once():
 @pytest.mark.slow
 @pytest.mark.parametrize("delay_s", [0.05, 0.15, 0.3, 0.6])
 def test_ctrl_c_while_the_command_loads_gives_one_line(delay_s, sample_dir, tmp_path):
-    """Wherever the interrupt lands — interpreter start, imports, model loading — the
-    user sees at most one line from hclt and an interrupted exit status, never a
-    traceback."""
+    """Wherever the interrupt lands once hclt's code runs — its imports, model loading,
+    the run — the user sees at most one line from hclt and an interrupted exit status.
+
+    Before that, Python itself is still starting (``python -m`` locating the package)
+    and answers a Ctrl-C with its own traceback through ``runpy`` alone; on a loaded
+    machine the shortest delay can land there, so a traceback is allowed only if none of
+    its frames is hclt's."""
     clip = sample_dir / "synthetic"
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(clip / "clip.mp4"),
                              "--init-from", str(clip / "groundtruth_rect.txt"), "--out", str(tmp_path / "run")],
@@ -50,7 +54,7 @@ def test_ctrl_c_while_the_command_loads_gives_one_line(delay_s, sample_dir, tmp_
     time.sleep(delay_s)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
-    assert "Traceback" not in stderr, stderr
+    assert "Traceback" not in stderr or "hclt_cli" not in stderr, stderr
     # 130 from hclt's handler; -SIGINT when Python itself re-raises the signal on exit
     # (the shell shows 130 for both).
     assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
