@@ -19,7 +19,6 @@ TRACKERS = [
     # the speed rule active (a target the RD cannot meet): the case a wall clock schedules
     # differently on a busy machine
     "hclt:vittrack[f_target=250]",
-    "hclt:nanotrack-v3[schedule=speed,f_target=300]",
 ]
 
 

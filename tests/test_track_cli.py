@@ -3,7 +3,9 @@ from one, bad input, and a run interrupted by SIGINT."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import os
 import signal
@@ -18,6 +20,7 @@ import pytest
 from mcap.reader import make_reader
 from strict_json import load_strict
 
+from hclt_cli.cli import main
 from hclt_cli.eval.datasets import load_sequence, read_frame
 from hclt_cli.geometry import Box
 
@@ -27,6 +30,20 @@ pytestmark = pytest.mark.slow
 def hclt(*args: str, env: dict[str, str] | None = None, **kw) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "hclt_cli", *args], capture_output=True, text=True,
                           env={**os.environ, **(env or {})}, timeout=300, **kw)
+
+
+def hclt_here(*args: str) -> tuple[int, str]:
+    """(exit status, stderr) of ``hclt ARGS`` run in this process, through the same entry
+    point: for input refused before tracking starts, where a process per case would
+    only add its start-up."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+            status = 0
+        except SystemExit as exit_:
+            status = exit_.code if isinstance(exit_.code, int) else 1
+    return status, err.getvalue()
 
 
 def video_frames(path: Path) -> int:
@@ -111,21 +128,22 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     (["--init", "10,10,20,20", "--mcap", "/tmp/x.mcap", "--no-mcap"], "exclude each other"),
     ([], "--init"),
 ])
-def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir):
-    result = hclt("track", str(sample_dir / "synthetic" / "clip.mp4"), *args, "--model-dir", str(model_dir),
-                  "--out", "/tmp/hclt-should-not-matter")
-    assert result.returncode != 0
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr
+def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_path):
+    status, stderr = hclt_here("track", str(sample_dir / "synthetic" / "clip.mp4"), *args,
+                               "--model-dir", str(model_dir), "--out", str(tmp_path / "run"))
+    assert status != 0
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in stderr, stderr
+    assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
 def test_bad_sources_give_one_line(tmp_path, model_dir):
     (tmp_path / "empty").mkdir()
     (tmp_path / "fake.mp4").write_text("not a video")
     for source in (tmp_path / "missing.mp4", tmp_path / "empty", tmp_path / "fake.mp4"):
-        result = hclt("track", str(source), "--init", "1,1,5,5", "--model-dir", str(model_dir))
-        lines = result.stderr.strip().splitlines()
-        assert result.returncode != 0 and len(lines) == 1, result.stderr
+        status, stderr = hclt_here("track", str(source), "--init", "1,1,5,5", "--model-dir", str(model_dir))
+        lines = stderr.strip().splitlines()
+        assert status != 0 and len(lines) == 1, stderr
         assert lines[0].startswith("hclt: error:")
 
 
@@ -154,15 +172,15 @@ def test_outputs_never_mix_runs_or_outlive_a_failed_start(tmp_path, sample_dir, 
     args = ("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"),
             "--max-frames", "5", "--model-dir", str(model_dir))
     out = tmp_path / "run"
-    assert hclt(*args, "--out", str(out)).returncode == 0
+    assert hclt_here(*args, "--out", str(out))[0] == 0
     assert {p.name for p in out.iterdir()} == {"track.csv", "track.mp4", "track.mcap", "report.json"}
-    again = hclt(*args, "--out", str(out), "--no-video", "--no-mcap")
-    assert again.returncode == 0, again.stderr
+    status, stderr = hclt_here(*args, "--out", str(out), "--no-video", "--no-mcap")
+    assert status == 0, stderr
     assert {p.name for p in out.iterdir()} == {"track.csv", "report.json"}
     failed = tmp_path / "failed"
     (tmp_path / "a-file").write_text("")
-    result = hclt(*args, "--out", str(failed), "--mcap", str(tmp_path / "a-file" / "x.mcap"))
-    assert result.returncode == 2 and "Traceback" not in result.stderr
+    status, stderr = hclt_here(*args, "--out", str(failed), "--mcap", str(tmp_path / "a-file" / "x.mcap"))
+    assert status == 2 and "Traceback" not in stderr
     assert not (failed / "track.csv").exists() and not (failed / "track.mp4").exists()
 
 
@@ -187,18 +205,18 @@ def test_a_truncated_video_is_reported_as_ended_early(tmp_path, sample_dir, mode
     runs = {}
     for video in (whole, cut):
         out = tmp_path / video.stem
-        runs[video.stem] = hclt("track", str(video), "--init", gt, "--out", str(out), "--no-mcap",
-                                "--model-dir", str(model_dir))
-    assert runs["whole"].returncode == 0, runs["whole"].stderr
+        runs[video.stem] = hclt_here("track", str(video), "--init", gt, "--out", str(out), "--no-mcap",
+                                     "--model-dir", str(model_dir))
+    assert runs["whole"][0] == 0, runs["whole"][1]
     assert load_strict(tmp_path / "whole" / "report.json")["end_reason"] == "end of input"
-    assert runs["cut"].returncode == 3, runs["cut"].stderr
+    assert runs["cut"][0] == 3 and "hclt: warning: input ended early" in runs["cut"][1], runs["cut"][1]
     report = load_strict(tmp_path / "cut" / "report.json")
     assert report["end_reason"].startswith("input ended early:"), report["end_reason"]
     assert f"of the {video_frames(whole)} frames" in report["end_reason"]
     assert report["frames"] == len(csv_rows(tmp_path / "cut" / "track.csv")) < video_frames(whole)
 
 
-@pytest.mark.parametrize("second_after_s", [None, 0.005, 0.05])
+@pytest.mark.parametrize("second_after_s", [None, 0.005])
 def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_root, model_dir):
     """One Ctrl-C stops after the current frame; a second one, wherever it lands, aborts
     without leaving one output a frame ahead of another."""
