@@ -37,6 +37,12 @@ def test_a_second_ctrl_c_outside_a_frame_write_aborts_at_once():
     assert stopper.event.is_set()
 
 
+def _interruptible() -> None:
+    """Give the child a terminal's Ctrl-C: a run from a background job (as CI may be)
+    inherits SIGINT ignored, and Python then installs no handler for it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("delay_s", [0.05, 0.15, 0.3, 0.6])
 def test_ctrl_c_while_the_command_loads_gives_one_line(delay_s, sample_dir, tmp_path):
@@ -50,7 +56,8 @@ def test_ctrl_c_while_the_command_loads_gives_one_line(delay_s, sample_dir, tmp_
     clip = sample_dir / "synthetic"
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(clip / "clip.mp4"),
                              "--init-from", str(clip / "groundtruth_rect.txt"), "--out", str(tmp_path / "run")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
     time.sleep(delay_s)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
