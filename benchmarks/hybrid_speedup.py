@@ -39,6 +39,7 @@ from typing import Any
 import cv2
 import numpy as np
 from rich.console import Console
+from rich.progress import track
 from rich.table import Table
 
 from hclt_cli.eval.datasets import discover, read_frame
@@ -167,7 +168,9 @@ def main() -> None:
     overrides = parse_assignments(args.param)
     if args.share is not None:
         overrides["rd_share"] = str(args.share)
-    rows = [measure(rd, overrides, builder, sequences) for rd in args.rds.split(",")]
+    rds = args.rds.split(",")
+    rows = [measure(rd, overrides, builder, sequences)
+            for rd in track(rds, description=f"{len(rds)} RDs, alone and as hclt:<rd>, {len(sequences)} sequences")]
     schedule = f"RD share {args.share:.2f}" if args.share is not None else "the economy schedule (pc defaults)"
     console = Console(width=180)
     table = Table(title=f"RD alone vs hclt:<rd> with {schedule}, side by side, {rows[0]['frames']} frames of "

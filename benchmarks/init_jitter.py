@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import argparse
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 from rich.console import Console
+from rich.progress import MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
 from hclt_cli.eval.datasets import Sequence, discover, read_frame
@@ -72,8 +73,14 @@ def main() -> None:
     sequences = discover(Path(os.environ["HCLT_DATA_ROOT"]))
     names = [n for rd in args.rds.split(",") for n in (rd, f"hclt:{rd}")]
     jobs = [(name, seq) for name in names for seq in sequences]
-    with ProcessPoolExecutor(args.jobs) as pool:
-        results = {(name, seq): aucs for name, seq, aucs in pool.map(run, jobs)}
+    results = {}
+    with ProcessPoolExecutor(args.jobs) as pool, Progress(*Progress.get_default_columns(), MofNCompleteColumn(),
+                                                          TimeElapsedColumn()) as progress:
+        task = progress.add_task(f"{len(JITTERS)} first boxes, tracker × sequence", total=len(jobs))
+        for future in as_completed([pool.submit(run, job) for job in jobs]):
+            name, seq_name, aucs = future.result()
+            results[(name, seq_name)] = aucs
+            progress.advance(task)
     console = Console(width=170)
     summary = {}
     for rd in args.rds.split(","):
