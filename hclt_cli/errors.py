@@ -37,3 +37,10 @@ class ConfigError(HcltError):
 
 class OutputError(HcltError):
     """An output path cannot be created or written."""
+
+
+class Terminated(HcltError):
+    """SIGTERM ended a command that keeps its finished work (an evaluation's completed
+    sequences); the exit status is the shell's 128 + 15."""
+
+    exit_code = 143

@@ -6,8 +6,10 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -132,3 +134,25 @@ def test_a_change_to_the_loop_invalidates_stored_results(tmp_path, small_root, m
     config.write_text(json.dumps(stored))
     todo, done = pending_jobs(["hclt:vittrack"], seqs, setup)
     assert len(todo) == len(seqs) and not done
+
+
+def test_sigterm_keeps_the_finished_sequences_and_the_rerun_does_the_rest(tmp_path, data_root, model_dir):
+    results = tmp_path / "results"
+    args = [sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
+            "Crossing,Girl,Biker,bag,book", "--trackers", "vittrack", "--results", str(results),
+            "--model-dir", str(model_dir), "--no-plots", "--jobs", "1"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    tracker_dir = results / "otb" / "vittrack"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(tracker_dir.glob("*_time.txt")):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    assert stderr.strip().splitlines()[-1].startswith("hclt: error: terminated by SIGTERM"), stderr
+    assert "Traceback" not in stderr
+    kept = sorted(p.name.removesuffix("_time.txt") for p in tracker_dir.glob("*_time.txt"))
+    assert 1 <= len(kept) < 5, kept  # some finished, not all
+    again = subprocess.run(args, capture_output=True, text=True, env=dict(os.environ), timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"{len(kept)} runs cached, {5 - len(kept)} to run" in again.stdout + again.stderr

@@ -7,10 +7,14 @@ from :mod:`hclt_cli.eval.runner` (results cached per tracker and sequence), scor
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from types import FrameType
 
 import click
 from rich.console import Console
@@ -20,7 +24,7 @@ from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import ConfigError, InputError
+from hclt_cli.errors import ConfigError, InputError, Terminated
 from hclt_cli.eval.datasets import BENCHMARKS, Sequence, discover
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
 from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
@@ -160,7 +164,25 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
         for name in dict.fromkeys(j.tracker for j in todo):
             total = sum(len(j.sequence.frames) for j in todo if j.tracker == name)
             tasks[name] = bar.add_task(escape(name), total=total)
-        run_jobs(todo, setup, jobs, lambda job, n: bar.advance(tasks[job.tracker], n))
+        with _terminated_by_sigterm():
+            run_jobs(todo, setup, jobs, lambda job, n: bar.advance(tasks[job.tracker], n))
+
+
+@contextlib.contextmanager
+def _terminated_by_sigterm() -> Iterator[None]:
+    """SIGTERM (a service manager, ``kill``, a cluster's pre-emption) ends the evaluation
+    as Ctrl-C does: the sequences already finished keep their result files (each is
+    written atomically), the ones running or queued are dropped, and the same command
+    later runs only those."""
+
+    def terminate(_signum: int, _frame: FrameType | None) -> None:
+        raise Terminated("terminated by SIGTERM; finished sequences are kept, the same command runs the rest")
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _print_summary(console: Console, reports: list[TrackerReport], per_sequence: bool) -> None:
