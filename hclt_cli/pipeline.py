@@ -19,6 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.timings import Timings
 
 
 class Sink(Protocol):
@@ -43,18 +44,26 @@ class Stepper(Protocol):
 
 @dataclass
 class RunStats:
-    """Per-frame timings of a run (milliseconds) and how it ended."""
+    """Per-frame timings of a run (milliseconds, in bounded memory: :class:`Timings`) and
+    how it ended. ``keep_all`` keeps every value, for a measurement run that needs them."""
 
-    capture_ms: list[float] = field(default_factory=list)
+    keep_all: bool = False
+    capture_ms: Timings = field(default_factory=Timings)
     """Time spent waiting for / decoding the next frame."""
-    track_ms: list[float] = field(default_factory=list)
-    sink_ms: dict[str, list[float]] = field(default_factory=dict)
-    frame_ms: list[float] = field(default_factory=list)
+    track_ms: Timings = field(default_factory=Timings)
+    sink_ms: dict[str, Timings] = field(default_factory=dict)
+    frame_ms: Timings = field(default_factory=Timings)
     """Whole frame: capture + track + every sink."""
     wall_s: float = 0.0
     cpu_s: float = 0.0
     """Process CPU time (all threads) over the run."""
     end_reason: str = ""
+
+    def __post_init__(self) -> None:
+        if self.keep_all:
+            for name in ("capture_ms", "track_ms", "frame_ms"):
+                if not getattr(self, name).count:
+                    setattr(self, name, Timings(keep_all=True))
 
     @property
     def frames(self) -> int:
@@ -73,7 +82,7 @@ def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink],
     use to keep an abort from splitting them, so every sink ends on the same frame.
     """
     for sink in sinks:
-        stats.sink_ms.setdefault(sink.name, [])
+        stats.sink_ms.setdefault(sink.name, Timings(keep_all=stats.keep_all))
     start, cpu_start = time.perf_counter(), time.process_time()
     try:
         while not stop.is_set():

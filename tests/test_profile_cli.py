@@ -36,6 +36,7 @@ from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import load_profile
 from hclt_cli.pipeline import RunStats
 from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.timings import Timings
 
 pytestmark = pytest.mark.slow
 
@@ -234,8 +235,8 @@ def test_each_second_of_a_step_lands_in_one_stage():
     fd = [Call("detect", 0.0008), Call("update", 0.002)]
     points = [Call("settle", 0.002), Call("reset", 0.0005)]
     step = StepTimes(record, rd, fd, points, [Call("step", 0.001)])
-    stats = RunStats(capture_ms=[2.0], track_ms=[17.0], sink_ms={"video": [3.0], "csv": [0.5]},
-                     frame_ms=[22.5])
+    stats = RunStats(keep_all=True, capture_ms=Timings([2.0]), track_ms=Timings([17.0]),
+                     sink_ms={"video": Timings([3.0]), "csv": Timings([0.5])}, frame_ms=Timings([22.5]))
     split = stage_samples(stats, [step], [1.0e-3], rd_where="npu", camera_motion=False)
     got = {s.name: s.samples_s[0] * 1000 for s in split.stages}
     assert got == pytest.approx({

@@ -17,10 +17,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.pipeline import RunStats
+from hclt_cli.timings import Timings
 
 CONFIDENT = "NORMAL without sweep"
 """The ``step_ms_by_state`` key of NORMAL frames on which the global sweep did not run."""
@@ -39,8 +38,8 @@ class RecordSummary:
     sweeps: int = 0
     """Frames whose box came from the global sweep."""
     drift_guards: int = 0
-    stage_ms: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
-    stage_ms_by_state: dict[str, list[float]] = field(default_factory=lambda: {"NORMAL": [], "LOST": []})
+    stage_ms: dict[str, Timings] = field(default_factory=lambda: {s: Timings() for s in STAGES})
+    stage_ms_by_state: dict[str, Timings] = field(default_factory=lambda: {"NORMAL": Timings(), "LOST": Timings()})
 
     def add(self, record: FrameRecord) -> None:
         self.detectors[record.detector] += 1
@@ -50,17 +49,9 @@ class RecordSummary:
         self.drift_guards += record.drift_guard
         for stage in STAGES:
             self.stage_ms[stage].append(getattr(record, stage))
-        self.stage_ms_by_state.setdefault(record.state, []).append(record.t_step_ms)
+        self.stage_ms_by_state.setdefault(record.state, Timings()).append(record.t_step_ms)
         if record.state == "NORMAL" and not record.sweep_active:
-            self.stage_ms_by_state.setdefault(CONFIDENT, []).append(record.t_step_ms)
-
-
-def percentiles(values: list[float]) -> dict[str, float]:
-    if not values:
-        return {"p50": math.nan, "p95": math.nan, "p99": math.nan, "mean": math.nan}
-    arr = np.asarray(values, float)
-    p50, p95, p99 = np.percentile(arr, [50, 95, 99])
-    return {"p50": float(p50), "p95": float(p95), "p99": float(p99), "mean": float(arr.mean())}
+            self.stage_ms_by_state.setdefault(CONFIDENT, Timings()).append(record.t_step_ms)
 
 
 def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profile: str,
@@ -68,7 +59,7 @@ def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profil
     """The report as a JSON-ready dict. ``frames`` counts every frame in the outputs
     (``init_frames`` of them initialised the tracker); the rates use tracked frames."""
     frames = stats.frames
-    track_s = sum(stats.track_ms) / 1000.0
+    track_s = stats.track_ms.total / 1000.0
     tracked = summary.detectors["RD"] + summary.detectors["FD"]
     return {
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -89,26 +80,26 @@ def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profil
         "sweep_handovers": summary.sweeps,
         "drift_guard_frames": summary.drift_guards,
         "stages_ms": {
-            "capture": percentiles(stats.capture_ms),
-            **{s[2:-3]: percentiles(v) for s, v in summary.stage_ms.items()},
-            **{f"sink_{name}": percentiles(v) for name, v in stats.sink_ms.items()},
-            "frame": percentiles(stats.frame_ms),
+            "capture": stats.capture_ms.summary(),
+            **{s[2:-3]: v.summary() for s, v in summary.stage_ms.items()},
+            **{f"sink_{name}": v.summary() for name, v in stats.sink_ms.items()},
+            "frame": stats.frame_ms.summary(),
         },
-        "step_ms_by_state": {state: percentiles(v) for state, v in summary.stage_ms_by_state.items()},
+        "step_ms_by_state": {state: v.summary() for state, v in summary.stage_ms_by_state.items()},
         "recovery_p95_ratio": _p95_ratio(summary.stage_ms_by_state),
         **(extra or {}),
         "params": params,
     }
 
 
-def _p95_ratio(by_state: dict[str, list[float]]) -> float:
+def _p95_ratio(by_state: dict[str, Timings]) -> float:
     """p95 of the loop step while LOST (the recovery search running beside it) over its
     p95 while tracking normally and confidently (NORMAL frames without a sweep tile, whose
     extra RD call would flatter the ratio): the cost the search puts on the loop (NaN
     without both)."""
-    lost, normal = by_state.get("LOST", []), by_state.get(CONFIDENT, [])
+    lost, normal = by_state.get("LOST"), by_state.get(CONFIDENT)
     if not lost or not normal:
         return math.nan
-    return float(np.percentile(lost, 95) / np.percentile(normal, 95))
+    return lost.percentile(95) / normal.percentile(95)
 
 

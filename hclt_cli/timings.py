@@ -1,0 +1,89 @@
+"""Per-frame durations of one stage, kept in bounded memory.
+
+A tracker can run for days; keeping every frame's time of every stage grows without end
+(about half a kilobyte a frame over the stages a run reports). :class:`Timings` keeps
+the count, sum, minimum and maximum exactly, a histogram of log-spaced bins 1 % wide,
+and the first :data:`EXACT_VALUES` values themselves. Quantiles are exact while the run
+is that short (every evaluation sequence and test run) and within 1 % of the true ones
+after. A measurement run that needs every value (``hclt profile``, whose length is
+bounded) asks for ``keep_all``.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+from collections.abc import Iterable, Iterator
+
+import numpy as np
+
+EXACT_VALUES = 10_000
+"""Values kept as they are before the quantiles come from the histogram."""
+
+_SMALLEST_MS = 1e-3
+"""Values at or below this (a stage that did not run) count as zero."""
+_RATIO = 1.01
+_BINS = math.ceil(math.log(1e9) / math.log(_RATIO))  # 1 µs to 1000 s
+
+
+class Timings:
+    """Durations in milliseconds, appended one per frame (see the module docstring)."""
+
+    def __init__(self, values: Iterable[float] = (), *, keep_all: bool = False) -> None:
+        self.keep_all = keep_all
+        self.count = 0
+        self.total = 0.0
+        self.low = math.inf
+        self.high = -math.inf
+        self._zeros = 0
+        self._bins = np.zeros(_BINS, np.int64)
+        self._kept = array("d")
+        for value in values:
+            self.append(value)
+
+    def append(self, ms: float) -> None:
+        self.count += 1
+        self.total += ms
+        self.low, self.high = min(self.low, ms), max(self.high, ms)
+        if self.keep_all or len(self._kept) < EXACT_VALUES:
+            self._kept.append(ms)
+        if ms <= _SMALLEST_MS:
+            self._zeros += 1
+        else:
+            self._bins[min(int(math.log(ms / _SMALLEST_MS) / math.log(_RATIO)), _BINS - 1)] += 1
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[float]:
+        """The kept values (all of them unless the run outgrew :data:`EXACT_VALUES`)."""
+        return iter(self._kept)
+
+    def __getitem__(self, index: slice) -> list[float]:
+        return list(self._kept[index])
+
+    @property
+    def exact(self) -> bool:
+        """Whether every value is kept, so that quantiles are exact."""
+        return len(self._kept) == self.count
+
+    def percentile(self, q: float) -> float:
+        """The ``q``-th percentile (0–100); NaN when empty."""
+        if not self.count:
+            return math.nan
+        if self.exact:
+            return float(np.percentile(np.frombuffer(self._kept, np.float64), q))
+        rank = q / 100.0 * (self.count - 1)
+        if rank < self._zeros:
+            return 0.0
+        cumulative = self._zeros + np.cumsum(self._bins)
+        index = int(np.searchsorted(cumulative, rank, side="right"))
+        centre = _SMALLEST_MS * _RATIO ** (index + 0.5)
+        return float(min(max(centre, self.low), self.high))
+
+    def summary(self) -> dict[str, float]:
+        """p50, p95, p99 and the mean (NaN when empty), as a report shows them."""
+        if not self.count:
+            return {"p50": math.nan, "p95": math.nan, "p99": math.nan, "mean": math.nan}
+        return {"p50": self.percentile(50), "p95": self.percentile(95), "p99": self.percentile(99),
+                "mean": self.total / self.count}
