@@ -1,10 +1,17 @@
-"""hclt: the Hybrid Closed-Loop Tracker (Wei, Li, Lu, Electronics 2026, 15, 2276) as a CLI.
+"""hclt: the Hybrid Closed-Loop Tracker (Wei, Li, Lu, Electronics 2026, 15, 2276) as a
+command line and a Python library (:mod:`hclt_cli.api`).
 
 Data flows one way: source -> sampler -> closed loop -> sinks. Detectors know nothing of
-the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` wires them.
+the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` and
+:mod:`hclt_cli.api` wire them.
 """
 
+from typing import TYPE_CHECKING
+
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:  # what a type checker sees; at run time the names load on first use
+    from hclt_cli.api import Box, BoxLike, HybridTracker, TrackerHandle, Update, as_box, create_tracker
 
 _API = ("Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker")
 """The library API (:mod:`hclt_cli.api`), loaded on first use: ``import hclt_cli`` (and
@@ -19,4 +26,4 @@ def __getattr__(name: str) -> object:
     raise AttributeError(f"module 'hclt_cli' has no attribute {name!r}")
 
 
-__all__ = ["__version__", *_API]
+__all__ = ["Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "__version__", "as_box", "create_tracker"]
