@@ -45,9 +45,8 @@ class Stepper(Protocol):
 @dataclass
 class RunStats:
     """Per-frame timings of a run (milliseconds, in bounded memory: :class:`Timings`) and
-    how it ended. ``keep_all`` keeps every value, for a measurement run that needs them."""
+    how it ended; :meth:`keeping_every_value` for a measurement run that needs them all."""
 
-    keep_all: bool = False
     capture_ms: Timings = field(default_factory=Timings)
     """Time spent waiting for / decoding the next frame."""
     track_ms: Timings = field(default_factory=Timings)
@@ -59,11 +58,10 @@ class RunStats:
     """Process CPU time (all threads) over the run."""
     end_reason: str = ""
 
-    def __post_init__(self) -> None:
-        if self.keep_all:
-            for name in ("capture_ms", "track_ms", "frame_ms"):
-                if not getattr(self, name).count:
-                    setattr(self, name, Timings(keep_all=True))
+    @classmethod
+    def keeping_every_value(cls) -> RunStats:
+        return cls(capture_ms=Timings(keep_all=True), track_ms=Timings(keep_all=True),
+                   frame_ms=Timings(keep_all=True))
 
     @property
     def frames(self) -> int:
@@ -82,7 +80,7 @@ def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink],
     use to keep an abort from splitting them, so every sink ends on the same frame.
     """
     for sink in sinks:
-        stats.sink_ms.setdefault(sink.name, Timings(keep_all=stats.keep_all))
+        stats.sink_ms.setdefault(sink.name, Timings(keep_all=stats.track_ms.keep_all))
     start, cpu_start = time.perf_counter(), time.process_time()
     try:
         while not stop.is_set():

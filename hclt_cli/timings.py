@@ -2,10 +2,11 @@
 
 A tracker can run for days; keeping every frame's time of every stage grows without end
 (about half a kilobyte a frame over the stages a run reports). :class:`Timings` keeps
-the count, sum, minimum and maximum exactly, a histogram of log-spaced bins 1 % wide,
-and the first :data:`EXACT_VALUES` values themselves. Quantiles are exact while the run
-is that short (every evaluation sequence and test run) and within 1 % of the true ones
-after. A measurement run that needs every value (``hclt profile``, whose length is
+the count, sum, minimum and maximum exactly and the first :data:`EXACT_VALUES` values
+themselves; past those, the values go into a histogram of log-spaced bins 1 % wide (the
+kept ones too, once). Quantiles are exact while the run is that short (every evaluation
+sequence and test run) and within 1 % of the true ones after; a short run pays nothing
+for the histogram. A measurement run that needs every value (``hclt profile``, whose length is
 bounded) asks for ``keep_all``.
 """
 
@@ -23,6 +24,7 @@ EXACT_VALUES = 10_000
 _SMALLEST_MS = 1e-3
 """Values at or below this (a stage that did not run) count as zero."""
 _RATIO = 1.01
+_LOG_RATIO = math.log(_RATIO)
 _BINS = math.ceil(math.log(1e9) / math.log(_RATIO))  # 1 µs to 1000 s
 
 
@@ -45,12 +47,19 @@ class Timings:
         self.count += 1
         self.total += ms
         self.low, self.high = min(self.low, ms), max(self.high, ms)
-        if self.keep_all or len(self._kept) < EXACT_VALUES:
+        if self.keep_all or self.count <= EXACT_VALUES:
             self._kept.append(ms)
+            return
+        if self.count == EXACT_VALUES + 1:  # the first value past the kept ones
+            for kept in self._kept:
+                self._bin(kept)
+        self._bin(ms)
+
+    def _bin(self, ms: float) -> None:
         if ms <= _SMALLEST_MS:
             self._zeros += 1
         else:
-            self._bins[min(int(math.log(ms / _SMALLEST_MS) / math.log(_RATIO)), _BINS - 1)] += 1
+            self._bins[min(int(math.log(ms / _SMALLEST_MS) / _LOG_RATIO), _BINS - 1)] += 1
 
     def __len__(self) -> int:
         return self.count

@@ -235,7 +235,7 @@ def test_each_second_of_a_step_lands_in_one_stage():
     fd = [Call("detect", 0.0008), Call("update", 0.002)]
     points = [Call("settle", 0.002), Call("reset", 0.0005)]
     step = StepTimes(record, rd, fd, points, [Call("step", 0.001)])
-    stats = RunStats(keep_all=True, capture_ms=Timings([2.0]), track_ms=Timings([17.0]),
+    stats = RunStats(capture_ms=Timings([2.0]), track_ms=Timings([17.0]),
                      sink_ms={"video": Timings([3.0]), "csv": Timings([0.5])}, frame_ms=Timings([22.5]))
     split = stage_samples(stats, [step], [1.0e-3], rd_where="npu", camera_motion=False)
     got = {s.name: s.samples_s[0] * 1000 for s in split.stages}

@@ -230,7 +230,7 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
         draw = next(DrawClock(s) for s in sinks if isinstance(s, AnnotatedVideoSink))
         timed: list[Any] = [draw if isinstance(s, AnnotatedVideoSink) else s for s in sinks]
         limit = max_frames or (LIVE_FRAMES if src.live else None)
-        stats, summary = RunStats(keep_all=True), RecordSummary()  # the stage split needs every frame
+        stats, summary = RunStats.keeping_every_value(), RecordSummary()  # the stage split needs every frame
         stderr = Console(stderr=True)
         stderr.print(f"profiling {prof.name} in {decision.mode} mode on {src.description}",
                      style="dim", highlight=False)
