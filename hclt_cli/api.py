@@ -16,7 +16,6 @@ one line.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +27,7 @@ import numpy as np
 from hclt_cli.detectors.base import Frame
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError
-from hclt_cli.geometry import Box
+from hclt_cli.geometry import Box, box_from_values
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import HCLTParams, load_profile
 from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder
@@ -39,21 +38,13 @@ BoxLike = Box | Sequence[float]
 
 def as_box(box: BoxLike) -> Box:
     """``box`` as a :class:`Box`; four finite numbers with a positive width and height."""
-    values: tuple[float, ...]
-    if isinstance(box, Box):
-        values = box.as_tuple()
-    else:
-        try:
-            values = tuple(float(v) for v in box)
-        except (TypeError, ValueError):
-            raise InputError(f"box {box!r}: expected (x, y, w, h) numbers") from None
-        if len(values) != 4:
-            raise InputError(f"box {box!r}: expected 4 values (x, y, w, h), got {len(values)}")
-    if not all(math.isfinite(v) for v in values):
-        raise InputError(f"box {values}: every value must be a finite number")
-    if values[2] <= 0 or values[3] <= 0:
-        raise InputError(f"box {values}: width and height must be positive")
-    return Box(*values)
+    try:
+        checked = box_from_values(box.as_tuple() if isinstance(box, Box) else box, repr(box))
+    except ValueError as err:
+        raise InputError(f"box: {err}") from None
+    if checked.w <= 0 or checked.h <= 0:
+        raise InputError(f"box {box!r}: width and height must be positive")
+    return checked
 
 
 def checked_frame(frame: Any) -> Frame:

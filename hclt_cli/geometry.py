@@ -9,6 +9,7 @@ and IoU is computed on continuous areas (no OTB "+1"). Boxes are floats: integer
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 
@@ -105,13 +106,18 @@ def center_distance(a: Box, b: Box) -> float:
 
 def parse_box(text: str) -> Box:
     """Parse ``"x,y,w,h"`` (commas, tabs or spaces) into a Box; raises ValueError."""
-    parts = text.replace(",", " ").replace("\t", " ").split()
-    if len(parts) != 4:
-        raise ValueError(f"expected 4 numbers x,y,w,h, got {text!r}")
+    return box_from_values(text.replace(",", " ").replace("\t", " ").split(), repr(text))
+
+
+def box_from_values(values: Iterable[str | float], shown: str) -> Box:
+    """Four finite numbers ``x, y, w, h`` as a Box; raises ValueError naming ``shown``
+    (how the user gave them)."""
     try:
-        x, y, w, h = (float(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"expected 4 numbers x,y,w,h, got {text!r}") from None
-    if not all(math.isfinite(v) for v in (x, y, w, h)):
-        raise ValueError(f"every value must be a finite number, got {text!r}")
-    return Box(x, y, w, h)
+        numbers = [float(v) for v in values]
+    except (TypeError, ValueError):
+        raise ValueError(f"expected 4 numbers x,y,w,h, got {shown}") from None
+    if len(numbers) != 4:
+        raise ValueError(f"expected 4 numbers x,y,w,h, got {shown}")
+    if not all(math.isfinite(v) for v in numbers):
+        raise ValueError(f"every value must be a finite number, got {shown}")
+    return Box(*numbers)

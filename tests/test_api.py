@@ -75,7 +75,7 @@ def test_the_default_hybrid_is_the_pc_profiles(model_dir):
 
 
 @pytest.mark.parametrize("box, message", [
-    ((1, 2, 3), "expected 4 values"),
+    ((1, 2, 3), "expected 4 numbers"),
     ((1, 2, float("nan"), 3), "finite"),
     ((1, 2, 0, 3), "positive"),
     ("abcd", "numbers"),
