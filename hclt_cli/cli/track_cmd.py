@@ -97,7 +97,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description)
         for sink in sinks:
             stack.callback(sink.close)
-        stack.callback(stopper.hold)
+        stack.callback(stopper.hold)  # the sinks close unaborted even if init fails (the run's own finally holds too)
 
         summary, stats = RecordSummary(), RunStats()
         init_record = tracker.init(first.image, box, first.index, first.timestamp)
