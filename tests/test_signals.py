@@ -8,10 +8,34 @@ import signal
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import pytest
 
+from hclt_cli import interrupts
 from hclt_cli.cli.signals import GracefulStop
+
+
+def _frame_in(filename: str, function: str) -> SimpleNamespace:
+    return SimpleNamespace(f_code=SimpleNamespace(co_filename=filename, co_name=function))
+
+
+def test_a_ctrl_c_python_would_swallow_is_remembered_and_stops_the_run(monkeypatch):
+    """Inside the import system's module-lock callback a raised KeyboardInterrupt is
+    printed as "ignored" and the program goes on; there the handler only remembers it,
+    and the run's stopper stops at once, as for a Ctrl-C during the run."""
+    monkeypatch.setattr(interrupts, "_pending", False)
+    interrupts._on_interrupt(signal.SIGINT, _frame_in("<frozen importlib._bootstrap>", "cb"))  # type: ignore[arg-type]
+    assert interrupts.pending()
+    with GracefulStop() as stopper:
+        assert stopper.event.is_set() and stopper.cause == "SIGINT"
+
+
+def test_a_ctrl_c_anywhere_else_raises_as_pythons_own_handler_does(monkeypatch):
+    monkeypatch.setattr(interrupts, "_pending", False)
+    with pytest.raises(KeyboardInterrupt):
+        interrupts._on_interrupt(signal.SIGINT, _frame_in(__file__, "run"))  # type: ignore[arg-type]
+    assert not interrupts.pending()
 
 
 def test_a_second_ctrl_c_inside_a_frame_write_aborts_after_it():

@@ -89,6 +89,45 @@ def test_tracks_an_otb_folder_with_every_output(tmp_path, data_root, model_dir):
     assert topics.count("/hclt/state") == len(seq.frames)
 
 
+def _outputs(out: Path) -> tuple[list[dict[str, str]], list[tuple[str, int, object]], list[np.ndarray]]:
+    """A run's CSV rows, MCAP messages and decoded video frames, without the timings
+    (which no two runs share)."""
+    rows = [{k: v for k, v in row.items() if not k.startswith("t_")} for row in csv_rows(out / "track.csv")]
+    messages: list[tuple[str, int, object]] = []
+    with (out / "track.mcap").open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            data: object = message.data
+            if channel.topic == "/hclt/state":
+                data = {k: v for k, v in json.loads(message.data).items() if not k.startswith("t_")}
+            messages.append((channel.topic, message.log_time, data))
+    capture, frames = cv2.VideoCapture(str(out / "track.mp4")), []
+    while (frame := capture.read()[1]) is not None:
+        frames.append(frame)
+    return rows, messages, frames
+
+
+def test_outputs_written_on_threads_are_those_written_inline(tmp_path, data_root, model_dir):
+    """Sinks on their own threads and the file decoded ahead change when things happen,
+    never what is written: same rows, same MCAP messages in the same order, same video."""
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    runs = {}
+    for mode in ("threads", "inline"):
+        out = tmp_path / mode
+        result = hclt("track", str(seq.path), "--init-from", str(seq.path / "groundtruth_rect.txt"),
+                      "--out", str(out), "--model-dir", str(model_dir), *(["--inline-io"] if mode == "inline" else []))
+        assert result.returncode == 0, result.stderr
+        runs[mode] = _outputs(out)
+    (rows, messages, frames), (rows_inline, messages_inline, frames_inline) = runs["threads"], runs["inline"]
+    assert len(rows) == len(seq.frames) and rows == rows_inline
+    assert len(messages) == 3 * len(seq.frames) and messages == messages_inline
+    assert len(frames) == len(frames_inline) == len(seq.frames)
+    assert all(np.array_equal(a, b) for a, b in zip(frames, frames_inline, strict=True))
+    report = load_strict(tmp_path / "threads" / "report.json")
+    assert {name: counts["written"] for name, counts in report["sinks"].items()} == dict.fromkeys(
+        ("csv", "video", "mcap"), len(seq.frames))
+    assert all(counts["images_dropped"] == 0 for counts in report["sinks"].values())  # file input: none
+
+
 def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     seq = load_sequence(data_root / "otb" / "Biker")
     clip = tmp_path / "biker.mp4"
@@ -285,7 +324,8 @@ def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, 
     assert counters["received"] == counters["sampled"] + counters["dropped_rate"]
     assert counters["dropped_blur"] >= 1
     rows = csv_rows(out / "track.csv")
-    assert len(rows) == report["frames"] == video_frames(out / "track.mp4")
+    # live, a video encoder that falls behind drops its frames, and says how many
+    assert len(rows) == report["frames"] == video_frames(out / "track.mp4") + report["sinks"]["video"]["images_dropped"]
     assert report["frames"] == counters["delivered"]  # every frame the sampler let through was tracked
     assert report["params"]["observer"]["camera_motion"] is True  # on by default for live input
     assert report["clock"] == {"kind": "measured"}  # live, the tracker must keep up with real frames

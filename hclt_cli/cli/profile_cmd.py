@@ -218,6 +218,8 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
         if decision.mode == "board":
             info = replace(info, rknn_sdk=rknn_sdk_version(tracker.rd))
         out = out_dir or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))
+        # Decoding and sinks stay on the tracking thread (no read-ahead, no sink threads): the
+        # stage split adds up each frame's stages, which threads would overlap.
         sinks = run_setup.sinks(out, src.fps, False, None, None, params, prof.name, src.description)
         for sink in sinks:
             stack.callback(sink.close)

@@ -56,8 +56,10 @@ def check_box(box: Box, frame: Any) -> None:
 
 
 def open_frames(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[str],
-                realtime: bool) -> tuple[Any, Iterator[Any], Any, Any, HCLTParams]:
+                realtime: bool, read_ahead: bool = False) -> tuple[Any, Iterator[Any], Any, Any, HCLTParams]:
     """Open ``spec`` and read its first frame: ``(source, frames, sampler, first, params)``.
+
+    ``read_ahead`` decodes a file or folder on a reader thread (:mod:`hclt_cli.io.read_ahead`).
 
     Live input (or ``realtime``) turns camera-motion compensation on unless the profile
     or ``--param`` set it (``explicit`` holds the names they set): a live camera moves, a
@@ -73,17 +75,23 @@ def open_frames(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[s
         params = params.with_values({"observer.camera_motion": True})
     if (src.live or realtime) and params.switching.clock == "auto":
         params = params.with_values({"switching.clock": "measured"})
-    stream, sampler = frames(src, params, realtime, stack)
+    stream, sampler = frames(src, params, realtime, stack, read_ahead)
     first = next(stream, None)
     if first is None:
         raise InputError(f"{spec}: no frame could be read")
     return src, stream, sampler, first, params
 
 
-def frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack) -> tuple[Iterator[Any], Any]:
-    """Every frame of a file or folder; live input (or ``--realtime``) through the sampler."""
+def frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack,
+           read_ahead: bool = False) -> tuple[Iterator[Any], Any]:
+    """Every frame of a file or folder (decoded ahead on a thread when ``read_ahead``);
+    live input (or ``--realtime``) through the sampler."""
     if not (src.live or realtime):
-        return src.frames(), None
+        if not read_ahead:
+            return src.frames(), None
+        from hclt_cli.io.read_ahead import ReadAhead
+
+        return stack.enter_context(ReadAhead(src.frames())), None
     from hclt_cli.io.sampler import RealtimeReplay, Sampler
 
     live = src if src.live else stack.enter_context(RealtimeReplay(src))
@@ -92,11 +100,16 @@ def frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack) -> tu
 
 
 def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, image_every: int | None,
-           params: HCLTParams, profile: str, source: str) -> list[Sink]:
+          params: HCLTParams, profile: str, source: str, *, threads: bool = False,
+          drop_frames: bool = False) -> list[Sink]:
     """The run's outputs in ``out``, all opened or none: a sink that cannot be opened
     removes the files the others had created. The default video and MCAP files a previous
     run left in ``out`` are removed when this run does not write them, so the folder never
-    mixes two runs."""
+    mixes two runs.
+
+    ``threads`` puts each sink on its own thread (:mod:`hclt_cli.io.sink_thread`);
+    ``drop_frames`` (live input) lets a sink that cannot keep up drop images rather than
+    hold up the loop."""
     for path, kept in ((out / "track.mp4", not no_video), (out / "track.mcap", mcap_path == out / "track.mcap")):
         if not kept:
             path.unlink(missing_ok=True)
@@ -115,7 +128,11 @@ def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, 
             sink.close()
             path.unlink(missing_ok=True)
         raise
-    return [sink for sink, _ in opened]
+    if not threads:
+        return [sink for sink, _ in opened]
+    from hclt_cli.io.sink_thread import SinkThread
+
+    return [SinkThread(sink, drop_frames=drop_frames) for sink, _ in opened]
 
 
 def run(console: Console, frames: Iterator[Any], tracker: Stepper, sinks: list[Sink], stats: RunStats,

@@ -26,10 +26,11 @@ from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError
 from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.json_out import write_json
+from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, load_profile, parse_assignments
-from hclt_cli.pipeline import RunStats
+from hclt_cli.pipeline import RunStats, Sink
 from hclt_cli.trackers import TrackerBuilder
 
 EARLY_END_EXIT = 3
@@ -56,6 +57,9 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.option("--mcap-images", default="1", show_default=True, metavar="N|off",
               help="Put every N-th frame into the MCAP log as JPEG, or 'off'.")
 @click.option("--realtime", is_flag=True, help="Replay a file at its native rate through the live sampler.")
+@click.option("--inline-io", is_flag=True,
+              help="Decode and write outputs on the tracking thread, one after the other (as `hclt profile` "
+                   "measures), instead of on reader and writer threads.")
 @click.option("--calibration", type=click.Path(path_type=Path, dir_okay=False), default=None,
               help="A board's calibration file: its detector costs drive the modelled scheduling clock.")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
@@ -68,8 +72,8 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @model_dir_option
 def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
           params: tuple[str, ...], out_dir: Path | None, no_video: bool, mcap_path: Path | None, no_mcap: bool,
-          mcap_images: str,
-          realtime: bool, calibration: Path | None, max_frames: int | None, no_feedforward: bool, no_feedback: bool,
+          mcap_images: str, realtime: bool, inline_io: bool, calibration: Path | None, max_frames: int | None,
+          no_feedforward: bool, no_feedback: bool,
           rd_only: bool, fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
     """Track one target in SOURCE: a video file, an image folder, a camera index or
     /dev/video device, an rtsp:// or http:// stream, or a GStreamer pipeline."""
@@ -85,7 +89,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
 
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
-        src, frames, sampler, first, hclt_params = run_setup.open_frames(stack, source, hclt_params, explicit, realtime)
+        src, frames, sampler, first, hclt_params = run_setup.open_frames(stack, source, hclt_params, explicit, realtime,
+                                                                         read_ahead=not inline_io)
         run_setup.check_box(box, first.image)
 
         tracker = _build_tracker(hclt_params, TrackerBuilder(model_dir, device, calibration=calibration), console)
@@ -94,7 +99,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         mcap = None if no_mcap else mcap_path or out / "track.mcap"
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
-        sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description)
+        sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,
+                                threads=not inline_io, drop_frames=src.live or realtime)
         for sink in sinks:
             stack.callback(sink.close)
         stack.callback(stopper.hold)  # the sinks close unaborted even if init fails (the run's own finally holds too)
@@ -118,6 +124,10 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
             raise
         finally:
             stopper.hold()
+            sink_error = _close_all(sinks)  # before the report, which counts what they wrote
+            failed = stats.end_reason.startswith(("failed", "interrupted"))  # and propagating
+            if sink_error is not None and not failed:
+                stats.end_reason = f"failed after {stats.frames + 1} frames: {_first_line(sink_error)}"
             if not stats.end_reason:
                 stats.end_reason = src.end_reason or (f"--max-frames {max_frames} reached" if max_frames
                                                       else END_OF_INPUT)
@@ -127,9 +137,13 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
                                      "clock": tracker.clock.describe()}
             if sampler is not None:
                 extra["sampler"] = sampler.report()
+            if not inline_io:
+                extra["sinks"] = {s.name: s.report() for s in sinks if isinstance(s, SinkThread)}
             report = build_report(stats, summary, source=src.description, profile=profile.name,
                                   params=hclt_params.as_dict(), extra=extra, init_frames=1)
             write_json(out / "report.json", report)
+            if sink_error is not None and not failed:
+                raise sink_error
     _print_summary(console, report, out)
     if stopper.cause is not None:
         raise click.exceptions.Exit(SIGNAL_EXIT.get(stopper.cause, 1))
@@ -138,7 +152,19 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         raise click.exceptions.Exit(EARLY_END_EXIT)
 
 
-def _first_line(err: Exception) -> str:
+def _close_all(sinks: list[Sink]) -> BaseException | None:
+    """Close every sink (each writes what it still has queued), whatever the others do;
+    the first error, to be raised once the report is written."""
+    first: BaseException | None = None
+    for sink in sinks:
+        try:
+            sink.close()
+        except Exception as err:
+            first = first or err
+    return first
+
+
+def _first_line(err: BaseException) -> str:
     text = str(err).strip()
     return text.splitlines()[0] if text else type(err).__name__
 

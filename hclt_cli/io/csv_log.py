@@ -22,6 +22,8 @@ class CsvRecordWriter:
     (default: all of them)."""
 
     name = "csv"
+    frame_use = "none"
+    """It never needs the image (a threaded CSV sink holds no frames)."""
 
     def __init__(self, path: Path, columns: Sequence[str] = COLUMNS) -> None:
         self.path = path
@@ -36,6 +38,9 @@ class CsvRecordWriter:
         self.rows = 0
 
     def write(self, frame: object, record: FrameRecord) -> None:
+        self.log(record)
+
+    def write_record(self, record: FrameRecord) -> None:
         self.log(record)
 
     def log(self, record: FrameRecord) -> None:

@@ -73,6 +73,8 @@ class McapLog:
     """
 
     name = "mcap"
+    frame_use = "optional"
+    """A frame whose image a live run had to drop is still logged: annotations and state."""
 
     def __init__(
         self,
@@ -88,6 +90,8 @@ class McapLog:
         self.image_every = image_every
         self.jpeg_quality = jpeg_quality
         self.frames = 0
+        self._frame_size = (0, 0)
+        """The last image's width and height, for the overlays of a frame logged without one."""
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[bytes] | None = self.path.open("wb")
@@ -134,8 +138,16 @@ class McapLog:
     def write(self, frame: np.ndarray, record: FrameRecord) -> None:
         """The pipeline sink's call: :meth:`log` with the recovery fan and its last
         candidate while the search runs, and the sweep's tile, as extra annotations."""
+        self._frame_size = (frame.shape[1], frame.shape[0])
+        self.log(frame, record, self._extras(record))
+
+    def write_record(self, record: FrameRecord) -> None:
+        """:meth:`write` for a frame whose image was dropped: its annotations and state."""
+        self.log(None, record, self._extras(record))
+
+    def _extras(self, record: FrameRecord) -> list[Extra]:
         extras: list[Extra] = []
-        fan = fan_outline(record, frame.shape[1], frame.shape[0])
+        fan = fan_outline(record, *self._frame_size)
         if fan is not None:
             extras.append(Polyline(fan, RECOVERY_COLOR, closed=True))
         cand = candidate_point(record)
@@ -144,7 +156,7 @@ class McapLog:
         tile = sweep_tile(record)
         if tile is not None:
             extras.append(Polyline(tile, SWEEP_COLOR, closed=True))
-        self.log(frame, record, extras)
+        return extras
 
     def _write(self, channel: int, log_time: int, message: dict[str, Any]) -> None:
         self._writer.add_message(
