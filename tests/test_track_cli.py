@@ -294,6 +294,43 @@ def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_r
     assert json.loads(states[-1].data)["frame"] == int(rows[-1]["frame"])
 
 
+def test_a_killed_run_leaves_every_output_readable_up_to_its_last_moments(tmp_path, data_root, model_dir):
+    """SIGKILL gives no chance to close anything: the CSV keeps every row (flushed per
+    row), the fragmented H.264 video every whole second, the MCAP log every finished
+    chunk; all of them are readable without repair."""
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    seq = load_sequence(data_root / "vot" / "yamaha", dataset="vot")
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(seq.path), "--init-from",
+                             str(seq.path / "groundtruth.txt"), "--out", str(out), "--model-dir", str(model_dir)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    csv_path = out / "track.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if csv_path.exists() and len(csv_path.read_text().splitlines()) > 120:
+            break
+        time.sleep(0.1)
+    proc.kill()
+    proc.wait(timeout=30)
+    rows = csv_rows(csv_path)
+    assert 120 <= len(rows) < len(seq.frames)
+    assert [int(r["frame"]) for r in rows] == list(range(len(rows)))
+    fps = 30  # a folder's nominal rate: one fragment a second
+    assert len(rows) - fps - 10 <= video_frames(out / "track.mp4") <= len(rows)
+    states, topics = [], {}
+    with (out / "track.mcap").open("rb") as f:
+        with contextlib.suppress(EndOfFile):  # the chunk in progress was lost with the process
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message) and topics[record.channel_id] == "/hclt/state":
+                    states.append(json.loads(record.data)["frame"])
+    assert states == list(range(len(states))) and len(states) >= len(rows) - 20
+
+
 def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, model_dir):
     """A camera stand-in: the sample clip served as MJPEG over loopback HTTP at 60 FPS,
     with a stretch blurred on purpose. hclt tracks it live through the sampler and ends

@@ -101,7 +101,7 @@ def frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack,
 
 def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, image_every: int | None,
           params: HCLTParams, profile: str, source: str, *, threads: bool = False,
-          drop_frames: bool = False) -> list[Sink]:
+          drop_frames: bool = False, video_codec: str = "auto") -> list[Sink]:
     """The run's outputs in ``out``, all opened or none: a sink that cannot be opened
     removes the files the others had created. The default video and MCAP files a previous
     run left in ``out`` are removed when this run does not write them, so the folder never
@@ -109,7 +109,8 @@ def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, 
 
     ``threads`` puts each sink on its own thread (:mod:`hclt_cli.io.sink_thread`);
     ``drop_frames`` (live input) lets a sink that cannot keep up drop images rather than
-    hold up the loop."""
+    hold up the loop. ``video_codec`` is ``--video-codec``
+    (:data:`~hclt_cli.io.video_sink.VIDEO_CODECS`)."""
     for path, kept in ((out / "track.mp4", not no_video), (out / "track.mcap", mcap_path == out / "track.mcap")):
         if not kept:
             path.unlink(missing_ok=True)
@@ -117,7 +118,7 @@ def sinks(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, 
     try:
         opened.append((CsvRecordWriter(out / "track.csv"), out / "track.csv"))
         if not no_video:
-            opened.append((AnnotatedVideoSink(out / "track.mp4", fps or 30.0), out / "track.mp4"))
+            opened.append((AnnotatedVideoSink(out / "track.mp4", fps or 30.0, video_codec), out / "track.mp4"))
         if mcap_path is not None:
             from hclt_cli.io.mcap_log import McapSink
 

@@ -28,6 +28,7 @@ from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked
+from hclt_cli.io.video_sink import VIDEO_CODECS, AnnotatedVideoSink
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, load_profile, parse_assignments
 from hclt_cli.pipeline import RunStats, Sink
@@ -51,6 +52,9 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
               help="Output folder (default runs/<source>-<time>): track.mp4, track.csv, track.mcap, report.json.")
 @click.option("--no-video", is_flag=True, help="Do not write the annotated video.")
+@click.option("--video-codec", type=click.Choice(VIDEO_CODECS), default="auto", show_default=True,
+              help="Annotated video codec: h264 (fragmented MP4, plays in browsers; needs hclt[h264]) or mp4v "
+                   "(MPEG-4 Part 2, OpenCV); auto takes h264 where it is installed.")
 @click.option("--mcap", "mcap_path", type=click.Path(path_type=Path), default=None,
               help="Write the MCAP log here instead of <out>/track.mcap.")
 @click.option("--no-mcap", is_flag=True, help="Do not write the MCAP log.")
@@ -71,7 +75,8 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
               help="Ablation: RD on this share of frames (fixed schedule).")
 @model_dir_option
 def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
-          params: tuple[str, ...], out_dir: Path | None, no_video: bool, mcap_path: Path | None, no_mcap: bool,
+          params: tuple[str, ...], out_dir: Path | None, no_video: bool, video_codec: str,
+          mcap_path: Path | None, no_mcap: bool,
           mcap_images: str, realtime: bool, inline_io: bool, calibration: Path | None, max_frames: int | None,
           no_feedforward: bool, no_feedback: bool,
           rd_only: bool, fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
@@ -100,7 +105,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
         sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,
-                                threads=not inline_io, drop_frames=src.live or realtime)
+                                threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec)
         for sink in sinks:
             stack.callback(sink.close)
         stack.callback(stopper.hold)  # the sinks close unaborted even if init fails (the run's own finally holds too)
@@ -124,7 +129,11 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
             raise
         finally:
             stopper.hold()
+            drain_start, drain_cpu = time.perf_counter(), time.process_time()
             sink_error = _close_all(sinks)  # before the report, which counts what they wrote
+            # what the sinks still had queued is part of the run's time
+            stats.wall_s += time.perf_counter() - drain_start
+            stats.cpu_s += time.process_time() - drain_cpu
             failed = stats.end_reason.startswith(("failed", "interrupted"))  # and propagating
             if sink_error is not None and not failed:
                 stats.end_reason = f"failed after {stats.frames + 1} frames: {_first_line(sink_error)}"
@@ -134,6 +143,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
             elif stats.end_reason == "stopped":
                 stats.end_reason = f"stopped by {stopper.cause}" if stopper.cause else "stopped"
             extra: dict[str, Any] = {"output": {s.name: str(getattr(s, "path", "")) for s in sinks},
+                                     "video_codec": next((_codec(s) for s in sinks if s.name == "video"), None),
                                      "clock": tracker.clock.describe()}
             if sampler is not None:
                 extra["sampler"] = sampler.report()
@@ -150,6 +160,11 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     if src.end_reason is not None and not ended_as_asked(src.end_reason):
         console.print(f"hclt: warning: {src.end_reason}", style="yellow", highlight=False)
         raise click.exceptions.Exit(EARLY_END_EXIT)
+
+
+def _codec(sink: Sink) -> str:
+    inner = sink.sink if isinstance(sink, SinkThread) else sink
+    return inner.codec if isinstance(inner, AnnotatedVideoSink) else "?"
 
 
 def _close_all(sinks: list[Sink]) -> BaseException | None:

@@ -15,8 +15,9 @@ Three topics, all JSON-encoded with their JSON Schemas registered in the file:
 
 The run's parameters and profile go into MCAP metadata records. :meth:`McapLog.close`
 finishes the file (summary, indexes, CRCs); the caller calls it in ``finally`` so that
-Ctrl-C, an error or a dead stream still leave a complete file. (A process killed
-outright loses the summary and the chunk in progress, about 1 MiB of messages.)
+Ctrl-C, an error or a dead stream still leave a complete file. A process killed outright
+loses the summary and the chunk in progress (:data:`CHUNK_BYTES`); every earlier message
+is still there for a streaming reader or ``mcap recover``.
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ ANNOTATIONS_TOPIC = "/hclt/annotations"
 STATE_TOPIC = "/hclt/state"
 FRAME_ID = "camera"
 RECORD_SCHEMA_NAME = "hclt.FrameRecord"
+CHUNK_BYTES = 256 * 1024
+"""Messages are written in chunks of about this size: what a process killed outright loses
+(a few frames with images; the library's 1 MiB default held up to forty small frames)."""
 FALLBACK_FPS = 30.0
 """A record without a timestamp is placed at ``frame / FALLBACK_FPS`` seconds."""
 
@@ -97,7 +101,7 @@ class McapLog:
             self._file: IO[bytes] | None = self.path.open("wb")
         except OSError as err:
             raise OutputError(f"cannot write {self.path}: {err.strerror}") from None
-        self._writer = Writer(self._file)
+        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
         self._writer.start(profile="", library="hclt")
         self._image = self._channel(IMAGE_TOPIC, foxglove.COMPRESSED_IMAGE_SCHEMA)
         self._annotations = self._channel(ANNOTATIONS_TOPIC, foxglove.IMAGE_ANNOTATIONS_SCHEMA)

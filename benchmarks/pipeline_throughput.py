@@ -1,0 +1,155 @@
+"""Where ``hclt track``'s time goes: decoding, tracking, and each output, on and off.
+
+A video is made from one sequence (default ``otb/uav123_wakeboard7``, played forwards
+and backwards until ``--frames`` frames, so the motion stays continuous) at each
+``--heights`` height and stored as an MPEG-4 Part 2 ``.mp4``. On it, in one run:
+
+* **decode only**: ``cv2.VideoCapture.read`` in a loop, the ceiling of any pipeline;
+* ``hclt track`` with only the CSV (``--no-video --no-mcap``), the reference row;
+* with the annotated video (H.264 and MPEG-4 Part 2), with the MCAP log, with all
+  outputs, each with sinks and decoding on their own threads (the default);
+* all outputs with ``--inline-io``: decoding and every sink on the tracking thread, one
+  after the other, which is how ``hclt track`` ran before it had sink threads.
+
+Runs of the same row are interleaved across ``--repeats`` rounds (a busy moment of the
+host then hits every row alike) and the median is shown. Each row gives pipeline and
+tracker FPS from the run's ``report.json``, its CPU time per frame (all threads), and its
+pipeline FPS as a share of the reference row. The CPU-bound ceiling of a row is
+``cores × 1000 / CPU ms per frame``: no threading makes the work of a frame take less
+CPU than it does.
+
+    python benchmarks/pipeline_throughput.py [--rd vittrack] [--frames 536] [--heights 360,720] [--repeats 3]
+
+Models come from ``HCLT_MODEL_DIR``, the sequence from ``HCLT_DATA_ROOT`` (or
+``--data-root``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from hclt_cli.eval.datasets import load_sequence, read_frame
+
+
+@dataclass(frozen=True)
+class Row:
+    label: str
+    args: tuple[str, ...]
+
+
+REFERENCE = "tracker + CSV"
+ROWS = (
+    Row(REFERENCE, ("--no-video", "--no-mcap")),
+    Row("+ video (H.264)", ("--no-mcap", "--video-codec", "h264")),
+    Row("+ video (MPEG-4 Part 2)", ("--no-mcap", "--video-codec", "mp4v")),
+    Row("+ MCAP", ("--no-video",)),
+    Row("all outputs (H.264)", ("--video-codec", "h264")),
+    Row("all outputs (MPEG-4 Part 2)", ("--video-codec", "mp4v")),
+    Row("all outputs (H.264), --inline-io", ("--video-codec", "h264", "--inline-io")),
+    Row("all outputs (MPEG-4 Part 2), --inline-io", ("--video-codec", "mp4v", "--inline-io")),
+)
+
+
+def make_clip(sequence: Path, frames: int, height: int, path: Path) -> str:
+    """Write the clip; return the first frame's box, scaled, as ``X,Y,W,H``."""
+    seq = load_sequence(sequence)
+    images = [read_frame(p) for p in seq.frames]
+    scale = height / images[0].shape[0]
+    size = (round(images[0].shape[1] * scale / 2) * 2, height)
+    order = list(range(len(images))) + list(range(len(images) - 2, 0, -1))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), 30.0, size)
+    for i in range(frames):
+        writer.write(cv2.resize(images[order[i % len(order)]], size, interpolation=cv2.INTER_AREA))
+    writer.release()
+    box = seq.init_box
+    return ",".join(f"{v * scale:.1f}" for v in (box.x, box.y, box.w, box.h))
+
+
+def decode_fps(path: Path) -> float:
+    capture = cv2.VideoCapture(str(path))
+    t0, n = time.perf_counter(), 0
+    while capture.read()[0]:
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
+def track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[str, float]:
+    result = subprocess.run([sys.executable, "-m", "hclt_cli", "track", str(clip), "--init", box, "--rd", rd,
+                             "--out", str(out), *row.args], capture_output=True, text=True)
+    if result.returncode != 0:
+        raise SystemExit(f"hclt track {' '.join(row.args)} failed ({result.returncode}): "
+                         f"{result.stderr.strip().splitlines()[-1] if result.stderr.strip() else ''}")
+    report = json.loads((out / "report.json").read_text())
+    dropped = sum(s["images_dropped"] for s in report.get("sinks", {}).values())
+    return {"pipeline": report["fps"]["pipeline"], "tracker": report["fps"]["tracker"],
+            "cpu_ms": report["cpu_ms_per_frame"], "dropped": dropped}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data-root", type=Path, default=Path(os.environ.get("HCLT_DATA_ROOT", "../shared/data")))
+    parser.add_argument("--sequence", default="otb/uav123_wakeboard7")
+    parser.add_argument("--rd", default="vittrack")
+    parser.add_argument("--frames", type=int, default=536)
+    parser.add_argument("--heights", default="360,720")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", type=Path, default=None, help="also write every run's numbers here")
+    args = parser.parse_args()
+    heights = [int(h) for h in args.heights.split(",")]
+    console = Console()
+    cores = os.cpu_count() or 1
+    runs: dict[tuple[int, str], list[dict[str, float]]] = {}
+    decode: dict[int, list[float]] = {}
+    with tempfile.TemporaryDirectory(prefix="hclt-throughput-") as tmp:
+        clips = {h: Path(tmp) / f"clip{h}.mp4" for h in heights}
+        boxes = {h: make_clip(args.data_root / args.sequence, args.frames, h, clips[h]) for h in heights}
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        with Progress(*columns, console=console) as progress:
+            task = progress.add_task("runs", total=args.repeats * len(heights) * (len(ROWS) + 1))
+            for _ in range(args.repeats):
+                for h in heights:
+                    decode.setdefault(h, []).append(decode_fps(clips[h]))
+                    progress.advance(task)
+                    for row in ROWS:
+                        progress.update(task, description=f"{h}p {row.label}")
+                        runs.setdefault((h, row.label), []).append(
+                            track(clips[h], boxes[h], args.rd, row, Path(tmp) / "out"))
+                        progress.advance(task)
+    for h in heights:
+        table = Table(title=f"{h}p, {args.frames} frames, RD {args.rd}, {cores} cores "
+                            f"(median of {args.repeats})")
+        for name in ("row", "pipeline FPS", "× reference", "tracker FPS", "CPU ms / frame", "CPU ceiling FPS",
+                     "images dropped"):
+            table.add_column(name, justify="left" if name == "row" else "right")
+        table.add_row("decode only", f"{statistics.median(decode[h]):.0f}", "", "", "", "", "")
+        reference = statistics.median(r["pipeline"] for r in runs[(h, REFERENCE)])
+        for row in ROWS:
+            rs = runs[(h, row.label)]
+            pipeline, cpu = statistics.median(r["pipeline"] for r in rs), statistics.median(r["cpu_ms"] for r in rs)
+            table.add_row(row.label, f"{pipeline:.0f}", f"{pipeline / reference:.2f}",
+                          f"{statistics.median(r['tracker'] for r in rs):.0f}", f"{cpu:.1f}",
+                          f"{cores * 1000 / cpu:.0f}", f"{sum(r['dropped'] for r in rs):.0f}")
+        console.print(table)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"rd": args.rd, "frames": args.frames, "cores": cores, "decode_fps": decode,
+                                         "runs": {f"{h}p {label}": rs for (h, label), rs in runs.items()}},
+                                        indent=2, allow_nan=False))
+
+
+if __name__ == "__main__":
+    main()
