@@ -11,6 +11,12 @@ and backwards until ``--frames`` frames, so the motion stays continuous) at each
 * all outputs with ``--inline-io``: decoding and every sink on the tracking thread, one
   after the other, which is how ``hclt track`` ran before it had sink threads.
 
+With ``--live``, the clip is also served as an MJPEG stream over loopback HTTP at 30 FPS
+(the test suite's stand-in camera) and tracked live, with no outputs and with all of
+them: a live run never waits for a sink, so the rows show what each sink had to drop
+(``images dropped``) and what the sampler dropped because tracking fell behind the camera
+(``rate drops``).
+
 Runs of the same row are interleaved across ``--repeats`` rounds (a busy moment of the
 host then hits every row alike) and the median is shown. Each row gives pipeline and
 tracker FPS from the run's ``report.json``, its CPU time per frame (all threads), and its
@@ -18,7 +24,7 @@ pipeline FPS as a share of the reference row. The CPU-bound ceiling of a row is
 ``cores × 1000 / CPU ms per frame``: no threading makes the work of a frame take less
 CPU than it does.
 
-    python benchmarks/pipeline_throughput.py [--rd vittrack] [--frames 536] [--heights 360,720] [--repeats 3]
+    python benchmarks/pipeline_throughput.py [--rd vittrack] [--frames 536] [--heights 360,720] [--repeats 3] [--live]
 
 Models come from ``HCLT_MODEL_DIR``, the sequence from ``HCLT_DATA_ROOT`` (or
 ``--data-root``).
@@ -87,16 +93,38 @@ def decode_fps(path: Path) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[str, float]:
+LIVE_ROWS = (Row("live: tracker + CSV", ("--no-video", "--no-mcap")), Row("live: all outputs", ()))
+LIVE_FPS = 30.0
+
+
+def serve_and_track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[str, float]:
+    """Track the clip served as a live MJPEG stream at :data:`LIVE_FPS`."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from mjpeg_server import MjpegServer, jpegs_of
+
+    capture, images = cv2.VideoCapture(str(clip)), []
+    while (image := capture.read()[1]) is not None:
+        images.append(image)
+    server = MjpegServer(jpegs_of(images), fps=LIVE_FPS)
+    try:
+        return track(server.url, box, rd, Row(row.label, (*row.args, "--param", "reconnect_attempts=0")), out,
+                     ok=(0, 3))
+    finally:
+        server.close()
+
+
+def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[int, ...] = (0,)) -> dict[str, float]:
     result = subprocess.run([sys.executable, "-m", "hclt_cli", "track", str(clip), "--init", box, "--rd", rd,
                              "--out", str(out), *row.args], capture_output=True, text=True)
-    if result.returncode != 0:
+    if result.returncode not in ok:
         raise SystemExit(f"hclt track {' '.join(row.args)} failed ({result.returncode}): "
                          f"{result.stderr.strip().splitlines()[-1] if result.stderr.strip() else ''}")
     report = json.loads((out / "report.json").read_text())
     dropped = sum(s["images_dropped"] for s in report.get("sinks", {}).values())
+    sampler = report.get("sampler", {})
     return {"pipeline": report["fps"]["pipeline"], "tracker": report["fps"]["tracker"],
-            "cpu_ms": report["cpu_ms_per_frame"], "dropped": dropped}
+            "cpu_ms": report["cpu_ms_per_frame"], "dropped": dropped, "frames": report["frames"],
+            "received": sampler.get("received", 0), "rate_drops": sampler.get("dropped_rate", 0)}
 
 
 def main() -> None:
@@ -107,6 +135,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=536)
     parser.add_argument("--heights", default="360,720")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--live", action="store_true", help="add the live MJPEG rows")
     parser.add_argument("--json", type=Path, default=None, help="also write every run's numbers here")
     args = parser.parse_args()
     heights = [int(h) for h in args.heights.split(",")]
@@ -119,7 +148,8 @@ def main() -> None:
         boxes = {h: make_clip(args.data_root / args.sequence, args.frames, h, clips[h]) for h in heights}
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
         with Progress(*columns, console=console) as progress:
-            task = progress.add_task("runs", total=args.repeats * len(heights) * (len(ROWS) + 1))
+            live_rows = LIVE_ROWS if args.live else ()
+            task = progress.add_task("runs", total=args.repeats * len(heights) * (len(ROWS) + len(live_rows) + 1))
             for _ in range(args.repeats):
                 for h in heights:
                     decode.setdefault(h, []).append(decode_fps(clips[h]))
@@ -129,20 +159,28 @@ def main() -> None:
                         runs.setdefault((h, row.label), []).append(
                             track(clips[h], boxes[h], args.rd, row, Path(tmp) / "out"))
                         progress.advance(task)
+                    for row in live_rows:
+                        progress.update(task, description=f"{h}p {row.label}")
+                        runs.setdefault((h, row.label), []).append(
+                            serve_and_track(clips[h], boxes[h], args.rd, row, Path(tmp) / "out"))
+                        progress.advance(task)
     for h in heights:
         table = Table(title=f"{h}p, {args.frames} frames, RD {args.rd}, {cores} cores "
                             f"(median of {args.repeats})")
         for name in ("row", "pipeline FPS", "× reference", "tracker FPS", "CPU ms / frame", "CPU ceiling FPS",
-                     "images dropped"):
+                     "images dropped", "rate drops / received"):
             table.add_column(name, justify="left" if name == "row" else "right")
         table.add_row("decode only", f"{statistics.median(decode[h]):.0f}", "", "", "", "", "")
         reference = statistics.median(r["pipeline"] for r in runs[(h, REFERENCE)])
-        for row in ROWS:
+        for row in ROWS + (LIVE_ROWS if args.live else ()):
             rs = runs[(h, row.label)]
             pipeline, cpu = statistics.median(r["pipeline"] for r in rs), statistics.median(r["cpu_ms"] for r in rs)
-            table.add_row(row.label, f"{pipeline:.0f}", f"{pipeline / reference:.2f}",
+            live = row in LIVE_ROWS
+            table.add_row(row.label, f"{pipeline:.0f}", "" if live else f"{pipeline / reference:.2f}",
                           f"{statistics.median(r['tracker'] for r in rs):.0f}", f"{cpu:.1f}",
-                          f"{cores * 1000 / cpu:.0f}", f"{sum(r['dropped'] for r in rs):.0f}")
+                          f"{cores * 1000 / cpu:.0f}", f"{sum(r['dropped'] for r in rs):.0f}",
+                          f"{sum(r['rate_drops'] for r in rs):.0f} / {sum(r['received'] for r in rs):.0f}"
+                          if live else "")
         console.print(table)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -294,6 +294,28 @@ def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_r
     assert json.loads(states[-1].data)["frame"] == int(rows[-1]["frame"])
 
 
+@pytest.mark.parametrize("full", ["track.csv", "track.mp4", "track.mcap"])
+def test_a_full_disk_is_one_line_and_the_run_is_labelled_failed(full, tmp_path, sample_dir, model_dir):
+    """An output whose writes fail with ENOSPC (a link to /dev/full, which is what a full
+    disk returns): one line naming the file, exit 2, the other outputs closed, and a
+    report that says the run failed."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / full).symlink_to("/dev/full")
+    clip = sample_dir / "synthetic"
+    result = hclt("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"),
+                  "--out", str(out), "--model-dir", str(model_dir))
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    assert f"hclt: error: cannot write video {out / full}" in result.stderr if full == "track.mp4" else \
+        f"hclt: error: cannot write {out / full}: No space left on device" in result.stderr
+    report = load_strict(out / "report.json")
+    assert report["end_reason"].startswith("failed after") and "No space left on device" in report["end_reason"]
+    if full != "track.csv":
+        rows = csv_rows(out / "track.csv")
+        assert [int(r["frame"]) for r in rows] == list(range(len(rows)))
+
+
 def test_a_killed_run_leaves_every_output_readable_up_to_its_last_moments(tmp_path, data_root, model_dir):
     """SIGKILL gives no chance to close anything: the CSV keeps every row (flushed per
     row), the fragmented H.264 video every whole second, the MCAP log every finished

@@ -45,14 +45,20 @@ class CsvRecordWriter:
 
     def log(self, record: FrameRecord) -> None:
         assert self._file is not None, "writer is closed"
-        self._writer.writerow([_cell(getattr(record, c)) for c in self.columns])
-        self._file.flush()
+        try:
+            self._writer.writerow([_cell(getattr(record, c)) for c in self.columns])
+            self._file.flush()
+        except OSError as err:
+            raise OutputError(f"cannot write {self.path}: {err.strerror or err}") from None
         self.rows += 1
 
     def close(self) -> None:
         if self._file is not None:
-            self._file.close()
-            self._file = None
+            file, self._file = self._file, None
+            try:
+                file.close()
+            except OSError as err:
+                raise OutputError(f"cannot write {self.path}: {err.strerror or err}") from None
 
     def __enter__(self) -> CsvRecordWriter:
         return self

@@ -82,6 +82,7 @@ class H264Writer:
         self._stream = stream
         self._av = av
         self._pts = 0
+        self._failed = False
 
     def write(self, frame: np.ndarray) -> None:
         width, height = self._size
@@ -96,17 +97,25 @@ class H264Writer:
 
     def _mux(self, packets: Iterable[Packet]) -> None:
         assert self._container is not None, "writer is closed"
+        if self._failed:
+            raise OutputError(f"cannot write video {self.path}: an earlier write failed")
         try:
             self._container.mux(list(packets))
         except OSError as err:
+            self._failed = True  # FFmpeg's muxer must not be used again: it crashes the process
             raise OutputError(f"cannot write video {self.path}: {err.strerror or err}") from None
 
     def close(self) -> None:
-        """Flush the encoder and finish the file; idempotent."""
-        if self._container is None:
+        """Flush the encoder and finish the file; idempotent. After a failed write the
+        muxer is left alone (FFmpeg crashes when a failed muxer is flushed or closed);
+        what was written before the failure stays readable."""
+        container = self._container
+        if container is None:
             return
         try:
-            self._mux(self._stream.encode(None))
+            if not self._failed:
+                self._mux(self._stream.encode(None))
         finally:
-            self._container.close()
             self._container = None
+            if not self._failed:
+                container.close()

@@ -163,20 +163,29 @@ class McapLog:
         return extras
 
     def _write(self, channel: int, log_time: int, message: dict[str, Any]) -> None:
-        self._writer.add_message(
-            channel_id=channel, log_time=log_time, publish_time=log_time, data=_dump(message),
-            sequence=self.frames,
-        )
+        try:
+            self._writer.add_message(
+                channel_id=channel, log_time=log_time, publish_time=log_time, data=_dump(message),
+                sequence=self.frames,
+            )
+        except OSError as err:
+            raise self._output_error(err) from None
+
+    def _output_error(self, err: OSError) -> OutputError:
+        return OutputError(f"cannot write {self.path}: {err.strerror or err}")
 
     def close(self) -> None:
         """Finish the file (summary and indexes) and close it; idempotent."""
         if self._file is None:
             return
+        file, self._file = self._file, None
         try:
-            self._writer.finish()
-        finally:
-            self._file.close()
-            self._file = None
+            try:
+                self._writer.finish()
+            finally:
+                file.close()
+        except OSError as err:
+            raise self._output_error(err) from None
 
     def __enter__(self) -> McapLog:
         return self
