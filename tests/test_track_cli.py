@@ -316,10 +316,13 @@ def test_a_full_disk_is_one_line_and_the_run_is_labelled_failed(full, tmp_path, 
         assert [int(r["frame"]) for r in rows] == list(range(len(rows)))
 
 
-def test_a_killed_run_leaves_every_output_readable_up_to_its_last_moments(tmp_path, data_root, model_dir):
+@pytest.mark.parametrize("kill_after_rows", [40, 150])
+def test_a_killed_run_leaves_every_output_readable_up_to_its_last_second(kill_after_rows, tmp_path, data_root,
+                                                                         model_dir):
     """SIGKILL gives no chance to close anything: the CSV keeps every row (flushed per
-    row), the fragmented H.264 video every whole second, the MCAP log every finished
-    chunk; all of them are readable without repair."""
+    row), the fragmented H.264 video and the MCAP log all but their last fraction of a
+    second (the fragment and the chunk in progress, and what was queued for them); all of
+    them are readable without repair."""
     from mcap.exceptions import EndOfFile
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
@@ -332,16 +335,16 @@ def test_a_killed_run_leaves_every_output_readable_up_to_its_last_moments(tmp_pa
     csv_path = out / "track.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
-        if csv_path.exists() and len(csv_path.read_text().splitlines()) > 120:
+        if csv_path.exists() and len(csv_path.read_text().splitlines()) > kill_after_rows:
             break
-        time.sleep(0.1)
+        time.sleep(0.05)
     proc.kill()
     proc.wait(timeout=30)
     rows = csv_rows(csv_path)
-    assert 120 <= len(rows) < len(seq.frames)
+    assert kill_after_rows <= len(rows) < len(seq.frames)
     assert [int(r["frame"]) for r in rows] == list(range(len(rows)))
-    fps = 30  # a folder's nominal rate: one fragment a second
-    assert len(rows) - fps - 10 <= video_frames(out / "track.mp4") <= len(rows)
+    second = 30  # frames: a folder's nominal rate
+    assert len(rows) - second <= video_frames(out / "track.mp4") <= len(rows)
     states, topics = [], {}
     with (out / "track.mcap").open("rb") as f:
         with contextlib.suppress(EndOfFile):  # the chunk in progress was lost with the process
@@ -350,7 +353,7 @@ def test_a_killed_run_leaves_every_output_readable_up_to_its_last_moments(tmp_pa
                     topics[record.id] = record.topic
                 elif isinstance(record, Message) and topics[record.channel_id] == "/hclt/state":
                     states.append(json.loads(record.data)["frame"])
-    assert states == list(range(len(states))) and len(states) >= len(rows) - 20
+    assert states == list(range(len(states))) and len(states) >= len(rows) - second
 
 
 def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, model_dir):

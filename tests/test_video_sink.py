@@ -64,17 +64,17 @@ def test_odd_frame_sizes_are_padded_to_what_h264_needs(tmp_path):
     assert len(back) == 10 and back[0].shape == (122, 162, 3)
 
 
-def test_a_killed_run_keeps_every_whole_second_of_video(tmp_path):
+def test_a_killed_run_keeps_all_but_the_last_quarter_second_of_video(tmp_path):
     """The file as it is on disk mid-run (the encoder never closed, as after SIGKILL)
-    decodes up to its last fragment: at most about one second is lost."""
-    fps = 10.0
+    decodes up to its last fragment."""
+    fps = 20.0
     writer = h264.H264Writer(tmp_path / "live.mp4", fps, 160, 120)
     for frame in frames(45, 160, 120):
         writer.write(frame)
     shutil.copy(tmp_path / "live.mp4", tmp_path / "killed.mp4")
     writer.close()
     kept = len(decoded(tmp_path / "killed.mp4"))
-    assert 45 - 2 * fps <= kept < 45
+    assert 45 - h264.FRAGMENT_S * fps - 1 <= kept < 45
 
 
 def test_mp4v_on_request_and_mjpeg_for_avi(tmp_path):

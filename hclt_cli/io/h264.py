@@ -11,10 +11,11 @@ Choices, and why:
 * ``preset=ultrafast``: the cheapest x264 preset costs less CPU per 720p frame than
   OpenCV's MPEG-4 Part 2 writer, and a tracker on a weak board needs its cores for
   tracking; the files are larger than a slower preset would make them.
-* **Fragmented MP4** (``frag_keyframe+empty_moov``) with a keyframe every second and
-  packets flushed as they are written: a plain MP4 is unreadable until its index is
-  written at close, so a run killed outright (SIGKILL, power loss) would leave nothing; a
-  fragmented one keeps every whole fragment, losing at most the last second.
+* **Fragmented MP4** (``empty_moov``, a fragment every :data:`FRAGMENT_S` and at each
+  keyframe) with packets flushed as they are written: a plain MP4 is unreadable until its
+  index is written at close, so a run killed outright (SIGKILL, power loss) would leave
+  nothing; a fragmented one keeps every whole fragment, losing at most the last quarter
+  second. A keyframe every :data:`KEYFRAME_S` keeps the file seekable.
 * One encoder thread: the sink already has a thread of its own, and x264's frame threads
   would compete with the tracker for the same two to eight cores.
 * Frames with an odd width or height are padded by one replicated pixel on the right or
@@ -41,8 +42,10 @@ ENCODER = "libx264"
 PRESET = "ultrafast"
 CRF = 23
 """x264's constant-quality factor (its default): visually clean overlays at modest size."""
-FRAGMENT_S = 1.0
-"""Seconds between keyframes, hence between fragments: the most a killed run loses."""
+FRAGMENT_S = 0.25
+"""Seconds of video per fragment: the most a killed run loses of what the encoder had."""
+KEYFRAME_S = 1.0
+"""Seconds between keyframes: how finely a player seeks."""
 
 
 def available() -> bool:
@@ -69,7 +72,8 @@ class H264Writer:
         rate = Fraction(fps).limit_denominator(1001)
         try:
             container = av.open(str(path), "w", format="mp4", options={
-                "movflags": "frag_keyframe+empty_moov+default_base_moof", "flush_packets": "1"})
+                "movflags": "frag_keyframe+empty_moov+default_base_moof",
+                "frag_duration": str(round(FRAGMENT_S * 1e6)), "flush_packets": "1"})
         except OSError as err:
             raise OutputError(f"cannot write video {path}: {err.strerror or err}") from None
         self._container: OutputContainer | None = container
@@ -77,7 +81,7 @@ class H264Writer:
         assert isinstance(stream, av.VideoStream)
         stream.width, stream.height = self._size
         stream.pix_fmt = "yuv420p"
-        stream.options = {"preset": PRESET, "crf": str(CRF), "g": str(max(1, round(fps * FRAGMENT_S)))}
+        stream.options = {"preset": PRESET, "crf": str(CRF), "g": str(max(1, round(fps * KEYFRAME_S)))}
         stream.codec_context.thread_count = 1
         self._stream = stream
         self._av = av

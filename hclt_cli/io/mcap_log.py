@@ -49,9 +49,10 @@ ANNOTATIONS_TOPIC = "/hclt/annotations"
 STATE_TOPIC = "/hclt/state"
 FRAME_ID = "camera"
 RECORD_SCHEMA_NAME = "hclt.FrameRecord"
-CHUNK_BYTES = 256 * 1024
-"""Messages are written in chunks of about this size: what a process killed outright loses
-(a few frames with images; the library's 1 MiB default held up to forty small frames)."""
+CHUNK_BYTES = 64 * 1024
+"""Messages are written in chunks of about this size: what a process killed outright loses.
+Without images a frame's messages are a few KB, so this is under a second at 30 FPS (the
+library's 1 MiB default held up to forty frames with small images, minutes without)."""
 FALLBACK_FPS = 30.0
 """A record without a timestamp is placed at ``frame / FALLBACK_FPS`` seconds."""
 
