@@ -55,6 +55,9 @@ from hclt_cli.eval.datasets import load_sequence, read_frame
 class Row:
     label: str
     args: tuple[str, ...]
+    stalled_viewer: bool = False
+    """Connect a Foxglove viewer to the run's ``--live`` server that subscribes and then
+    never reads."""
 
 
 REFERENCE = "tracker + CSV"
@@ -67,6 +70,9 @@ ROWS = (
     Row("all outputs (MPEG-4 Part 2)", ("--video-codec", "mp4v")),
     Row("all outputs (H.264), --inline-io", ("--video-codec", "h264", "--inline-io")),
     Row("all outputs (MPEG-4 Part 2), --inline-io", ("--video-codec", "mp4v", "--inline-io")),
+    Row("tracker + CSV, --live, nobody watching", ("--no-video", "--no-mcap", "--live", "127.0.0.1:0")),
+    Row("tracker + CSV, --live, a viewer that stopped reading", ("--no-video", "--no-mcap", "--live", "127.0.0.1:0"),
+        stalled_viewer=True),
 )
 
 
@@ -97,9 +103,13 @@ LIVE_ROWS = (Row("live: tracker + CSV", ("--no-video", "--no-mcap")), Row("live:
 LIVE_FPS = 30.0
 
 
+TESTS = Path(__file__).resolve().parents[1] / "tests"
+"""The test suite's stand-ins: the MJPEG camera and the Foxglove viewer."""
+
+
 def serve_and_track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[str, float]:
     """Track the clip served as a live MJPEG stream at :data:`LIVE_FPS`."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    sys.path.insert(0, str(TESTS))
     from mjpeg_server import MjpegServer, jpegs_of
 
     capture, images = cv2.VideoCapture(str(clip)), []
@@ -114,11 +124,26 @@ def serve_and_track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[
 
 
 def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[int, ...] = (0,)) -> dict[str, float]:
-    result = subprocess.run([sys.executable, "-m", "hclt_cli", "track", str(clip), "--init", box, "--rd", rd,
-                             "--out", str(out), *row.args], capture_output=True, text=True)
-    if result.returncode not in ok:
-        raise SystemExit(f"hclt track {' '.join(row.args)} failed ({result.returncode}): "
-                         f"{result.stderr.strip().splitlines()[-1] if result.stderr.strip() else ''}")
+    proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(clip), "--init", box, "--rd", rd,
+                             "--out", str(out), *row.args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "COLUMNS": "200"})
+    assert proc.stderr is not None
+    viewer, lines = None, []
+    for line in proc.stderr:
+        lines.append(line)
+        if row.stalled_viewer and line.startswith("live view: "):
+            sys.path.insert(0, str(TESTS))
+            from foxglove_viewer import Viewer
+
+            viewer = Viewer(line.split()[2], ("/camera/image", "/hclt/state"))  # and never reads
+            break
+    lines.extend(proc.stderr)
+    proc.wait()
+    if viewer is not None:
+        viewer.close()
+    if proc.returncode not in ok:
+        raise SystemExit(f"hclt track {' '.join(row.args)} failed ({proc.returncode}): "
+                         f"{lines[-1].strip() if lines else ''}")
     report = json.loads((out / "report.json").read_text())
     dropped = sum(s["images_dropped"] for s in report.get("sinks", {}).values())
     sampler = report.get("sampler", {})

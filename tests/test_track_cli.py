@@ -165,6 +165,8 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     (["--init", "10,10,20,20", "--param", "beta=high"], "bad value"),
     (["--init", "10,10,20,20", "--rd", "kcf"], "not a reliable"),
     (["--init", "10,10,20,20", "--mcap", "/tmp/x.mcap", "--no-mcap"], "exclude each other"),
+    (["--init", "10,10,20,20", "--live", "nowhere"], "--live expects [HOST:]PORT"),
+    (["--init", "10,10,20,20", "--video-codec", "vp9"], "'vp9' is not one of"),
     ([], "--init"),
 ])
 def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_path):

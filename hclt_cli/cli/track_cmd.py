@@ -26,6 +26,7 @@ from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError
 from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.json_out import write_json
+from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked
 from hclt_cli.io.video_sink import VIDEO_CODECS, AnnotatedVideoSink
@@ -60,6 +61,9 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.option("--no-mcap", is_flag=True, help="Do not write the MCAP log.")
 @click.option("--mcap-images", default="1", show_default=True, metavar="N|off",
               help="Put every N-th frame into the MCAP log as JPEG, or 'off'.")
+@click.option("--live", "live_address", metavar="[HOST:]PORT", default=None,
+              help="Serve the run live to Foxglove (WebSocket, the MCAP log's topics) on this port; loopback unless "
+                   "HOST says otherwise. Needs hclt[live].")
 @click.option("--realtime", is_flag=True, help="Replay a file at its native rate through the live sampler.")
 @click.option("--inline-io", is_flag=True,
               help="Decode and write outputs on the tracking thread, one after the other (as `hclt profile` "
@@ -76,9 +80,8 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @model_dir_option
 def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
           params: tuple[str, ...], out_dir: Path | None, no_video: bool, video_codec: str,
-          mcap_path: Path | None, no_mcap: bool,
-          mcap_images: str, realtime: bool, inline_io: bool, calibration: Path | None, max_frames: int | None,
-          no_feedforward: bool, no_feedback: bool,
+          mcap_path: Path | None, no_mcap: bool, mcap_images: str, live_address: str | None, realtime: bool,
+          inline_io: bool, calibration: Path | None, max_frames: int | None, no_feedforward: bool, no_feedback: bool,
           rd_only: bool, fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
     """Track one target in SOURCE: a video file, an image folder, a camera index or
     /dev/video device, an rtsp:// or http:// stream, or a GStreamer pipeline."""
@@ -91,6 +94,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     image_every = _image_every(mcap_images)
     if no_mcap and mcap_path is not None:
         raise InputError("--mcap and --no-mcap exclude each other")
+    live = parse_address(live_address) if live_address is not None else None
 
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
@@ -105,11 +109,13 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
         sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,
-                                threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec)
+                                threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec,
+                                live=live)
         for sink in sinks:
             stack.callback(sink.close)
         stack.callback(stopper.hold)  # the sinks close unaborted even if init fails (the run's own finally holds too)
 
+        _announce_live(console, sinks, live)
         summary, stats = RecordSummary(), RunStats()
         init_record = tracker.init(first.image, box, first.index, first.timestamp)
         for sink in sinks:
@@ -147,8 +153,9 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
                                      "clock": tracker.clock.describe()}
             if sampler is not None:
                 extra["sampler"] = sampler.report()
-            if not inline_io:
-                extra["sinks"] = {s.name: s.report() for s in sinks if isinstance(s, SinkThread)}
+            threaded = {s.name: s.report() for s in sinks if isinstance(s, SinkThread)}
+            if threaded:
+                extra["sinks"] = threaded
             report = build_report(stats, summary, source=src.description, profile=profile.name,
                                   params=hclt_params.as_dict(), extra=extra, init_frames=1)
             write_json(out / "report.json", report)
@@ -160,6 +167,16 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     if src.end_reason is not None and not ended_as_asked(src.end_reason):
         console.print(f"hclt: warning: {src.end_reason}", style="yellow", highlight=False)
         raise click.exceptions.Exit(EARLY_END_EXIT)
+
+
+def _announce_live(console: Console, sinks: list[Sink], live: tuple[str, int] | None) -> None:
+    if live is None:
+        return
+    url = next(s.sink.url for s in sinks if isinstance(s, SinkThread) and isinstance(s.sink, LiveView))
+    console.print(f"live view: {url} (Foxglove: Open connection → Foxglove WebSocket)", highlight=False)
+    if not is_loopback(live[0]):
+        console.print(f"hclt: warning: --live on {live[0]} serves the camera's images to anyone who can reach "
+                      f"this port; use 127.0.0.1 unless that is meant", style="yellow", highlight=False)
 
 
 def _codec(sink: Sink) -> str:

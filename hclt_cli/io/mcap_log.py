@@ -27,11 +27,11 @@ import json
 import math
 import typing
 from collections.abc import Iterable
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import IO, Any
 
-import cv2
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import Writer
@@ -40,6 +40,7 @@ from hclt_cli import __version__
 from hclt_cli.errors import OutputError
 from hclt_cli.io import foxglove
 from hclt_cli.io.foxglove import RGBA, Circle, Polyline
+from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
 from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import HCLTParams
@@ -72,8 +73,9 @@ class McapLog:
     """Write one run to an MCAP file; see the module docstring for the topics.
 
     ``metadata`` maps a record name (``params``, ``profile``...) to its string pairs;
-    ``image_every`` = N writes every N-th frame's image (None: no images);
-    ``jpeg_quality`` is OpenCV's 0–100 JPEG quality. ``write(frame, record)`` makes it
+    ``image_every`` = N writes every N-th frame's image (None: no images); ``jpegs``
+    (keyed by the record's frame index) shares their encoding with the live view, so each
+    frame is encoded once. ``write(frame, record)`` makes it
     a pipeline sink like the CSV and video ones.
     """
 
@@ -87,13 +89,13 @@ class McapLog:
         *,
         metadata: dict[str, dict[str, str]],
         image_every: int | None = 1,
-        jpeg_quality: int = 80,
+        jpegs: JpegOnce | None = None,
     ) -> None:
         if image_every is not None and image_every < 1:
             raise ValueError(f"image_every must be >= 1 or None, got {image_every}")
         self.path = Path(path)
         self.image_every = image_every
-        self.jpeg_quality = jpeg_quality
+        self._jpegs = jpegs
         self.frames = 0
         self._frame_size = (0, 0)
         """The last image's width and height, for the overlays of a frame logged without one."""
@@ -112,7 +114,7 @@ class McapLog:
 
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
         schema_id = self._writer.register_schema(
-            name=schema["title"], encoding=SchemaEncoding.JSONSchema, data=_dump(schema)
+            name=schema["title"], encoding=SchemaEncoding.JSONSchema, data=encode_message(schema)
         )
         return self._writer.register_channel(
             topic=topic, message_encoding=MessageEncoding.JSON, schema_id=schema_id
@@ -128,45 +130,30 @@ class McapLog:
         annotations and its record, all at the record's timestamp."""
         if self._file is None:
             raise RuntimeError(f"{self.path}: log() after close()")
-        seconds = record.timestamp if math.isfinite(record.timestamp) else record.frame / FALLBACK_FPS
-        stamp = foxglove.timestamp(seconds)
-        log_time = stamp["sec"] * 1_000_000_000 + stamp["nsec"]
+        jpeg = None
         if frame is not None and self.image_every and self.frames % self.image_every == 0:
-            ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            if not ok:
-                raise RuntimeError("OpenCV could not JPEG-encode the frame")
-            self._write(self._image, log_time, foxglove.compressed_image(stamp, jpeg.tobytes(), FRAME_ID))
-        self._write(self._annotations, log_time, image_annotations(stamp, record, extra_annotations or ()))
-        self._write(self._state, log_time, record_message(record))
+            jpeg = self._jpegs.encode(record.frame, frame) if self._jpegs else encode_jpeg(frame)
+        messages = frame_messages(record, extra_annotations or (), jpeg)
+        if messages.image is not None:
+            self._write(self._image, messages.log_time, messages.image)
+        self._write(self._annotations, messages.log_time, messages.annotations)
+        self._write(self._state, messages.log_time, messages.state)
         self.frames += 1
 
     def write(self, frame: np.ndarray, record: FrameRecord) -> None:
         """The pipeline sink's call: :meth:`log` with the recovery fan and its last
         candidate while the search runs, and the sweep's tile, as extra annotations."""
         self._frame_size = (frame.shape[1], frame.shape[0])
-        self.log(frame, record, self._extras(record))
+        self.log(frame, record, overlay_extras(record, self._frame_size))
 
     def write_record(self, record: FrameRecord) -> None:
         """:meth:`write` for a frame whose image was dropped: its annotations and state."""
-        self.log(None, record, self._extras(record))
-
-    def _extras(self, record: FrameRecord) -> list[Extra]:
-        extras: list[Extra] = []
-        fan = fan_outline(record, *self._frame_size)
-        if fan is not None:
-            extras.append(Polyline(fan, RECOVERY_COLOR, closed=True))
-        cand = candidate_point(record)
-        if cand is not None:
-            extras.append(Circle(cand, 10.0, RECOVERY_COLOR, thickness=2.0))
-        tile = sweep_tile(record)
-        if tile is not None:
-            extras.append(Polyline(tile, SWEEP_COLOR, closed=True))
-        return extras
+        self.log(None, record, overlay_extras(record, self._frame_size))
 
     def _write(self, channel: int, log_time: int, message: dict[str, Any]) -> None:
         try:
             self._writer.add_message(
-                channel_id=channel, log_time=log_time, publish_time=log_time, data=_dump(message),
+                channel_id=channel, log_time=log_time, publish_time=log_time, data=encode_message(message),
                 sequence=self.frames,
             )
         except OSError as err:
@@ -200,9 +187,10 @@ class McapSink(McapLog):
     parameters (:func:`run_metadata`)."""
 
     def __init__(
-        self, path: Path, *, params: HCLTParams, profile: str, source: str, image_every: int | None = 1
+        self, path: Path, *, params: HCLTParams, profile: str, source: str, image_every: int | None = 1,
+        jpegs: JpegOnce | None = None,
     ) -> None:
-        super().__init__(path, metadata=run_metadata(params, profile, source), image_every=image_every)
+        super().__init__(path, metadata=run_metadata(params, profile, source), image_every=image_every, jpegs=jpegs)
 
 
 def run_metadata(params: HCLTParams, profile: str, source: str) -> dict[str, dict[str, str]]:
@@ -217,6 +205,42 @@ def run_metadata(params: HCLTParams, profile: str, source: str) -> dict[str, dic
 
 
 # -- message contents ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FrameMessages:
+    """One frame's messages, as the MCAP log and the live view send them."""
+
+    log_time: int
+    """Nanoseconds: the record's timestamp (or its frame at :data:`FALLBACK_FPS`)."""
+    image: dict[str, Any] | None
+    annotations: dict[str, Any]
+    state: dict[str, Any]
+
+
+def frame_messages(record: FrameRecord, extras: Iterable[Extra], jpeg: bytes | None) -> FrameMessages:
+    seconds = record.timestamp if math.isfinite(record.timestamp) else record.frame / FALLBACK_FPS
+    stamp = foxglove.timestamp(seconds)
+    image = foxglove.compressed_image(stamp, jpeg, FRAME_ID) if jpeg is not None else None
+    return FrameMessages(stamp["sec"] * 1_000_000_000 + stamp["nsec"], image,
+                         image_annotations(stamp, record, extras), record_message(record))
+
+
+def overlay_extras(record: FrameRecord, frame_size: tuple[int, int]) -> list[Extra]:
+    """The recovery fan and its last candidate while the search runs, and the sweep's
+    tile, as extra annotations (``frame_size``: width, height)."""
+    extras: list[Extra] = []
+    fan = fan_outline(record, *frame_size)
+    if fan is not None:
+        extras.append(Polyline(fan, RECOVERY_COLOR, closed=True))
+    cand = candidate_point(record)
+    if cand is not None:
+        extras.append(Circle(cand, 10.0, RECOVERY_COLOR, thickness=2.0))
+    tile = sweep_tile(record)
+    if tile is not None:
+        extras.append(Polyline(tile, SWEEP_COLOR, closed=True))
+    return extras
+
 
 
 def image_annotations(
@@ -290,5 +314,6 @@ def record_schema() -> dict[str, Any]:
     }
 
 
-def _dump(value: dict[str, Any]) -> bytes:
+def encode_message(value: dict[str, Any]) -> bytes:
+    """Compact strict JSON, as every topic carries its messages."""
     return json.dumps(value, allow_nan=False, separators=(",", ":")).encode()

@@ -1,0 +1,135 @@
+"""The live view (``hclt track --live [HOST:]PORT``): the MCAP log's topics, served while
+the run goes on over Foxglove's WebSocket protocol, so Foxglove (``Open connection`` →
+``ws://HOST:PORT``) shows the image with the box, search region, state and recovery fan
+as they happen.
+
+The server is Foxglove's own SDK (``foxglove-sdk``, ``pip install 'hclt[live]'``): it
+speaks the protocol, advertises the channels with their JSON Schemas, and keeps a bounded
+backlog per client, dropping what a slow client cannot take. The messages are the MCAP
+log's, byte for byte (:func:`~hclt_cli.io.mcap_log.frame_messages`), so a recording and
+a live view of one run show the same thing.
+
+A viewer must never slow the tracker: nothing is built for a topic no client subscribes
+to (a run with ``--live`` and nobody watching costs nothing but the server thread), the
+JPEG is shared with the MCAP log (:class:`~hclt_cli.io.jpeg.JpegOnce`), and the sink
+always runs on its own thread with images dropped when it falls behind, for file input
+too (:class:`~hclt_cli.io.sink_thread.SinkThread`).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import threading
+from typing import Any
+
+import numpy as np
+
+from hclt_cli.errors import InputError, OutputError
+from hclt_cli.io import foxglove as schemas
+from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
+from hclt_cli.io.mcap_log import (
+    ANNOTATIONS_TOPIC,
+    IMAGE_TOPIC,
+    STATE_TOPIC,
+    encode_message,
+    frame_messages,
+    overlay_extras,
+    record_schema,
+)
+from hclt_cli.loop.record import FrameRecord
+
+DEFAULT_HOST = "127.0.0.1"
+"""Loopback unless asked otherwise: the camera's images are not for the whole network."""
+STOP_WAIT_S = 1.0
+"""How long the end of a run waits for the server to close its connections."""
+BACKLOG = 64
+"""Messages the server queues per client before dropping (about 20 frames)."""
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """``PORT``, ``HOST:PORT`` or ``[IPv6]:PORT`` → (host, port); port 0 takes a free one."""
+    host, sep, port_text = text.strip().rpartition(":")
+    host = host.strip("[]") if sep else DEFAULT_HOST
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise InputError(f"--live expects [HOST:]PORT, got {text!r}") from None
+    if not 0 <= port <= 65535 or not host:
+        raise InputError(f"--live expects [HOST:]PORT with a port in 0..65535, got {text!r}")
+    return host, port
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to any interface
+
+
+class LiveView:
+    """A Foxglove WebSocket server on ``host:port`` and a pipeline sink that publishes each
+    frame to it; ``url`` is where a viewer connects (with the port actually bound)."""
+
+    name = "live"
+    frame_use = "optional"
+
+    def __init__(self, host: str, port: int, *, jpegs: JpegOnce | None = None) -> None:
+        try:
+            import foxglove
+        except ImportError:
+            raise InputError("--live needs Foxglove's SDK: pip install 'hclt[live]'") from None
+        self._context = foxglove.Context()
+        try:
+            self._server = foxglove.start_server(name="hclt", host=host, port=port, context=self._context,
+                                                 message_backlog_size=BACKLOG)
+        except Exception as err:  # the SDK raises its own error type for a port in use or a bad address
+            raise OutputError(f"--live {host}:{port}: cannot serve there: {err}") from None
+        self.url = f"ws://{f'[{host}]' if ':' in host else host}:{self._server.port}"
+        self._jpegs = jpegs
+        self._frame_size = (0, 0)
+        self._channels = {
+            topic: foxglove.Channel(topic, schema=schema, message_encoding="json", context=self._context)
+            for topic, schema in ((IMAGE_TOPIC, schemas.COMPRESSED_IMAGE_SCHEMA),
+                                  (ANNOTATIONS_TOPIC, schemas.IMAGE_ANNOTATIONS_SCHEMA),
+                                  (STATE_TOPIC, record_schema()))
+        }
+        self.sent = 0
+
+    def write(self, frame: np.ndarray, record: FrameRecord) -> None:
+        self._frame_size = (frame.shape[1], frame.shape[0])
+        self._publish(frame, record)
+
+    def write_record(self, record: FrameRecord) -> None:
+        self._publish(None, record)
+
+    def _publish(self, frame: np.ndarray | None, record: FrameRecord) -> None:
+        watched = {topic for topic, channel in self._channels.items() if channel.has_sinks()}
+        if not watched:
+            return
+        jpeg = None
+        if frame is not None and IMAGE_TOPIC in watched:
+            jpeg = self._jpegs.encode(record.frame, frame) if self._jpegs else encode_jpeg(frame)
+        messages = frame_messages(record, overlay_extras(record, self._frame_size), jpeg)
+        by_topic: dict[str, dict[str, Any] | None] = {IMAGE_TOPIC: messages.image,
+                                                      ANNOTATIONS_TOPIC: messages.annotations,
+                                                      STATE_TOPIC: messages.state}
+        for topic in watched:
+            message = by_topic[topic]
+            if message is not None:
+                self._channels[topic].log(encode_message(message), log_time=messages.log_time)
+        self.sent += 1
+
+    def close(self) -> None:
+        """Stop the server (viewers see the connection close); idempotent. The SDK's stop
+        waits for every client to take its close, which a viewer that stopped reading never
+        does, so it runs on a daemon thread given :data:`STOP_WAIT_S`."""
+        if not self._channels:
+            return
+        for channel in self._channels.values():
+            channel.close()
+        self._channels = {}
+        stopping = threading.Thread(target=self._server.stop, name="hclt-live-stop", daemon=True)
+        stopping.start()
+        stopping.join(STOP_WAIT_S)

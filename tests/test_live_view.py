@@ -1,0 +1,103 @@
+"""The live view: a plain WebSocket client speaking Foxglove's protocol subscribes to a
+running hclt and gets the MCAP log's messages, one per tracked frame; a viewer that stops
+reading never holds the run up."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from foxglove_viewer import Viewer
+
+from hclt_cli.errors import InputError
+from hclt_cli.eval.datasets import load_sequence
+from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
+from hclt_cli.io.mcap_log import ANNOTATIONS_TOPIC, IMAGE_TOPIC, STATE_TOPIC, encode_message, frame_messages
+from hclt_cli.loop.record import FrameRecord
+
+@pytest.mark.parametrize("text, expected", [("8765", ("127.0.0.1", 8765)), ("0.0.0.0:9000", ("0.0.0.0", 9000)),
+                                            ("[::1]:0", ("::1", 0)), ("localhost:1", ("localhost", 1))])
+def test_addresses(text, expected):
+    assert parse_address(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", "abc", "127.0.0.1:", "1:70000", ":5"])
+def test_bad_addresses_are_one_line_errors(text):
+    with pytest.raises(InputError, match="--live expects"):
+        parse_address(text)
+
+
+def test_only_loopback_is_loopback():
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5") and not is_loopback("camera.local")
+
+
+def test_a_subscribed_viewer_gets_the_mcap_logs_messages_and_nobody_watching_costs_nothing():
+    view = LiveView("127.0.0.1", 0)
+    frame = np.full((48, 64, 3), 90, np.uint8)
+    try:
+        view.write(frame, FrameRecord(frame=0, x=1, y=2, w=10, h=10))
+        assert view.sent == 0  # no client: no message was even built
+        viewer = Viewer(view.url, (STATE_TOPIC, ANNOTATIONS_TOPIC, IMAGE_TOPIC))
+        time.sleep(0.3)  # the subscription reaches the server
+        records = [FrameRecord(frame=i, timestamp=i / 30, x=1 + i, y=2, w=10, h=10, state="NORMAL") for i in (1, 2)]
+        for record in records:
+            view.write(frame, record)
+        view.write_record(FrameRecord(frame=3, timestamp=0.1, state="LOST"))  # its image dropped
+    finally:
+        view.close()
+    viewer.read_until_closed(timeout_s=10)
+    viewer.close()
+    assert [m["frame"] for m in viewer.payloads(STATE_TOPIC)] == [1, 2, 3]
+    assert len(viewer.payloads(IMAGE_TOPIC)) == 2 and len(viewer.payloads(ANNOTATIONS_TOPIC)) == 3
+    first = frame_messages(records[0], (), None)
+    state = next(p for t, _, p in viewer.received if t == STATE_TOPIC)
+    assert state == encode_message(first.state)  # byte for byte what the MCAP log holds
+    assert next(lt for t, lt, _ in viewer.received if t == STATE_TOPIC) == first.log_time
+
+
+@pytest.mark.slow
+def test_hclt_track_serves_every_frame_live_and_a_stalled_viewer_does_not_hold_it_up(tmp_path, data_root,
+                                                                                     model_dir):
+    seq = load_sequence(data_root / "vot" / "yamaha", dataset="vot")
+    out = tmp_path / "run"
+    started = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(seq.path), "--init-from",
+                             str(seq.path / "groundtruth.txt"), "--out", str(out), "--model-dir", str(model_dir),
+                             "--live", "127.0.0.1:0", "--no-video", "--max-frames", "300"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "COLUMNS": "200"})
+    assert proc.stderr is not None
+    url = None
+    for line in proc.stderr:
+        if line.startswith("live view: "):
+            url = line.split()[2]
+            break
+    assert url is not None, "hclt track never announced its live view"
+    stderr_rest: list[str] = []
+    drain = threading.Thread(target=lambda: stderr_rest.extend(proc.stderr), daemon=True)  # type: ignore[arg-type]
+    drain.start()
+    stalled = Viewer(url, (IMAGE_TOPIC, STATE_TOPIC))  # subscribes, then never reads
+    viewer = Viewer(url, (STATE_TOPIC, IMAGE_TOPIC, ANNOTATIONS_TOPIC))
+    viewer.read_until_closed()
+    assert proc.wait(timeout=120) == 0, "".join(stderr_rest)
+    # the stalled viewer did not hold the end up either (it did for 45 s when the server's
+    # stop waited for it)
+    assert time.monotonic() - started < 30
+    viewer.close()
+    stalled.close()
+    rows = (out / "track.csv").read_text().splitlines()[1:]
+    frames = [m["frame"] for m in viewer.payloads(STATE_TOPIC)]
+    assert len(frames) > 100 and frames == list(range(frames[0], len(rows)))  # every frame since it subscribed
+    assert len(viewer.payloads(ANNOTATIONS_TOPIC)) == len(frames)
+    report = json.loads(Path(out / "report.json").read_text())
+    live = report["sinks"]["live"]
+    assert live["written"] == len(rows)  # the sink took every record
+    assert len(viewer.payloads(IMAGE_TOPIC)) >= len(frames) - live["images_dropped"] - 64  # backlog for the slow one
