@@ -161,9 +161,13 @@ def main() -> None:
     parser.add_argument("--heights", default="360,720")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--live", action="store_true", help="add the live MJPEG rows")
+    parser.add_argument("--only", default=None, metavar="TEXT",
+                        help="run only the rows whose label contains TEXT (and the reference row)")
     parser.add_argument("--json", type=Path, default=None, help="also write every run's numbers here")
     args = parser.parse_args()
     heights = [int(h) for h in args.heights.split(",")]
+    rows = tuple(r for r in ROWS if args.only is None or args.only in r.label or r.label == REFERENCE)
+    live_rows = tuple(r for r in LIVE_ROWS if args.live and (args.only is None or args.only in r.label))
     console = Console()
     cores = os.cpu_count() or 1
     runs: dict[tuple[int, str], list[dict[str, float]]] = {}
@@ -173,13 +177,12 @@ def main() -> None:
         boxes = {h: make_clip(args.data_root / args.sequence, args.frames, h, clips[h]) for h in heights}
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
         with Progress(*columns, console=console) as progress:
-            live_rows = LIVE_ROWS if args.live else ()
-            task = progress.add_task("runs", total=args.repeats * len(heights) * (len(ROWS) + len(live_rows) + 1))
+            task = progress.add_task("runs", total=args.repeats * len(heights) * (len(rows) + len(live_rows) + 1))
             for _ in range(args.repeats):
                 for h in heights:
                     decode.setdefault(h, []).append(decode_fps(clips[h]))
                     progress.advance(task)
-                    for row in ROWS:
+                    for row in rows:
                         progress.update(task, description=f"{h}p {row.label}")
                         runs.setdefault((h, row.label), []).append(
                             track(clips[h], boxes[h], args.rd, row, Path(tmp) / "out"))
@@ -197,7 +200,7 @@ def main() -> None:
             table.add_column(name, justify="left" if name == "row" else "right")
         table.add_row("decode only", f"{statistics.median(decode[h]):.0f}", "", "", "", "", "")
         reference = statistics.median(r["pipeline"] for r in runs[(h, REFERENCE)])
-        for row in ROWS + (LIVE_ROWS if args.live else ()):
+        for row in rows + live_rows:
             rs = runs[(h, row.label)]
             pipeline, cpu = statistics.median(r["pipeline"] for r in rs), statistics.median(r["cpu_ms"] for r in rs)
             live = row in LIVE_ROWS

@@ -7,6 +7,11 @@
         for frame in frames:
             result = tracker.update(frame)   # result.box, result.score, result.lost
 
+    from hclt_cli import track
+
+    for update in track("video.mp4", (x, y, w, h), out="runs/video"):  # source, loop and outputs
+        ...
+
 The names, parameters and device profiles are the command line's (``hclt eval --list``,
 ``hclt params``): ``HybridTracker()`` is exactly what ``hclt track`` runs at the ``pc``
 profile. Nothing here prints, opens an output file or reads the terminal; bad names,
@@ -16,7 +21,9 @@ one line.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -138,4 +145,89 @@ def create_tracker(name: str, **options: Any) -> TrackerHandle:
     return TrackerHandle(name, **options)
 
 
-__all__ = ["Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker"]
+def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, device: str = "pc",
+          params: Mapping[str, Any] | None = None, model_dir: Path | str | None = None,
+          out: Path | str | None = None, video: bool = True, mcap: bool = True, live: str | None = None,
+          realtime: bool = False, max_frames: int | None = None) -> Iterator[Update]:
+    """Track ``box`` through ``source`` as ``hclt track`` does, yielding one :class:`Update`
+    per frame (the first for the init frame).
+
+    ``source`` is what ``hclt track`` takes: a video file, an image folder, a camera index,
+    a stream URL. ``tracker`` is a command-line name (default: the ``device`` profile's
+    hybrid); live input goes through the sampler, and for a hybrid turns on camera-motion
+    compensation and the measured clock, as on the command line. With ``out`` (a folder;
+    hybrids only) the run writes ``track.csv`` and, unless switched off, ``track.mp4`` and
+    ``track.mcap`` there, each on its own thread, byte for byte what ``hclt track`` writes;
+    ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing is printed. Leaving the
+    loop early (``break``) closes the source and finishes every output.
+    """
+    from hclt_cli.io.frames import check_init_box, open_frames
+    from hclt_cli.io.live_view import parse_address
+    from hclt_cli.io.outputs import open_outputs
+
+    start = as_box(box)
+    overrides = tuple((key, str(value)) for key, value in (params or {}).items())
+    builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides)
+    profile = load_profile(device)
+    name = tracker or f"{HYBRID_PREFIX}{profile.params().runtime.rd}"
+    hybrid = name.startswith(HYBRID_PREFIX)
+    if (out is not None or live is not None) and not hybrid:
+        raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
+    live_address = parse_address(live) if live is not None else None
+    with ExitStack() as stack:
+        run_params = builder.hybrid_params(name) if hybrid else profile.params()
+        src, frames, sampler, first, run_params = open_frames(
+            stack, str(source), run_params, set(dict(overrides)) | set(profile.overrides), realtime, read_ahead=True)
+        check_init_box(start, first.image)
+        runtime, _ = runtime_for_here(run_params)
+        runtime.apply_opencv()
+        if not hybrid:
+            handle = stack.enter_context(TrackerHandle(name, device=device, params=params, model_dir=model_dir))
+            yield handle.init(first.image, start)
+            for n, item in enumerate(frames, start=1):
+                if max_frames is not None and n >= max_frames:
+                    return
+                yield handle.update(item.image)
+            return
+        loop = builder.hybrid(run_params, runtime, name)
+        stack.callback(loop.close)
+        sinks = []
+        if out is not None or live_address is not None:
+            folder = Path(out) if out is not None else Path(stack.enter_context(tempfile.TemporaryDirectory()))
+            sinks = open_outputs(folder, src.fps, not video or out is None, folder / "track.mcap" if mcap and out
+                                 else None, 1, run_params, profile.name, src.description, threads=True,
+                                 drop_frames=src.live or realtime, live=live_address)
+        try:
+            record = loop.init(first.image, start, first.index, first.timestamp)
+            _write(sinks, first.image, record)
+            yield Update(start, 1.0, False, record)
+            for n, item in enumerate(frames, start=1):
+                if max_frames is not None and n >= max_frames:
+                    return
+                record = loop.step(item.image, item.index, item.timestamp)
+                _write(sinks, item.image, record)
+                if sampler is not None and record.t_step_ms > 0:
+                    sampler.report_tracking_rate(1000.0 / record.t_step_ms)
+                yield Update(record.box, record.confidence, record.state == "LOST", record)
+        finally:
+            _close(sinks)
+
+
+def _write(sinks: Sequence[Any], frame: Frame, record: FrameRecord) -> None:
+    for sink in sinks:
+        sink.write(frame, record)
+
+
+def _close(sinks: Sequence[Any]) -> None:
+    """Close every sink whatever the others do; raise the first error."""
+    first: Exception | None = None
+    for sink in sinks:
+        try:
+            sink.close()
+        except Exception as err:
+            first = first or err
+    if first is not None:
+        raise first
+
+
+__all__ = ["Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker", "track"]

@@ -98,3 +98,52 @@ def test_bad_frames_names_and_order_are_clear_errors():
         hclt_cli.create_tracker("no-such-tracker")
     with pytest.raises(ConfigError):
         hclt_cli.HybridTracker(rd="vittrack", params={"quality.theta_p": 0})
+
+
+def test_track_runs_source_loop_and_outputs_like_hclt_track(tmp_path, data_root, model_dir):
+    """``track()`` from Python: a real sequence folder in, an update per frame out, and the
+    same files ``hclt track`` writes (their contents are compared with the CLI's in
+    test_track_cli)."""
+    from hclt_cli.eval.datasets import load_sequence
+
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    updates = list(hclt_cli.track(seq.path, seq.init_box, "hclt:vittrack", model_dir=model_dir, out=tmp_path / "run"))
+    assert len(updates) == len(seq.frames)
+    assert all(u.record is not None for u in updates) and updates[0].record.frame == 0
+    ious = [u.box.iou(g) for u, g in zip(updates, seq.gt, strict=True) if g is not None]
+    assert float(np.mean(ious)) > 0.6
+    rows = (tmp_path / "run" / "track.csv").read_text().splitlines()
+    assert len(rows) == len(seq.frames) + 1  # with its header
+    capture, decoded = cv2.VideoCapture(str(tmp_path / "run" / "track.mp4")), 0
+    while capture.read()[0]:
+        decoded += 1
+    assert decoded == len(seq.frames) and (tmp_path / "run" / "track.mcap").stat().st_size > 0
+
+
+def test_leaving_track_early_finishes_every_output(tmp_path, data_root, model_dir):
+    from mcap.reader import make_reader
+
+    from hclt_cli.eval.datasets import load_sequence
+
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    run = hclt_cli.track(seq.path, tuple(seq.init_box.as_tuple()), "hclt:vittrack", model_dir=model_dir,
+                         out=tmp_path / "run", video=False)
+    for n, _ in enumerate(run, start=1):
+        if n == 10:
+            break
+    run.close()  # what leaving a for loop does to a generator once it is dropped
+    assert len((tmp_path / "run" / "track.csv").read_text().splitlines()) == 11
+    assert not (tmp_path / "run" / "track.mp4").exists()
+    with (tmp_path / "run" / "track.mcap").open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count == 3 * 10  # a finished file, every message
+
+
+def test_track_with_a_plain_tracker_yields_updates_but_writes_nothing(data_root, model_dir):
+    from hclt_cli.eval.datasets import load_sequence
+
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    updates = list(hclt_cli.track(seq.path, seq.init_box, "kcf", model_dir=model_dir, max_frames=20))
+    assert len(updates) == 20 and all(u.record is None for u in updates)
+    with pytest.raises(InputError, match="need a hybrid"):
+        next(hclt_cli.track(seq.path, seq.init_box, "kcf", model_dir=model_dir, out="unused"))

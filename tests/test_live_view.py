@@ -18,6 +18,7 @@ from foxglove_viewer import Viewer
 
 from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import load_sequence
+from hclt_cli.io import live_view
 from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
 from hclt_cli.io.mcap_log import ANNOTATIONS_TOPIC, IMAGE_TOPIC, STATE_TOPIC, encode_message, frame_messages
 from hclt_cli.loop.record import FrameRecord
@@ -50,6 +51,7 @@ def test_a_subscribed_viewer_gets_the_mcap_logs_messages_and_nobody_watching_cos
         records = [FrameRecord(frame=i, timestamp=i / 30, x=1 + i, y=2, w=10, h=10, state="NORMAL") for i in (1, 2)]
         for record in records:
             view.write(frame, record)
+            time.sleep(1.0 / live_view.IMAGE_FPS)
         view.write_record(FrameRecord(frame=3, timestamp=0.1, state="LOST"))  # its image dropped
     finally:
         view.close()
@@ -100,4 +102,5 @@ def test_hclt_track_serves_every_frame_live_and_a_stalled_viewer_does_not_hold_i
     report = json.loads(Path(out / "report.json").read_text())
     live = report["sinks"]["live"]
     assert live["written"] == len(rows)  # the sink took every record
-    assert len(viewer.payloads(IMAGE_TOPIC)) >= len(frames) - live["images_dropped"] - 64  # backlog for the slow one
+    images = viewer.payloads(IMAGE_TOPIC)
+    assert 1 <= len(images) <= len(frames)  # at most IMAGE_FPS a second

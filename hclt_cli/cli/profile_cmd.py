@@ -64,7 +64,9 @@ from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
 from hclt_cli.io.fps_report import RecordSummary
+from hclt_cli.io.frames import check_init_box, open_frames
 from hclt_cli.io.json_out import write_json
+from hclt_cli.io.outputs import open_outputs
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.params import HCLTParams, Profile, builtin_profiles, load_profile
 from hclt_cli.pipeline import RunStats
@@ -211,8 +213,8 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
     runtime = runtime_for_mode(RuntimeConfig.from_params(params.runtime), decision.mode)
     runtime.apply_opencv()
     with ExitStack() as stack:
-        src, frames, sampler, first, params = run_setup.open_frames(stack, spec, params, set(prof.overrides), False)
-        run_setup.check_box(box, first.image)
+        src, frames, sampler, first, params = open_frames(stack, spec, params, set(prof.overrides), False)
+        check_init_box(box, first.image)
         tracker = builder.hybrid(params, runtime)
         stack.callback(tracker.close)
         if decision.mode == "board":
@@ -220,7 +222,7 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
         out = out_dir or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))
         # Decoding and sinks stay on the tracking thread (no read-ahead, no sink threads): the
         # stage split adds up each frame's stages, which threads would overlap.
-        sinks = run_setup.sinks(out, src.fps, False, None, None, params, prof.name, src.description)
+        sinks = open_outputs(out, src.fps, False, None, None, params, prof.name, src.description)
         for sink in sinks:
             stack.callback(sink.close)
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))

@@ -25,8 +25,10 @@ from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError
 from hclt_cli.io.fps_report import RecordSummary, build_report
+from hclt_cli.io.frames import check_init_box, open_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
+from hclt_cli.io.outputs import open_outputs
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked
 from hclt_cli.io.video_sink import VIDEO_CODECS, AnnotatedVideoSink
@@ -98,9 +100,9 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
 
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
-        src, frames, sampler, first, hclt_params = run_setup.open_frames(stack, source, hclt_params, explicit, realtime,
+        src, frames, sampler, first, hclt_params = open_frames(stack, source, hclt_params, explicit, realtime,
                                                                          read_ahead=not inline_io)
-        run_setup.check_box(box, first.image)
+        check_init_box(box, first.image)
 
         tracker = _build_tracker(hclt_params, TrackerBuilder(model_dir, device, calibration=calibration), console)
         stack.callback(tracker.close)
@@ -108,7 +110,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         mcap = None if no_mcap else mcap_path or out / "track.mcap"
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
-        sinks = run_setup.sinks(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,
+        sinks = open_outputs(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,
                                 threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec,
                                 live=live)
         for sink in sinks:

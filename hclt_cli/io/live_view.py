@@ -10,8 +10,9 @@ log's, byte for byte (:func:`~hclt_cli.io.mcap_log.frame_messages`), so a record
 a live view of one run show the same thing.
 
 A viewer must never slow the tracker: nothing is built for a topic no client subscribes
-to (a run with ``--live`` and nobody watching costs nothing but the server thread), the
-JPEG is shared with the MCAP log (:class:`~hclt_cli.io.jpeg.JpegOnce`), and the sink
+to (a run with ``--live`` and nobody watching costs nothing but the server thread),
+images go out at most :data:`IMAGE_FPS` times a second, the JPEG is shared with the MCAP
+log (:class:`~hclt_cli.io.jpeg.JpegOnce`), and the sink
 always runs on its own thread with images dropped when it falls behind, for file input
 too (:class:`~hclt_cli.io.sink_thread.SinkThread`).
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import ipaddress
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -40,7 +42,11 @@ from hclt_cli.loop.record import FrameRecord
 
 DEFAULT_HOST = "127.0.0.1"
 """Loopback unless asked otherwise: the camera's images are not for the whole network."""
-STOP_WAIT_S = 1.0
+IMAGE_FPS = 15.0
+"""Images sent per second at most: enough to watch, while a file tracked at 200 FPS would
+otherwise cost the tracker a JPEG encoding per frame for a viewer who sees a fraction of
+them (the box, state and annotations still go out every frame)."""
+STOP_WAIT_S = 0.25
 """How long the end of a run waits for the server to close its connections."""
 BACKLOG = 64
 """Messages the server queues per client before dropping (about 20 frames)."""
@@ -89,6 +95,7 @@ class LiveView:
         self.url = f"ws://{f'[{host}]' if ':' in host else host}:{self._server.port}"
         self._jpegs = jpegs
         self._frame_size = (0, 0)
+        self._next_image_s = 0.0
         self._channels = {
             topic: foxglove.Channel(topic, schema=schema, message_encoding="json", context=self._context)
             for topic, schema in ((IMAGE_TOPIC, schemas.COMPRESSED_IMAGE_SCHEMA),
@@ -109,7 +116,9 @@ class LiveView:
         if not watched:
             return
         jpeg = None
-        if frame is not None and IMAGE_TOPIC in watched:
+        now = time.monotonic()
+        if frame is not None and IMAGE_TOPIC in watched and now >= self._next_image_s:
+            self._next_image_s = now + 1.0 / IMAGE_FPS
             jpeg = self._jpegs.encode(record.frame, frame) if self._jpegs else encode_jpeg(frame)
         messages = frame_messages(record, overlay_extras(record, self._frame_size), jpeg)
         by_topic: dict[str, dict[str, Any] | None] = {IMAGE_TOPIC: messages.image,

@@ -1,0 +1,62 @@
+"""A run's outputs, opened together: the CSV, the annotated video, the MCAP log and the
+live view, each on its own thread unless asked otherwise (:mod:`hclt_cli.io.sink_thread`).
+``hclt track``, ``hclt profile`` and the library's :func:`hclt_cli.api.track` write
+through here, so their files are the same."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hclt_cli.io.csv_log import CsvRecordWriter
+from hclt_cli.io.video_sink import AnnotatedVideoSink
+from hclt_cli.params import HCLTParams
+from hclt_cli.pipeline import Sink
+
+
+def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, image_every: int | None,
+          params: HCLTParams, profile: str, source: str, *, threads: bool = False,
+          drop_frames: bool = False, video_codec: str = "auto", live: tuple[str, int] | None = None) -> list[Sink]:
+    """The run's outputs in ``out``, all opened or none: a sink that cannot be opened
+    removes the files the others had created. The default video and MCAP files a previous
+    run left in ``out`` are removed when this run does not write them, so the folder never
+    mixes two runs.
+
+    ``threads`` puts each sink on its own thread (:mod:`hclt_cli.io.sink_thread`);
+    ``drop_frames`` (live input) lets a sink that cannot keep up drop images rather than
+    hold up the loop. ``video_codec`` is ``--video-codec``
+    (:data:`~hclt_cli.io.video_sink.VIDEO_CODECS`); ``live`` (host, port) adds the live
+    view (:mod:`hclt_cli.io.live_view`)."""
+    for path, kept in ((out / "track.mp4", not no_video), (out / "track.mcap", mcap_path == out / "track.mcap")):
+        if not kept:
+            path.unlink(missing_ok=True)
+    opened: list[tuple[Sink, Path | None]] = []
+    jpegs = None
+    try:
+        opened.append((CsvRecordWriter(out / "track.csv"), out / "track.csv"))
+        if not no_video:
+            opened.append((AnnotatedVideoSink(out / "track.mp4", fps or 30.0, video_codec), out / "track.mp4"))
+        if mcap_path is not None and live is not None:
+            from hclt_cli.io.jpeg import JpegOnce
+
+            jpegs = JpegOnce()  # the two send the same JPEG: encode it once
+        if mcap_path is not None:
+            from hclt_cli.io.mcap_log import McapSink
+
+            mcap = McapSink(mcap_path, params=params, profile=profile, source=source, image_every=image_every,
+                            jpegs=jpegs)
+            opened.append((mcap, mcap_path))
+        if live is not None:
+            from hclt_cli.io.live_view import LiveView
+
+            opened.append((LiveView(*live, jpegs=jpegs), None))
+    except BaseException:
+        for sink, created in opened:
+            sink.close()
+            if created is not None:
+                created.unlink(missing_ok=True)
+        raise
+    from hclt_cli.io.sink_thread import SinkThread
+
+    # A viewer must never hold the loop up: the live view is always on a thread, dropping images.
+    return [SinkThread(sink, drop_frames=drop_frames or sink.name == "live") if threads or sink.name == "live"
+            else sink for sink, _ in opened]
