@@ -243,8 +243,8 @@ def test_discover_errors_are_one_liners(tmp_path: Path) -> None:
     assert "\n" not in str(missing.value) and "\n" not in str(empty.value)
     with pytest.raises(DatasetError, match="not a sequence folder"):
         load_sequence(tmp_path / "empty")
-    with pytest.raises(InputError, match="unknown dataset 'lasot'"):
-        discover(tmp_path, dataset="lasot")
+    with pytest.raises(InputError, match="unknown dataset 'trackingnet'"):
+        discover(tmp_path, dataset="trackingnet")
 
 
 # --- OTB-100 quirks --------------------------------------------------------------------

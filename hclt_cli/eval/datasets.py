@@ -1,9 +1,15 @@
 """Benchmark sequences on disk: find them, read their ground truth, read their frames.
 
-Two folder layouts are recognised, each by its ground-truth file:
+Four folder layouts are recognised, each by its annotation files:
 
 * **OTB**: ``groundtruth_rect.txt`` (or ``groundtruth_rect.<n>.txt``, one per target) next
   to ``img/``; one ``x,y,w,h`` row per frame, separated by commas, tabs or spaces.
+* **LaSOT**: ``groundtruth.txt`` next to ``img/`` with ``full_occlusion.txt`` and/or
+  ``out_of_view.txt`` (one comma-separated 0/1 flag per frame): a flagged frame is absent.
+* **GOT-10k**: ``groundtruth.txt`` next to flat frames with ``absence.label`` (and
+  ``cover.label``, the visible share in eighths): a frame with absence 1 or cover 0 is
+  absent, as GOT-10k's own toolkit leaves them out. Its ``test`` split has only the first
+  frame's box, for its evaluation server, and is refused with that reason.
 * **VOT**: ``groundtruth.txt`` next to frames kept flat or under ``color/`` (with or
   without a ``sequence`` file); rows are ``x,y,w,h`` or 8-value polygons.
 
@@ -38,7 +44,9 @@ from hclt_cli.errors import DatasetError, InputError
 from hclt_cli.eval.otb_quirks import OtbQuirk, otb100_quirk
 from hclt_cli.geometry import Box
 
-Layout = Literal["otb", "vot"]
+Layout = Literal["otb", "lasot", "got10k", "vot"]
+LASOT_FLAGS = ("full_occlusion.txt", "out_of_view.txt")
+GOT10K_ABSENCE, GOT10K_COVER = "absence.label", "cover.label"
 
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png"})
 OTB_ANNOTATION = re.compile(r"^groundtruth_rect(?:\.(\w+))?\.txt$")
@@ -98,6 +106,8 @@ def _no_quirk(folder_name: str) -> OtbQuirk | None:
 
 BENCHMARKS: dict[str, Benchmark] = {
     "otb": Benchmark(nonpositive_size_is_absent=True, otb_quirk=otb100_quirk),
+    "lasot": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk),
+    "got10k": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk),
     "vot": Benchmark(nonpositive_size_is_absent=False, otb_quirk=_no_quirk),
 }
 
@@ -119,8 +129,8 @@ def discover(root: Path, dataset: str = "otb") -> list[Sequence]:
     ]
     if not sequences:
         raise DatasetError(
-            f"no sequence below {root} (looked for groundtruth_rect*.txt + img/ and "
-            f"{VOT_ANNOTATION} + frames)"
+            f"no sequence below {root} (looked for groundtruth_rect*.txt + img/ (OTB) and "
+            f"{VOT_ANNOTATION} + frames (LaSOT, GOT-10k, VOT))"
         )
     seen: dict[str, Path] = {}
     for seq in sequences:
@@ -183,9 +193,13 @@ def detect_layout(folder: Path) -> Layout | None:
     """The layout of a sequence folder, told by its ground-truth file; None otherwise."""
     if any(OTB_ANNOTATION.match(p.name) for p in _files(folder)):
         return "otb"
-    if (folder / VOT_ANNOTATION).is_file():
-        return "vot"
-    return None
+    if not (folder / VOT_ANNOTATION).is_file():
+        return None
+    if (folder / "img").is_dir() and any((folder / flags).is_file() for flags in LASOT_FLAGS):
+        return "lasot"
+    if (folder / GOT10K_ABSENCE).is_file():
+        return "got10k"
+    return "vot"
 
 
 def natural_key(name: str) -> tuple[str | int, ...]:
@@ -260,8 +274,52 @@ def _read_vot_folder(folder: Path, benchmark: Benchmark) -> list[Sequence]:
     return [Sequence(name, "vot", folder, frames, gt, _vot_tags(folder))]
 
 
+def _read_lasot_folder(folder: Path, benchmark: Benchmark) -> list[Sequence]:
+    frames = _images(folder / "img")
+    gt = _read_boxes(folder / VOT_ANNOTATION, folder.name, polygons=False, benchmark=benchmark)
+    frames_t = _match_counts(folder.name, frames, folder / "img", gt, VOT_ANNOTATION)
+    absent = [False] * len(gt)
+    for flags in LASOT_FLAGS:
+        if (folder / flags).is_file():
+            values = _flags(folder / flags, folder.name, len(gt))
+            absent = [a or v != 0 for a, v in zip(absent, values, strict=True)]
+    return [Sequence(folder.name, "lasot", folder, frames_t, _without(gt, absent))]
+
+
+def _read_got10k_folder(folder: Path, benchmark: Benchmark) -> list[Sequence]:
+    frames = _images(folder)
+    gt = _read_boxes(folder / VOT_ANNOTATION, folder.name, polygons=False, benchmark=benchmark)
+    if len(gt) == 1 and len(frames) > 1:
+        raise DatasetError(f"{folder.name}: GOT-10k test sequences carry only the first frame's box "
+                           "(their scores come from GOT-10k's evaluation server); evaluate on val")
+    frames_t = _match_counts(folder.name, frames, folder, gt, VOT_ANNOTATION)
+    absent = [v != 0 for v in _flags(folder / GOT10K_ABSENCE, folder.name, len(gt))]
+    if (folder / GOT10K_COVER).is_file():
+        covers = _flags(folder / GOT10K_COVER, folder.name, len(gt))
+        absent = [a or c == 0 for a, c in zip(absent, covers, strict=True)]
+    return [Sequence(folder.name, "got10k", folder, frames_t, _without(gt, absent))]
+
+
+def _flags(path: Path, name: str, frames: int) -> list[float]:
+    """A per-frame number file (commas or newlines), one value per frame, or an error."""
+    try:
+        values = [float(v) for v in _SEPARATORS.split(path.read_text(encoding="utf-8-sig").strip()) if v]
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise DatasetError(f"{name}: unreadable {path}: {err}") from None
+    if len(values) != frames:
+        raise DatasetError(f"{name}: {len(values)} values in {path} but {frames} frames")
+    return values
+
+
+def _without(gt: tuple[Box | None, ...], absent: list[bool]) -> tuple[Box | None, ...]:
+    """``gt`` with the absent frames' boxes taken out (their place kept, as None)."""
+    return tuple(None if gone else box for box, gone in zip(gt, absent, strict=True))
+
+
 _LAYOUT_READERS: dict[Layout, Callable[[Path, Benchmark], list[Sequence]]] = {
     "otb": _read_otb_folder,
+    "lasot": _read_lasot_folder,
+    "got10k": _read_got10k_folder,
     "vot": _read_vot_folder,
 }
 
