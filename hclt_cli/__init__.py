@@ -6,9 +6,15 @@ the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` 
 :mod:`hclt_cli.api` wire them.
 """
 
+import os
 from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
+
+# onnxruntime writes a device id and a telemetry database under ~/.cache/Microsoft when
+# it is imported, unless told not to; hclt sends nothing anywhere and writes only what
+# the user asked for. A user who wants the telemetry sets ORT_DISABLE_TELEMETRY=0.
+os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
 
 if TYPE_CHECKING:  # what a type checker sees; at run time the names load on first use
     from hclt_cli.api import Box, BoxLike, HybridTracker, TrackerHandle, Update, as_box, create_tracker, track

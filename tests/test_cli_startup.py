@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -32,3 +33,16 @@ def test_help_lists_every_command_with_its_line() -> None:
     shown = subprocess.run([sys.executable, "-m", "hclt_cli", "--help"], capture_output=True, text=True, check=True)
     for name, (_, _, line) in COMMANDS.items():
         assert f"{name}  " in shown.stdout and line in shown.stdout
+
+
+def test_onnxruntime_writes_no_device_id_or_telemetry_for_hclt(tmp_path):
+    """Imported bare, onnxruntime writes ~/.cache/Microsoft/DeveloperTools/.onnxruntime/
+    (a device id and a telemetry database); through hclt it does not, unless the user
+    asks for it."""
+    code = "import hclt_cli.runtime.onnx"
+    env = {k: v for k, v in os.environ.items() if k != "ORT_DISABLE_TELEMETRY"}
+    subprocess.run([sys.executable, "-c", code], env={**env, "HOME": str(tmp_path / "quiet")}, check=True)
+    assert not (tmp_path / "quiet" / ".cache" / "Microsoft").exists()
+    subprocess.run([sys.executable, "-c", code], env={**env, "HOME": str(tmp_path / "asked"),
+                                                     "ORT_DISABLE_TELEMETRY": "0"}, check=True)
+    assert (tmp_path / "asked" / ".cache" / "Microsoft").exists()  # the stand-in is real: it writes when allowed

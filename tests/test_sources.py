@@ -169,3 +169,27 @@ def test_realtime_replay_hands_on_a_folder_error(tmp_path: Path):
     with RealtimeReplay(open_source(str(tmp_path), folder_fps=200.0)) as source:
         with pytest.raises(InputError, match="3.png is 10x10"):
             list(source.frames())
+
+
+def test_an_unreadable_video_says_why_not_that_it_is_no_video(tmp_path, sample_dir, monkeypatch):
+    """A file the user may not read is "permission denied", not "not a video OpenCV can
+    read". Root reads everything, so where the tests run as root the denial is the one
+    the operating system would give, raised by the open itself."""
+    import errno
+    import os
+
+    from hclt_cli.io import sources
+
+    video = tmp_path / "clip.mp4"
+    video.write_bytes((sample_dir / "synthetic" / "clip.mp4").read_bytes())
+    video.chmod(0)
+    real_open = os.open
+
+    def denying_open(path, flags, *args):
+        if Path(path) == video and os.geteuid() == 0:
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(sources.os, "open", denying_open)
+    with pytest.raises(InputError, match=r"cannot read .*clip\.mp4: permission denied"):
+        sources.open_source(str(video))

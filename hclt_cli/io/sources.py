@@ -21,6 +21,7 @@ one-line :class:`~hclt_cli.errors.InputError` before any tracking starts.
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 import threading
@@ -494,7 +495,17 @@ def open_source(
         raise InputError(f"{text}: no such file or directory")
     if path.is_dir():
         return FolderSource(path, folder_fps)
+    _check_readable(path)
     return VideoFileSource(path, folder_fps)
+
+
+def _check_readable(path: Path) -> None:
+    """An :class:`InputError` saying why ``path`` cannot be opened (permission denied, an
+    I/O error), which OpenCV would only report as "no frame decoded"."""
+    try:
+        os.close(os.open(path, os.O_RDONLY))
+    except OSError as err:
+        raise InputError(f"cannot read {path}: {(err.strerror or str(err)).lower()}") from None
 
 
 def _open_camera(device: int | str, label: str, params: SamplerParams) -> Source:
