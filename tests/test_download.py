@@ -11,13 +11,13 @@ import hashlib
 import os
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
+import hclt_process
 import pytest
 
 from hclt_cli.errors import ModelCorruptError
@@ -308,14 +308,7 @@ def test_hand_converted_model_cannot_be_pulled(store: ModelStore) -> None:
 
 
 def hclt(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    clean = {k: v for k, v in os.environ.items() if not k.startswith("HCLT_")}
-    return subprocess.run(
-        [sys.executable, "-m", "hclt_cli", *args],
-        env={**clean, **env},
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    return hclt_process.hclt(*args, env=env, clean=True, timeout=60)
 
 
 def test_cli_pull_downloads_and_verifies(

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import hclt_process
 import pytest
 from strict_json import load_strict
 
@@ -19,8 +20,7 @@ pytestmark = pytest.mark.slow
 
 
 def hclt(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "hclt_cli", *args], capture_output=True, text=True,
-                          env=dict(os.environ), timeout=600)
+    return hclt_process.hclt(*args, timeout=600)
 
 
 @pytest.fixture()

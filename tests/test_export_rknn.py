@@ -9,13 +9,13 @@ simulator; they pin what hclt asks the toolkit for and what it does with the ans
 from __future__ import annotations
 
 import hashlib
-import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import cv2
+import hclt_process
 import numpy as np
 import onnx
 import pytest
@@ -65,16 +65,8 @@ def frames_dir(data_root: Path, tmp_path: Path) -> Path:
 
 
 def hclt_subprocess(*args: str, model_dir: Path) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("HCLT_")}
-    env.update(HCLT_MODEL_DIR=str(model_dir), HCLT_CACHE_DIR=str(model_dir / ".cache"))
-    return subprocess.run(
-        [sys.executable, "-m", "hclt_cli", "models", *args],
-        env=env,
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    env = {"HCLT_MODEL_DIR": str(model_dir), "HCLT_CACHE_DIR": str(model_dir / ".cache")}
+    return hclt_process.hclt("models", *args, env=env, clean=True, timeout=60)
 
 
 def test_without_the_toolkit_the_command_says_how_to_get_it(models: Path):

@@ -23,6 +23,7 @@ from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
 from hclt_cli.io.mcap_log import ANNOTATIONS_TOPIC, IMAGE_TOPIC, STATE_TOPIC, encode_message, frame_messages
 from hclt_cli.loop.record import FrameRecord
 
+
 @pytest.mark.parametrize("text, expected", [("8765", ("127.0.0.1", 8765)), ("0.0.0.0:9000", ("0.0.0.0", 9000)),
                                             ("[::1]:0", ("::1", 0)), ("localhost:1", ("localhost", 1))])
 def test_addresses(text, expected):

@@ -4,27 +4,19 @@ so that exit codes and "one line on stderr, no traceback" are what is tested."""
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
+import hclt_process
 import pytest
 
 
 def hclt(*args: str, model_dir: Path | None, cache_dir: Path) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("HCLT_")}
-    env.update(HCLT_CACHE_DIR=str(cache_dir), COLUMNS="200")
+    env = {"HCLT_CACHE_DIR": str(cache_dir), "COLUMNS": "200"}
     if model_dir is not None:
         env["HCLT_MODEL_DIR"] = str(model_dir)
-    return subprocess.run(
-        [sys.executable, "-m", "hclt_cli", "models", *args],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    return hclt_process.hclt("models", *args, env=env, clean=True, timeout=60)
 
 
 def assert_one_line_error(result: subprocess.CompletedProcess[str], *fragments: str) -> None:

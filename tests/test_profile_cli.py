@@ -7,11 +7,10 @@ The runs are bounded with ``--frames`` so the file stays well under a minute."""
 from __future__ import annotations
 
 import math
-import os
 import subprocess
-import sys
 from pathlib import Path
 
+import hclt_process
 import pytest
 from rich.console import Console
 from strict_json import load_strict
@@ -47,8 +46,7 @@ COMMON = {"capture", "observer", "RD crop", RD_INFERENCE, "RD post-processing", 
 
 
 def hclt(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "hclt_cli", *args], capture_output=True, text=True,
-                          env=os.environ, timeout=300)
+    return hclt_process.hclt(*args)
 
 
 def profile_run(tmp_path: Path, model_dir: Path, *args: str) -> tuple[dict, str]:

@@ -16,10 +16,10 @@ import pytest
 
 from hclt_cli.detectors.base import Detection
 from hclt_cli.geometry import Box
+from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.recovery import DistractedSearch, SearchState, lk_chain
 from hclt_cli.loop.search_geometry import carry_along
-from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, RecoveryParams, load_profile
 from hclt_cli.runtime.config import RuntimeConfig

@@ -17,13 +17,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from mjpeg_server import MjpegServer, jpegs_of
 
 from hclt_cli.errors import InputError
 from hclt_cli.io.sampler import BlurGate, Sampler
 from hclt_cli.io.sources import Source, SourceFrame, open_source
 from hclt_cli.params import SamplerParams
-from mjpeg_server import MjpegServer, jpegs_of
-
 
 
 def balanced(sampler: Sampler) -> None:

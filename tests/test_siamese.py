@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 from hclt_cli.detectors.base import Detector, get_spec
+from hclt_cli.detectors.center_head import MEAN, STD, centred_hann, clip_box
+from hclt_cli.detectors.center_head import normalise as _normalise
 from hclt_cli.detectors.fear import clamp_box
 from hclt_cli.detectors.nanotrack import (
     PenaltyParams,
@@ -23,8 +25,6 @@ from hclt_cli.detectors.nanotrack import (
     hanning_window,
     penalized_peak,
 )
-from hclt_cli.detectors.center_head import MEAN, STD, centred_hann, clip_box
-from hclt_cli.detectors.center_head import normalise as _normalise
 from hclt_cli.geometry import Box
 from hclt_cli.modelstore import ModelStore
 from hclt_cli.runtime.config import RuntimeConfig

@@ -12,10 +12,10 @@ import pytest
 from hclt_cli.detectors.base import Detection
 from hclt_cli.errors import ConfigError
 from hclt_cli.geometry import Box
+from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.recovery import DistractedSearch
 from hclt_cli.loop.sweep import GlobalSweep, search_side, tile_centres
-from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, RecoveryParams, SweepParams, load_profile
 from hclt_cli.runtime.config import RuntimeConfig

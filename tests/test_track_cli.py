@@ -7,7 +7,6 @@ import contextlib
 import csv
 import io
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ import time
 from pathlib import Path
 
 import cv2
+import hclt_process
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -28,8 +28,7 @@ pytestmark = pytest.mark.slow
 
 
 def hclt(*args: str, env: dict[str, str] | None = None, **kw) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "hclt_cli", *args], capture_output=True, text=True,
-                          env={**os.environ, **(env or {})}, timeout=300, **kw)
+    return hclt_process.hclt(*args, env=env, **kw)
 
 
 def hclt_here(*args: str) -> tuple[int, str]:
