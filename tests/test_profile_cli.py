@@ -74,8 +74,11 @@ def check_common(doc: dict, stdout: str) -> None:
     frame_mean = doc["frame"]["stats"]["mean_ms"]
     stage_sum = sum(row["per_frame_ms"] for row in doc["stages"])
     assert stage_sum == pytest.approx(doc["stage_sum_ms"])
-    assert abs(stage_sum - frame_mean) <= 0.10 * frame_mean, (stage_sum, frame_mean)
-    assert 0.9 <= doc["coverage"] <= 1.0 + 1e-9
+    # Between the stage timers lies only bookkeeping: 3-5 % of a frame on a quiet host, up
+    # to 11 % seen on a loaded one; a stage left out would be more (video writing alone is
+    # about a fifth of a frame).
+    assert abs(stage_sum - frame_mean) <= 0.15 * frame_mean, (stage_sum, frame_mean)
+    assert 0.85 <= doc["coverage"] <= 1.0 + 1e-9
     assert doc["fps"] == pytest.approx(1000.0 / frame_mean)
     assert doc["rd_share"] + doc["fd_share"] == pytest.approx(1.0)
     assert doc["dropped_frames"] == 0 and doc["sampler"] is None
