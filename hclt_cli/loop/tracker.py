@@ -130,9 +130,12 @@ class HCLTracker:
 
     def step(self, frame: Frame, frame_index: int | None = None, timestamp: float = math.nan) -> FrameRecord:
         """Track one frame; ``frame_index`` (default: previous + 1) gives the time step
-        ``Δt`` in frames, which exceeds 1 when a live sampler dropped frames."""
+        ``Δt`` in frames, which exceeds 1 when a live sampler dropped frames.
+
+        The stages run in the paper's order, each timed into the record: camera motion,
+        the observer's prediction, the switch and the chosen detector, the feature-point
+        correction, the quality score and hysteresis, the state update, the sweep."""
         assert self.box is not None, "init() first"
-        p = self.params
         t_start = time.perf_counter()
         index = self.frame_index + 1 if frame_index is None else frame_index
         dt = float(max(index - self.frame_index, 1))
@@ -142,27 +145,11 @@ class HCLTracker:
         lost = self.hysteresis.state is TrackState.LOST
 
         t = time.perf_counter()
-        v_cam = self.camera.estimate(work, self.box) if p.observer.camera_motion else None
+        v_cam = self.camera.estimate(work, self.box) if self.params.observer.camera_motion else None
         rec.t_camera_ms = _ms(t)
 
         t = time.perf_counter()
-        # The search starts where the camera moved the last box (measured on the
-        # background, so it carries none of the detector's own drift), and goes
-        # velocity_gain of the way on to the observer's prediction.
-        base = self.box.center
-        if v_cam is not None:
-            base = (base[0] + float(v_cam[0]) * dt, base[1] + float(v_cam[1]) * dt)
-        if p.observer.use_feedback:
-            prior = self.observer.predict(dt, v_cam)
-            g = p.observer.velocity_gain
-            center = _clamp_center((base[0] + g * (prior.cx - base[0]), base[1] + g * (prior.cy - base[1])), work)
-            rec.pred_cx, rec.pred_cy, rec.pred_d = prior.cx, prior.cy, prior.d
-            rec.u_x, rec.u_y, rec.u_s = (float(v) for v in self.observer.u)
-        else:
-            center = _clamp_center(base, work)
-        anchor = (rec.pred_cx, rec.pred_cy) if p.observer.use_feedback else center
-        if lost:
-            center = self.box.center  # the observer only coasts while LOST: nothing to predict from
+        center, anchor = self._predict(work, dt, v_cam, lost, rec)
         rec.t_predict_ms = _ms(t)
 
         decision = self.switch.choose(self.quality.q_t)
@@ -183,6 +170,55 @@ class HCLTracker:
         rec.t_feedforward_ms = _ms(t)
 
         t = time.perf_counter()
+        state, q_inst = self._score(work, box, det, c_det, flow, index, rec)
+        rec.t_quality_ms = _ms(t)
+
+        t = time.perf_counter()
+        out = self._settle_state(work, box, choice, lost, state, q_inst, rec)
+        rec.t_update_ms = _ms(t)
+
+        t = time.perf_counter()
+        out = self._sweep_step(work, out, c_det, rec)
+        rec.t_sweep_ms = _ms(t)
+
+        self._commit(out, flow is not None, rec)
+        step_s = time.perf_counter() - t_start
+        self.switch.observe(choice, self.clock.step_seconds(calls, step_s))
+        rec.t_step_ms = step_s * 1000.0
+        return rec.scaled(1.0 / self.scale)
+
+    def _predict(self, work: np.ndarray, dt: float, v_cam: np.ndarray | None, lost: bool,
+                 rec: FrameRecord) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where to search, and the prediction the FD's drift is judged against:
+        ``(center, anchor)``.
+
+        The search starts where the camera moved the last box (measured on the
+        background, so it carries none of the detector's own drift), and goes
+        ``velocity_gain`` of the way on to the observer's prediction. While LOST the
+        observer only coasts: the search stays at the last box."""
+        assert self.box is not None
+        observer = self.params.observer
+        base = self.box.center
+        if v_cam is not None:
+            base = (base[0] + float(v_cam[0]) * dt, base[1] + float(v_cam[1]) * dt)
+        if observer.use_feedback:
+            prior = self.observer.predict(dt, v_cam)
+            g = observer.velocity_gain
+            center = _clamp_center((base[0] + g * (prior.cx - base[0]), base[1] + g * (prior.cy - base[1])), work)
+            rec.pred_cx, rec.pred_cy, rec.pred_d = prior.cx, prior.cy, prior.d
+            rec.u_x, rec.u_y, rec.u_s = (float(v) for v in self.observer.u)
+        else:
+            center = _clamp_center(base, work)
+        anchor = (rec.pred_cx, rec.pred_cy) if observer.use_feedback else center
+        if lost:
+            center = self.box.center
+        return center, anchor
+
+    def _score(self, work: np.ndarray, box: Box, det: Detection, c_det: float, flow: PointFlow | None, index: int,
+               rec: FrameRecord) -> tuple[TrackState, float]:
+        """The quality ``Q_t`` of ``box`` from the detector's confidence, the colour
+        histogram and the feature points' retention, and the hysteresis state it leads to:
+        ``(state, q_inst)``."""
         if flow is not None:
             retention = self.points.settle(work, box, flow)
             self._ff_frame, self._retention = index, (retention.r_f, retention.delta_rf)
@@ -194,28 +230,18 @@ class HCLTracker:
         rec.score, rec.raw_score, rec.h_k, rec.delta_rf = c_det, det.score, h_k, delta_rf
         rec.c_term, rec.h_term, rec.rf_term, rec.q_inst, rec.q_t = (
             terms.c_term, terms.h_term, terms.rf_term, terms.q_inst, terms.q_t)
-        rec.t_quality_ms = _ms(t)
+        return state, terms.q_inst
 
-        t = time.perf_counter()
-        out = self._settle_state(work, box, choice, lost, state, terms.q_inst, rec)
-        rec.t_update_ms = _ms(t)
-
-        t = time.perf_counter()
-        out = self._sweep_step(work, out, c_det, rec)
-        rec.t_sweep_ms = _ms(t)
-
+    def _commit(self, out: Box, followed_points: bool, rec: FrameRecord) -> None:
+        """Make ``out`` the track and write the frame's outcome into the record."""
         self.box = out
-        if flow is not None:
+        if followed_points:
             self._ff_box = out
         rec.x, rec.y, rec.w, rec.h = out.as_tuple()
         post = self.observer.posterior
         rec.kf_cx, rec.kf_cy, rec.kf_d, rec.kf_vx, rec.kf_vy, rec.kf_vd = (
             post.cx, post.cy, post.d, post.vcx, post.vcy, post.vd)
         rec.state = self.hysteresis.state.value
-        step_s = time.perf_counter() - t_start
-        self.switch.observe(choice, self.clock.step_seconds(calls, step_s))
-        rec.t_step_ms = step_s * 1000.0
-        return rec.scaled(1.0 / self.scale)
 
     def _detect(self, work: np.ndarray, choice: Choice, center: tuple[float, float], size: tuple[float, float],
                 anchor: tuple[float, float], lost: bool, rec: FrameRecord) -> tuple[Choice, Detection, list[Choice]]:
