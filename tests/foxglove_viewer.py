@@ -25,7 +25,7 @@ class Viewer:
     def __init__(self, url: str, topics: tuple[str, ...]) -> None:
         self._stack = ExitStack()
         self.ws: ClientConnection = self._stack.enter_context(
-            connect(url, subprotocols=SUBPROTOCOLS, open_timeout=10))  # type: ignore[arg-type]
+            connect(url, subprotocols=SUBPROTOCOLS, open_timeout=10, close_timeout=1))  # type: ignore[arg-type]
         channels: dict[str, int] = {}
         while not set(topics) <= set(channels):
             message = json.loads(self.ws.recv(timeout=10))

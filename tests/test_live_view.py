@@ -74,7 +74,7 @@ def test_hclt_track_serves_every_frame_live_and_a_stalled_viewer_does_not_hold_i
     started = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(seq.path), "--init-from",
                              str(seq.path / "groundtruth.txt"), "--out", str(out), "--model-dir", str(model_dir),
-                             "--live", "127.0.0.1:0", "--no-video", "--max-frames", "300"],
+                             "--live", "127.0.0.1:0", "--no-video", "--max-frames", "300", "--rd", "vittrack"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "COLUMNS": "200"})
     assert proc.stderr is not None
