@@ -21,9 +21,11 @@ one line.
 
 from __future__ import annotations
 
+import itertools
 import tempfile
+import threading
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import ExitStack
+from contextlib import ExitStack, closing
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -37,6 +39,7 @@ from hclt_cli.errors import InputError
 from hclt_cli.geometry import Box, box_from_values
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import HCLTParams, load_profile
+from hclt_cli.pipeline import RunStats, track_frames
 from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder
 
 BoxLike = Box | Sequence[float]
@@ -201,14 +204,12 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
             record = loop.init(first.image, start, first.index, first.timestamp)
             _write(sinks, first.image, record)
             yield Update(start, 1.0, False, record)
-            for n, item in enumerate(frames, start=1):
-                if max_frames is not None and n >= max_frames:
-                    return
-                record = loop.step(item.image, item.index, item.timestamp)
-                _write(sinks, item.image, record)
-                if sampler is not None and record.t_step_ms > 0:
-                    sampler.report_tracking_rate(1000.0 / record.t_step_ms)
-                yield Update(record.box, record.confidence, record.state == "LOST", record)
+            remaining = itertools.islice(frames, max_frames - 1 if max_frames is not None else None)
+            with closing(track_frames(remaining, loop, sinks, RunStats(), stop=threading.Event())) as run:
+                for _, record in run:
+                    if sampler is not None and record.t_step_ms > 0:
+                        sampler.report_tracking_rate(1000.0 / record.t_step_ms)
+                    yield Update(record.box, record.confidence, record.state == "LOST", record)
         finally:
             _close(sinks)
 

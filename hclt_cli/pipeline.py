@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -68,16 +68,19 @@ class RunStats:
         return len(self.track_ms)
 
 
-def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink], stats: RunStats, *,
-               stop: threading.Event, on_record: Callable[[FrameRecord], None] | None = None,
-               whole: Callable[[], AbstractContextManager[object]] = nullcontext) -> None:
-    """Track every frame ``frames`` yields until it ends or ``stop`` is set, filling the
-    caller's ``stats`` as it goes (so they are there even when a sink raises).
+def track_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink], stats: RunStats, *,
+                 stop: threading.Event,
+                 whole: Callable[[], AbstractContextManager[object]] = nullcontext,
+                 ) -> Generator[tuple[FrameLike, FrameRecord], None, None]:
+    """Track every frame ``frames`` yields until it ends or ``stop`` is set, yielding each
+    frame with its record once every sink has it, and filling the caller's ``stats`` as
+    it goes (so they are there even when a sink raises).
 
     ``stats.end_reason`` becomes ``"stopped"`` when ``stop`` ended the run; otherwise
     the caller fills it from the source. Exceptions propagate; the caller closes the
     sinks in ``finally``. Each frame's writes run inside ``whole()``, which the caller can
     use to keep an abort from splitting them, so every sink ends on the same frame.
+    ``hclt track``, ``hclt profile`` and the library's ``track()`` all run this loop.
     """
     for sink in sinks:
         stats.sink_ms.setdefault(sink.name, Timings(keep_all=stats.track_ms.keep_all))
@@ -101,8 +104,7 @@ def run_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink],
                 stats.capture_ms.append((t1 - t0) * 1000.0)
                 stats.track_ms.append((t2 - t1) * 1000.0)
                 stats.frame_ms.append((t_prev - t0) * 1000.0)
-            if on_record is not None:
-                on_record(record)
+            yield item, record
         if stop.is_set():
             stats.end_reason = "stopped"
     finally:

@@ -6,6 +6,7 @@ loop."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,7 @@ from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box, parse_box
 from hclt_cli.io.fps_report import RecordSummary
-from hclt_cli.pipeline import RunStats, Sink, Stepper, run_frames
+from hclt_cli.pipeline import RunStats, Sink, Stepper, track_frames
 
 
 def init_box(text: str | None, path: Path | None) -> Box:
@@ -59,7 +60,10 @@ def run(console: Console, frames: Iterator[Any], tracker: Stepper, sinks: list[S
                 bar.update(task, advance=5, fps=f"{1.0 / ema[0]:.0f}" if ema[0] > 0 else "-",
                            state=f"{record.state} Q={record.q_t:.2f}")
 
-        run_frames(frames, tracker, sinks, stats, stop=stopper.event, on_record=on_record, whole=stopper.deferred)
+        # closed here, not when collected: its finally fills the run's wall and CPU time
+        with closing(track_frames(frames, tracker, sinks, stats, stop=stopper.event, whole=stopper.deferred)) as run:
+            for _, record in run:
+                on_record(record)
         bar.update(task, completed=stats.frames)
 
 

@@ -2,7 +2,7 @@
 
 Wiring only: the source (:mod:`hclt_cli.io.sources`, and the sampler for live input),
 the closed loop (:mod:`hclt_cli.loop.tracker`), the sinks (annotated video, CSV, MCAP)
-and the FPS report are built here and handed to :func:`hclt_cli.pipeline.run_frames`.
+and the FPS report are built here and handed to :func:`hclt_cli.pipeline.track_frames`.
 Whatever ends the run — the end of the input, Ctrl-C, SIGTERM, a stream that died, an
 error — every sink is closed in ``finally`` and the report says why it ended.
 """

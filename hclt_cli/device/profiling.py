@@ -158,7 +158,7 @@ class StepTimes:
 
 
 class StageClock:
-    """The tracker, as a :class:`~hclt_cli.pipeline.Stepper` for ``run_frames``, with its
+    """The tracker, as a :class:`~hclt_cli.pipeline.Stepper` for ``track_frames``, with its
     detectors, feature points and recovery timed and grouped by step.
 
     Wrap after ``tracker.init``: the init frame (template embedding, the switch's seed
