@@ -166,7 +166,7 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     """
     from hclt_cli.io.frames import check_init_box, open_frames
     from hclt_cli.io.live_view import parse_address
-    from hclt_cli.io.outputs import open_outputs
+    from hclt_cli.io.outputs import close_all, open_outputs
 
     start = as_box(box)
     overrides = tuple((key, str(value)) for key, value in (params or {}).items())
@@ -211,24 +211,14 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
                         sampler.report_tracking_rate(1000.0 / record.t_step_ms)
                     yield Update(record.box, record.confidence, record.state == "LOST", record)
         finally:
-            _close(sinks)
+            error = close_all(sinks)
+            if error is not None:
+                raise error
 
 
 def _write(sinks: Sequence[Any], frame: Frame, record: FrameRecord) -> None:
     for sink in sinks:
         sink.write(frame, record)
-
-
-def _close(sinks: Sequence[Any]) -> None:
-    """Close every sink whatever the others do; raise the first error."""
-    first: Exception | None = None
-    for sink in sinks:
-        try:
-            sink.close()
-        except Exception as err:
-            first = first or err
-    if first is not None:
-        raise first
 
 
 __all__ = ["Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker", "track"]

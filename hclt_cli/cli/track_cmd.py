@@ -28,7 +28,7 @@ from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.frames import check_init_box, open_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
-from hclt_cli.io.outputs import open_outputs
+from hclt_cli.io.outputs import close_all, open_outputs
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked
 from hclt_cli.io.video_sink import VIDEO_CODECS, AnnotatedVideoSink
@@ -138,7 +138,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         finally:
             stopper.hold()
             drain_start, drain_cpu = time.perf_counter(), time.process_time()
-            sink_error = _close_all(sinks)  # before the report, which counts what they wrote
+            sink_error = close_all(sinks)  # before the report, which counts what they wrote
             # what the sinks still had queued is part of the run's time
             stats.wall_s += time.perf_counter() - drain_start
             stats.cpu_s += time.process_time() - drain_cpu
@@ -184,18 +184,6 @@ def _announce_live(console: Console, sinks: list[Sink], live: tuple[str, int] | 
 def _codec(sink: Sink) -> str:
     inner = sink.sink if isinstance(sink, SinkThread) else sink
     return inner.codec if isinstance(inner, AnnotatedVideoSink) else "?"
-
-
-def _close_all(sinks: list[Sink]) -> BaseException | None:
-    """Close every sink (each writes what it still has queued), whatever the others do;
-    the first error, to be raised once the report is written."""
-    first: BaseException | None = None
-    for sink in sinks:
-        try:
-            sink.close()
-        except Exception as err:
-            first = first or err
-    return first
 
 
 def _first_line(err: BaseException) -> str:

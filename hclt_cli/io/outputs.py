@@ -5,6 +5,7 @@ through here, so their files are the same."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from hclt_cli.io.csv_log import CsvRecordWriter
@@ -60,3 +61,15 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     # A viewer must never hold the loop up: the live view is always on a thread, dropping images.
     return [SinkThread(sink, drop_frames=drop_frames or sink.name == "live") if threads or sink.name == "live"
             else sink for sink, _ in opened]
+
+
+def close_all(sinks: Sequence[Sink]) -> BaseException | None:
+    """Close every sink (each writes what it still has queued), whatever the others do;
+    return the first error, for the caller to raise once it has recorded the end."""
+    first: BaseException | None = None
+    for sink in sinks:
+        try:
+            sink.close()
+        except Exception as err:
+            first = first or err
+    return first
