@@ -105,3 +105,16 @@ def test_hclt_track_serves_every_frame_live_and_a_stalled_viewer_does_not_hold_i
     assert live["written"] == len(rows)  # the sink took every record
     images = viewer.payloads(IMAGE_TOPIC)
     assert 1 <= len(images) <= len(frames)  # at most IMAGE_FPS a second
+
+
+def test_a_port_in_use_is_a_one_line_output_error():
+    import socket
+
+    from hclt_cli.errors import OutputError
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(OutputError, match=f"--live 127.0.0.1:{port}: cannot serve there: .*in use"):
+            LiveView("127.0.0.1", port)
