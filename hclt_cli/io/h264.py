@@ -8,9 +8,10 @@ bundled x264 is GPL, which is why it is not a default dependency).
 
 Choices, and why:
 
-* ``preset=ultrafast``: the cheapest x264 preset costs less CPU per 720p frame than
-  OpenCV's MPEG-4 Part 2 writer, and a tracker on a weak board needs its cores for
-  tracking; the files are larger than a slower preset would make them.
+* ``preset=ultrafast``: the cheapest x264 preset, which costs no more CPU per frame than
+  OpenCV's MPEG-4 Part 2 writer (``benchmarks/pipeline_throughput.py`` compares them),
+  because a tracker on a weak board needs its cores for tracking; the files are larger
+  than a slower preset would make them.
 * **Fragmented MP4** (``empty_moov``, a fragment every :data:`FRAGMENT_S` and at each
   keyframe) with packets flushed as they are written: a plain MP4 is unreadable until its
   index is written at close, so a run killed outright (SIGKILL, power loss) would leave

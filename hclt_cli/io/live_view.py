@@ -43,9 +43,10 @@ from hclt_cli.loop.record import FrameRecord
 DEFAULT_HOST = "127.0.0.1"
 """Loopback unless asked otherwise: the camera's images are not for the whole network."""
 IMAGE_FPS = 15.0
-"""Images sent per second at most: enough to watch, while a file tracked at 200 FPS would
-otherwise cost the tracker a JPEG encoding per frame for a viewer who sees a fraction of
-them (the box, state and annotations still go out every frame)."""
+"""Images sent per second at most: enough to watch, while a file tracked several times
+faster than a camera would otherwise cost the tracker a JPEG encoding per frame for a
+viewer who sees a fraction of them (the box, state and annotations still go out every
+frame)."""
 STOP_WAIT_S = 0.25
 """How long the end of a run waits for the server to close its connections."""
 BACKLOG = 64
