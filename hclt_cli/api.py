@@ -176,22 +176,23 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     hybrid = name.startswith(HYBRID_PREFIX)
     if (out is not None or live is not None) and not hybrid:
         raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
+    if max_frames is not None and max_frames < 1:
+        raise InputError(f"max_frames must be at least 1, got {max_frames}")
     live_address = parse_address(live) if live is not None else None
     with ExitStack() as stack:
         run_params = builder.hybrid_params(name) if hybrid else profile.params()
         src, frames, sampler, first, run_params = open_frames(
             stack, str(source), run_params, set(dict(overrides)) | set(profile.overrides), realtime, read_ahead=True)
         check_init_box(start, first.image)
-        runtime, _ = runtime_for_here(run_params)
-        runtime.apply_opencv()
+        remaining = itertools.islice(frames, max_frames - 1 if max_frames is not None else None)
         if not hybrid:
             handle = stack.enter_context(TrackerHandle(name, device=device, params=params, model_dir=model_dir))
             yield handle.init(first.image, start)
-            for n, item in enumerate(frames, start=1):
-                if max_frames is not None and n >= max_frames:
-                    return
+            for item in remaining:
                 yield handle.update(item.image)
             return
+        runtime, _ = runtime_for_here(run_params)
+        runtime.apply_opencv()
         loop = builder.hybrid(run_params, runtime, name)
         stack.callback(loop.close)
         sinks = []
@@ -204,7 +205,6 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
             record = loop.init(first.image, start, first.index, first.timestamp)
             _write(sinks, first.image, record)
             yield Update(start, 1.0, False, record)
-            remaining = itertools.islice(frames, max_frames - 1 if max_frames is not None else None)
             with closing(track_frames(remaining, loop, sinks, RunStats(), stop=threading.Event())) as run:
                 for _, record in run:
                     if sampler is not None and record.t_step_ms > 0:

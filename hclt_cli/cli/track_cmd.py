@@ -101,7 +101,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
         src, frames, sampler, first, hclt_params = open_frames(stack, source, hclt_params, explicit, realtime,
-                                                                         read_ahead=not inline_io)
+                                                               read_ahead=not inline_io)
         check_init_box(box, first.image)
 
         tracker = _build_tracker(hclt_params, TrackerBuilder(model_dir, device, calibration=calibration), console)
@@ -111,8 +111,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
         sinks = open_outputs(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,
-                                threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec,
-                                live=live)
+                             threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec,
+                             live=live)
         for sink in sinks:
             stack.callback(sink.close)
         stack.callback(stopper.hold)  # the sinks close unaborted even if init fails (the run's own finally holds too)

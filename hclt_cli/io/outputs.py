@@ -9,14 +9,16 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hclt_cli.io.csv_log import CsvRecordWriter
+from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.params import HCLTParams
 from hclt_cli.pipeline import Sink
 
 
 def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, image_every: int | None,
-          params: HCLTParams, profile: str, source: str, *, threads: bool = False,
-          drop_frames: bool = False, video_codec: str = "auto", live: tuple[str, int] | None = None) -> list[Sink]:
+                 params: HCLTParams, profile: str, source: str, *, threads: bool = False,
+                 drop_frames: bool = False, video_codec: str = "auto",
+                 live: tuple[str, int] | None = None) -> list[Sink]:
     """The run's outputs in ``out``, all opened or none: a sink that cannot be opened
     removes the files the others had created. The default video and MCAP files a previous
     run left in ``out`` are removed when this run does not write them, so the folder never
@@ -26,7 +28,8 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     ``drop_frames`` (live input) lets a sink that cannot keep up drop images rather than
     hold up the loop. ``video_codec`` is ``--video-codec``
     (:data:`~hclt_cli.io.video_sink.VIDEO_CODECS`); ``live`` (host, port) adds the live
-    view (:mod:`hclt_cli.io.live_view`)."""
+    view (:mod:`hclt_cli.io.live_view`), always on a thread of its own that drops images
+    when it falls behind, whatever ``threads`` says: a viewer must never hold the loop up."""
     for path, kept in ((out / "track.mp4", not no_video), (out / "track.mcap", mcap_path == out / "track.mcap")):
         if not kept:
             path.unlink(missing_ok=True)
@@ -46,21 +49,19 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
             mcap = McapSink(mcap_path, params=params, profile=profile, source=source, image_every=image_every,
                             jpegs=jpegs)
             opened.append((mcap, mcap_path))
+        if threads:
+            opened = [(SinkThread(sink, drop_frames=drop_frames), created) for sink, created in opened]
         if live is not None:
             from hclt_cli.io.live_view import LiveView
 
-            opened.append((LiveView(*live, jpegs=jpegs), None))
+            opened.append((SinkThread(LiveView(*live, jpegs=jpegs), drop_frames=True), None))
     except BaseException:
         for sink, created in opened:
             sink.close()
             if created is not None:
                 created.unlink(missing_ok=True)
         raise
-    from hclt_cli.io.sink_thread import SinkThread
-
-    # A viewer must never hold the loop up: the live view is always on a thread, dropping images.
-    return [SinkThread(sink, drop_frames=drop_frames or sink.name == "live") if threads or sink.name == "live"
-            else sink for sink, _ in opened]
+    return [sink for sink, _ in opened]
 
 
 def close_all(sinks: Sequence[Sink]) -> BaseException | None:
