@@ -7,7 +7,10 @@ the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` 
 """
 
 import os
-from typing import TYPE_CHECKING
+
+TYPE_CHECKING = False
+"""``typing.TYPE_CHECKING`` without importing ``typing``: ``python -m hclt_cli`` runs this
+file before hclt's Ctrl-C handling is in place, so it must take no time worth landing in."""
 
 __version__ = "0.1.0"
 
