@@ -36,13 +36,20 @@ def test_help_lists_every_command_with_its_line() -> None:
 
 
 def test_onnxruntime_writes_no_device_id_or_telemetry_for_hclt(tmp_path):
-    """Imported bare, onnxruntime writes ~/.cache/Microsoft/DeveloperTools/.onnxruntime/
-    (a device id and a telemetry database); through hclt it does not, unless the user
-    asks for it."""
+    """Imported bare, onnxruntime writes Microsoft/DeveloperTools/.onnxruntime/ (a device
+    id and a telemetry database) below ``$XDG_CACHE_HOME``, else ``~/.cache``; through hclt
+    it does not, unless the user asks for it."""
     code = "import hclt_cli.runtime.onnx"
-    env = {k: v for k, v in os.environ.items() if k != "ORT_DISABLE_TELEMETRY"}
-    subprocess.run([sys.executable, "-c", code], env={**env, "HOME": str(tmp_path / "quiet")}, check=True)
-    assert not (tmp_path / "quiet" / ".cache" / "Microsoft").exists()
-    subprocess.run([sys.executable, "-c", code], env={**env, "HOME": str(tmp_path / "asked"),
-                                                     "ORT_DISABLE_TELEMETRY": "0"}, check=True)
-    assert (tmp_path / "asked" / ".cache" / "Microsoft").exists()  # the stand-in is real: it writes when allowed
+    env = {k: v for k, v in os.environ.items() if k not in ("ORT_DISABLE_TELEMETRY", "XDG_CACHE_HOME")}
+    for case, cache in (("quiet", "home"), ("asked", "home"), ("quiet_xdg", "xdg"), ("asked_xdg", "xdg")):
+        run_env = {**env, "HOME": str(tmp_path / case)}
+        if cache == "xdg":
+            run_env["XDG_CACHE_HOME"] = str(tmp_path / case / "xdg")
+        if case.startswith("asked"):
+            run_env["ORT_DISABLE_TELEMETRY"] = "0"
+        subprocess.run([sys.executable, "-c", code], env=run_env, check=True)
+        written = [p.relative_to(tmp_path / case) for p in (tmp_path / case).rglob("*")]
+        if case.startswith("quiet"):
+            assert written == [], written
+        else:  # the stand-in is real: it writes when allowed
+            assert any(p.name == "deviceid" for p in written), written

@@ -86,6 +86,10 @@ def test_ctrl_c_while_the_command_loads_gives_one_line(delay_s, sample_dir, tmp_
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert "Traceback" not in stderr or "hclt_cli" not in stderr, stderr
+    if stderr.startswith("Could not import runpy module"):
+        # Python was still importing its own runpy: it exits 1, before hclt exists.
+        assert proc.returncode == 1, (proc.returncode, stderr)
+        return
     # 130 from hclt's handler; -SIGINT when Python itself re-raises the signal on exit
     # (the shell shows 130 for both).
     assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
