@@ -243,8 +243,8 @@ def test_discover_errors_are_one_liners(tmp_path: Path) -> None:
     assert "\n" not in str(missing.value) and "\n" not in str(empty.value)
     with pytest.raises(DatasetError, match="not a sequence folder"):
         load_sequence(tmp_path / "empty")
-    with pytest.raises(InputError, match="unknown dataset 'trackingnet'"):
-        discover(tmp_path, dataset="trackingnet")
+    with pytest.raises(InputError, match="unknown dataset 'imagenet-vid'"):
+        discover(tmp_path, dataset="imagenet-vid")
 
 
 # --- OTB-100 quirks --------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """Benchmark sequences on disk: find them, read their ground truth, read their frames.
 
-Four folder layouts are recognised, each by its annotation files:
+Folder layouts are recognised by their annotation files. Four are read here:
 
 * **OTB**: ``groundtruth_rect.txt`` (or ``groundtruth_rect.<n>.txt``, one per target) next
   to ``img/``; one ``x,y,w,h`` row per frame, separated by commas, tabs or spaces.
@@ -13,11 +13,15 @@ Four folder layouts are recognised, each by its annotation files:
 * **VOT**: ``groundtruth.txt`` next to frames kept flat or under ``color/`` (with or
   without a ``sequence`` file); rows are ``x,y,w,h`` or 8-value polygons.
 
+and the published downloads of UAV123 (with UAV20L and UAV123@10fps), TC128, NfS and
+TrackingNet by :mod:`hclt_cli.eval.layouts`. DTB70 is published in the OTB layout.
+
 The layout says how to read the files; the *benchmark* (``dataset=``) says what they
 mean. ``otb`` applies the OTB-100 quirks table to OTB-layout folders and treats a row with
-``w <= 0`` or ``h <= 0`` as "target absent"; ``vot`` takes every coordinate as given. A
-new benchmark (LaSOT, UAV123) is one more :class:`Benchmark` entry, plus a layout reader
-if its folders look different.
+``w <= 0`` or ``h <= 0`` as "target absent"; ``vot`` takes every coordinate as given;
+``uav123``/``uav20l``/``uav123_10fps`` pick a UAV123 download's set and ``nfs``/``nfs240``
+an NfS frame rate. A new benchmark is one more :class:`Benchmark` entry, plus a layout
+reader if its folders look different.
 
 A frame whose target is absent keeps its place with ``gt = None``: dropping it would
 shift every later row onto the wrong image, and long-term sequences need those frames to
@@ -29,75 +33,44 @@ scores that look fine.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import cv2
 import numpy as np
 
 from hclt_cli.errors import DatasetError, InputError
+from hclt_cli.eval.annotations import (
+    Benchmark,
+    Layout,
+    Sequence,
+    frame_number,
+    list_files,
+    list_images,
+    match_counts,
+    natural_key,
+    read_boxes,
+    read_flags,
+    without,
+)
+from hclt_cli.eval.layouts.nfs import is_nfs, read_nfs
+from hclt_cli.eval.layouts.tc128 import is_tc128, read_tc128
+from hclt_cli.eval.layouts.trackingnet import is_trackingnet, read_trackingnet
+from hclt_cli.eval.layouts.uav123 import is_uav123, read_uav123
 from hclt_cli.eval.otb_quirks import OtbQuirk, otb100_quirk
 from hclt_cli.geometry import Box
 
-Layout = Literal["otb", "lasot", "got10k", "vot"]
+__all__ = ["BENCHMARKS", "Sequence", "discover", "load_sequence", "load_sequences", "natural_key",
+           "read_frame", "read_ground_truth"]
+
 LASOT_FLAGS = ("full_occlusion.txt", "out_of_view.txt")
 GOT10K_ABSENCE, GOT10K_COVER = "absence.label", "cover.label"
 
-IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png"})
 OTB_ANNOTATION = re.compile(r"^groundtruth_rect(?:\.(\w+))?\.txt$")
 VOT_ANNOTATION = "groundtruth.txt"
 VOT_TAG_SUFFIXES = frozenset({".tag", ".label"})
-_SEPARATORS = re.compile(r"[,\s]+")
-_DIGITS = re.compile(r"(\d+)")
-
-
-@dataclass(frozen=True)
-class Sequence:
-    """One target in one video: frames in order and one GT entry per frame.
-
-    ``gt[i] is None`` means the target is absent (occluded or out of view) in frame ``i``;
-    such frames are not scored. ``attributes`` are the benchmark's tags for the whole
-    sequence when the files say so (VOT ``*.tag``/``*.label`` names with at least one
-    tagged frame); OTB folders carry none, so they stay empty.
-    """
-
-    name: str
-    layout: Layout
-    path: Path
-    frames: tuple[Path, ...]
-    gt: tuple[Box | None, ...]
-    attributes: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        if len(self.frames) != len(self.gt):
-            raise ValueError(f"{self.name}: {len(self.frames)} frames, {len(self.gt)} GT rows")
-
-    @property
-    def init_box(self) -> Box:
-        """The box a one-pass evaluation starts from: the first frame's GT."""
-        first = self.gt[0] if self.gt else None
-        if first is None:
-            raise DatasetError(f"{self.name}: the first frame has no GT box to start from")
-        return first
-
-
-@dataclass(frozen=True)
-class Benchmark:
-    """What a benchmark's annotation files mean, beyond how they are laid out.
-
-    ``nonpositive_size_is_absent``: the OTB toolkit flags rows with ``w <= 0`` or
-    ``h <= 0`` as invalid, and OTB-style files use them for "no target"; VOT files mark
-    absence only with NaN (or all zeros), so a degenerate VOT box is kept as given.
-    ``otb_quirk``: the irregular-folder table for OTB-layout folders of this benchmark.
-    """
-
-    nonpositive_size_is_absent: bool
-    otb_quirk: Callable[[str], OtbQuirk | None]
 
 
 def _no_quirk(folder_name: str) -> OtbQuirk | None:
@@ -109,6 +82,14 @@ BENCHMARKS: dict[str, Benchmark] = {
     "lasot": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk),
     "got10k": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk),
     "vot": Benchmark(nonpositive_size_is_absent=False, otb_quirk=_no_quirk),
+    "uav123": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk, uav_set="UAV123"),
+    "uav20l": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk, uav_set="UAV20L"),
+    "uav123_10fps": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk, uav_set="UAV123_10fps"),
+    "dtb70": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk),
+    "tc128": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk),
+    "nfs": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk, nfs_fps=30),
+    "nfs240": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk, nfs_fps=240),
+    "trackingnet": Benchmark(nonpositive_size_is_absent=True, otb_quirk=_no_quirk),
 }
 
 
@@ -129,8 +110,9 @@ def discover(root: Path, dataset: str = "otb") -> list[Sequence]:
     ]
     if not sequences:
         raise DatasetError(
-            f"no sequence below {root} (looked for groundtruth_rect*.txt + img/ (OTB) and "
-            f"{VOT_ANNOTATION} + frames (LaSOT, GOT-10k, VOT))"
+            f"no sequence below {root} (looked for groundtruth_rect*.txt + img/ (OTB, DTB70), "
+            f"{VOT_ANNOTATION} + frames (LaSOT, GOT-10k, VOT), anno/ + data_seq/ (UAV123), "
+            "*_gt.txt + img/ (TC128), 30/ or 240/ (NfS) and anno/ + frames/ (TrackingNet))"
         )
     seen: dict[str, Path] = {}
     for seq in sequences:
@@ -166,7 +148,7 @@ def load_sequence(path: Path, dataset: str = "otb") -> Sequence:
 def read_ground_truth(path: Path) -> tuple[Box | None, ...]:
     """Every row of an OTB or VOT ground-truth file (``x,y,w,h`` or 8-value polygons →
     their axis-aligned box; None for absent rows), e.g. for ``hclt track --init-from``."""
-    return _read_boxes(path, path.name, polygons=True, benchmark=_benchmark("vot"))
+    return read_boxes(path, path.name, polygons=True, benchmark=_benchmark("vot"))
 
 
 def read_frame(path: Path) -> np.ndarray:
@@ -190,21 +172,20 @@ def read_frame(path: Path) -> np.ndarray:
 
 
 def detect_layout(folder: Path) -> Layout | None:
-    """The layout of a sequence folder, told by its ground-truth file; None otherwise."""
-    if any(OTB_ANNOTATION.match(p.name) for p in _files(folder)):
+    """The layout of a sequence folder (or of a download that holds many, for UAV123 and
+    TrackingNet), told by its annotation files; None otherwise."""
+    if any(OTB_ANNOTATION.match(p.name) for p in list_files(folder)):
         return "otb"
     if not (folder / VOT_ANNOTATION).is_file():
+        for layout, test in _OTHER_LAYOUTS:
+            if test(folder):
+                return layout
         return None
     if (folder / "img").is_dir() and any((folder / flags).is_file() for flags in LASOT_FLAGS):
         return "lasot"
     if (folder / GOT10K_ABSENCE).is_file():
         return "got10k"
     return "vot"
-
-
-def natural_key(name: str) -> tuple[str | int, ...]:
-    """Sort key that orders ``2.jpg`` before ``10.jpg`` and ignores case."""
-    return tuple(int(p) if p.isdigit() else p.casefold() for p in _DIGITS.split(name))
 
 
 def _benchmark(dataset: str) -> Benchmark:
@@ -241,22 +222,22 @@ def _read_otb_folder(folder: Path, benchmark: Benchmark) -> list[Sequence]:
     img = folder / "img"
     if not img.is_dir():
         raise DatasetError(f"{folder}: OTB ground truth but no img/ folder")
-    frames = _images(img)
+    frames = list_images(img)
     quirk = benchmark.otb_quirk(folder.name)
     if quirk is not None:
         annotations = list(quirk.annotations)
     else:
         annotations = sorted(
-            (p.name for p in _files(folder) if OTB_ANNOTATION.match(p.name)), key=natural_key
+            (p.name for p in list_files(folder) if OTB_ANNOTATION.match(p.name)), key=natural_key
         )
     sequences = []
     for annotation in annotations:
         name = _target_name(folder.name, annotation) if len(annotations) > 1 else folder.name
-        gt = _read_boxes(folder / annotation, name, polygons=False, benchmark=benchmark)
+        gt = read_boxes(folder / annotation, name, polygons=False, benchmark=benchmark)
         if quirk is not None:
             seq_frames, gt = _apply_quirk(name, quirk, frames, gt, annotation)
         else:
-            seq_frames = _match_counts(name, frames, img, gt, annotation)
+            seq_frames = match_counts(name, frames, img, gt, annotation)
         sequences.append(Sequence(name, "otb", folder, seq_frames, gt))
     return sequences
 
@@ -265,55 +246,39 @@ def _read_vot_folder(folder: Path, benchmark: Benchmark) -> list[Sequence]:
     """Frames from ``color/`` (VOT >= 2017) or next to ``groundtruth.txt`` (older VOT,
     VOT-TIR); the ``sequence`` file is not needed."""
     frame_dir = folder / "color"
-    images = _images(frame_dir) if frame_dir.is_dir() else []
+    images = list_images(frame_dir) if frame_dir.is_dir() else []
     if not images:
-        frame_dir, images = folder, _images(folder)
+        frame_dir, images = folder, list_images(folder)
     name = folder.name
-    gt = _read_boxes(folder / VOT_ANNOTATION, name, polygons=True, benchmark=benchmark)
-    frames = _match_counts(name, images, frame_dir, gt, VOT_ANNOTATION)
+    gt = read_boxes(folder / VOT_ANNOTATION, name, polygons=True, benchmark=benchmark)
+    frames = match_counts(name, images, frame_dir, gt, VOT_ANNOTATION)
     return [Sequence(name, "vot", folder, frames, gt, _vot_tags(folder))]
 
 
 def _read_lasot_folder(folder: Path, benchmark: Benchmark) -> list[Sequence]:
-    frames = _images(folder / "img")
-    gt = _read_boxes(folder / VOT_ANNOTATION, folder.name, polygons=False, benchmark=benchmark)
-    frames_t = _match_counts(folder.name, frames, folder / "img", gt, VOT_ANNOTATION)
+    frames = list_images(folder / "img")
+    gt = read_boxes(folder / VOT_ANNOTATION, folder.name, polygons=False, benchmark=benchmark)
+    frames_t = match_counts(folder.name, frames, folder / "img", gt, VOT_ANNOTATION)
     absent = [False] * len(gt)
     for flags in LASOT_FLAGS:
         if (folder / flags).is_file():
-            values = _flags(folder / flags, folder.name, len(gt))
+            values = read_flags(folder / flags, folder.name, len(gt))
             absent = [a or v != 0 for a, v in zip(absent, values, strict=True)]
-    return [Sequence(folder.name, "lasot", folder, frames_t, _without(gt, absent))]
+    return [Sequence(folder.name, "lasot", folder, frames_t, without(gt, absent))]
 
 
 def _read_got10k_folder(folder: Path, benchmark: Benchmark) -> list[Sequence]:
-    frames = _images(folder)
-    gt = _read_boxes(folder / VOT_ANNOTATION, folder.name, polygons=False, benchmark=benchmark)
+    frames = list_images(folder)
+    gt = read_boxes(folder / VOT_ANNOTATION, folder.name, polygons=False, benchmark=benchmark)
     if len(gt) == 1 and len(frames) > 1:
         raise DatasetError(f"{folder.name}: GOT-10k test sequences carry only the first frame's box "
                            "(their scores come from GOT-10k's evaluation server); evaluate on val")
-    frames_t = _match_counts(folder.name, frames, folder, gt, VOT_ANNOTATION)
-    absent = [v != 0 for v in _flags(folder / GOT10K_ABSENCE, folder.name, len(gt))]
+    frames_t = match_counts(folder.name, frames, folder, gt, VOT_ANNOTATION)
+    absent = [v != 0 for v in read_flags(folder / GOT10K_ABSENCE, folder.name, len(gt))]
     if (folder / GOT10K_COVER).is_file():
-        covers = _flags(folder / GOT10K_COVER, folder.name, len(gt))
+        covers = read_flags(folder / GOT10K_COVER, folder.name, len(gt))
         absent = [a or c == 0 for a, c in zip(absent, covers, strict=True)]
-    return [Sequence(folder.name, "got10k", folder, frames_t, _without(gt, absent))]
-
-
-def _flags(path: Path, name: str, frames: int) -> list[float]:
-    """A per-frame number file (commas or newlines), one value per frame, or an error."""
-    try:
-        values = [float(v) for v in _SEPARATORS.split(path.read_text(encoding="utf-8-sig").strip()) if v]
-    except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise DatasetError(f"{name}: unreadable {path}: {err}") from None
-    if len(values) != frames:
-        raise DatasetError(f"{name}: {len(values)} values in {path} but {frames} frames")
-    return values
-
-
-def _without(gt: tuple[Box | None, ...], absent: list[bool]) -> tuple[Box | None, ...]:
-    """``gt`` with the absent frames' boxes taken out (their place kept, as None)."""
-    return tuple(None if gone else box for box, gone in zip(gt, absent, strict=True))
+    return [Sequence(folder.name, "got10k", folder, frames_t, without(gt, absent))]
 
 
 _LAYOUT_READERS: dict[Layout, Callable[[Path, Benchmark], list[Sequence]]] = {
@@ -321,7 +286,19 @@ _LAYOUT_READERS: dict[Layout, Callable[[Path, Benchmark], list[Sequence]]] = {
     "lasot": _read_lasot_folder,
     "got10k": _read_got10k_folder,
     "vot": _read_vot_folder,
+    "uav123": read_uav123,
+    "tc128": read_tc128,
+    "nfs": read_nfs,
+    "trackingnet": read_trackingnet,
 }
+
+_OTHER_LAYOUTS: tuple[tuple[Layout, Callable[[Path], bool]], ...] = (
+    ("uav123", is_uav123),
+    ("trackingnet", is_trackingnet),
+    ("tc128", is_tc128),
+    ("nfs", is_nfs),
+)
+"""Layouts without a ``groundtruth*.txt``, in the order they are tested."""
 
 
 def _target_name(folder_name: str, annotation: str) -> str:
@@ -329,17 +306,6 @@ def _target_name(folder_name: str, annotation: str) -> str:
     match = OTB_ANNOTATION.match(annotation)
     suffix = match.group(1) if match else None
     return f"{folder_name}.{suffix}" if suffix else folder_name
-
-
-def _match_counts(
-    name: str, frames: list[Path], frame_dir: Path, gt: tuple[Box | None, ...], annotation: str
-) -> tuple[Path, ...]:
-    """The frames of a regular folder: exactly one per GT row, or an error."""
-    if len(frames) != len(gt):
-        raise DatasetError(
-            f"{name}: {len(frames)} frames in {frame_dir} but {len(gt)} rows in {annotation}"
-        )
-    return tuple(frames)
 
 
 def _apply_quirk(
@@ -355,7 +321,7 @@ def _apply_quirk(
         )
     by_number: dict[int, Path] = {}
     for frame in frames:
-        number = _frame_number(frame)
+        number = frame_number(frame)
         if number is None or not quirk.start <= number <= quirk.end:
             continue
         if number in by_number:
@@ -372,65 +338,10 @@ def _apply_quirk(
     return ordered[quirk.init_omit :], gt[quirk.init_omit :]
 
 
-def _frame_number(frame: Path) -> int | None:
-    """The number in a frame's file name (the last run of digits), e.g. 300 for 0300.jpg."""
-    runs = _DIGITS.findall(frame.stem)
-    return int(runs[-1]) if runs else None
-
-
-def _read_boxes(
-    path: Path, name: str, *, polygons: bool, benchmark: Benchmark
-) -> tuple[Box | None, ...]:
-    """One entry per GT row; trailing empty lines are ignored, inner ones are errors
-    (skipping one would shift every later box onto the wrong frame)."""
-    try:
-        lines = path.read_text(encoding="utf-8-sig").splitlines()
-    except (OSError, UnicodeDecodeError) as err:
-        reason = err.strerror if isinstance(err, OSError) and err.strerror else err
-        raise DatasetError(f"{name}: cannot read {path}: {reason}") from None
-    while lines and not lines[-1].strip():
-        lines.pop()
-    if not lines:
-        raise DatasetError(f"{name}: {path} is empty")
-    counts = (4, 8) if polygons else (4,)
-    expected = " or ".join(str(c) for c in counts)
-    boxes = []
-    for number, line in enumerate(lines, start=1):
-        text = line.strip()
-        where = f"{path}:{number}"
-        if not text:
-            raise DatasetError(f"{where}: empty line inside the ground truth")
-        if text[0] in "mM":
-            raise DatasetError(f"{where}: segmentation masks (VOT2020+) are not supported")
-        try:
-            values = [float(v) for v in _SEPARATORS.split(text)]
-        except ValueError:
-            raise DatasetError(f"{where}: not a row of numbers: {text[:60]!r}") from None
-        if len(values) not in counts:
-            raise DatasetError(f"{where}: {len(values)} values, expected {expected}")
-        boxes.append(_row_to_box(values, benchmark.nonpositive_size_is_absent))
-    return tuple(boxes)
-
-
-def _row_to_box(values: list[float], nonpositive_size_is_absent: bool) -> Box | None:
-    """``x,y,w,h`` or a 4-corner polygon (-> its axis-aligned min/max box); None when the
-    row says "no target": any NaN, all zeros, or (OTB) an empty size."""
-    if not all(math.isfinite(v) for v in values) or not any(values):
-        return None
-    if len(values) == 8:
-        xs, ys = values[0::2], values[1::2]
-        box = Box.from_xyxy(min(xs), min(ys), max(xs), max(ys))
-    else:
-        box = Box(*values)
-    if nonpositive_size_is_absent and (box.w <= 0 or box.h <= 0):
-        return None
-    return box
-
-
 def _vot_tags(folder: Path) -> tuple[str, ...]:
     """Names of the per-frame tag files with at least one tagged frame, sorted."""
     tags = []
-    for path in _files(folder):
+    for path in list_files(folder):
         if path.suffix not in VOT_TAG_SUFFIXES:
             continue
         try:
@@ -440,21 +351,6 @@ def _vot_tags(folder: Path) -> tuple[str, ...]:
         if any(values):
             tags.append(path.stem)
     return tuple(sorted(tags))
-
-
-def _files(folder: Path) -> list[Path]:
-    """Regular, non-hidden files of a folder (``._0001.jpg`` macOS debris is skipped)."""
-    try:
-        entries = list(folder.iterdir())
-    except OSError as err:
-        raise DatasetError(f"cannot list {folder}: {err.strerror or err}") from None
-    return [p for p in entries if not p.name.startswith(".") and p.is_file()]
-
-
-def _images(folder: Path) -> list[Path]:
-    """JPEG and PNG files (mixed is fine) in natural order."""
-    images = [p for p in _files(folder) if p.suffix.lower() in IMAGE_SUFFIXES]
-    return sorted(images, key=lambda p: natural_key(p.name))
 
 
 def _to_bgr8(image: np.ndarray, path: Path) -> np.ndarray:
