@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "params": ("params_cmd", "params", "List HCLT's parameters (names for --param and profile files)."),
     "profile": ("profile_cmd", "profile", "Per-stage latency and FPS of a device profile."),
     "track": ("track_cmd", "track", "Track one target in a video, image folder, camera or stream."),
+    "trax": ("trax_cmd", "trax", "Serve a tracker over TraX, for the VOT toolkit."),
 }
 """Command name → (module under ``hclt_cli.cli``, attribute, one-line help for ``--help``)."""
 

@@ -1,0 +1,54 @@
+"""``hclt trax``: serve one hclt tracker over the TraX protocol, as the VOT toolkit
+starts it (:mod:`hclt_cli.integrations.trax_server`); ``--ini`` prints the
+``trackers.ini`` entry that does so."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import sys
+from pathlib import Path
+
+import click
+
+from hclt_cli.api import TrackerHandle
+from hclt_cli.cli.options import model_dir_option
+from hclt_cli.errors import InputError
+from hclt_cli.params import load_profile, parse_assignments
+from hclt_cli.trackers import HYBRID_PREFIX
+
+
+@click.command("trax")
+@click.option("--tracker", "tracker", default=None, metavar="NAME",
+              help="Any tracker of `hclt eval --trackers` (default: the device profile's hybrid).")
+@click.option("--device", "device", default="pc", show_default=True,
+              help="Device profile (pc, rk3588, or a .toml path).")
+@click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
+              help="Override an HCLT parameter of an hclt:* tracker (repeatable).")
+@model_dir_option
+@click.option("--ini", "ini_label", default=None, metavar="LABEL",
+              help="Print a VOT toolkit trackers.ini entry named LABEL that runs this command, and exit.")
+def trax(tracker: str | None, device: str, params: tuple[str, ...], model_dir: Path | None,
+         ini_label: str | None) -> None:
+    """Track over TraX on stdin/stdout, for the VOT toolkit (protocol = trax)."""
+    name = tracker or f"{HYBRID_PREFIX}{load_profile(device).params().runtime.rd}"
+    overrides = dict(parse_assignments(params))
+    if ini_label is not None:
+        click.echo(ini_entry(ini_label, name, device, params, model_dir))
+        return
+    from hclt_cli.integrations.trax_server import TRAX_ENV, serve
+
+    if TRAX_ENV not in os.environ:
+        raise InputError("hclt trax speaks TraX on stdin/stdout to the client that started it (the VOT "
+                         "toolkit); `hclt trax --ini LABEL` prints the trackers.ini entry for it")
+    serve(lambda: TrackerHandle(name, device=device, params=overrides, model_dir=model_dir), name)
+
+
+def ini_entry(label: str, tracker: str, device: str, params: tuple[str, ...], model_dir: Path | None) -> str:
+    """A ``trackers.ini`` section that starts ``hclt trax`` with this Python and these options."""
+    command = [sys.executable, "-m", "hclt_cli", "trax", "--tracker", tracker, "--device", device]
+    for param in params:
+        command += ["--param", param]
+    if model_dir is not None:
+        command += ["--model-dir", str(Path(model_dir).resolve())]
+    return f"[{label}]\nlabel = {label}\nprotocol = trax\ncommand = {shlex.join(command)}\n"

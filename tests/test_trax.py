@@ -1,0 +1,157 @@
+"""``hclt trax`` as TraX clients run it: driven by the TraX library's own client, and by
+the real VOT toolkit in a workspace made from two shared sequences (a rectangle and a
+polygon ground truth), through ``vot test``, ``vot evaluate`` and ``vot analysis``,
+short-term and long-term (which reads the confidence)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import trax
+import trax.client
+
+from hclt_cli.api import TrackerHandle
+from hclt_cli.eval.datasets import load_sequence, read_frame
+from tests.vot_toolkit import vot_venv
+
+TRACKER = "hclt:vittrack"
+FRAMES = 40
+
+
+def _expected(frames: list[Path], box: tuple[float, ...], model_dir: Path) -> list[tuple[float, ...]]:
+    """The boxes the same tracker gives in this process."""
+    with TrackerHandle(TRACKER, model_dir=model_dir) as handle:
+        out = [handle.init(read_frame(frames[0]), box).box.as_tuple()]
+        out += [handle.update(read_frame(f)).box.as_tuple() for f in frames[1:]]
+    return out
+
+
+def _serve(model_dir: Path) -> subprocess.Popen[bytes]:
+    return subprocess.Popen([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER,
+                             "--model-dir", str(model_dir)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env={**os.environ, "TRAX": "1"}, bufsize=0)
+
+
+def test_the_trax_client_gets_the_boxes_and_confidences_hclt_tracks(data_root, model_dir):
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    frames = list(seq.frames[:FRAMES])
+    proc = _serve(model_dir)
+    assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
+    client = trax.client.Client(stream=(proc.stdin.fileno(), proc.stdout.fileno()), timeout=60,
+                                log=lambda _message: None)  # vot-trax 4.0.2 fails without a logger
+    assert client.tracker_name == TRACKER and set(client.region_formats) == {"rectangle", "polygon"}
+    x, y, w, h = seq.init_box.as_tuple()
+    # the first box as a polygon: its bounds are the box
+    polygon = trax.Polygon.create([(x, y), (x + w, y), (x + w, y + h), (x, y + h)])
+    got = [client.initialize({"color": trax.FileImage.create(str(frames[0]))}, [(polygon, {})], {})[0][0]]
+    got += [client.frame({"color": trax.FileImage.create(str(f))}, {}, [])[0][0] for f in frames[1:]]
+    client.quit()
+    assert proc.wait(timeout=30) == 0
+    assert proc.stdout.read() == b"" and proc.stderr.read() == b""  # nothing beside the protocol
+    expected = _expected(frames, seq.init_box.as_tuple(), model_dir)
+    for (region, properties), box in zip(got, expected, strict=True):
+        assert region.bounds() == pytest.approx(box, abs=1e-3)  # TraX sends regions as text
+        assert 0.0 <= float(properties["confidence"]) <= 1.0
+
+
+def test_without_a_trax_client_it_says_how_it_is_started(model_dir):
+    done = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--model-dir", str(model_dir)],
+                          capture_output=True, text=True, env={k: v for k, v in os.environ.items() if k != "TRAX"},
+                          timeout=60)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "hclt trax --ini" in done.stderr
+
+
+def test_an_unknown_tracker_is_one_line_before_the_handshake(model_dir):
+    done = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", "nosuch", "--model-dir",
+                           str(model_dir)], capture_output=True, text=True, env={**os.environ, "TRAX": "1"},
+                          timeout=60)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "unknown tracker 'nosuch'" in done.stderr
+    assert "@@TRAX" not in done.stdout
+
+
+STACK = """title: hclt in the VOT toolkit
+experiments:
+  baseline:
+    type: unsupervised
+    repetitions: 1
+  longterm:
+    type: unsupervised
+    repetitions: 1
+    analyses:
+      - type: average_tpr
+        name: average_tpr
+      - type: pr_curve
+      - type: f_curve
+"""
+
+READ_RESULTS = """
+import json, sys
+from vot.tracker import Trajectory
+from vot.workspace import Workspace
+workspace = Workspace.load(sys.argv[1])
+tracker = workspace.registry["hclt"]
+out = {}
+for name, experiment in workspace.stack.experiments.items():
+    for sequence in workspace.dataset:
+        t = Trajectory.read(experiment.results(tracker, sequence), sequence.name + "_001")
+        out[name + "/" + sequence.name] = [[r.x, r.y, r.width, r.height] for r in t.regions()[1:]]
+json.dump(out, sys.stdout)
+"""
+
+
+def _workspace(root: Path, data_root: Path, model_dir: Path) -> Path:
+    """Crossing (rectangles, under ``color/`` with a ``sequence`` file) and bag (polygons,
+    frames flat), their first frames, and an entry for hclt."""
+    (root / "sequences").mkdir(parents=True)
+    names = []
+    for source, layout in ((data_root / "otb" / "Crossing", "otb"), (data_root / "vot" / "bag", "vot")):
+        seq = load_sequence(source, dataset=layout)
+        target = root / "sequences" / seq.name
+        (target / "color").mkdir(parents=True)
+        for i, frame in enumerate(seq.frames[:FRAMES], start=1):
+            (target / "color" / f"{i:08d}.jpg").symlink_to(frame.resolve())
+        gt = (source / ("groundtruth_rect.txt" if layout == "otb" else "groundtruth.txt")).read_text().splitlines()
+        (target / "groundtruth.txt").write_text("\n".join(r.replace("\t", ",") for r in gt[:FRAMES]) + "\n")
+        (target / "sequence").write_text("channels.color=color/%08d.jpg\nfps=30\n")
+        names.append(seq.name)
+    (root / "sequences" / "list.txt").write_text("\n".join(names) + "\n")
+    (root / "stack.yaml").write_text(STACK)
+    (root / "config.yaml").write_text("registry:\n- ./trackers.ini\nstack: ./stack.yaml\n")
+    ini = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER, "--model-dir",
+                          str(model_dir), "--ini", "hclt"], capture_output=True, text=True, check=True)
+    (root / "trackers.ini").write_text(ini.stdout)
+    return root
+
+
+@pytest.mark.slow
+def test_the_vot_toolkit_tests_evaluates_and_analyses_hclt(tmp_path, data_root, model_dir):
+    vot = vot_venv() / "bin" / "vot"
+    workspace = _workspace(tmp_path / "workspace", data_root, model_dir)
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        done = subprocess.run([str(vot), *args], cwd=workspace, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+        return done
+
+    run("test", "hclt")
+    run("evaluate", "--workspace", str(workspace), "hclt")
+    run("analysis", "--workspace", str(workspace), "--format", "json", "--name", "hclt", "hclt")
+    report = json.loads((workspace / "analysis" / "hclt.json").read_text())
+    assert "hclt" in json.dumps(report)
+    stored = json.loads(subprocess.run([str(vot.parent / "python"), "-c", READ_RESULTS, str(workspace)],
+                                       capture_output=True, text=True, check=True).stdout)
+    for name, source, layout in (("Crossing", data_root / "otb" / "Crossing", "otb"),
+                                 ("bag", data_root / "vot" / "bag", "vot")):
+        seq = load_sequence(source, dataset=layout)
+        expected = _expected(list(seq.frames[:FRAMES]), seq.init_box.as_tuple(), model_dir)[1:]
+        for experiment in ("baseline", "longterm"):
+            got = [value for box in stored[f"{experiment}/{name}"] for value in box]
+            assert got == pytest.approx([v for box in expected for v in box], abs=1e-3)  # hclt's boxes, stored
+            folder = workspace / "results" / "hclt" / experiment / name
+            confidence = (folder / f"{name}_001_confidence.value").read_text().split()
+            assert len(confidence) == FRAMES and all(0.0 <= float(c) <= 1.0 for c in confidence)
