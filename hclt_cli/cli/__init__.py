@@ -36,7 +36,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
 class LazyGroup(click.Group):
     """A group that imports a command's module only when that command runs.
 
-    The commands pull in onnxruntime, OpenCV, onnx, filterpy and matplotlib; importing all
+    The commands pull in onnxruntime, OpenCV, onnx and matplotlib; importing all
     of them for ``hclt --version``, ``--help`` or a mistyped option took seconds. The
     listing in ``--help`` reads the one-line help from :data:`COMMANDS` instead.
     """

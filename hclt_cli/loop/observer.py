@@ -8,8 +8,8 @@ with the constant-velocity transition and a control input for camera motion::
     K  = P⁻ Hᵀ (H P⁻ Hᵀ + R)⁻¹,   x̂ = x⁻ + K (z − H x⁻),   P = (I − K H) P⁻
 
 with ``z = [cx, cy, d]`` and ``H = [I3, 0]``. The predicted centre is the next search
-centre; while the target is LOST the filter coasts (``update(None)``, filterpy's
-predict-only step) instead of absorbing wrong measurements.
+centre; while the target is LOST the filter coasts (predict only, no update) instead of
+absorbing wrong measurements.
 
 The control input, made consistent: the paper adds ``u`` to both the position (``Δt·u``)
 and the velocity (``u``) rows, and calls ``u`` the camera-induced image velocity. Adding
@@ -34,9 +34,9 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from hclt_cli.geometry import Box
+from hclt_cli.loop.kalman import LinearKalman
 from hclt_cli.params import ObserverParams
 
 
@@ -68,7 +68,7 @@ class TrackingStateObserver:
 
     def __init__(self, params: ObserverParams) -> None:
         self.params = params
-        self.kf = KalmanFilter(dim_x=6, dim_z=3, dim_u=3)
+        self.kf = LinearKalman(dim_x=6, dim_z=3, dim_u=3)
         self.kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
         self._v_cam = np.zeros(3)
         self.u = np.zeros(3)
@@ -93,21 +93,20 @@ class TrackingStateObserver:
         f, b = transition(dt)
         self.kf.F, self.kf.B = f, b
         self.kf.Q = self._process_noise(dt)
-        self.kf.predict(u=self.u)
+        self.kf.predict(self.u)
         self._keep_diag_positive()
         return self.prior
 
     def update(self, box: Box, reliable: bool) -> ObserverState:
         """Absorb a measured box; ``reliable`` picks the RD's (smaller) measurement noise."""
         std = (self.params.meas_std_rd if reliable else self.params.meas_std_fd) * max(self.kf.x[2], 1.0)
-        self.kf.update(np.array([box.cx, box.cy, box.diag]), R=np.eye(3) * std**2)
+        self.kf.update(np.array([box.cx, box.cy, box.diag]), np.eye(3) * std**2)
         self._keep_diag_positive()
         return self.posterior
 
     def coast(self) -> ObserverState:
         """No trustworthy measurement this frame (LOST): keep the prior as the posterior
         and let the velocity decay, so a stale velocity does not run off with it."""
-        self.kf.update(None)
         self.kf.x[3:] *= self.params.coast_velocity_decay
         return self.posterior
 
