@@ -52,6 +52,12 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 @click.option("--sequences", default=None, help="Only these sequences (comma-separated names).")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="Sequences tracked in parallel; the thread budget is split between them.")
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="local: a process pool on this machine (--jobs). ray: each job a Ray task, on the cluster at "
+                   "--address or on a local Ray instance with --jobs CPUs (pip install 'hclt[ray]'); the dataset "
+                   "root and models must be at the same path on every node.")
+@click.option("--address", default=None, metavar="HOST:PORT",
+              help="With --engine ray: the running Ray cluster to use (as for `ray start --address`).")
 @click.option("--results", "results_dir", type=click.Path(path_type=Path), default=Path("results"),
               show_default=True, help="Where per-sequence results, report.json and plots go.")
 @click.option("--device", "device", default="pc", show_default=True,
@@ -69,7 +75,8 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
                    "and the confidence as a failure detector (ROC/PR).")
 @click.option("--list", "list_trackers", is_flag=True, help="List tracker names and exit.")
 @model_dir_option
-def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None, jobs: int, results_dir: Path,
+def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None, jobs: int, engine: str,
+          address: str | None, results_dir: Path,
           device: str, params: tuple[str, ...], calibration: Path | None, rerun: bool, per_sequence: bool,
           plots: bool, longterm: bool, list_trackers: bool, model_dir: Path | None) -> None:
     """Evaluate trackers on every sequence below a dataset root (one-pass, from the first
@@ -83,6 +90,8 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         raise ConfigError("--trackers is empty")
     if root is None:
         raise InputError(f"no dataset root: pass --root PATH or set {DATA_ROOT_ENV}")
+    if address is not None and engine != "ray":
+        raise InputError("--address is for --engine ray")
     profile = load_profile(device)
     overrides = parse_assignments(params)
     # Evaluation must be reproducible: the recovery search runs inline, not on a thread
@@ -103,7 +112,7 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     console.print(f"[bold]{len(seqs)}[/] sequences, [bold]{len(names)}[/] trackers, "
                   f"{len(done)} runs cached, {len(todo)} to run (results in {results_dir / dataset})")
     mark_configs(names, setup)
-    _run_with_progress(todo, setup, jobs, console)
+    _run_with_progress(todo, setup, jobs, console, engine, address)
 
     reports = [analyse(n, seqs, results_dir, dataset) for n in names]
     extra = {"device": profile.name, "params_override": overrides,
@@ -154,7 +163,8 @@ def _select(seqs: list[Sequence], wanted: str | None) -> list[Sequence]:
     return [by_name[n] for n in names]
 
 
-def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Console) -> None:
+def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Console, engine: str,
+                       address: str | None) -> None:
     if not todo:
         return
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -164,8 +174,16 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
         for name in dict.fromkeys(j.tracker for j in todo):
             total = sum(len(j.sequence.frames) for j in todo if j.tracker == name)
             tasks[name] = bar.add_task(escape(name), total=total)
+        def advance(job: Job, frames: int) -> None:
+            bar.advance(tasks[job.tracker], frames)
+
         with _terminated_by_sigterm():
-            run_jobs(todo, setup, jobs, lambda job, n: bar.advance(tasks[job.tracker], n))
+            if engine == "ray":
+                from hclt_cli.eval.ray_engine import run_jobs_on_ray
+
+                run_jobs_on_ray(todo, setup, advance, address=address, workers=jobs)
+            else:
+                run_jobs(todo, setup, jobs, advance)
 
 
 @contextlib.contextmanager

@@ -142,6 +142,14 @@ def mark_configs(trackers: list[str], setup: EvalSetup) -> None:
 
 def run_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> SequenceResult:
     """Track one sequence with one tracker and write its result files."""
+    out, records = track_job(job, setup, progress)
+    write_result(setup.results_dir, setup.dataset, job.tracker, job.sequence.name, out, records)
+    return out
+
+
+def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tuple[SequenceResult, list[FrameRecord]]:
+    """Track one sequence with one tracker: its result and, for a hybrid, its records
+    (written by the caller, so that a run that dies part-way leaves no file)."""
     setup.runtime.apply_opencv()
     tracker = setup.builder.build(job.tracker, setup.runtime)
     seq = job.sequence
@@ -171,9 +179,7 @@ def run_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> Sequ
     close = getattr(tracker, "close", None)
     if close is not None:
         close()
-    out = SequenceResult(tuple(boxes), scores, tracker_s, frame_s)
-    write_result(setup.results_dir, setup.dataset, job.tracker, seq.name, out, records)
-    return out
+    return SequenceResult(tuple(boxes), scores, tracker_s, frame_s), records
 
 
 def _worker(job: Job, setup: EvalSetup, messages: Any) -> None:
