@@ -537,6 +537,12 @@ def _groups() -> dict[str, type]:
     return {f.name: f.default_factory for f in fields(HCLTParams)}  # type: ignore[misc]
 
 
+def qualified_name(key: str) -> str:
+    """``group.name`` for a parameter given as ``name`` or ``group.name``; ConfigError if
+    unknown or ambiguous."""
+    return ".".join(_locate(key))
+
+
 def _locate(key: str) -> tuple[str, str]:
     """Find the group of a parameter named ``name`` or ``group.name``."""
     groups = _groups()

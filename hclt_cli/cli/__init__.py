@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "profile": ("profile_cmd", "profile", "Per-stage latency and FPS of a device profile."),
     "track": ("track_cmd", "track", "Track one target in a video, image folder, camera or stream."),
     "trax": ("trax_cmd", "trax", "Serve a tracker over TraX, for the VOT toolkit."),
+    "tune": ("tune_cmd", "tune", "Search HCLT parameters on sequences with Ray Tune."),
 }
 """Command name → (module under ``hclt_cli.cli``, attribute, one-line help for ``--help``)."""
 

@@ -92,6 +92,8 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         raise InputError(f"no dataset root: pass --root PATH or set {DATA_ROOT_ENV}")
     if address is not None and engine != "ray":
         raise InputError("--address is for --engine ray")
+    if engine == "ray":  # the workers may run elsewhere: every path they read must be absolute
+        root, model_dir = root.resolve(), model_dir.resolve() if model_dir else None
     profile = load_profile(device)
     overrides = parse_assignments(params)
     # Evaluation must be reproducible: the recovery search runs inline, not on a thread

@@ -18,9 +18,11 @@ evaluation (one worker per ``--jobs``) and stopped after it.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import socket
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -38,6 +40,15 @@ def run_jobs_on_ray(jobs: list[Job], setup: EvalSetup, progress: ProgressFn, *, 
                     workers: int) -> None:
     """Run ``jobs`` as Ray tasks on the cluster at ``address`` (or a local instance with
     ``workers`` CPUs), writing each result as it arrives."""
+    with connect(address, workers) as ray:
+        _run(ray, jobs, replace(setup, runtime=replace(setup.runtime, intra_op_threads=1, opencv_threads=1)),
+             progress)
+
+
+@contextlib.contextmanager
+def connect(address: str | None, workers: int) -> Iterator[Any]:
+    """The ``ray`` module, connected to the cluster at ``address`` or to a local instance
+    of ``workers`` CPUs started here (and stopped on leaving)."""
     ray = _ray()
     started_here = not ray.is_initialized()
     if started_here:
@@ -47,8 +58,7 @@ def run_jobs_on_ray(jobs: list[Job], setup: EvalSetup, progress: ProgressFn, *, 
         except (ConnectionError, RuntimeError, ValueError) as err:
             raise InputError(f"cannot reach the Ray cluster at {address}: {_first_line(err)}") from None
     try:
-        _run(ray, jobs, replace(setup, runtime=replace(setup.runtime, intra_op_threads=1, opencv_threads=1)),
-             progress)
+        yield ray
     finally:
         if started_here:
             ray.shutdown()
@@ -56,8 +66,12 @@ def run_jobs_on_ray(jobs: list[Job], setup: EvalSetup, progress: ProgressFn, *, 
 
 def _run(ray: Any, jobs: list[Job], setup: EvalSetup, progress: ProgressFn) -> None:
     from ray.util.queue import Queue
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-    messages = Queue()
+    # The progress queue is an actor: kept on the driver's node, so that losing a worker
+    # node loses none of it.
+    here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
+    messages = Queue(actor_options={"num_cpus": 0, "scheduling_strategy": here})
     task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES, retry_exceptions=False)(_track_on_worker)
     pending = {task.remote(job, setup, messages): job for job in jobs}
     counted = {(job.tracker, job.sequence.name): 0 for job in jobs}

@@ -1,9 +1,12 @@
-"""``hclt eval --engine ray`` on a real two-node Ray cluster on this machine (a head and a
-worker node, one CPU each): the same result files as ``--jobs 1``, although the worker
-node is killed part-way (its jobs are retried on the head)."""
+"""``hclt tune`` and ``hclt eval --engine ray`` on a real two-node Ray cluster on this
+machine (a head and a worker node, one CPU each, started once for the module): a 3×3
+grid whose best profile ``hclt eval --device`` reproduces, and evaluation result files
+identical to ``--jobs 1`` although the worker node is killed part-way (its jobs are
+retried on the head). The tune test runs first: the other one kills a node."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -28,13 +31,14 @@ def _free_port() -> int:
         return int(probe.getsockname()[1])
 
 
-@pytest.fixture
-def ray_cluster(tmp_path: Path) -> Iterator[tuple[str, dict[str, str]]]:
+@pytest.fixture(scope="module")
+def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict[str, str]]]:
     """``(address, env)`` of a head and a worker node started with ``ray start``; Ray
-    2.61 requires a token, made here in the test's own home."""
-    env = {**os.environ, "HOME": str(tmp_path / "home"), "RAY_USAGE_STATS_ENABLED": "0"}
+    2.61 requires a token, made here in the tests' own home."""
+    home = tmp_path_factory.mktemp("ray-home")
+    env = {**os.environ, "HOME": str(home), "RAY_USAGE_STATS_ENABLED": "0"}
     subprocess.run([str(RAY), "get-auth-token", "--generate"], env=env, capture_output=True, check=True)
-    env["RAY_AUTH_TOKEN_PATH"] = str(tmp_path / "home" / ".ray" / "auth_token")
+    env["RAY_AUTH_TOKEN_PATH"] = str(home / ".ray" / "auth_token")
     address = f"127.0.0.1:{_free_port()}"
     common = ["--num-cpus", "1", "--node-ip-address", "127.0.0.1", "--disable-usage-stats"]
     try:
@@ -73,6 +77,29 @@ def _worker_raylet() -> int:
             raylets.append((started, pid))
     assert len(raylets) >= 2, raylets
     return max(raylets)[1]
+
+
+def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_cluster, tmp_path, data_root, model_dir):
+    address, env = ray_cluster
+    out = tmp_path / "tune"
+    done = subprocess.run([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
+                           "uav123_wakeboard7", "--rd", "vittrack", "--grid", "switching.agree_iou=0.7,0.8,0.9",
+                           "--grid", "max_fd_run=2,5,10", "--address", address, "--out", str(out), "--model-dir",
+                           str(model_dir)], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    trials = json.loads((out / "trials.json").read_text(), parse_constant=lambda c: pytest.fail(f"not strict: {c}"))
+    points = {(t["params"]["switching.agree_iou"], t["params"]["switching.max_fd_run"]) for t in trials["trials"]}
+    assert points == {(a, m) for a in (0.7, 0.8, 0.9) for m in (2, 5, 10)}
+    assert len((out / "trials.csv").read_text().splitlines()) == 1 + 9
+    assert (out / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    best = max(trials["trials"], key=lambda t: t["auc"])
+    again = subprocess.run([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
+                            "uav123_wakeboard7", "--trackers", "hclt:vittrack", "--device",
+                            str(out / "best.toml"), "--results", str(tmp_path / "eval"), "--no-plots",
+                            "--model-dir", str(model_dir)], env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    report = json.loads((tmp_path / "eval" / "otb" / "report.json").read_text())
+    assert report["trackers"]["hclt:vittrack"]["sequence_mean"]["auc"] == pytest.approx(best["auc"], abs=1e-9)
 
 
 def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(

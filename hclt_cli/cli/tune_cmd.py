@@ -1,0 +1,107 @@
+"""``hclt tune``: search HCLT's parameters on a set of sequences with Ray Tune
+(:mod:`hclt_cli.tune`), and write the trials, the best profile and the Pareto plot."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from hclt_cli.cli.options import model_dir_option
+from hclt_cli.device.here import runtime_for_here
+from hclt_cli.errors import ConfigError, InputError
+from hclt_cli.eval.datasets import BENCHMARKS, discover
+from hclt_cli.eval.runner import EvalSetup
+from hclt_cli.params import load_profile, parse_assignments
+from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder
+from hclt_cli.tune.objective import OBJECTIVES, parse_weights
+from hclt_cli.tune.outputs import best_trial, plot_pareto, write_profile, write_trials
+from hclt_cli.tune.search import SEARCHES, run_search, trial_tracker
+from hclt_cli.tune.space import SearchSpace, load_space, parse_grid, parse_range
+
+
+@click.command("tune")
+@click.option("--root", type=click.Path(path_type=Path), envvar="HCLT_DATA_ROOT", show_envvar=True, required=True,
+              help="Dataset root, as for hclt eval.")
+@click.option("--dataset", type=click.Choice(sorted(BENCHMARKS), case_sensitive=False), default="otb",
+              show_default=True)
+@click.option("--sequences", default=None, help="Only these sequences (comma-separated names).")
+@click.option("--rd", required=True, help="The hybrid's RD (the trials are hclt:<rd> at each point).")
+@click.option("--device", default="pc", show_default=True, help="Base profile (pc, rk3588, or a .toml path).")
+@click.option("--param", "params", multiple=True, metavar="NAME=VALUE", help="A fixed override (repeatable).")
+@click.option("--grid", "grids", multiple=True, metavar="NAME=V1,V2,...", help="Values to try (repeatable).")
+@click.option("--range", "ranges", multiple=True, metavar="NAME=LOW:HIGH", help="A range to sample (repeatable).")
+@click.option("--space", "space_file", type=click.Path(path_type=Path, dir_okay=False), default=None,
+              help="A TOML file with [grid] and [range] tables (added to --grid/--range).")
+@click.option("--search", type=click.Choice(SEARCHES), default="grid", show_default=True,
+              help="grid: every grid point; random: --samples draws; optuna: Optuna's TPE, adaptive.")
+@click.option("--samples", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Trials for random/optuna; for grid, how often the whole grid is run.")
+@click.option("--objective", "goal", type=click.Choice(OBJECTIVES), default="auc", show_default=True,
+              help="What is maximised: success AUC, VOT-LT F-score, tracker FPS, or a weighted mix.")
+@click.option("--weights", default=None, metavar="auc=W,lt_f=W,fps=W", help="The mix objective's weights.")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("tune"), show_default=True,
+              help="Where trials.csv, trials.json, best.toml and pareto.png go.")
+@click.option("--address", default=None, metavar="HOST:PORT", help="A running Ray cluster (default: a local one).")
+@click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
+              help="CPUs of the local Ray instance (without --address): trials run at once.")
+@model_dir_option
+def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, params: tuple[str, ...],
+         grids: tuple[str, ...], ranges: tuple[str, ...], space_file: Path | None, search: str, samples: int,
+         goal: str, weights: str | None, out_dir: Path, address: str | None, jobs: int,
+         model_dir: Path | None) -> None:
+    """Search HCLT parameters on sequences with Ray Tune (pip install 'hclt[ray]')."""
+    console = Console(width=None if sys.stdout.isatty() else 160)
+    # Trials run elsewhere (another node, or a trial folder as working directory): every
+    # path they read must be absolute.
+    root, model_dir = root.resolve(), model_dir.resolve() if model_dir else None
+    space = load_space(space_file) if space_file else SearchSpace()
+    space.grid.update(parse_grid(g) for g in grids)
+    space.ranges.update(parse_range(r) for r in ranges)
+    space = space.qualified()
+    profile = load_profile(device)
+    overrides = {**parse_assignments(params), "recovery.worker": "inline"}
+    base = profile.params().with_values(overrides)
+    space.check(base)
+    if search == "optuna" and not space.ranges and not space.grid:
+        raise ConfigError("--search optuna needs something to search")
+    weight_map = parse_weights(weights)
+    builder = TrackerBuilder(model_dir, device, tuple(overrides.items()))
+    runtime, _ = runtime_for_here(base)
+    builder.build(f"{HYBRID_PREFIX}{rd}", runtime)  # a bad RD or a missing model fails here, not on a worker
+    seqs = discover(root, dataset)
+    if sequences:
+        wanted = [s.strip() for s in sequences.split(",") if s.strip()]
+        missing = sorted(set(wanted) - {s.name for s in seqs})
+        if missing:
+            raise InputError(f"no sequence {', '.join(missing)} below {root}")
+        seqs = [s for s in seqs if s.name in wanted]
+    setup = EvalSetup(dataset, out_dir / "unused", builder, runtime)
+    console.print(f"[bold]hclt tune[/] hclt:{rd} on {len(seqs)} sequences, {search} search over "
+                  f"{', '.join(space.names)}, objective {goal}")
+    rows = run_search(space, rd, seqs, setup, search=search, samples=samples, goal=goal, weights=weight_map,
+                      storage=out_dir / "ray", address=address, workers=jobs)
+    paths = write_trials(rows, space.names, out_dir)
+    best = best_trial(rows)
+    note = (f"hclt tune: {trial_tracker(rd, best['params'])} on {len(seqs)} sequences of {root}, "
+            f"objective {goal} = {best['objective']:.4f} (AUC {best['auc']:.4f})")
+    paths.append(write_profile(profile, rd, best["params"], out_dir / "best.toml", note))
+    paths.append(plot_pareto(rows, out_dir / "pareto.png", f"hclt:{rd}, {len(rows)} trials"))
+    _print_trials(console, rows, space.names)
+    console.print("wrote: " + ", ".join(str(p) for p in paths))
+
+
+def _print_trials(console: Console, rows: list[dict[str, object]], names: list[str]) -> None:
+    table = Table(title="Trials, best first")
+    for column in (*names, "objective", "AUC", "LT F", "tracker FPS"):
+        table.add_column(column, justify="right")
+    for row in sorted(rows, key=lambda r: -float(r["objective"])):  # type: ignore[arg-type]
+        params = row["params"]
+        assert isinstance(params, dict)
+        table.add_row(*(str(params.get(n)) for n in names),
+                      *(f"{float(row[k]):.4f}" for k in ("objective", "auc", "lt_f")),  # type: ignore[arg-type]
+                      f"{float(row['fps']):.1f}")  # type: ignore[arg-type]
+    console.print(table)
