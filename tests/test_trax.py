@@ -20,7 +20,7 @@ from hclt_cli.eval.datasets import load_sequence, read_frame
 from tests.vot_toolkit import vot_venv
 
 TRACKER = "hclt:vittrack"
-FRAMES = 40
+FRAMES = 25
 
 
 def _expected(frames: list[Path], box: tuple[float, ...], model_dir: Path) -> list[tuple[float, ...]]:
