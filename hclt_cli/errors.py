@@ -39,6 +39,13 @@ class OutputError(HcltError):
     """An output path cannot be created or written."""
 
 
+class ClusterError(HcltError):
+    """A job on a Ray cluster failed for a reason of the cluster's (a worker lost more
+    often than its retries allow); the work finished before it is kept."""
+
+    exit_code = 1
+
+
 class Terminated(HcltError):
     """SIGTERM ended a command that keeps its finished work (an evaluation's completed
     sequences); the exit status is the shell's 128 + 15."""

@@ -27,7 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hclt_cli.errors import DatasetError, InputError
+from hclt_cli.errors import ClusterError, DatasetError, HcltError, InputError
 from hclt_cli.eval.results import SequenceResult, write_result
 from hclt_cli.eval.runner import PROGRESS_EVERY, EvalSetup, Job, ProgressFn, track_job
 from hclt_cli.loop.record import FrameRecord
@@ -96,8 +96,13 @@ def _run(ray: Any, jobs: list[Job], setup: EvalSetup, progress: ProgressFn) -> N
                 try:
                     result, records = ray.get(ref)
                 except ray.exceptions.RayTaskError as err:
-                    cause = err.cause if isinstance(err.cause, Exception) else err
-                    raise cause from None
+                    if isinstance(err.cause, HcltError):
+                        raise err.cause from None  # the worker's own one-line error
+                    raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray: "
+                                       f"{_first_line(err.cause or err)}") from None
+                except ray.exceptions.RayError as err:
+                    raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray (finished jobs "
+                                       f"are kept): {_first_line(err)}") from None
                 write_result(setup.results_dir, setup.dataset, job.tracker, job.sequence.name, result, records)
                 key = (job.tracker, job.sequence.name)
                 if counted[key] < len(job.sequence.frames):

@@ -13,7 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hclt_cli.errors import ConfigError, InputError
+from hclt_cli.errors import ClusterError, ConfigError, InputError
 from hclt_cli.eval.datasets import Sequence
 from hclt_cli.eval.ray_engine import connect
 from hclt_cli.eval.runner import EvalSetup
@@ -56,7 +56,7 @@ def run_search(space: SearchSpace, rd: str, sequences: list[Sequence], setup: Ev
         for index in range(len(results)):
             result = results[index]
             if result.error is not None:
-                raise InputError(f"a trial failed: {str(result.error).strip().splitlines()[-1]}")
+                raise ClusterError(f"a trial failed: {str(result.error).strip().splitlines()[-1]}")
             metrics = result.metrics or {}
             rows.append({"params": dict(result.config or {}),
                          **{k: float(metrics[k]) for k in ("objective", "auc", "lt_f", "fps")}})
