@@ -48,7 +48,9 @@ def test_a_subscribed_viewer_gets_the_mcap_logs_messages_and_nobody_watching_cos
         view.write(frame, FrameRecord(frame=0, x=1, y=2, w=10, h=10))
         assert view.sent == 0  # no client: no message was even built
         viewer = Viewer(view.url, (STATE_TOPIC, ANNOTATIONS_TOPIC, IMAGE_TOPIC))
-        time.sleep(0.3)  # the subscription reaches the server
+        deadline = time.monotonic() + 10
+        while len(view.watched_topics()) < 3 and time.monotonic() < deadline:  # the subscriptions arrive
+            time.sleep(0.01)
         records = [FrameRecord(frame=i, timestamp=i / 30, x=1 + i, y=2, w=10, h=10, state="NORMAL") for i in (1, 2)]
         for record in records:
             view.write(frame, record)

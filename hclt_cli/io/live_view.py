@@ -112,8 +112,12 @@ class LiveView:
     def write_record(self, record: FrameRecord) -> None:
         self._publish(None, record)
 
+    def watched_topics(self) -> set[str]:
+        """The topics some viewer subscribes to now (nothing is built for the others)."""
+        return {topic for topic, channel in self._channels.items() if channel.has_sinks()}
+
     def _publish(self, frame: np.ndarray | None, record: FrameRecord) -> None:
-        watched = {topic for topic, channel in self._channels.items() if channel.has_sinks()}
+        watched = self.watched_topics()
         if not watched:
             return
         jpeg = None
