@@ -51,3 +51,10 @@ class Terminated(HcltError):
     sequences); the exit status is the shell's 128 + 15."""
 
     exit_code = 143
+
+
+def first_line(err: BaseException) -> str:
+    """The first line of an exception's message (its type's name when it has none), for
+    the one-line errors hclt prints."""
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__

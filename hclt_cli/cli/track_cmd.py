@@ -23,7 +23,7 @@ from hclt_cli.cli import run_setup
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import InputError
+from hclt_cli.errors import InputError, first_line
 from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.frames import check_init_box, open_frames
 from hclt_cli.io.json_out import write_json
@@ -133,7 +133,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
             raise
         except Exception as err:
             # The outputs are closed and kept, but must not pass for a finished run.
-            stats.end_reason = f"failed after {stats.frames + 1} frames: {_first_line(err)}"
+            stats.end_reason = f"failed after {stats.frames + 1} frames: {first_line(err)}"
             raise
         finally:
             stopper.hold()
@@ -144,7 +144,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
             stats.cpu_s += time.process_time() - drain_cpu
             failed = stats.end_reason.startswith(("failed", "interrupted"))  # and propagating
             if sink_error is not None and not failed:
-                stats.end_reason = f"failed after {stats.frames + 1} frames: {_first_line(sink_error)}"
+                stats.end_reason = f"failed after {stats.frames + 1} frames: {first_line(sink_error)}"
             if not stats.end_reason:
                 stats.end_reason = src.end_reason or (f"--max-frames {max_frames} reached" if max_frames
                                                       else END_OF_INPUT)
@@ -185,10 +185,6 @@ def _codec(sink: Sink) -> str:
     inner = sink.sink if isinstance(sink, SinkThread) else sink
     return inner.codec if isinstance(inner, AnnotatedVideoSink) else "?"
 
-
-def _first_line(err: BaseException) -> str:
-    text = str(err).strip()
-    return text.splitlines()[0] if text else type(err).__name__
 
 
 def _build_tracker(params: HCLTParams, builder: TrackerBuilder, console: Console) -> HCLTracker:

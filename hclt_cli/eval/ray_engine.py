@@ -27,7 +27,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from hclt_cli.errors import ClusterError, DatasetError, HcltError, InputError
+from hclt_cli.errors import ClusterError, DatasetError, HcltError, InputError, first_line
 from hclt_cli.eval.results import SequenceResult, write_result
 from hclt_cli.eval.runner import PROGRESS_EVERY, EvalSetup, Job, ProgressFn, track_job
 from hclt_cli.loop.record import FrameRecord
@@ -56,7 +56,7 @@ def connect(address: str | None, workers: int) -> Iterator[Any]:
         try:
             ray.init(**options, log_to_driver=False, include_dashboard=False, configure_logging=False)
         except (ConnectionError, RuntimeError, ValueError) as err:
-            raise InputError(f"cannot reach the Ray cluster at {address}: {_first_line(err)}") from None
+            raise InputError(f"cannot reach the Ray cluster at {address}: {first_line(err)}") from None
     try:
         yield ray
     finally:
@@ -99,10 +99,10 @@ def _run(ray: Any, jobs: list[Job], setup: EvalSetup, progress: ProgressFn) -> N
                     if isinstance(err.cause, HcltError):
                         raise err.cause from None  # the worker's own one-line error
                     raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray: "
-                                       f"{_first_line(err.cause or err)}") from None
+                                       f"{first_line(err.cause or err)}") from None
                 except ray.exceptions.RayError as err:
                     raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray (finished jobs "
-                                       f"are kept): {_first_line(err)}") from None
+                                       f"are kept): {first_line(err)}") from None
                 write_result(setup.results_dir, setup.dataset, job.tracker, job.sequence.name, result, records)
                 key = (job.tracker, job.sequence.name)
                 if counted[key] < len(job.sequence.frames):
@@ -148,6 +148,3 @@ def _ray() -> Any:
         raise InputError("--engine ray needs Ray: pip install 'hclt[ray]'") from None
     return ray
 
-
-def _first_line(err: BaseException) -> str:
-    return str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__

@@ -30,7 +30,7 @@ import onnxruntime as ort
 from google.protobuf.message import DecodeError
 from onnxruntime.capi import onnxruntime_pybind11_state as _ort_errors
 
-from hclt_cli.errors import ModelCorruptError, ModelMissingError
+from hclt_cli.errors import ModelCorruptError, ModelMissingError, first_line
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.runtime.session import TensorInfo
 
@@ -81,7 +81,7 @@ def make_session(
         )
     except _LOAD_ERRORS as err:
         raise ModelCorruptError(
-            f"{label}: cannot load the ONNX model ({_first_line(err)})"
+            f"{label}: cannot load the ONNX model ({first_line(err)})"
         ) from err
 
 
@@ -116,7 +116,7 @@ def load_with_fixed_input(path: Path, input_name: str, side: int) -> onnx.ModelP
         return onnx.shape_inference.infer_shapes(model, strict_mode=True)
     except onnx.shape_inference.InferenceError as err:
         raise ModelCorruptError(
-            f"{path}: does not take a {side}×{side} input ({_first_line(err)})"
+            f"{path}: does not take a {side}×{side} input ({first_line(err)})"
         ) from err
 
 
@@ -126,7 +126,7 @@ def load_model(path: Path) -> onnx.ModelProto:
     try:
         return onnx.load_from_string(_existing(path, label).read_bytes())
     except DecodeError as err:
-        raise ModelCorruptError(f"{label}: not a readable ONNX file ({_first_line(err)})") from err
+        raise ModelCorruptError(f"{label}: not a readable ONNX file ({first_line(err)})") from err
 
 
 def graph_tensors(model: onnx.ModelProto) -> tuple[tuple[TensorInfo, ...], tuple[TensorInfo, ...]]:
@@ -211,7 +211,3 @@ def _existing(path: Path, label: str) -> Path:
         raise ModelMissingError(f"{label}: model file not found")
     return path
 
-
-def _first_line(err: Exception) -> str:
-    text = str(err).strip()
-    return text.splitlines()[0] if text else type(err).__name__
