@@ -163,6 +163,20 @@ class TrackerBuilder:
         return HCLTracker(rd, fd, params, recovery=recovery, name=name or f"{HYBRID_PREFIX}{params.runtime.rd}",
                           clock=clock or self.clock(params))
 
+    def check(self, names: list[str], runtime: RuntimeConfig) -> None:
+        """Fail before any run starts on an unknown name or a missing/corrupt model: each
+        tracker is built once and closed."""
+        known = tracker_names()
+        for name in names:
+            if name.startswith(HYBRID_PREFIX):
+                parse_hybrid_name(name)
+                self.hybrid_params(name)
+            elif name not in known:
+                raise ConfigError(f"unknown tracker {name!r}; known: {', '.join(known)}, or hclt:<rd>")
+            close = getattr(self.build(name, runtime), "close", None)
+            if close is not None:
+                close()
+
     def build(self, name: str, runtime: RuntimeConfig) -> Tracker:
         import hclt_cli.baselines  # noqa: F401
 

@@ -25,7 +25,7 @@ from rich.table import Table
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError, Terminated
-from hclt_cli.eval.datasets import BENCHMARKS, Sequence, discover
+from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
 from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
 from hclt_cli.eval.longterm_plots import plot_longterm
@@ -35,8 +35,7 @@ from hclt_cli.eval.redetection import RedetectionReport, redetection_report
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
 from hclt_cli.params import load_profile, parse_assignments
-from hclt_cli.runtime.config import RuntimeConfig
-from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder, parse_hybrid_name, split_tracker_list, tracker_names
+from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder, split_tracker_list, tracker_names
 
 DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 
@@ -104,9 +103,9 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     runtime, note = runtime_for_here(profile.params().with_values(overrides))
     if note:
         console.print(f"[yellow]note:[/] {note}")
-    _check_trackers(names, builder, runtime)
+    builder.check(names, runtime)
 
-    seqs = _select(discover(root, dataset), sequences)
+    seqs = select_sequences(discover(root, dataset), sequences)
     setup = EvalSetup(dataset, results_dir, builder, runtime)
     todo, done = pending_jobs(names, seqs, setup)
     if rerun:
@@ -140,29 +139,6 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
             paths += plot_longterm(lt_reports, results_dir / dataset, title=title)
         console.print("plots: " + ", ".join(str(p) for p in paths))
     console.print(f"report: {report_path}")
-
-
-def _check_trackers(names: list[str], builder: TrackerBuilder, runtime: RuntimeConfig) -> None:
-    """Fail before any run starts on an unknown name or a missing/corrupt model."""
-    known = tracker_names()
-    for name in names:
-        if name.startswith(HYBRID_PREFIX):
-            parse_hybrid_name(name)
-            builder.hybrid_params(name)
-        elif name not in known:
-            raise ConfigError(f"unknown tracker {name!r}; known: {', '.join(known)}, or hclt:<rd>")
-        builder.build(name, runtime)
-
-
-def _select(seqs: list[Sequence], wanted: str | None) -> list[Sequence]:
-    if not wanted:
-        return seqs
-    names = [w.strip() for w in wanted.split(",") if w.strip()]
-    by_name = {s.name: s for s in seqs}
-    missing = [n for n in names if n not in by_name]
-    if missing:
-        raise InputError(f"no sequence named {', '.join(missing)} under the root; found: {', '.join(by_name)}")
-    return [by_name[n] for n in names]
 
 
 def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Console, engine: str,

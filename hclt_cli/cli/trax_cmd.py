@@ -32,7 +32,7 @@ def trax(tracker: str | None, device: str, params: tuple[str, ...], model_dir: P
          ini_label: str | None) -> None:
     """Track over TraX on stdin/stdout, for the VOT toolkit (protocol = trax)."""
     name = tracker or f"{HYBRID_PREFIX}{load_profile(device).params().runtime.rd}"
-    overrides = dict(parse_assignments(params))
+    overrides = parse_assignments(params)
     if ini_label is not None:
         click.echo(ini_entry(ini_label, name, device, params, model_dir))
         return

@@ -12,8 +12,8 @@ from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import ConfigError, InputError
-from hclt_cli.eval.datasets import BENCHMARKS, discover
+from hclt_cli.errors import ConfigError
+from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
 from hclt_cli.eval.runner import EvalSetup
 from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder
@@ -71,15 +71,9 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     weight_map = parse_weights(weights)
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()))
     runtime, _ = runtime_for_here(base)
-    builder.build(f"{HYBRID_PREFIX}{rd}", runtime)  # a bad RD or a missing model fails here, not on a worker
-    seqs = discover(root, dataset)
-    if sequences:
-        wanted = [s.strip() for s in sequences.split(",") if s.strip()]
-        missing = sorted(set(wanted) - {s.name for s in seqs})
-        if missing:
-            raise InputError(f"no sequence {', '.join(missing)} below {root}")
-        seqs = [s for s in seqs if s.name in wanted]
-    setup = EvalSetup(dataset, out_dir / "unused", builder, runtime)
+    builder.check([f"{HYBRID_PREFIX}{rd}"], runtime)  # a bad RD or a missing model fails here, not on a worker
+    seqs = select_sequences(discover(root, dataset), sequences)
+    setup = EvalSetup(dataset, out_dir, builder, runtime)  # trials write no result files
     console.print(f"[bold]hclt tune[/] hclt:{rd} on {len(seqs)} sequences, {search} search over "
                   f"{', '.join(space.names)}, objective {goal}")
     rows = run_search(space, rd, seqs, setup, search=search, samples=samples, goal=goal, weights=weight_map,

@@ -63,7 +63,7 @@ from hclt_cli.eval.otb_quirks import OtbQuirk, otb100_quirk
 from hclt_cli.geometry import Box
 
 __all__ = ["BENCHMARKS", "Sequence", "discover", "load_sequence", "load_sequences", "natural_key",
-           "read_frame", "read_ground_truth"]
+           "read_frame", "read_ground_truth", "select_sequences"]
 
 LASOT_FLAGS = ("full_occlusion.txt", "out_of_view.txt")
 GOT10K_ABSENCE, GOT10K_COVER = "absence.label", "cover.label"
@@ -120,6 +120,18 @@ def discover(root: Path, dataset: str = "otb") -> list[Sequence]:
             raise DatasetError(f"sequence name {seq.name!r} twice: {seen[seq.name]} and {seq.path}")
         seen[seq.name] = seq.path
     return sorted(sequences, key=lambda s: natural_key(s.name))
+
+
+def select_sequences(sequences: list[Sequence], wanted: str | None) -> list[Sequence]:
+    """The sequences named in ``wanted`` (comma-separated, in that order), or all of them."""
+    if not wanted:
+        return sequences
+    names = [w.strip() for w in wanted.split(",") if w.strip()]
+    by_name = {s.name: s for s in sequences}
+    missing = [n for n in names if n not in by_name]
+    if missing:
+        raise InputError(f"no sequence named {', '.join(missing)} under the root; found: {', '.join(by_name)}")
+    return [by_name[n] for n in names]
 
 
 def load_sequences(path: Path, dataset: str = "otb") -> list[Sequence]:
