@@ -51,14 +51,20 @@ def test_a_subscribed_viewer_gets_the_mcap_logs_messages_and_nobody_watching_cos
         deadline = time.monotonic() + 10
         while len(view.watched_topics()) < 3 and time.monotonic() < deadline:  # the subscriptions arrive
             time.sleep(0.01)
+        reader = threading.Thread(target=viewer.read_until_closed, kwargs={"timeout_s": 20})
+        reader.start()
         records = [FrameRecord(frame=i, timestamp=i / 30, x=1 + i, y=2, w=10, h=10, state="NORMAL") for i in (1, 2)]
         for record in records:
             view.write(frame, record)
             time.sleep(1.0 / live_view.IMAGE_FPS)
         view.write_record(FrameRecord(frame=3, timestamp=0.1, state="LOST"))  # its image dropped
+        # What is still on its way when the server closes may be dropped: wait for it here.
+        deadline = time.monotonic() + 10
+        while len(viewer.received) < 3 + 3 + 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
     finally:
         view.close()
-    viewer.read_until_closed(timeout_s=10)
+    reader.join(timeout=30)
     viewer.close()
     assert [m["frame"] for m in viewer.payloads(STATE_TOPIC)] == [1, 2, 3]
     assert len(viewer.payloads(IMAGE_TOPIC)) == 2 and len(viewer.payloads(ANNOTATIONS_TOPIC)) == 3
