@@ -35,11 +35,29 @@ def test_help_lists_every_command_with_its_line() -> None:
         assert f"{name}  " in shown.stdout and line in shown.stdout
 
 
+# Records the telemetry switch as onnxruntime's own import starts, i.e. what its native
+# library reads when it loads.
+_SWITCH_AT_IMPORT = r'''
+import importlib.abc, os, sys
+seen = []
+class Watch(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "onnxruntime" and not seen:
+            seen.append(os.environ.get("ORT_DISABLE_TELEMETRY"))
+        return None
+sys.meta_path.insert(0, Watch())
+import hclt_cli.runtime.onnx
+print(seen[0] if seen else "onnxruntime not imported")
+'''
+
+
 def test_onnxruntime_writes_no_device_id_or_telemetry_for_hclt(tmp_path):
-    """Imported bare, onnxruntime writes Microsoft/DeveloperTools/.onnxruntime/ (a device
-    id and a telemetry database) below ``$XDG_CACHE_HOME``, else ``~/.cache``; through hclt
-    it does not, unless the user asks for it."""
-    code = "import hclt_cli.runtime.onnx"
+    """Imported bare, onnxruntime (official builds) writes Microsoft/DeveloperTools/.onnxruntime/
+    (a device id and a telemetry database) below ``$XDG_CACHE_HOME``, else ``~/.cache``,
+    unless ``ORT_DISABLE_TELEMETRY=1`` is set before it loads. hclt sets it, unless the user
+    set it already. Whether onnxruntime writes when allowed depends on the host (some hosts'
+    builds skip it), so the switch itself is checked as onnxruntime loads, and the home and
+    cache folders are checked to stay empty."""
     env = {k: v for k, v in os.environ.items() if k not in ("ORT_DISABLE_TELEMETRY", "XDG_CACHE_HOME")}
     for case, cache in (("quiet", "home"), ("asked", "home"), ("quiet_xdg", "xdg"), ("asked_xdg", "xdg")):
         run_env = {**env, "HOME": str(tmp_path / case)}
@@ -47,9 +65,9 @@ def test_onnxruntime_writes_no_device_id_or_telemetry_for_hclt(tmp_path):
             run_env["XDG_CACHE_HOME"] = str(tmp_path / case / "xdg")
         if case.startswith("asked"):
             run_env["ORT_DISABLE_TELEMETRY"] = "0"
-        subprocess.run([sys.executable, "-c", code], env=run_env, check=True)
-        written = [p.relative_to(tmp_path / case) for p in (tmp_path / case).rglob("*")]
+        shown = subprocess.run([sys.executable, "-c", _SWITCH_AT_IMPORT], env=run_env,
+                               capture_output=True, text=True, check=True)
+        assert shown.stdout.strip() == ("0" if case.startswith("asked") else "1"), (case, shown.stdout)
         if case.startswith("quiet"):
+            written = [p.relative_to(tmp_path / case) for p in (tmp_path / case).rglob("*")]
             assert written == [], written
-        else:  # the stand-in is real: it writes when allowed
-            assert any(p.name == "deviceid" for p in written), written
