@@ -1,50 +1,56 @@
-"""The linear Kalman filter the state observer runs: predict with a control input, update
-in Joseph form, nothing else.
+"""The Kalman filter the state observer runs: one constant-velocity filter per axis.
 
-These are filterpy's ``KalmanFilter.predict``/``update`` equations, computed with the same
-``numpy.dot`` products in the same order, so a track is the same to the last bit as with
-filterpy. filterpy itself is not used: importing ``filterpy.kalman`` imports
-``scipy.stats``, which took over a second of every hclt process's start-up (each command,
-each evaluation worker), and its general-purpose bookkeeping (likelihoods, copies of
-every intermediate) cost more per step than the six-state arithmetic.
+The observer's 6-state filter over ``[cx, cy, d, vcx, vcy, vd]`` has a transition, a
+control matrix, a process noise and a measurement matrix that couple each position only
+with its own velocity (``F = [[I, Δt·I], [0, I]]``, ``B = [[Δt·I], [I]]``, ``Q`` of a
+white acceleration per axis, ``H = [I, 0]``), a diagonal measurement noise and a diagonal
+start covariance. Its covariance therefore stays block-diagonal: three independent
+2-state filters (position, velocity), each with a scalar measurement. Computed that way
+in plain floats, a step is a few dozen multiplications instead of 6×6 matrix products,
+and it involves no BLAS: OpenBLAS picks its kernels by CPU model, and the same
+evaluation through them gave other boxes on another CPU (the hybrid's tracks diverge
+from a last-bit difference), so the filter now gives the same bits on any x86-64 CPU.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass
 
 
-class LinearKalman:
-    """State ``x`` (1-D) and covariance ``P``, with the transition ``F``, control matrix
-    ``B``, process noise ``Q`` and measurement matrix ``H`` set by the caller."""
+@dataclass(slots=True)
+class AxisFilter:
+    """Position ``p`` and velocity ``v`` of one axis with their covariance
+    ``[[pp, pv], [pv, vv]]``."""
 
-    def __init__(self, dim_x: int, dim_z: int, dim_u: int) -> None:
-        self.x = np.zeros(dim_x)
-        self.P = np.eye(dim_x)
-        self.F = np.eye(dim_x)
-        self.B = np.zeros((dim_x, dim_u))
-        self.Q = np.eye(dim_x)
-        self.H = np.zeros((dim_z, dim_x))
-        self.x_prior = self.x.copy()
-        """The state after the last :meth:`predict` (the prediction the search starts from)."""
-        self._identity = np.eye(dim_x)
+    p: float
+    v: float
+    pp: float
+    pv: float
+    vv: float
 
-    def predict(self, u: np.ndarray) -> None:
-        """``x⁻ = F x + B u``, ``P⁻ = F P Fᵀ + Q``."""
-        self.x = np.dot(self.F, self.x) + np.dot(self.B, u)
-        self.P = np.dot(np.dot(self.F, self.P), self.F.T) + self.Q
-        self.x_prior = self.x.copy()
+    def predict(self, dt: float, u: float, accel_var: float) -> None:
+        """``x⁻ = F x + B u`` and ``P⁻ = F P Fᵀ + Q`` with ``F = [[1, Δt], [0, 1]]``,
+        ``B = [Δt, 1]`` and the white-acceleration
+        ``Q = σ²·[[Δt⁴/4, Δt³/2], [Δt³/2, Δt²]]`` (``σ² = accel_var``)."""
+        self.p = self.p + dt * self.v + dt * u
+        self.v = self.v + u
+        pp, pv, vv = self.pp, self.pv, self.vv
+        self.pp = pp + 2.0 * dt * pv + dt * dt * vv + accel_var * dt**4 / 4.0
+        self.pv = pv + dt * vv + accel_var * dt**3 / 2.0
+        self.vv = vv + accel_var * dt**2
 
-    def update(self, z: np.ndarray, r: np.ndarray) -> None:
-        """Absorb measurement ``z`` with noise covariance ``r``:
-        ``K = P Hᵀ (H P Hᵀ + R)⁻¹``, ``x += K (z − H x)``,
-        ``P = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` (Joseph form, which stays symmetric and
-        positive for any gain)."""
-        h = self.H
-        y = z - np.dot(h, self.x)
-        pht = np.dot(self.P, h.T)
-        s = np.dot(h, pht) + r
-        k = np.dot(pht, np.linalg.inv(s))
-        self.x = self.x + np.dot(k, y)
-        i_kh = self._identity - np.dot(k, h)
-        self.P = np.dot(np.dot(i_kh, self.P), i_kh.T) + np.dot(np.dot(k, r), k.T)
+    def update(self, z: float, r: float) -> None:
+        """Absorb a measurement ``z`` of the position with noise variance ``r``: gain
+        ``K = P Hᵀ / (H P Hᵀ + r)``, then the covariance in Joseph form
+        ``(I − K H) P (I − K H)ᵀ + K r Kᵀ``, which stays symmetric and positive for any
+        gain."""
+        pp, pv, vv = self.pp, self.pv, self.vv
+        s = pp + r
+        k0, k1 = pp / s, pv / s
+        y = z - self.p
+        self.p = self.p + k0 * y
+        self.v = self.v + k1 * y
+        m = 1.0 - k0
+        self.pp = m * m * pp + k0 * k0 * r
+        self.pv = m * (pv - k1 * pp) + k0 * k1 * r
+        self.vv = k1 * k1 * pp - 2.0 * k1 * pv + vv + k1 * k1 * r

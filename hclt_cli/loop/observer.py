@@ -5,7 +5,7 @@ with the constant-velocity transition and a control input for camera motion::
 
     x⁻ = F x̂ + B u,   F = [[I3, Δt·I3], [0, I3]],   B = [[Δt·I3], [I3]]
     P⁻ = F P Fᵀ + Q
-    K  = P⁻ Hᵀ (H P⁻ Hᵀ + R)⁻¹,   x̂ = x⁻ + K (z − H x⁻),   P = (I − K H) P⁻
+    K  = P⁻ Hᵀ (H P⁻ Hᵀ + R)⁻¹,   x̂ = x⁻ + K (z − H x⁻),   P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ
 
 with ``z = [cx, cy, d]`` and ``H = [I3, 0]``. The predicted centre is the next search
 centre; while the target is LOST the filter coasts (predict only, no update) instead of
@@ -30,13 +30,12 @@ the RD (:class:`hclt_cli.params.ObserverParams`).
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from hclt_cli.geometry import Box
-from hclt_cli.loop.kalman import LinearKalman
+from hclt_cli.loop.kalman import AxisFilter
 from hclt_cli.params import ObserverParams
 
 
@@ -52,92 +51,79 @@ class ObserverState:
     vd: float
 
 
-@functools.lru_cache(maxsize=16)
-def transition(dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """``F`` and ``B`` for a step of ``dt`` frames (cached, read-only: the step is almost
-    always 1 frame, and building them costs more than the Kalman step itself)."""
-    eye = np.eye(3)
-    f = np.block([[eye, dt * eye], [np.zeros((3, 3)), eye]])
-    b = np.vstack([dt * eye, eye])
-    f.flags.writeable = b.flags.writeable = False
-    return f, b
-
-
 class TrackingStateObserver:
-    """Kalman filter over centre, diagonal and their velocities, in frame units."""
+    """Kalman filter over centre, diagonal and their velocities, in frame units: one
+    :class:`~hclt_cli.loop.kalman.AxisFilter` each for ``cx``, ``cy`` and ``d``, which is
+    the 6-state filter above exactly (its covariance stays block-diagonal)."""
 
     def __init__(self, params: ObserverParams) -> None:
         self.params = params
-        self.kf = LinearKalman(dim_x=6, dim_z=3, dim_u=3)
-        self.kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
-        self._v_cam = np.zeros(3)
-        self.u = np.zeros(3)
+        self.axes = (AxisFilter(0.0, 0.0, 1.0, 0.0, 1.0), AxisFilter(0.0, 0.0, 1.0, 0.0, 1.0),
+                     AxisFilter(1.0, 0.0, 1.0, 0.0, 1.0))
+        """``cx``, ``cy``, ``d``."""
+        self._prior = ObserverState(0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+        self._v_cam = (0.0, 0.0, 0.0)
+        self.u = (0.0, 0.0, 0.0)
         """The last control input applied (for the record)."""
 
     def reset(self, box: Box) -> None:
         """Start (or restart, after a recovery) at ``box`` with zero velocity."""
         d = box.diag
-        self.kf.x = np.array([box.cx, box.cy, d, 0.0, 0.0, 0.0])
-        pos_var = (0.1 * d) ** 2
-        vel_var = (0.1 * d) ** 2
-        self.kf.P = np.diag([pos_var, pos_var, pos_var, vel_var, vel_var, vel_var])
-        self._v_cam = np.zeros(3)
-        self.u = np.zeros(3)
+        var = (0.1 * d) ** 2
+        self.axes = (AxisFilter(box.cx, 0.0, var, 0.0, var), AxisFilter(box.cy, 0.0, var, 0.0, var),
+                     AxisFilter(d, 0.0, var, 0.0, var))
+        self._prior = self.posterior
+        self._v_cam = (0.0, 0.0, 0.0)
+        self.u = (0.0, 0.0, 0.0)
 
     def predict(self, dt: float = 1.0, v_cam: np.ndarray | None = None) -> ObserverState:
         """Prior for the next frame, ``dt`` frames ahead, with camera-induced image
         velocity ``v_cam = [vx, vy, vs]`` (px/frame; ``None`` = no camera motion)."""
-        v_cam = np.zeros(3) if v_cam is None else np.asarray(v_cam, float)
-        self.u = v_cam - self._v_cam
-        self._v_cam = v_cam
-        f, b = transition(dt)
-        self.kf.F, self.kf.B = f, b
-        self.kf.Q = self._process_noise(dt)
-        self.kf.predict(self.u)
+        cam = (0.0, 0.0, 0.0) if v_cam is None else (float(v_cam[0]), float(v_cam[1]), float(v_cam[2]))
+        self.u = (cam[0] - self._v_cam[0], cam[1] - self._v_cam[1], cam[2] - self._v_cam[2])
+        self._v_cam = cam
+        for axis, u, var in zip(self.axes, self.u, self._accel_variances(), strict=True):
+            axis.predict(dt, u, var)
         self._keep_diag_positive()
-        return self.prior
+        self._prior = self.posterior
+        return self._prior
 
     def update(self, box: Box, reliable: bool) -> ObserverState:
         """Absorb a measured box; ``reliable`` picks the RD's (smaller) measurement noise."""
-        std = (self.params.meas_std_rd if reliable else self.params.meas_std_fd) * max(self.kf.x[2], 1.0)
-        self.kf.update(np.array([box.cx, box.cy, box.diag]), np.eye(3) * std**2)
+        std = (self.params.meas_std_rd if reliable else self.params.meas_std_fd) * max(self.axes[2].p, 1.0)
+        r = std * std
+        for axis, z in zip(self.axes, (box.cx, box.cy, box.diag), strict=True):
+            axis.update(z, r)
         self._keep_diag_positive()
         return self.posterior
 
     def coast(self) -> ObserverState:
         """No trustworthy measurement this frame (LOST): keep the prior as the posterior
         and let the velocity decay, so a stale velocity does not run off with it."""
-        self.kf.x[3:] *= self.params.coast_velocity_decay
+        for axis in self.axes:
+            axis.v *= self.params.coast_velocity_decay
         return self.posterior
 
-    def _process_noise(self, dt: float) -> np.ndarray:
-        """White-acceleration ``Q`` per axis: ``σ²·[[dt⁴/4, dt³/2], [dt³/2, dt²]]``."""
-        d = max(float(self.kf.x[2]), 1.0)
-        sig = np.array([self.params.accel_std, self.params.accel_std, self.params.scale_accel_std]) * d
-        q = np.zeros((6, 6))
-        for i, s in enumerate(sig):
-            var = s * s
-            q[i, i] = var * dt**4 / 4
-            q[i, i + 3] = q[i + 3, i] = var * dt**3 / 2
-            q[i + 3, i + 3] = var * dt**2
-        return q
+    def _accel_variances(self) -> tuple[float, float, float]:
+        """``σ²`` of the white acceleration per axis, relative to the diagonal."""
+        d = max(self.axes[2].p, 1.0)
+        a, s = self.params.accel_std * d, self.params.scale_accel_std * d
+        return a * a, a * a, s * s
 
     def _keep_diag_positive(self) -> None:
-        self.kf.x[2] = max(float(self.kf.x[2]), 1.0)
+        self.axes[2].p = max(self.axes[2].p, 1.0)
 
     @property
     def prior(self) -> ObserverState:
-        return ObserverState(*map(float, self.kf.x_prior))
+        """The state after the last :meth:`predict` (the prediction the search starts from)."""
+        return self._prior
 
     @property
     def posterior(self) -> ObserverState:
-        return ObserverState(*map(float, self.kf.x))
-
-    @property
-    def predicted_center(self) -> tuple[float, float]:
-        return float(self.kf.x_prior[0]), float(self.kf.x_prior[1])
+        x, y, d = self.axes
+        return ObserverState(x.p, y.p, d.p, x.v, y.v, d.v)
 
     @property
     def velocity(self) -> tuple[float, float]:
         """Smoothed image velocity (px/frame) of the centre: the fan direction at a loss."""
-        return float(self.kf.x[3]), float(self.kf.x[4])
+        return self.axes[0].v, self.axes[1].v
