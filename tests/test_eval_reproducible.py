@@ -1,6 +1,7 @@
 """The same ``hclt eval`` on an idle machine and while another process keeps a core busy
 writes the same result files for every hybrid: the schedule reads the modelled clock,
-not the wall clock. Only ``_time.txt`` (the measured times) may differ."""
+not the wall clock. Only ``_time.txt`` (the measured times) may differ. And the files do
+not depend on which BLAS kernels numpy's OpenBLAS picks for the CPU."""
 
 from __future__ import annotations
 
@@ -22,12 +23,27 @@ TRACKERS = [
 ]
 
 
-def _eval(results: Path, data_root: Path, model_dir: Path) -> None:
-    args = [sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences", "Crossing,book",
-            "--trackers", ",".join(TRACKERS), "--results", str(results), "--model-dir", str(model_dir),
+def _eval(results: Path, data_root: Path, model_dir: Path, *, sequences: str = "Crossing,book",
+          trackers: list[str] = TRACKERS, env: dict[str, str] | None = None) -> None:
+    args = [sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences", sequences,
+            "--trackers", ",".join(trackers), "--results", str(results), "--model-dir", str(model_dir),
             "--no-plots", "--jobs", "2"]
-    done = subprocess.run(args, capture_output=True, text=True, env=dict(os.environ), timeout=600)
+    done = subprocess.run(args, capture_output=True, text=True, env=env or dict(os.environ), timeout=600)
     assert done.returncode == 0, done.stderr
+
+
+def _same_files(a: Path, b: Path) -> int:
+    """Assert that every result file below ``a`` is in ``b`` with the same bytes (the
+    measured times and the report aside); returns how many were compared."""
+    compared = 0
+    for path in sorted(a.rglob("*")):
+        if not path.is_file() or path.name.endswith("_time.txt") or path.name == "report.json":
+            continue
+        twin = b / path.relative_to(a)
+        assert twin.is_file(), twin
+        assert filecmp.cmp(path, twin, shallow=False), f"{path.relative_to(a)} differs between the runs"
+        compared += 1
+    return compared
 
 
 def _burn() -> subprocess.Popen[bytes]:
@@ -44,16 +60,28 @@ def test_an_evaluation_on_a_busy_machine_gives_the_same_files(tmp_path, data_roo
     finally:
         burner.kill()
         burner.wait()
-    compared = 0
-    for path in sorted(idle.rglob("*")):
-        if not path.is_file() or path.name.endswith("_time.txt") or path.name == "report.json":
-            continue
-        twin = busy / path.relative_to(idle)
-        assert twin.is_file(), twin
-        assert filecmp.cmp(path, twin, shallow=False), f"{path.relative_to(idle)} differs between the runs"
-        compared += 1
+    compared = _same_files(idle, busy)
     # a boxes file, a records file per sequence and a config per tracker
     assert compared == len(TRACKERS) * (2 * 2 + 1)
     # and the speed rule really scheduled: some FD frames where the RD cannot keep up
     records = (idle / "otb" / "hclt_vittrack[f_target=250]" / "book_records.csv").read_text()
     assert ",FD," in records
+
+
+def test_the_files_do_not_depend_on_the_blas_kernels_numpy_picks(tmp_path, data_root, model_dir):
+    """OpenBLAS chooses its kernels by CPU model (``OPENBLAS_CORETYPE`` overrides the
+    choice), and kernels round differently: when the loop's arithmetic went through BLAS,
+    an evaluation on another CPU gave other boxes. The default kernels and the oldest
+    x86-64 ones must give the same files."""
+    cores = {}
+    for name, core in (("default", None), ("prescott", "Prescott")):
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        if core is not None:
+            env["OPENBLAS_CORETYPE"] = core
+        shown = subprocess.run([sys.executable, "-c", "import numpy"], env={**env, "OPENBLAS_VERBOSE": "2"},
+                               capture_output=True, text=True, check=True)
+        cores[name] = (shown.stdout + shown.stderr).strip()
+        _eval(tmp_path / name, data_root, model_dir, sequences="bag,Crossing",
+              trackers=["hclt:nanotrack-v2", "hclt:vittrack"], env=env)
+    assert all(c.startswith("Core:") for c in cores.values()) and len(set(cores.values())) == 2, cores
+    assert _same_files(tmp_path / "default", tmp_path / "prescott") == 2 * (2 * 2 + 1)

@@ -227,7 +227,7 @@ class KCF:
         grid = self._set_size(box.w, box.h, reshape=eta == 1.0)
         x, _ = self._features(frame, box.center)
         xf = cv2.dft(x, flags=cv2.DFT_COMPLEX_OUTPUT)
-        xx = float(np.dot(x.ravel(), x.ravel()))
+        xx = float(cv2.norm(x, cv2.NORM_L2SQR))
         kf = self._kernel_correlation(xf, xx, xf, xx)
         alphaf = _to_complex(grid.yf) / (_to_complex(kf) + self.params.lambda_)
         alphaf = _to_opencv(alphaf)
@@ -256,7 +256,7 @@ class KCF:
         t0 = time.perf_counter()
         z, (sx, sy) = self._features(frame, center)
         zf = cv2.dft(z, flags=cv2.DFT_COMPLEX_OUTPUT)
-        zz = float(np.dot(z.ravel(), z.ravel()))
+        zz = float(cv2.norm(z, cv2.NORM_L2SQR))
         kzf = self._kernel_correlation(zf, zz, xf, self._xx)
         response = cv2.idft(
             cv2.mulSpectrums(kzf, alphaf, 0), flags=cv2.DFT_SCALE | cv2.DFT_REAL_OUTPUT
@@ -322,7 +322,7 @@ class KCF:
         # getRectSubPix made it float32 already; asarray only tells the type checker so.
         features = np.asarray(cv2.resize(patch, (cols, rows), interpolation=interpolation), dtype=np.float32)
         features *= 1.0 / 255.0
-        features -= float(features.mean())
+        features -= cv2.mean(features)[0]
         assert self._grid is not None  # _set_size ran before any crop
         features *= self._grid.window
         return features, (cols / crop_w, rows / crop_h)
@@ -373,15 +373,15 @@ class KCF:
         clean single peak, low on a flat or multi-peaked map."""
         rows, cols = response.shape
         half = self.params.psr_exclusion // 2
-        # Roll the peak to the centre so the excluded square is one slice; the sidelobe
-        # moments are then the whole map's minus the square's (no mask, no copy of it).
-        centred = np.roll(response, (rows // 2 - row, cols // 2 - col), axis=(0, 1))
-        near = centred[rows // 2 - half:rows // 2 + half + 1, cols // 2 - half:cols // 2 + half + 1]
+        # The excluded square around the peak, wrapped around the map's edges; the sidelobe
+        # moments are then the whole map's minus the square's (no mask, no shifted copy).
+        near = response[np.ix_(np.arange(row - half, row + half + 1) % rows,
+                               np.arange(col - half, col + half + 1) % cols)]
         n = response.size - near.size
         if n <= 1:
             return 0.0
-        total, total_sq = float(response.sum()), float(np.vdot(response, response))
-        near_sum, near_sq = float(near.sum()), float(np.vdot(near, near))
+        total, total_sq = float(response.sum()), float(cv2.norm(response, cv2.NORM_L2SQR))
+        near_sum, near_sq = float(near.sum()), float(cv2.norm(near, cv2.NORM_L2SQR))
         mean = (total - near_sum) / n
         var = (total_sq - near_sq) / n - mean * mean
         return (peak - mean) / math.sqrt(var) if var > 1e-12 else 0.0
