@@ -183,7 +183,7 @@ class FeaturePoints:
         n = int(ok.sum())
         flow_center = None
         if n >= self.params.m_min:
-            shift = np.median(moved - self._points[ok], axis=0)
+            shift = _median_rows(moved - self._points[ok])
             flow_center = (box.cx + float(shift[0]), box.cy + float(shift[1]))
         return PointFlow(moved, flow_center, n)
 
@@ -243,6 +243,14 @@ class FeaturePoints:
     def points(self) -> np.ndarray:
         """The points that will be followed into the next frame (for drawing)."""
         return self._points
+
+
+def _median_rows(values: np.ndarray) -> np.ndarray:
+    """``np.median(values, axis=0)`` of an (n, 2) array, without its generic machinery
+    (which cost more than the rest of the flow centre)."""
+    ordered = np.sort(values, axis=0)
+    n = len(ordered)
+    return (ordered[(n - 1) // 2] + ordered[n // 2]) / 2
 
 
 def _inside(points: np.ndarray, box: Box) -> np.ndarray:
