@@ -130,10 +130,12 @@ def test_a_change_to_the_loop_invalidates_stored_results(tmp_path, small_root, m
     config = setup.results_dir / "otb" / "hclt_vittrack" / "config.json"
     stored = json.loads(config.read_text())
     assert stored["source"] and stored["models"]["vittrack"] and stored["libraries"]["onnxruntime"]
-    stored["source"] = changed  # the same results, as if made by the changed package
-    config.write_text(json.dumps(stored))
-    todo, done = pending_jobs(["hclt:vittrack"], seqs, setup)
-    assert len(todo) == len(seqs) and not done
+    assert stored["cpu"]["machine"] and stored["cpu"]["isa"]
+    for key, value in (("source", changed), ("cpu", {**stored["cpu"], "isa": "another CPU"})):
+        # the same results, as if made by the changed package, or on another processor
+        config.write_text(json.dumps({**stored, key: value}))
+        todo, done = pending_jobs(["hclt:vittrack"], seqs, setup)
+        assert len(todo) == len(seqs) and not done
 
 
 def test_sigterm_keeps_the_finished_sequences_and_the_rerun_does_the_rest(tmp_path, data_root, model_dir):

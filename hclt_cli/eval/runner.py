@@ -77,11 +77,13 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
 
 def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
     """What determines a tracker's output, as stored beside its results: its name, the
-    package's source (:func:`source_fingerprint`), the library versions, the sha256 of the
-    model files it loads, and for a hybrid its full parameters and scheduling clock."""
+    package's source (:func:`source_fingerprint`), the library versions, the processor
+    (:func:`cpu_identity`), the sha256 of the model files it loads, and for a hybrid its
+    full parameters and scheduling clock."""
     from hclt_cli.trackers import HYBRID_PREFIX
 
-    config: dict[str, Any] = {"tracker": name, "source": source_fingerprint(), "libraries": library_versions()}
+    config: dict[str, Any] = {"tracker": name, "source": source_fingerprint(), "libraries": library_versions(),
+                              "cpu": cpu_identity()}
     detectors = [name]
     if name.startswith(HYBRID_PREFIX):
         params = setup.builder.hybrid_params(name)
@@ -117,6 +119,26 @@ def library_versions() -> dict[str, str]:
     import onnxruntime
 
     return {"numpy": np.__version__, "opencv": cv2.__version__, "onnxruntime": onnxruntime.__version__}
+
+
+@functools.cache
+def cpu_identity() -> dict[str, str]:
+    """The processor, as far as it can change a result: onnxruntime and OpenCV choose
+    their kernels by the instruction sets the CPU reports, kernels round differently, and
+    a hybrid's track can diverge from a last-bit difference. So results made on another
+    CPU (a copied results folder) are made again here. ``isa`` is a digest of the CPU's
+    feature flags (``/proc/cpuinfo``; empty where there is none)."""
+    import platform
+
+    from hclt_cli.device.probe import parse_cpuinfo
+
+    cpuinfo = Path("/proc/cpuinfo")
+    text = cpuinfo.read_text(errors="replace") if cpuinfo.is_file() else ""
+    model, _ = parse_cpuinfo(text)
+    flags = next((line.split(":", 1)[1].split() for line in text.splitlines()
+                  if line.split(":", 1)[0].strip() in ("flags", "Features")), [])
+    return {"machine": platform.machine(), "model": model or platform.processor() or "unknown",
+            "isa": hashlib.sha256(" ".join(sorted(flags)).encode()).hexdigest()[:16]}
 
 
 def _model_digests(detectors: list[str], builder: TrackerBuilder) -> dict[str, list[str]]:
