@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from hclt_cli.eval.datasets import load_sequence
+
 pytestmark = pytest.mark.slow
 
 TRACKERS = [
@@ -68,12 +70,30 @@ def test_an_evaluation_on_a_busy_machine_gives_the_same_files(tmp_path, data_roo
     assert ",FD," in records
 
 
-def test_the_files_do_not_depend_on_the_blas_kernels_numpy_picks(tmp_path, data_root, model_dir):
+# Tracks a sequence as ``hclt eval`` does (inline recovery, modelled clock) and prints
+# every record at full precision.
+_TRACK_ONE = r"""
+import sys
+from pathlib import Path
+from hclt_cli.eval.datasets import load_sequence
+from hclt_cli.eval.runner import EvalSetup, Job, track_job
+from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.trackers import TrackerBuilder
+seq = load_sequence(Path(sys.argv[1]), dataset="vot")
+builder = TrackerBuilder(Path(sys.argv[2]), "pc", (("recovery.worker", "inline"),))
+setup = EvalSetup("otb", Path("."), builder, RuntimeConfig(intra_op_threads=1))
+_, records = track_job(Job(sys.argv[3], seq), setup, lambda frames: None)
+for r in records:
+    print(repr((r.x, r.y, r.w, r.h, r.q_t, r.kf_cx, r.kf_vx, r.score, r.detector)))
+"""
+
+
+def test_the_boxes_do_not_depend_on_the_blas_kernels_numpy_picks(data_root, model_dir):
     """OpenBLAS chooses its kernels by CPU model (``OPENBLAS_CORETYPE`` overrides the
     choice), and kernels round differently: when the loop's arithmetic went through BLAS,
     an evaluation on another CPU gave other boxes. The default kernels and the oldest
-    x86-64 ones must give the same files."""
-    cores = {}
+    x86-64 ones must give the same records, to the last bit."""
+    outputs, cores = {}, {}
     for name, core in (("default", None), ("prescott", "Prescott")):
         env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
         if core is not None:
@@ -81,7 +101,10 @@ def test_the_files_do_not_depend_on_the_blas_kernels_numpy_picks(tmp_path, data_
         shown = subprocess.run([sys.executable, "-c", "import numpy"], env={**env, "OPENBLAS_VERBOSE": "2"},
                                capture_output=True, text=True, check=True)
         cores[name] = (shown.stdout + shown.stderr).strip()
-        _eval(tmp_path / name, data_root, model_dir, sequences="bag,Crossing",
-              trackers=["hclt:nanotrack-v2", "hclt:vittrack"], env=env)
+        done = subprocess.run([sys.executable, "-c", _TRACK_ONE, str(data_root / "vot" / "bag"), str(model_dir),
+                               "hclt:nanotrack-v2"], env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        outputs[name] = done.stdout.splitlines()
     assert all(c.startswith("Core:") for c in cores.values()) and len(set(cores.values())) == 2, cores
-    assert _same_files(tmp_path / "default", tmp_path / "prescott") == 2 * (2 * 2 + 1)
+    assert len(outputs["default"]) == len(load_sequence(data_root / "vot" / "bag", dataset="vot").frames)
+    assert outputs["default"] == outputs["prescott"]
