@@ -127,7 +127,7 @@ def cpu_identity() -> dict[str, str]:
     their kernels by the instruction sets the CPU reports, kernels round differently, and
     a hybrid's track can diverge from a last-bit difference. So results made on another
     CPU (a copied results folder) are made again here. ``isa`` is a digest of the CPU's
-    feature flags (``/proc/cpuinfo``; empty where there is none)."""
+    feature flags as ``/proc/cpuinfo`` lists them (of none where there is no such file)."""
     import platform
 
     from hclt_cli.device.probe import parse_cpuinfo

@@ -9,7 +9,7 @@ start covariance. Its covariance therefore stays block-diagonal: three independe
 in plain floats, a step is a few dozen multiplications instead of 6×6 matrix products,
 and it involves no BLAS: OpenBLAS picks its kernels by CPU model, and the same
 evaluation through them gave other boxes on another CPU (the hybrid's tracks diverge
-from a last-bit difference), so the filter now gives the same bits on any x86-64 CPU.
+from a last-bit difference); in Python floats the filter gives the same bits on every CPU.
 """
 
 from __future__ import annotations
