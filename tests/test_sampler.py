@@ -43,17 +43,22 @@ class ScriptedLive(Source):
     fps = None
     frame_count = None
 
-    def __init__(self, frames: list[SourceFrame], error: Exception | None = None) -> None:
+    def __init__(self, frames: list[SourceFrame], error: Exception | None = None,
+                 hold_after_first: threading.Event | None = None) -> None:
         super().__init__()
         self._frames = frames
         self._error = error
+        self._hold = hold_after_first
+        """Set: the frames after the first wait for it."""
         self.exhausted = threading.Event()
 
     def frames(self) -> Iterator[SourceFrame]:
-        for frame in self._frames:
+        for i, frame in enumerate(self._frames):
             if self._stop.is_set():
                 self.end_reason = "stopped"
                 return
+            if i == 1 and self._hold is not None:
+                assert self._hold.wait(5)
             self.counters["delivered"] += 1
             yield frame
         self.exhausted.set()
@@ -157,18 +162,58 @@ def test_blur_gate_judges_against_the_median_of_kept_frames():
     assert ceiling.reference == pytest.approx(0.45)  # 9 ratio drops in a row, 0.9 aside
 
 
+def _settled(sampler: Sampler, received: int, timeout: float = 5.0) -> bool:
+    """Whether the sampler thread has taken ``received`` frames and finished with each
+    (counted, measured, queued or dropped), within ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        c = sampler.counters
+        if c["received"] == received and c["sampled"] == c["delivered"] + c["dropped_blur"] + \
+                c["dropped_late"] + sampler.queued:
+            return True
+        time.sleep(0.002)
+    return False
+
+
 def test_a_full_queue_drops_the_oldest_frame():
     source = ScriptedLive(scripted(100))
     sampler = Sampler(source, SamplerParams(queue_size=2))
     frames = sampler.frames()
     first = next(frames)
-    assert source.exhausted.wait(5)
-    time.sleep(0.05)  # let the sampler thread put the last frames in the queue
+    assert _settled(sampler, 100)
     rest = [f.index for f in frames]
     assert rest == [98, 99]
     assert sampler.counters["dropped_late"] == 100 - 1 - 2
     assert first.index < 98
     balanced(sampler)
+
+
+def test_frames_lost_while_the_tracker_starts_do_not_count_against_keeping_up():
+    # all 100 frames arrive while the "tracker" is still loading: 97 are lost to the start
+    source = ScriptedLive(scripted(100))
+    sampler = Sampler(source, SamplerParams(queue_size=2))
+    frames = sampler.frames()
+    next(frames)
+    assert _settled(sampler, 100)
+    sampler.tracking_started()
+    assert [f.index for f in frames] == [98, 99]
+    report = sampler.report()
+    assert report["lost_at_start"] == 97 and report["kept_up"] is True
+    sampler.close()
+    # the same stream held after its first frame until the loop is tracking: the losses
+    # are now the tracker's
+    release = threading.Event()
+    source = ScriptedLive(scripted(100), hold_after_first=release)
+    sampler = Sampler(source, SamplerParams(queue_size=2))
+    frames = sampler.frames()
+    next(frames)
+    sampler.tracking_started()
+    release.set()
+    assert _settled(sampler, 100)
+    assert [f.index for f in frames] == [98, 99]
+    report = sampler.report()
+    assert report["lost_at_start"] == 0 and report["dropped_late"] == 97 and report["kept_up"] is False
+    sampler.close()
 
 
 def test_stop_ends_the_frames_and_errors_of_the_source_reach_the_consumer():

@@ -60,6 +60,8 @@ def run(console: Console, frames: Iterator[Any], tracker: Stepper, sinks: list[S
                 bar.update(task, advance=5, fps=f"{1.0 / ema[0]:.0f}" if ema[0] > 0 else "-",
                            state=f"{record.state} Q={record.q_t:.2f}")
 
+        if sampler is not None:
+            sampler.tracking_started()
         # closed here, not when collected: its finally fills the run's wall and CPU time
         with closing(track_frames(frames, tracker, sinks, stats, stop=stopper.event, whole=stopper.deferred)) as run:
             for _, record in run:

@@ -169,6 +169,7 @@ class Sampler(Source):
         self._ready = threading.Condition()
         self._finished = False
         self._error: Exception | None = None
+        self._lost_at_start: int | None = None
         self._thread = threading.Thread(target=self._run, name="hclt-sampler", daemon=True)
 
     # -- feedback and state -------------------------------------------------------------
@@ -241,17 +242,30 @@ class Sampler(Source):
         """Frames waiting in the queue (the last term of the counters' balance)."""
         return len(self._queue)
 
+    def tracking_started(self) -> None:
+        """The loop is ready for its second frame. Frames lost before this (while the
+        models loaded and the tracker initialised on the first frame) are lost to the
+        start-up, not to a tracker too slow for the stream: :meth:`report` counts them
+        apart."""
+        self._lost_at_start = self._lost_to_speed()
+
+    def _lost_to_speed(self) -> int:
+        """Frames dropped by the rate rule, as late from the queue, or overwritten in the
+        grabber before the sampler read them (blurred frames do not count: they are
+        dropped whatever the speed)."""
+        return (self.counters["dropped_rate"] + self.counters["dropped_late"]
+                + int(self.source.counters.get("overwritten", 0)))
+
     def report(self) -> dict[str, int | float | bool | None]:
         """For the run report: the sampler's counters and ``queued``, the grabber's
-        (``grabbed``, ``overwritten``, ``reconnects``), the last ``f_c``, ``f_s``, and
-        ``kept_up``: whether the tracker kept up with the stream — no frame dropped by the
-        rate rule, as late from the queue, or overwritten in the grabber before it was
-        read (blurred frames do not count: they are dropped whatever the speed)."""
+        (``grabbed``, ``overwritten``, ``reconnects``), the last ``f_c``, ``f_s``,
+        ``lost_at_start`` (frames lost to speed before :meth:`tracking_started`; None if
+        it never was) and ``kept_up``: whether the tracker kept up with the stream once
+        it was tracking — no frame lost to speed after that."""
         out: dict[str, int | float | bool | None] = {**self.counters, "queued": self.queued}
         out.update((k, v) for k, v in self.source.counters.items() if k != "delivered")
-        out.update(f_c=self.f_c, f_s=self.f_s)
-        lost_to_speed = self.counters["dropped_rate"] + self.counters["dropped_late"]
-        out["kept_up"] = lost_to_speed + int(self.source.counters.get("overwritten", 0)) == 0
+        out.update(f_c=self.f_c, f_s=self.f_s, lost_at_start=self._lost_at_start)
+        out["kept_up"] = self._lost_to_speed() - (self._lost_at_start or 0) == 0
         return out
 
     def frames(self) -> Iterator[SourceFrame]:
