@@ -35,10 +35,13 @@ class CameraMotion:
     def reset(self) -> None:
         self._prev = None
 
-    def estimate(self, frame: np.ndarray, target: Box) -> np.ndarray:
-        """``[vx, vy, vs]`` between the previous call's frame and ``frame``, in full-frame
-        pixels per frame; zeros on the first call or when the background has too few
-        trackable corners. ``target`` is last frame's box, masked out of the background."""
+    def estimate(self, frame: np.ndarray, target: Box, dt: float = 1.0) -> np.ndarray:
+        """``[vx, vy, vs]`` between the previous call's frame and ``frame``, ``dt`` frames
+        later, in full-frame pixels per frame: the motion between the two calls over
+        ``dt``, since live input skips frames (the sampler's rate and blur rules, a
+        tracker behind the camera) and the observer takes a velocity. Zeros on the first
+        call or when the background has too few trackable corners. ``target`` is last
+        frame's box, masked out of the background."""
         small, scale = _downscale(frame)
         prev, self._prev, prev_scale = self._prev, small, self._scale
         self._scale = scale
@@ -64,7 +67,7 @@ class CameraMotion:
         c = np.array([target.cx, target.cy]) * scale
         moved = m[:, :2] @ c + m[:, 2]
         vx, vy = (moved - c) / scale
-        return np.array([vx, vy, target.diag * (s - 1.0)])
+        return np.array([vx, vy, target.diag * (s - 1.0)]) / max(dt, 1.0)
 
 
 def _downscale(frame: np.ndarray) -> tuple[np.ndarray, float]:

@@ -145,7 +145,7 @@ class HCLTracker:
         lost = self.hysteresis.state is TrackState.LOST
 
         t = time.perf_counter()
-        v_cam = self.camera.estimate(work, self.box) if self.params.observer.camera_motion else None
+        v_cam = self.camera.estimate(work, self.box, dt) if self.params.observer.camera_motion else None
         rec.t_camera_ms = _ms(t)
 
         t = time.perf_counter()
