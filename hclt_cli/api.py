@@ -164,7 +164,7 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing is printed. Leaving the
     loop early (``break``) closes the source and finishes every output.
     """
-    from hclt_cli.io.frames import check_init_box, open_frames
+    from hclt_cli.io.frames import check_init_box, open_input, start_frames
     from hclt_cli.io.live_view import parse_address
     from hclt_cli.io.outputs import close_all, open_outputs
 
@@ -181,20 +181,26 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     live_address = parse_address(live) if live is not None else None
     with ExitStack() as stack:
         run_params = builder.hybrid_params(name) if hybrid else profile.params()
-        src, frames, sampler, first, run_params = open_frames(
-            stack, str(source), run_params, set(dict(overrides)) | set(profile.overrides), realtime, read_ahead=True)
+        src, run_params = open_input(stack, str(source), run_params, set(dict(overrides)) | set(profile.overrides),
+                                     realtime)
+        # built before the source streams: a live source's frames keep coming while models load
+        handle, loop = None, None
+        if hybrid:
+            runtime, _ = runtime_for_here(run_params)
+            runtime.apply_opencv()
+            loop = builder.hybrid(run_params, runtime, name)
+            stack.callback(loop.close)
+        else:
+            handle = stack.enter_context(TrackerHandle(name, device=device, params=params, model_dir=model_dir))
+        frames, sampler, first = start_frames(stack, str(source), src, run_params, realtime, read_ahead=True)
         check_init_box(start, first.image)
         remaining = itertools.islice(frames, max_frames - 1 if max_frames is not None else None)
-        if not hybrid:
-            handle = stack.enter_context(TrackerHandle(name, device=device, params=params, model_dir=model_dir))
+        if handle is not None:
             yield handle.init(first.image, start)
             for item in remaining:
                 yield handle.update(item.image)
             return
-        runtime, _ = runtime_for_here(run_params)
-        runtime.apply_opencv()
-        loop = builder.hybrid(run_params, runtime, name)
-        stack.callback(loop.close)
+        assert loop is not None
         sinks = []
         if out is not None or live_address is not None:
             folder = Path(out) if out is not None else Path(stack.enter_context(tempfile.TemporaryDirectory()))

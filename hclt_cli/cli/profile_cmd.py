@@ -64,7 +64,7 @@ from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
 from hclt_cli.io.fps_report import RecordSummary
-from hclt_cli.io.frames import check_init_box, open_frames
+from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.outputs import open_outputs
 from hclt_cli.io.video_sink import AnnotatedVideoSink
@@ -213,10 +213,11 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
     runtime = runtime_for_mode(RuntimeConfig.from_params(params.runtime), decision.mode)
     runtime.apply_opencv()
     with ExitStack() as stack:
-        src, frames, sampler, first, params = open_frames(stack, spec, params, set(prof.overrides), False)
-        check_init_box(box, first.image)
-        tracker = builder.hybrid(params, runtime)
+        src, params = open_input(stack, spec, params, set(prof.overrides), False)
+        tracker = builder.hybrid(params, runtime)  # before the source streams, as hclt track does
         stack.callback(tracker.close)
+        frames, sampler, first = start_frames(stack, spec, src, params, False)
+        check_init_box(box, first.image)
         if decision.mode == "board":
             info = replace(info, rknn_sdk=rknn_sdk_version(tracker.rd))
         out = out_dir or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))

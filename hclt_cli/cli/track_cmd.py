@@ -25,7 +25,7 @@ from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError, first_line
 from hclt_cli.io.fps_report import RecordSummary, build_report
-from hclt_cli.io.frames import check_init_box, open_frames
+from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
 from hclt_cli.io.outputs import close_all, open_outputs
@@ -100,12 +100,11 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
 
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
-        src, frames, sampler, first, hclt_params = open_frames(stack, source, hclt_params, explicit, realtime,
-                                                               read_ahead=not inline_io)
-        check_init_box(box, first.image)
-
+        src, hclt_params = open_input(stack, source, hclt_params, explicit, realtime)
         tracker = _build_tracker(hclt_params, TrackerBuilder(model_dir, device, calibration=calibration), console)
         stack.callback(tracker.close)
+        frames, sampler, first = start_frames(stack, source, src, hclt_params, realtime, read_ahead=not inline_io)
+        check_init_box(box, first.image)
         out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
         mcap = None if no_mcap else mcap_path or out / "track.mcap"
         # Entered before the sinks so that it is still in force while they close.

@@ -28,11 +28,10 @@ def check_init_box(box: Box, frame: Any) -> None:
         raise InputError(f"init box {text} lies outside the {w}x{h} frame")
 
 
-def open_frames(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[str],
-                realtime: bool, read_ahead: bool = False) -> tuple[Any, Iterator[Any], Any, Any, HCLTParams]:
-    """Open ``spec`` and read its first frame: ``(source, frames, sampler, first, params)``.
-
-    ``read_ahead`` decodes a file or folder on a reader thread (:mod:`hclt_cli.io.read_ahead`).
+def open_input(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[str],
+               realtime: bool) -> tuple[Any, HCLTParams]:
+    """Open ``spec`` without streaming from it yet: ``(source, params)``, the parameters
+    adjusted for live input.
 
     Live input (or ``realtime``) turns camera-motion compensation on unless the profile
     or ``--param`` set it (``explicit`` holds the names they set): a live camera moves, a
@@ -40,6 +39,10 @@ def open_frames(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[s
     ``auto`` scheduling clock the measured one: live, the tracker must keep up with the
     frames it really gets; a file tracked as fast as possible schedules on the modelled
     clock, so that it gives the same boxes on every machine load.
+
+    A caller builds its tracker between this and :func:`start_frames`: a live source's
+    frames keep coming from its first one on, and loading the models takes about a
+    second, after which the target is no longer where the first frame's box says.
     """
     from hclt_cli.io.sources import open_source
 
@@ -48,11 +51,19 @@ def open_frames(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[s
         params = params.with_values({"observer.camera_motion": True})
     if (src.live or realtime) and params.switching.clock == "auto":
         params = params.with_values({"switching.clock": "measured"})
+    return src, params
+
+
+def start_frames(stack: ExitStack, spec: str, src: Any, params: HCLTParams, realtime: bool,
+                 read_ahead: bool = False) -> tuple[Iterator[Any], Any, Any]:
+    """Start streaming from ``src`` (from :func:`open_input`) and read its first frame:
+    ``(frames, sampler, first)``. ``read_ahead`` decodes a file or folder on a reader
+    thread (:mod:`hclt_cli.io.read_ahead`)."""
     stream, sampler = _frames(src, params, realtime, stack, read_ahead)
     first = next(stream, None)
     if first is None:
         raise InputError(f"{spec}: no frame could be read")
-    return src, stream, sampler, first, params
+    return stream, sampler, first
 
 
 def _frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack,
