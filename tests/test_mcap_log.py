@@ -274,3 +274,19 @@ def test_the_run_sink_records_parameters_profile_and_source(tmp_path: Path):
     assert metadata["params"]["sampler.blur_threshold"] == str(params.sampler.blur_threshold)
     assert metadata["run"]["profile"] == "rk3588" and metadata["run"]["source"] == "camera 0 (640x480)"
     assert len(messages) == 4  # no images: annotations and state for 2 frames
+
+
+def test_chunks_are_closed_by_log_time_not_made_small(tmp_path: Path):
+    """The writer keeps an index entry per chunk in memory until the file is finished, so
+    a chunk spans up to half a second of log time (what a killed process loses) instead
+    of a few frames: 90 frames at 30 FPS, 3 s, are six chunks."""
+    from hclt_cli.io.mcap_log import CHUNK_SECONDS
+
+    with McapLog(tmp_path / "run.mcap", metadata=METADATA) as log:
+        for k, record in enumerate(records(90)):
+            log.log(frame(k % 20), record)
+    _, _, summary = read(tmp_path / "run.mcap")
+    spans = [(c.message_start_time, c.message_end_time) for c in summary.chunk_indexes]
+    assert len(spans) == 6
+    assert all(end - start <= CHUNK_SECONDS * 1e9 for start, end in spans)
+    assert all(later[0] > earlier[1] for earlier, later in zip(spans, spans[1:]))

@@ -16,7 +16,7 @@ Three topics, all JSON-encoded with their JSON Schemas registered in the file:
 The run's parameters and profile go into MCAP metadata records. :meth:`McapLog.close`
 finishes the file (summary, indexes, CRCs); the caller calls it in ``finally`` so that
 Ctrl-C, an error or a dead stream still leave a complete file. A process killed outright
-loses the summary and the chunk in progress (:data:`CHUNK_BYTES`); every earlier message
+loses the summary and the chunk in progress (at most :data:`CHUNK_SECONDS`); every earlier message
 is still there for a streaming reader or ``mcap recover``.
 """
 
@@ -50,10 +50,14 @@ ANNOTATIONS_TOPIC = "/hclt/annotations"
 STATE_TOPIC = "/hclt/state"
 FRAME_ID = "camera"
 RECORD_SCHEMA_NAME = "hclt.FrameRecord"
-CHUNK_BYTES = 64 * 1024
-"""Messages are written in chunks of about this size: what a process killed outright loses.
-Without images a frame's messages are a few KB, so this is under a second at 30 FPS (the
-library's 1 MiB default held up to forty frames with small images, minutes without)."""
+CHUNK_SECONDS = 0.5
+"""A chunk is closed once it spans this much log time: what a process killed outright loses,
+whatever its frames weigh."""
+CHUNK_BYTES = 1024 * 1024
+"""...or once it holds about this many bytes (the library's default). The writer keeps an
+index entry of about 650 bytes per chunk in memory until the file is finished, so chunks
+are bounded by time rather than made small: 64 KiB chunks with 320x240 images were one
+every 4 frames, 0.16 KB of memory a frame for as long as the run lasted."""
 FALLBACK_FPS = 30.0
 """A record without a timestamp is placed at ``frame / FALLBACK_FPS`` seconds."""
 
@@ -97,6 +101,8 @@ class McapLog:
         self.image_every = image_every
         self._jpegs = jpegs
         self.frames = 0
+        self._chunk_start: int | None = None
+        """Log time (ns) of the first frame in the chunk in progress."""
         self._frame_size = (0, 0)
         """The last image's width and height, for the overlays of a frame logged without one."""
         try:
@@ -139,6 +145,18 @@ class McapLog:
         self._write(self._annotations, messages.log_time, messages.annotations)
         self._write(self._state, messages.log_time, messages.state)
         self.frames += 1
+        self._end_chunk_by_time(messages.log_time)
+
+    def _end_chunk_by_time(self, log_time: int) -> None:
+        """Close the chunk in progress once it spans :data:`CHUNK_SECONDS`."""
+        if self._chunk_start is None or log_time < self._chunk_start:
+            self._chunk_start = log_time
+        elif log_time - self._chunk_start >= CHUNK_SECONDS * 1e9:
+            try:
+                self._writer.flush()
+            except OSError as err:
+                raise self._output_error(err) from None
+            self._chunk_start = None
 
     def write(self, frame: np.ndarray, record: FrameRecord) -> None:
         """The pipeline sink's call: :meth:`log` with the recovery fan and its last
