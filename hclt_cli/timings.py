@@ -6,8 +6,10 @@ the count, sum, minimum and maximum exactly and the first :data:`EXACT_VALUES` v
 themselves; past those, the values go into a histogram of log-spaced bins 1 % wide (the
 kept ones too, once). Quantiles are exact while the run is that short (every evaluation
 sequence and test run) and within 1 % of the true ones after; a short run pays nothing
-for the histogram. A measurement run that needs every value (``hclt profile``, whose length is
-bounded) asks for ``keep_all``.
+for the histogram. The kept values' buffer is reserved whole when a :class:`Timings` is
+made, so a long run's memory does not creep up over its first frames: a tracker on a board
+should reach its footprint at start-up and stay there. A measurement run that needs every
+value (``hclt profile``, whose length is bounded) asks for ``keep_all``.
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ class Timings:
         self.high = -math.inf
         self._zeros = 0
         self._bins = np.zeros(_BINS, np.int64)
-        self._kept = array("d")
+        self._kept = array("d") if keep_all else array("d", bytes(8 * EXACT_VALUES))
+        """Every value (``keep_all``), or a buffer of :data:`EXACT_VALUES` filled in order."""
         for value in values:
             self.append(value)
 
@@ -47,8 +50,11 @@ class Timings:
         self.count += 1
         self.total += ms
         self.low, self.high = min(self.low, ms), max(self.high, ms)
-        if self.keep_all or self.count <= EXACT_VALUES:
+        if self.keep_all:
             self._kept.append(ms)
+            return
+        if self.count <= EXACT_VALUES:
+            self._kept[self.count - 1] = ms
             return
         if self.count == EXACT_VALUES + 1:  # the first value past the kept ones
             for kept in self._kept:
@@ -66,22 +72,25 @@ class Timings:
 
     def __iter__(self) -> Iterator[float]:
         """The kept values (all of them unless the run outgrew :data:`EXACT_VALUES`)."""
-        return iter(self._kept)
+        return iter(self._filled())
 
     def __getitem__(self, index: slice) -> list[float]:
-        return list(self._kept[index])
+        return list(self._filled()[index])
+
+    def _filled(self) -> array[float]:
+        return self._kept if self.keep_all else self._kept[:min(self.count, EXACT_VALUES)]
 
     @property
     def exact(self) -> bool:
         """Whether every value is kept, so that quantiles are exact."""
-        return len(self._kept) == self.count
+        return self.keep_all or self.count <= EXACT_VALUES
 
     def percentile(self, q: float) -> float:
         """The ``q``-th percentile (0–100); NaN when empty."""
         if not self.count:
             return math.nan
         if self.exact:
-            return float(np.percentile(np.frombuffer(self._kept, np.float64), q))
+            return float(np.percentile(np.frombuffer(self._filled(), np.float64), q))
         rank = q / 100.0 * (self.count - 1)
         if rank < self._zeros:
             return 0.0

@@ -43,3 +43,21 @@ def test_keep_all_keeps_every_value_for_a_measurement_run():
 
 def test_an_empty_run_reports_nothing():
     assert all(math.isnan(v) for v in Timings().summary().values())
+
+
+def test_a_run_reaches_its_footprint_when_its_timings_are_made():
+    """A tracker on a board should not creep up in memory over its first frames: the
+    exact values' buffer is reserved whole, so appending allocates nothing."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        t = Timings()
+        before = tracemalloc.get_traced_memory()[0]
+        for k in range(EXACT_VALUES - 1):
+            t.append(float(k % 7))
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 2_000, f"{grown} bytes allocated by {EXACT_VALUES - 1} appends"
+    assert t.exact and t.percentile(50) == 3.0

@@ -49,9 +49,16 @@ class RecordSummary:
         self.drift_guards += record.drift_guard
         for stage in STAGES:
             self.stage_ms[stage].append(getattr(record, stage))
-        self.stage_ms_by_state.setdefault(record.state, Timings()).append(record.t_step_ms)
+        self._by_state(record.state).append(record.t_step_ms)
         if record.state == "NORMAL" and not record.sweep_active:
-            self.stage_ms_by_state.setdefault(CONFIDENT, Timings()).append(record.t_step_ms)
+            self._by_state(CONFIDENT).append(record.t_step_ms)
+
+    def _by_state(self, state: str) -> Timings:
+        """The step times of ``state``, made on its first frame (a Timings reserves its
+        buffer when made, so not one per call)."""
+        if state not in self.stage_ms_by_state:
+            self.stage_ms_by_state[state] = Timings()
+        return self.stage_ms_by_state[state]
 
 
 def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profile: str,
