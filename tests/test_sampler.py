@@ -296,6 +296,21 @@ def test_mjpeg_stream_is_sampled_blur_filtered_and_ends_cleanly(clip_frames):
     assert indices == sorted(indices) and len(set(indices)) == len(indices)
 
 
+def test_a_stream_hands_on_frames_read_after_it_starts_not_the_one_read_when_it_opened(clip_frames):
+    """Opening reads a frame to check the device; the caller then builds its tracker
+    (about a second) before it streams. The track must start on a frame of now."""
+    server = MjpegServer(jpegs_of(clip_frames[:40]), fps=60.0)
+    try:
+        with open_source(server.url, params=SamplerParams(reconnect_attempts=0)) as source:
+            time.sleep(0.3)  # the tracker being built
+            started = time.monotonic()
+            first = next(source.frames())
+            assert first.timestamp >= started
+            assert source.counters["grabbed"] >= 2 and source.counters["overwritten"] >= 1
+    finally:
+        server.close()
+
+
 def test_a_dropped_connection_is_reopened_and_the_stream_carries_on(clip_frames):
     jpegs = jpegs_of(clip_frames[:40])
     server = MjpegServer(jpegs, fps=80.0, drop_after=15)

@@ -335,8 +335,10 @@ class CaptureSource(LatestFrameSource):
     """A camera, network stream or GStreamer pipeline read through ``cv2.VideoCapture``.
 
     ``opener`` returns a fresh capture (possibly not opened); it is called once here and
-    again for each reconnection. The first frame is read here, so that a device that
-    opens but delivers nothing is an ``InputError`` too.
+    again for each reconnection. A first frame is read here, so that a device that opens
+    but delivers nothing is an ``InputError`` too; it is not handed on: the caller builds
+    its tracker before it streams (about a second), and a frame that old would be the one
+    the track starts on. The grabber's first frame is.
     """
 
     def __init__(
@@ -359,7 +361,9 @@ class CaptureSource(LatestFrameSource):
         if first is None:
             self._capture.release()
             raise InputError(f"{label} opened but delivered no frame")
-        self._publish(first)
+        # read from the device, and replaced by a newer frame before anyone read it
+        self.counters["grabbed"] += 1
+        self.counters["overwritten"] += 1
         self._index = 1
         h, w = first.image.shape[:2]
         # A camera's rate is what its driver negotiated; a stream's is often FFMPEG's
