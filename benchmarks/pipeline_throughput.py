@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+from clips import write_ping_pong
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -82,11 +83,7 @@ def make_clip(sequence: Path, frames: int, height: int, path: Path) -> str:
     images = [read_frame(p) for p in seq.frames]
     scale = height / images[0].shape[0]
     size = (round(images[0].shape[1] * scale / 2) * 2, height)
-    order = list(range(len(images))) + list(range(len(images) - 2, 0, -1))
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), 30.0, size)
-    for i in range(frames):
-        writer.write(cv2.resize(images[order[i % len(order)]], size, interpolation=cv2.INTER_AREA))
-    writer.release()
+    write_ping_pong([cv2.resize(image, size, interpolation=cv2.INTER_AREA) for image in images], frames, path)
     box = seq.init_box
     return ",".join(f"{v * scale:.1f}" for v in (box.x, box.y, box.w, box.h))
 

@@ -30,7 +30,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import cv2
+from clips import FPS, write_ping_pong
 from rich.console import Console
 from rich.progress import track
 from rich.table import Table
@@ -39,17 +39,6 @@ from hclt_cli.eval.datasets import discover, read_frame, select_sequences
 from hclt_cli.io.json_out import write_json
 
 MODES = {"hybrid": (), "rd-only": ("--rd-only",)}
-FPS = 30.0
-
-
-def make_clip(frames: list[Path], length: int, path: Path) -> None:
-    """``frames`` forwards, backwards, forwards... until at least ``length`` frames."""
-    images = [read_frame(p) for p in frames]
-    order = list(range(len(images))) + list(range(len(images) - 2, 0, -1))
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), FPS, (images[0].shape[1], images[0].shape[0]))
-    for i in range(max(length, len(images))):
-        writer.write(images[order[i % len(order)]])
-    writer.release()
 
 
 def run(clip: Path, box: str, extra: tuple[str, ...], out: Path) -> dict[str, Any]:
@@ -82,7 +71,7 @@ def main() -> None:
         for r, seq in track(jobs, description="clips replayed at 30 FPS"):
             clip = Path(tmp) / f"{seq.name}.mp4"
             if not clip.exists():
-                make_clip(list(seq.frames), args.frames, clip)
+                write_ping_pong([read_frame(p) for p in seq.frames], max(args.frames, len(seq.frames)), clip)
             box = ",".join(f"{v:.2f}" for v in seq.init_box.as_tuple())
             order = list(MODES) if r % 2 == 0 else list(reversed(MODES))
             for mode in order:
