@@ -166,6 +166,19 @@ class SwitchingParams(ParamGroup):
     gate is off in this mode, so that the share holds: with it, the gate's extra RD
     frames (where ``Q_t < τ_low``) raised RD on 33 % to 42 % of the frames for
     ViTTrack on the project sequences (``benchmarks/hybrid_speedup.py``)."""
+    rd_budget: float = bounded(0.0, low=0.0, high=100.0)
+    """The most RD calls per frame, every cause counted (the schedule, the gate, the FD's
+    doubts, the drift guard, the search while LOST, recovery candidates, sweep tiles,
+    hand-over proofs: :mod:`hclt_cli.loop.budget`), granted by priority — a loss first,
+    then the gate and the FD's doubts, then the schedule. The one number that trades
+    accuracy for speed: lower is faster and, below what the sequence needs, less accurate
+    where the FD cannot follow alone. 0 sets no budget of its own (``f_target`` still
+    implies one)."""
+    rd_budget_window: int = bounded(30, low=1, high=100000)
+    """Frames of budget the loop may save for a burst: after a stretch the FD tracked
+    alone, a loss or a run of doubts may spend this many frames' worth of calls at once
+    (then the budget's own rate). Longer rides out longer hard stretches at full RD
+    rate; shorter keeps the RD calls closer to even."""
     max_fd_run: int = bounded(10, low=0, high=10000)
     """Longest run of FD frames between two RD frames, whatever the timing says: the FD is
     re-anchored by the RD at least this often, since it has no scale update."""

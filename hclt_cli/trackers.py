@@ -163,14 +163,45 @@ class TrackerBuilder:
         return HCLTracker(rd, fd, params, recovery=recovery, name=name or f"{HYBRID_PREFIX}{params.runtime.rd}",
                           clock=clock or self.clock(params))
 
+    def sparse(self, name: str, runtime: RuntimeConfig) -> Tracker:
+        """A ``skip:`` or ``interleave:`` baseline (:mod:`hclt_cli.sparse`), its FD the
+        profile's."""
+        from hclt_cli.params import load_profile
+        from hclt_cli.sparse import SparseRD, parse_sparse_name
+
+        parsed = parse_sparse_name(name)
+        rd = cast(ReliableDetector, self.detector(parsed.rd, runtime, kind="rd"))
+        fd = None
+        if parsed.kind == "interleave":
+            fd = cast(FastDetector, self.detector(load_profile(self.profile).params().runtime.fd, runtime, kind="fd"))
+        return SparseRD(name, rd, parsed.share, fd)
+
+    def detectors_of(self, name: str) -> list[str]:
+        """The detectors a tracker of this name runs (their models fix its output)."""
+        from hclt_cli.params import load_profile
+        from hclt_cli.sparse import is_sparse, parse_sparse_name
+
+        if name.startswith(HYBRID_PREFIX):
+            params = self.hybrid_params(name)
+            return [params.runtime.rd, params.runtime.fd]
+        if is_sparse(name):
+            parsed = parse_sparse_name(name)
+            fd = load_profile(self.profile).params().runtime.fd
+            return [parsed.rd] + ([fd] if parsed.kind == "interleave" else [])
+        return [name]
+
     def check(self, names: list[str], runtime: RuntimeConfig) -> None:
         """Fail before any run starts on an unknown name or a missing/corrupt model: each
         tracker is built once and closed."""
+        from hclt_cli.sparse import is_sparse, parse_sparse_name
+
         known = tracker_names()
         for name in names:
             if name.startswith(HYBRID_PREFIX):
                 parse_hybrid_name(name)
                 self.hybrid_params(name)
+            elif is_sparse(name):
+                parse_sparse_name(name)
             elif name not in known:
                 raise ConfigError(f"unknown tracker {name!r}; known: {', '.join(known)}, or hclt:<rd>")
             close = getattr(self.build(name, runtime), "close", None)
@@ -179,9 +210,12 @@ class TrackerBuilder:
 
     def build(self, name: str, runtime: RuntimeConfig) -> Tracker:
         import hclt_cli.baselines  # noqa: F401
+        from hclt_cli.sparse import is_sparse
 
         if name.startswith(HYBRID_PREFIX):
             return self.hybrid(self.hybrid_params(name), runtime, name)
+        if is_sparse(name):
+            return self.sparse(name, runtime)
         if name in registered_trackers():
             return registered_trackers()[name][0](self.store(), runtime)
         if name in detector_specs():

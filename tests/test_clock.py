@@ -10,17 +10,19 @@ from hclt_cli.params import SwitchingParams
 def test_measured_clock_passes_the_wall_time_through():
     clock = MeasuredClock()
     assert not clock.modelled
-    assert clock.step_seconds([Choice.RD, Choice.FD], 0.0123) == 0.0123
+    assert clock.step_seconds(1, 1, 0.0123) == 0.0123
     assert clock.describe() == {"kind": "measured"}
 
 
 def test_modelled_clock_charges_fixed_costs_whatever_the_step_took():
     clock = ModelledClock(rd_ms=20.0, fd_ms=2.0, loop_ms=0.5)
     assert clock.modelled
-    assert clock.step_seconds([Choice.RD], 0.9) == pytest.approx(0.0205)
-    assert clock.step_seconds([Choice.FD], 0.0001) == pytest.approx(0.0025)
+    assert clock.step_seconds(1, 0, 0.9) == pytest.approx(0.0205)
+    assert clock.step_seconds(0, 1, 0.0001) == pytest.approx(0.0025)
     # a fallback frame ran both detectors
-    assert clock.step_seconds([Choice.FD, Choice.RD], 5.0) == pytest.approx(0.0225)
+    assert clock.step_seconds(1, 1, 5.0) == pytest.approx(0.0225)
+    # every RD call is charged: a LOST frame with the loop's search, a candidate and a tile
+    assert clock.step_seconds(3, 1, 5.0) == pytest.approx(0.0625)
 
 
 def test_later_cost_tables_override_earlier_ones_and_name_their_source():
@@ -37,9 +39,9 @@ def test_a_cost_no_table_has_is_measured_at_start_up_and_then_frozen():
     for seconds in (0.030, 0.010, 0.020):
         clock.seed(Choice.RD, seconds)
     clock.seed(Choice.FD, 9.0)  # the FD has a cost: its seed is ignored
-    assert clock.step_seconds([Choice.RD], 1.0) == pytest.approx(0.020)  # the median, frozen
+    assert clock.step_seconds(1, 0, 1.0) == pytest.approx(0.020)  # the median, frozen
     clock.seed(Choice.RD, 0.5)  # later measurements change nothing
-    assert clock.step_seconds([Choice.RD, Choice.FD], 1.0) == pytest.approx(0.0203)
+    assert clock.step_seconds(1, 1, 1.0) == pytest.approx(0.0203)
     described = clock.describe()
     assert described["rd_ms"] == pytest.approx(20.0) and described["sources"]["rd"] == "measured at start-up"
 
@@ -51,12 +53,14 @@ def test_with_a_modelled_clock_the_schedule_does_not_depend_on_the_measured_time
         clock = ModelledClock(rd_ms=50.0, fd_ms=5.0, loop_ms=0.0)
         switch = Switch(SwitchingParams(f_target=50.0, schedule="speed"))
         for seeded in (Choice.RD, Choice.FD):  # as HCLTracker.init seeds them
-            switch.observe(seeded, clock.step_seconds([seeded], wall))
+            calls = (1, 0) if seeded is Choice.RD else (0, 1)
+            switch.observe(calls[0], clock.step_seconds(*calls, wall))
         choices = []
         for k in range(20):
             choice = switch.choose(1.0).choice
             choices.append(choice)
-            switch.observe(choice, clock.step_seconds([choice], wall * (k + 1)))
+            calls = (1, 0) if choice is Choice.RD else (0, 1)
+            switch.observe(calls[0], clock.step_seconds(*calls, wall * (k + 1)))
         return choices
     assert run(0.001) == run(0.5)
     assert run(0.001).count(Choice.RD) < 20  # the modelled RD is too slow for 50 FPS

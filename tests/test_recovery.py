@@ -16,6 +16,7 @@ import pytest
 
 from hclt_cli.detectors.base import Detection
 from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.recovery import DistractedSearch, SearchState, lk_chain
@@ -27,6 +28,9 @@ from hclt_cli.trackers import TrackerBuilder
 
 REPO = Path(__file__).resolve().parents[1]
 THETA_P = 0.6
+
+UNBOUNDED = RDBudget(None, 30)
+"""A budget that grants every call (and counts it)."""
 
 
 # -- a scene whose motion is known ----------------------------------------------------------
@@ -145,7 +149,7 @@ def test_scene_gives_one_cluster_per_patch():
     state = _state(scene, rd)
     for k in range(1, 6):
         state.add_frame(scene.frames[k])
-    state.evaluate_one(0.0)
+    state.evaluate_one(0.0, UNBOUNDED)
     oldest = state.buffer[0]
     assert scene.index(oldest.image) == 1 and len(oldest.clusters) == 3
     centroids = [oldest.points[g].mean(axis=0) for g in oldest.clusters]
@@ -158,10 +162,10 @@ def test_nothing_is_evaluated_before_min_buffered_frames():
     state = _state(scene, rd, min_buffered=5)
     for k in range(1, 5):
         state.add_frame(scene.frames[k])
-        assert state.evaluate_one(0.0) is None
+        assert state.evaluate_one(0.0, UNBOUNDED) is None
     assert rd.calls == [] and state.tried == 0 and state.last is None
     state.add_frame(scene.frames[5])
-    state.evaluate_one(0.0)
+    state.evaluate_one(0.0, UNBOUNDED)
     assert len(rd.calls) == 1 and state.tried == 1
 
 
@@ -173,7 +177,7 @@ def test_clusters_of_the_oldest_frame_are_verified_one_per_call():
         state.add_frame(scene.frames[k])
     first = scene.frames[1]
     for n in range(1, 4):
-        assert state.evaluate_one(0.0) is None
+        assert state.evaluate_one(0.0, UNBOUNDED) is None
         assert len(rd.calls) == n and state.tried == n
     assert [c[0] for c in rd.calls] == [id(first)] * 3
     assert [_patch_of(scene, *c) for c in rd.calls] == [2, 0, 1]
@@ -184,7 +188,7 @@ def test_clusters_of_the_oldest_frame_are_verified_one_per_call():
     for _ in range(3):
         if len(rd.calls) > 3:
             break
-        state.evaluate_one(0.0)
+        state.evaluate_one(0.0, UNBOUNDED)
     assert scene.index(state.buffer[0].image) == 2
     assert rd.calls[3][0] == id(scene.frames[2]) and _patch_of(scene, *rd.calls[3]) == 2
 
@@ -199,10 +203,10 @@ def test_no_frame_passes_without_a_verification_while_clusters_remain():
     state = _state(scene, rd)
     for k in range(1, 5):
         state.add_frame(scene.frames[k])
-        state.evaluate_one(0.0)
+        state.evaluate_one(0.0, UNBOUNDED)
     for k in range(5, 17):
         state.add_frame(scene.frames[k])
-        state.evaluate_one(0.0)
+        state.evaluate_one(0.0, UNBOUNDED)
     assert len(rd.calls) == 12, f"{12 - len(rd.calls)} of 12 frames verified no candidate"
 
 
@@ -213,7 +217,7 @@ def test_a_candidate_below_accept_min_is_refused():
     state = _state(scene, rd)
     for k in range(1, 6):
         state.add_frame(scene.frames[k])
-    results = [state.evaluate_one(0.0) for _ in range(3)]  # patches 2, 0 (the target), 1
+    results = [state.evaluate_one(0.0, UNBOUNDED) for _ in range(3)]  # patches 2, 0 (the target), 1
     assert results == [None, None, None]
     assert _patch_of(scene, *rd.calls[1]) == 0
     assert state.best_q_cand == pytest.approx(weak)
@@ -227,8 +231,8 @@ def test_a_candidate_must_beat_the_best_quality_of_the_loss(best, taken):
     state = _state(scene, rd, accept_min=0.5)
     for k in range(1, 6):
         state.add_frame(scene.frames[k])
-    assert state.evaluate_one(best) is None  # patch 2: a miss either way
-    found = state.evaluate_one(best)  # patch 0: the target, Q_cand = 0.9
+    assert state.evaluate_one(best, UNBOUNDED) is None  # patch 2: a miss either way
+    found = state.evaluate_one(best, UNBOUNDED)  # patch 0: the target, Q_cand = 0.9
     assert _patch_of(scene, *rd.calls[1]) == 0 and state.last.q_cand == pytest.approx(0.9)
     assert (found is not None) is taken and state.last.accepted is taken
 
@@ -241,8 +245,8 @@ def test_an_accepted_candidate_is_carried_to_the_newest_buffered_frame():
     state = _state(scene, rd)
     for k in range(1, 9):
         state.add_frame(scene.frames[k])
-    assert state.evaluate_one(0.0) is None  # patch 2
-    box = state.evaluate_one(0.0)  # patch 0, the target
+    assert state.evaluate_one(0.0, UNBOUNDED) is None  # patch 2
+    box = state.evaluate_one(0.0, UNBOUNDED)  # patch 0, the target
     assert box is not None
     assert rd.calls[1][0] == id(scene.frames[1])
     assert box.center == pytest.approx(scene.pos(8), abs=1.0)
@@ -270,7 +274,7 @@ def test_the_buffer_never_exceeds_buffer_frames():
     for k in range(1, 30):
         state.add_frame(scene.frames[k])
         assert len(state.buffer) <= 6
-        state.evaluate_one(0.0)
+        state.evaluate_one(0.0, UNBOUNDED)
         assert len(state.buffer) <= 6
     # never evaluates: only the bound pops
     idle = _state(scene, rd, buffer_frames=6, min_buffered=6)
@@ -305,7 +309,7 @@ def test_step_does_not_wait_for_a_slow_rd():
         for i in range(25):
             while_busy += rd.busy
             t = time.perf_counter()
-            assert search.step(frame, FrameRecord(i + 1)) is None
+            assert search.step(frame, FrameRecord(i + 1), UNBOUNDED) is None
             times.append(time.perf_counter() - t)
             time.sleep(0.01)
         assert while_busy >= 3, "the RD was never busy during a step: the test proves nothing"
@@ -328,7 +332,7 @@ def test_a_failing_rd_is_counted_and_the_search_goes_on():
         while found is None and time.perf_counter() < end:
             i += 1
             rec = FrameRecord(i)
-            found = search.step(frame, rec)
+            found = search.step(frame, rec, UNBOUNDED)
             time.sleep(0.005)
         assert search.failures == 2 and search.last_error == "RuntimeError: boom"
         assert rec.recovery_failures == 2
@@ -373,7 +377,7 @@ def test_stop_drops_a_pending_result_of_the_old_loss():
         i = 0
         while not rd.entered.is_set() and i < 500:
             i += 1
-            assert search.step(frame, FrameRecord(i)) is None
+            assert search.step(frame, FrameRecord(i), UNBOUNDED) is None
             time.sleep(0.005)
         assert rd.entered.is_set()
         search.stop()
@@ -381,7 +385,7 @@ def test_stop_drops_a_pending_result_of_the_old_loss():
         gate.set()
         assert _wait(lambda: rd.returned >= 1 and search._found.qsize() >= 1), \
             "loss A's search found nothing"
-        assert search.step(frame, FrameRecord(i + 1)) is None
+        assert search.step(frame, FrameRecord(i + 1), UNBOUNDED) is None
         assert len(rd.calls) == 1  # no refinement of A's box on the main thread either
     finally:
         gate.set()
@@ -395,14 +399,14 @@ def test_close_ends_the_worker_thread():
     search = _thread_search(rd)
     search.start(frame, _loss())
     for i in range(8):
-        search.step(frame, FrameRecord(i + 1))
+        search.step(frame, FrameRecord(i + 1), UNBOUNDED)
         time.sleep(0.005)
     worker = search._thread
     assert worker is not None and worker.is_alive()
     search.close()
     assert not worker.is_alive()
     search.close()  # idempotent
-    assert search.step(frame, FrameRecord(99)) is None
+    assert search.step(frame, FrameRecord(99), UNBOUNDED) is None
 
 
 def test_the_fan_counts_every_frame_since_the_loss_even_when_the_worker_skips_frames():
@@ -420,16 +424,16 @@ def test_the_fan_counts_every_frame_since_the_loss_even_when_the_worker_skips_fr
         n = 0
         while not rd.entered.is_set() and n < 500:
             n += 1
-            search.step(frame, FrameRecord(n))
+            search.step(frame, FrameRecord(n), UNBOUNDED)
             time.sleep(0.005)
         for _ in range(10):  # the worker is held inside a verification: these are skipped
             n += 1
-            search.step(frame, FrameRecord(n))
+            search.step(frame, FrameRecord(n), UNBOUNDED)
         gate.set()
         assert _wait(lambda: search._inbox.empty() and not rd.busy)
         time.sleep(0.05)
         rec = FrameRecord(n + 1)
-        search.step(frame, rec)
+        search.step(frame, rec, UNBOUNDED)
         assert rec.fan_cx >= p_loss[0] + v[0] * n - 1e-6, (
             f"fan apex at x = {rec.fan_cx:.0f}, i.e. k = {(rec.fan_cx - p_loss[0]) / v[0]:.0f}, "
             f"after {n} frames")

@@ -12,6 +12,7 @@ import pytest
 from hclt_cli.detectors.base import Detection
 from hclt_cli.errors import ConfigError
 from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.recovery import DistractedSearch
@@ -24,6 +25,9 @@ from tests.test_recovery import FRAMES, HIDDEN, _table, hidden_target_clip
 
 THETA_P = 0.6
 FRAME = np.zeros((240, 320, 3), np.uint8)
+
+UNBOUNDED = RDBudget(None, 30)
+"""A budget that grants every call (and counts it)."""
 
 
 # -- the tile grid ------------------------------------------------------------------------
@@ -100,7 +104,7 @@ CURRENT = Box.from_center(30.0, 30.0, 20.0, 20.0)
 
 def _run(sweep, own=0.3, frames=30):
     for k in range(frames):
-        result = sweep.step(FRAME, CURRENT, own)
+        result = sweep.step(FRAME, CURRENT, own, None, UNBOUNDED)
         if result.found is not None:
             return k, result
     return None, None
@@ -136,10 +140,10 @@ def test_a_re_detection_back_on_the_current_box_is_refused():
 def test_stop_starts_the_next_round_nearest_the_new_box():
     rd = PlacedRD(target=(-500.0, -500.0))
     sweep = _sweep(rd)
-    sweep.step(FRAME, CURRENT, 0.3)
+    sweep.step(FRAME, CURRENT, 0.3, None, UNBOUNDED)
     sweep.stop()
     far = Box.from_center(300.0, 220.0, 20.0, 20.0)
-    result = sweep.step(FRAME, far, 0.3)
+    result = sweep.step(FRAME, far, 0.3, None, UNBOUNDED)
     nearest = tile_centres((320, 240), search_side((20.0, 20.0), 1.5), far.center)[0]
     assert result.center == pytest.approx(nearest)
 
@@ -159,7 +163,7 @@ def test_while_lost_the_distracted_search_runs_the_sweep_and_hands_its_find_back
     found = None
     for k in range(1, 30):
         record = FrameRecord(k, 0.0, *CURRENT.as_tuple(), raw_score=0.1, q_inst=0.1)
-        found = search.step(FRAME, record)
+        found = search.step(FRAME, record, UNBOUNDED)
         assert record.sweep_active and math.isfinite(record.sweep_score)
         if found is not None:
             break

@@ -24,23 +24,23 @@ def _run(switch: Switch, frames: int, q: float = 1.0) -> list[Choice]:
 
 def test_schedule_runs_one_rd_per_interval():
     sw = Switch(SwitchingParams(f_target=50.0))  # τ = 20 ms
-    sw.observe(Choice.RD, 0.050)
-    sw.observe(Choice.FD, 0.005)
+    sw.observe(1, 0.050)
+    sw.observe(0, 0.005)
     assert sw.interval() == 3
     assert _run(sw, 6) == [Choice.FD, Choice.FD, Choice.RD, Choice.FD, Choice.FD, Choice.RD]
 
 
 def test_time_ema():
     sw = Switch(SwitchingParams(time_ema=0.9))
-    sw.observe(Choice.RD, 0.010)
-    sw.observe(Choice.RD, 0.020)
+    sw.observe(1, 0.010)
+    sw.observe(1, 0.020)
     assert sw.t_rd == pytest.approx(0.011)
 
 
 def test_quality_gate_hysteresis():
     sw = Switch(SwitchingParams(f_target=50.0, tau_low=0.4, tau_high=0.65, schedule="speed"))
-    sw.observe(Choice.RD, 0.050)
-    sw.observe(Choice.FD, 0.005)
+    sw.observe(1, 0.050)
+    sw.observe(0, 0.005)
     assert sw.choose(0.39).reason == "gate"
     assert sw.choose(0.6).reason == "gate"  # between τ_low and τ_high: still gated
     assert sw.choose(0.65).reason == "gate"  # must exceed τ_high
@@ -79,8 +79,8 @@ def test_modes():
 
 def _economy(**values) -> Switch:
     sw = Switch(SwitchingParams(schedule="economy", **values))
-    sw.observe(Choice.RD, 0.004)  # the RD keeps up with 30 FPS: the speed rule allows every frame
-    sw.observe(Choice.FD, 0.0003)
+    sw.observe(1, 0.004)  # the RD keeps up with 30 FPS: the speed rule allows every frame
+    sw.observe(0, 0.0003)
     return sw
 
 
@@ -98,7 +98,7 @@ def test_economy_lengthens_fd_runs_on_agreement_and_halves_them_on_disagreement(
     assert _run(sw, 5) == [Choice.FD] * 4 + [Choice.RD]
     sw.agreement(False)
     assert sw.economy_interval == 2
-    sw.fallback()  # the FD doubted a detection: also halves
+    sw.fallback(True)  # the FD doubted a detection: also halves
     assert sw.economy_interval == 1
 
 
@@ -112,8 +112,8 @@ def test_economy_runs_are_capped_by_max_fd_run():
 
 def test_economy_never_runs_the_rd_more_often_than_the_speed_rule_allows():
     sw = Switch(SwitchingParams(schedule="economy", f_target=50.0))  # τ = 20 ms
-    sw.observe(Choice.RD, 0.050)
-    sw.observe(Choice.FD, 0.005)  # speed rule: N = 3
+    sw.observe(1, 0.050)
+    sw.observe(0, 0.005)  # speed rule: N = 3
     assert sw.interval() == 3 and sw.economy_interval == 1
     assert _run(sw, 6) == [Choice.FD, Choice.FD, Choice.RD] * 2
 

@@ -35,6 +35,7 @@ from hclt_cli.eval.redetection import RedetectionReport, redetection_report
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
 from hclt_cli.params import load_profile, parse_assignments
+from hclt_cli.sparse import is_sparse, parse_sparse_name
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder, split_tracker_list, tracker_names
 
 DATA_ROOT_ENV = "HCLT_DATA_ROOT"
@@ -202,27 +203,49 @@ def _print_summary(console: Console, reports: list[TrackerReport], per_sequence:
 
 
 def _print_hybrid_comparison(console: Console, reports: list[TrackerReport], builder: TrackerBuilder) -> None:
-    """The paper's Table 4 shape: each base RD beside its hybrids, with the speed-up."""
+    """The paper's Table 4 shape: each base RD beside its hybrids, with the speed-up and
+    the RD calls each hybrid made per frame (every cause), then those calls by cause."""
     by_name = {r.name: r for r in reports}
     rows = []
     for rep in reports:
-        if not rep.name.startswith(HYBRID_PREFIX):
-            continue
-        base = by_name.get(builder.hybrid_params(rep.name).runtime.rd)
-        if base is not None:
-            rows.append((base, rep))
+        if rep.name.startswith(HYBRID_PREFIX) or is_sparse(rep.name):
+            base = by_name.get(builder.detectors_of(rep.name)[0])
+            if base is not None:
+                rows.append((base, rep))
     if not rows:
         return
     table = Table(title="Base tracker vs hybrid (paper Table 4 shape)")
-    for col in ("base", "AUC", "prec.", "FPS", "hybrid", "AUC", "prec.", "FPS", "ΔAUC", "speed-up", "RD share"):
+    for col in ("base", "AUC", "prec.", "FPS", "hybrid", "AUC", "prec.", "FPS", "ΔAUC", "speed-up", "RD frames",
+                "RD calls/frame"):
         table.add_column(col, justify="left" if col in ("base", "hybrid") else "right")
     for base, hyb in rows:
         b, h = base.metrics.sequence_mean, hyb.metrics.sequence_mean
         share = _rd_share(hyb)
+        calls = hyb.calls_per_frame()
         table.add_row(escape(base.name), f"{b.auc:.3f}", f"{b.precision:.3f}", f"{base.tracking_fps:.0f}",
                       escape(hyb.name), f"{h.auc:.3f}", f"{h.precision:.3f}", f"{hyb.tracking_fps:.0f}",
                       f"{h.auc - b.auc:+.3f}", f"{hyb.tracking_fps / base.tracking_fps:.2f}×",
-                      "—" if share is None else f"{share:.0%}")
+                      "—" if share is None else f"{share:.0%}", "—" if calls is None else f"{calls['rd_calls']:.3f}")
+    console.print(table)
+    _print_calls_by_cause(console, [hyb for _, hyb in rows if hyb.name.startswith(HYBRID_PREFIX)])
+
+
+CAUSE_COLUMNS = (("schedule", "rd_schedule"), ("gate", "rd_gate"), ("doubt", "rd_doubt"), ("drift", "rd_drift"),
+                 ("lost", "rd_lost"), ("recovery", "rd_recovery"), ("sweep", "rd_sweep"),
+                 ("hand-over", "rd_handover"), ("refused", "rd_denied"), ("FD calls", "fd_calls"))
+
+
+def _print_calls_by_cause(console: Console, hybrids: list[TrackerReport]) -> None:
+    """Per hybrid, the RD calls per frame by what asked for them, the calls its budget
+    refused, and its FD calls per frame."""
+    table = Table(title="RD calls per frame by cause (and refused by the budget)")
+    table.add_column("hybrid")
+    for title, _ in CAUSE_COLUMNS:
+        table.add_column(title, justify="right")
+    for hyb in hybrids:
+        calls = hyb.calls_per_frame()
+        if calls is not None:
+            table.add_row(escape(hyb.name), *(f"{calls[key]:.3f}" for _, key in CAUSE_COLUMNS))
     console.print(table)
 
 
@@ -261,7 +284,10 @@ def _pct(value: float) -> str:
 
 
 def _rd_share(rep: TrackerReport) -> float | None:
-    """Share of RD frames, from the detector column the hybrid stores in its results."""
+    """Share of RD frames, from the detector column the hybrid stores in its results (a
+    ``skip:`` or ``interleave:`` baseline's is the share in its name)."""
+    if is_sparse(rep.name):
+        return parse_sparse_name(rep.name).share
     shares = [r.rd_frames for r in rep.results.values() if r.rd_frames is not None]
     frames = rep.frames
     return sum(shares) / frames if shares and frames else None
@@ -274,4 +300,6 @@ def _print_tracker_list(console: Console) -> None:
     for name, summary in tracker_names().items():
         table.add_row(escape(name), summary)
     table.add_row("hclt:<rd>[name=value,...]", "the hybrid closed loop with that RD (FD, profile and --param as given)")
+    table.add_row("skip:<rd>[share=S]", "baseline: the RD on a share S of the frames, the last box held between")
+    table.add_row("interleave:<rd>[share=S]", "baseline: the RD on a share S of the frames, KCF between, no loop")
     console.print(table)

@@ -46,6 +46,16 @@ class TrackerReport:
         total = sum(float(r.frame_s[1:].sum()) for r in self.results.values())
         return self.frames / total if total > 0 else math.nan
 
+    def calls_per_frame(self) -> dict[str, float] | None:
+        """A hybrid's detector calls per tracked frame over all sequences (``rd_calls``,
+        ``fd_calls``, the RD's by cause ``rd_<cause>``, and ``rd_denied``, the calls the
+        budget refused); None for a tracker without records."""
+        stored = [r.calls for r in self.results.values()]
+        if not stored or any(c is None for c in stored) or not self.frames:
+            return None
+        keys = stored[0].keys() if stored[0] else ()
+        return {k: sum(c[k] for c in stored if c is not None) / self.frames for k in keys}
+
     def per_frame_ms(self, q: float) -> float:
         """Percentile ``q`` of the per-frame tracker time, in ms."""
         times = np.concatenate([r.tracker_s[1:] for r in self.results.values()])
@@ -86,6 +96,7 @@ def report_dict(reports: list[TrackerReport], *, dataset: str, root: Path, extra
             "frame_fps": rep.frame_fps,
             "tracker_ms_p50": rep.per_frame_ms(50),
             "tracker_ms_p95": rep.per_frame_ms(95),
+            "calls_per_frame": rep.calls_per_frame(),
             "sequences": {
                 s.name: {**_scores(s), "n_scored": s.n_scored, "tracking_fps": rep.results[s.name].tracking_fps}
                 for s in m.sequences

@@ -32,7 +32,7 @@ import numpy as np
 from hclt_cli.geometry import Box
 from hclt_cli.io.csv_log import CsvRecordWriter, read_records
 from hclt_cli.io.json_out import write_json
-from hclt_cli.loop.record import DECISION_COLUMNS, FrameRecord
+from hclt_cli.loop.record import CALL_COLUMNS, DECISION_COLUMNS, FrameRecord
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,9 @@ class SequenceResult:
     frame_s: np.ndarray
     rd_frames: int | None = None
     """Frames on which a hybrid ran its RD (from its records); None for other trackers."""
+    calls: dict[str, int] | None = None
+    """A hybrid's detector calls over the tracked frames (init excluded), from its
+    records: ``rd_calls``, ``fd_calls`` and the RD's by cause (``rd_<cause>``)."""
 
     @property
     def tracking_fps(self) -> float:
@@ -108,11 +111,15 @@ def read_result(results_dir: Path, dataset: str, tracker: str, sequence: str) ->
         return None
     boxes = tuple(Box(*map(float, r[:4])) for r in rows)
     rec_path = records_path(results_dir, dataset, tracker, sequence)
+    rd_frames, calls = None, None
     try:
-        rd_frames = sum(r["detector"] == "RD" for r in read_records(rec_path)) if rec_path.is_file() else None
+        if rec_path.is_file():
+            tracked = read_records(rec_path)[1:]
+            rd_frames = sum(r["detector"] == "RD" for r in tracked)
+            calls = {c: sum(int(r[c]) for r in tracked) for c in CALL_COLUMNS}
     except (OSError, ValueError, KeyError):
         return None
-    return SequenceResult(boxes, rows[:, 4].copy(), times[:, 0].copy(), times[:, 1].copy(), rd_frames)
+    return SequenceResult(boxes, rows[:, 4].copy(), times[:, 0].copy(), times[:, 1].copy(), rd_frames, calls)
 
 
 def config_path(results_dir: Path, dataset: str, tracker: str) -> Path:

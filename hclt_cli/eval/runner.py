@@ -84,13 +84,11 @@ def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
 
     config: dict[str, Any] = {"tracker": name, "source": source_fingerprint(), "libraries": library_versions(),
                               "cpu": cpu_identity()}
-    detectors = [name]
     if name.startswith(HYBRID_PREFIX):
         params = setup.builder.hybrid_params(name)
         config["params"] = params.as_dict()
         config["clock"] = setup.builder.clock(params).describe()
-        detectors = [params.runtime.rd, params.runtime.fd]
-    config["models"] = _model_digests(detectors, setup.builder)
+    config["models"] = _model_digests(setup.builder.detectors_of(name), setup.builder)
     return json.loads(json.dumps(config))
 
 

@@ -17,7 +17,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.record import CALL_COLUMNS, FrameRecord
 from hclt_cli.pipeline import RunStats
 from hclt_cli.timings import Timings
 
@@ -38,6 +38,8 @@ class RecordSummary:
     sweeps: int = 0
     """Frames whose box came from the global sweep."""
     drift_guards: int = 0
+    calls: Counter[str] = field(default_factory=Counter)
+    """Detector calls over the tracked frames (:data:`~hclt_cli.loop.record.CALL_COLUMNS`)."""
     stage_ms: dict[str, Timings] = field(default_factory=lambda: {s: Timings() for s in STAGES})
     stage_ms_by_state: dict[str, Timings] = field(default_factory=lambda: {"NORMAL": Timings(), "LOST": Timings()})
 
@@ -47,6 +49,8 @@ class RecordSummary:
         self.recoveries += record.recovered
         self.sweeps += record.swept
         self.drift_guards += record.drift_guard
+        for column in CALL_COLUMNS:
+            self.calls[column] += getattr(record, column)
         for stage in STAGES:
             self.stage_ms[stage].append(getattr(record, stage))
         self._by_state(record.state).append(record.t_step_ms)
@@ -82,6 +86,7 @@ def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profil
         "cpu_ms_per_frame": stats.cpu_s * 1000.0 / frames if frames else math.nan,
         "rd_share": summary.detectors["RD"] / tracked if tracked else math.nan,
         "fd_share": summary.detectors["FD"] / tracked if tracked else math.nan,
+        "calls_per_frame": {c: summary.calls[c] / tracked if tracked else math.nan for c in CALL_COLUMNS},
         "lost_frames": summary.states["LOST"],
         "recoveries": summary.recoveries,
         "sweep_handovers": summary.sweeps,

@@ -35,9 +35,10 @@ class Clock(Protocol):
     modelled: bool
     """True when the time does not depend on the machine's load."""
 
-    def step_seconds(self, calls: Sequence[Choice], measured_s: float) -> float:
-        """The time to account for a step that made the detector ``calls`` (in order;
-        two when an FD detection was replaced by an RD one) and took ``measured_s``."""
+    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float) -> float:
+        """The time to account for a step that made ``rd_calls`` RD calls (every cause:
+        the schedule's, a replaced FD detection's, the recovery's...) and ``fd_calls`` FD
+        calls and took ``measured_s``."""
         ...
 
     def seed(self, choice: Choice, measured_s: float) -> None:
@@ -54,7 +55,7 @@ class MeasuredClock:
 
     modelled = False
 
-    def step_seconds(self, calls: Sequence[Choice], measured_s: float) -> float:
+    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float) -> float:
         return measured_s
 
     def seed(self, choice: Choice, measured_s: float) -> None:
@@ -78,11 +79,15 @@ class ModelledClock:
     modelled = True
     _seeds: dict[Choice, list[float]] = field(default_factory=dict, repr=False)
 
-    def step_seconds(self, calls: Sequence[Choice], measured_s: float) -> float:
-        costs = [self._frozen(c) for c in calls]
-        if any(c is None for c in costs):  # no cost and no seed: nothing to model yet
-            return measured_s
-        return (self.loop_ms + sum(c for c in costs if c is not None)) / 1000.0
+    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float) -> float:
+        total = self.loop_ms
+        for choice, count in ((Choice.RD, rd_calls), (Choice.FD, fd_calls)):
+            if count:
+                cost = self._frozen(choice)
+                if cost is None:  # no cost and no seed: nothing to model yet
+                    return measured_s
+                total += count * cost
+        return total / 1000.0
 
     def seed(self, choice: Choice, measured_s: float) -> None:
         if self._given(choice) is None:

@@ -10,6 +10,7 @@ from typing import Protocol
 
 from hclt_cli.detectors.base import Frame
 from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.record import FrameRecord
 
 
@@ -42,11 +43,12 @@ class Recovery(Protocol):
 
     def start(self, frame: Frame, loss: LossInfo) -> None: ...
 
-    def step(self, frame: Frame, record: FrameRecord) -> Box | None:
+    def step(self, frame: Frame, record: FrameRecord, budget: RDBudget) -> Box | None:
         """Called once per LOST frame, must return quickly; a recovered box in this
         frame's coordinates, or None. The record holds the frame's box and raw score so
         far. May fill the record's recovery fields; with a box, ``record.q_cand`` is its
-        quality, which ``Q_t`` restarts from."""
+        quality, which ``Q_t`` restarts from. Every RD call the search makes is asked of
+        ``budget`` first."""
 
     def stop(self) -> None: ...
 

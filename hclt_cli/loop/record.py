@@ -38,11 +38,36 @@ class FrameRecord:
     detector: str = "init"
     """RD, FD, or init."""
     switch_reason: str = ""
-    """Why the switch chose it: schedule, economy, share, gate, cap, mode; fallback (the
-    FD doubted its detection) or drift (it strayed from the prediction) when an RD
-    detection replaced the FD's on the same frame."""
+    """Why the switch chose it: schedule, economy, share, gate, cap, mode, budget (the RD
+    was wanted and the budget refused it); fallback (the FD doubted its detection) or
+    drift (it strayed from the prediction) when an RD detection replaced the FD's on the
+    same frame."""
     interval: int = 1
     """Current interleaving N (one RD frame every N)."""
+    rd_calls: int = 0
+    """RD calls made on this frame, every cause counted (the ``rd_<cause>`` columns)."""
+    fd_calls: int = 0
+    """FD calls made on this frame (its detection, the economy's check on an RD frame)."""
+    rd_schedule: int = 0
+    """RD calls the switch's schedule made (:class:`~hclt_cli.loop.budget.Cause`)."""
+    rd_gate: int = 0
+    """RD calls the quality gate made."""
+    rd_doubt: int = 0
+    """RD calls that replaced an FD detection that doubted itself."""
+    rd_drift: int = 0
+    """RD calls that replaced an FD box the drift guard caught."""
+    rd_lost: int = 0
+    """RD calls of the loop's own search while LOST."""
+    rd_recovery: int = 0
+    """RD calls verifying distracted-search candidates."""
+    rd_sweep: int = 0
+    """RD calls searching sweep tiles."""
+    rd_handover: int = 0
+    """RD calls proving a hand-over (a sweep find or a recovered candidate) on this frame."""
+    rd_denied: int = 0
+    """RD calls asked for on this frame that the budget refused."""
+    rd_credit: float = math.nan
+    """The budget's credit after this frame, in RD calls (NaN: no budget)."""
     fd_check_iou: float = math.nan
     """Economy schedule, RD frames: IoU of the FD's box, searched on the same frame, with
     the RD's (the FD *agrees* at ``agree_iou`` or more)."""
@@ -160,6 +185,9 @@ class FrameRecord:
 
 POSITIONAL = tuple(f.name for f in dataclasses.fields(FrameRecord) if f.metadata.get("px"))
 COLUMNS = tuple(f.name for f in dataclasses.fields(FrameRecord))
+CALL_COLUMNS = ("rd_calls", "fd_calls", "rd_schedule", "rd_gate", "rd_doubt", "rd_drift", "rd_lost", "rd_recovery",
+                "rd_sweep", "rd_handover", "rd_denied")
+"""The detector-call counts of a frame: what it cost, in calls, and why."""
 DECISION_COLUMNS = tuple(c for c in COLUMNS if not (c.startswith("t_") and c.endswith("_ms")))
 """Every field but the wall-clock stage times: what the loop saw and decided, which is the
 same on every run of a modelled clock (an evaluation's stored records)."""

@@ -32,6 +32,7 @@ import numpy as np
 
 from hclt_cli.detectors.base import Frame, ReliableDetector
 from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.search_geometry import Fan, Link, carry, carry_along, cluster_points, fan_at, fan_mask
@@ -51,6 +52,8 @@ class _Work:
     """The loop's box on that frame (the sweep does not move the track onto it)."""
     confidence: float
     """The confidence of the loop's detection there, which a sweep tile must clearly beat."""
+    budget: RDBudget
+    """Grants the search's RD calls."""
 
 
 @dataclass
@@ -115,9 +118,9 @@ class SearchState:
         while len(self.buffer) > self.params.buffer_frames:
             self.buffer.pop(0)
 
-    def evaluate_one(self, best_quality: float) -> Box | None:
-        """Verify the next cluster of the oldest buffered frame; a box in the newest
-        buffered frame when a candidate is accepted."""
+    def evaluate_one(self, best_quality: float, budget: RDBudget) -> Box | None:
+        """Verify the next cluster of the oldest buffered frame, if ``budget`` grants the
+        RD call; a box in the newest buffered frame when a candidate is accepted."""
         size = self.loss.box.size
         eps = math.sqrt(size[0] * size[1])
         while len(self.buffer) >= self.params.min_buffered:
@@ -128,6 +131,8 @@ class SearchState:
                 break
             self.buffer.pop(0)  # used up: the next oldest frame is evaluated now
         else:
+            return None
+        if not budget.grant(Cause.RECOVERY):
             return None
         group = oldest.clusters[oldest.next_cluster]
         oldest.next_cluster += 1
@@ -225,6 +230,8 @@ class DistractedSearch:
         self._best_quality = 0.0
         self._generation = 0
         self._found: queue.Queue[tuple[int, Box]] = queue.Queue()
+        self._unproven: tuple[int, Box] | None = None
+        """A found place whose proof on the current frame the budget has not granted yet."""
         self._inbox: queue.Queue[_Work | None] = queue.Queue(maxsize=1)
         self._k = 0
         """Frames handed over since the last good frame of the current loss."""
@@ -247,22 +254,25 @@ class DistractedSearch:
             self._thread = threading.Thread(target=self._work, name="hclt-recovery", daemon=True)
             self._thread.start()
 
-    def step(self, frame: Frame, record: FrameRecord) -> Box | None:
+    def step(self, frame: Frame, record: FrameRecord, budget: RDBudget) -> Box | None:
         """Hand over this LOST frame; a recovered box for it, if the search found one
-        (then ``record.q_cand`` is that box's ``Q_cand`` on this frame)."""
+        (then ``record.q_cand`` is that box's ``Q_cand`` on this frame). Every RD call of
+        the search is asked of ``budget``."""
         if self._state is None:
             return None
         if not math.isnan(record.q_inst):
             self._best_quality = max(self._best_quality, record.q_inst)
         self._k += 1
-        work = _Work(self._generation, frame, self._best_quality, self._k, record.box, record.score)
+        work = _Work(self._generation, frame, self._best_quality, self._k, record.box, record.score, budget)
         if self.params.worker == "inline":
             self._search(work)
         else:
             self._offer(work)
         self._fill(record)
         found = self._take_found()
-        refined = None if found is None else self._refine(frame, found)
+        if found is None:
+            return None
+        refined = self._refine(frame, found, budget)
         if refined is None:
             return None
         box, record.q_cand = refined
@@ -272,6 +282,7 @@ class DistractedSearch:
         with self._lock:
             self._generation += 1
             self._state = None
+            self._unproven = None
 
     def close(self) -> None:
         """End the worker thread (idempotent)."""
@@ -311,10 +322,11 @@ class DistractedSearch:
             return
         try:
             state.add_frame(work.frame, work.k)
-            found = state.evaluate_one(work.best_quality)
+            found = state.evaluate_one(work.best_quality, work.budget)
             if found is None and self.sweep is not None:
-                self._tile = self.sweep.step(work.frame, work.box, work.confidence, state.loss.looks_like_target)
-                found = self._tile.found
+                self._tile = self.sweep.step(work.frame, work.box, work.confidence, state.loss.looks_like_target,
+                                             work.budget)
+                found = None if self._tile is None else self._tile.found
         except Exception as err:  # noqa: BLE001 - the search must never take the loop down
             self.failures += 1
             self.last_error = f"{type(err).__name__}: {err}"
@@ -326,6 +338,13 @@ class DistractedSearch:
             self._found.put((generation, found))
 
     def _take_found(self) -> Box | None:
+        """The place found that waits for its proof, else the newest found, of the current
+        loss."""
+        if self._unproven is not None:
+            generation, box = self._unproven
+            self._unproven = None
+            if generation == self._generation:
+                return box
         while True:
             try:
                 generation, box = self._found.get_nowait()
@@ -334,16 +353,22 @@ class DistractedSearch:
             if generation == self._generation:
                 return box
 
-    def _refine(self, frame: Frame, box: Box) -> tuple[Box, float] | None:
+    def _refine(self, frame: Frame, box: Box, budget: RDBudget) -> tuple[Box, float] | None:
         """An RD detection on the current frame at the carried position: the search's
         newest buffered frame may be a frame or two behind the loop, and the LK chain
         may have drifted a little, so a miss is tried once more with a search region half
         as large again (the widest the Siamese RDs still localise well at). The box must
-        pass the loss's appearance proof again, on this frame."""
+        pass the loss's appearance proof again, on this frame. Each detection is a
+        hand-over's proof, asked of ``budget``; a place whose first proof it refuses waits
+        for the next frame."""
         state = self._state
         check = None if state is None else state.loss.looks_like_target
         try:
             for scale in (1.0, 1.5):
+                if not budget.grant(Cause.HANDOVER):
+                    if scale == 1.0:
+                        self._unproven = (self._generation, box)
+                    return None
                 det = self.rd.detect(frame, box.center, box.size, search_scale=scale)
                 q_cand = min(max(det.confidence / self.theta_p, 0.0), 1.0)
                 if q_cand >= self.params.accept_min and (check is None or check(frame, det.box)):

@@ -38,6 +38,7 @@ import numpy as np
 
 from hclt_cli.detectors.base import Frame, ReliableDetector
 from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.params import SweepParams
 
 SAME_PLACE_IOU = 0.5
@@ -103,23 +104,30 @@ class GlobalSweep:
         self._tiles, self._next = [], 0
 
     def step(self, frame: Frame, box: Box, own_confidence: float,
-             looks_like_target: Callable[[Frame, Box], bool] | None = None) -> SweepResult:
+             looks_like_target: Callable[[Frame, Box], bool] | None, budget: RDBudget) -> SweepResult | None:
         """Search the next tile of ``frame``; ``box`` and ``own_confidence`` are the
         current track's box and its detection's confidence. Starts a round from ``box`` if
         none is running. ``looks_like_target``: a further proof a found place must pass
         (the loop's appearance check); a place that fails it is passed over and the round
-        goes on."""
+        goes on. Each RD call is asked of ``budget`` (a tile as a sweep call, its
+        confirmation as a hand-over's proof); None when it granted no tile, and a tile
+        whose confirmation it refused is searched again next time."""
         assert self.size is not None, "reset() first"
         p = self.params
+        if not budget.grant(Cause.SWEEP):
+            return None
         side = search_side(self.size, p.search_scale)
         if not self._tiles:
             h, w = frame.shape[:2]
             self._tiles = tile_centres((w, h), side, box.center)
         center = self._tiles[self._next]
-        self._next = (self._next + 1) % len(self._tiles)
         wide = self.rd.detect(frame, center, self.size, search_scale=p.search_scale)
         if wide.confidence < p.floor or wide.confidence <= own_confidence + p.margin:
+            self._advance()
             return SweepResult(center, side, wide.confidence)
+        if not budget.grant(Cause.HANDOVER):
+            return SweepResult(center, side, wide.confidence)
+        self._advance()
         near = self.rd.detect(frame, wide.box.center, self.size)
         if near.confidence < p.floor or near.box.iou(box) >= SAME_PLACE_IOU:
             return SweepResult(center, side, wide.confidence)
@@ -128,3 +136,6 @@ class GlobalSweep:
         self.stop()
         return SweepResult(center, side, wide.confidence, near.box,
                            min(max(near.confidence / self.theta_p, 0.0), 1.0))
+
+    def _advance(self) -> None:
+        self._next = (self._next + 1) % len(self._tiles)

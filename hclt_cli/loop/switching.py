@@ -30,6 +30,16 @@ sequence the FD follows well settles at long FD runs, one it does not (fast moti
 rotation, clutter) at the RD on nearly every frame, with no threshold fitted to either.
 The speed rule's ``N`` still bounds it from below: the RD never runs more often than the
 frame budget allows.
+
+**The RD budget** (:mod:`hclt_cli.loop.budget`) has the last word on every RD frame the
+switch wants: it grants the call by its cause (the gate before the schedule; a LOST frame
+before both), and where it refuses, the FD runs (reason ``budget``). Its rate is
+``switching.rd_budget`` calls per frame, or less where ``f_target`` implies less: with
+step times ``t_RD`` (a frame with one RD call) and ``t_FD`` (a frame with none), a mean
+of ``b`` RD calls per frame meets ``τ`` exactly when
+``b ≤ (τ − t_FD)/(t_RD − t_FD)`` (:meth:`Switch.implied_budget`), which is the speed
+rule's ``1/N`` before rounding. The ablation modes (``rd-only``, ``fd-only``) fix the
+detector and are not budgeted.
 """
 
 from __future__ import annotations
@@ -38,6 +48,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.params import SwitchingParams
 
 PROBE_AFTER = 3
@@ -64,7 +75,8 @@ class Decision:
     choice: Choice
     reason: str
     """``schedule`` (speed rule), ``economy``, ``gate`` (quality gate forced RD), ``share``
-    (fixed schedule), ``mode`` (rd-only / fd-only), ``cap`` (longest FD run reached)."""
+    (fixed schedule), ``mode`` (rd-only / fd-only), ``cap`` (longest FD run reached),
+    ``budget`` (the RD was wanted, the budget refused it: the FD runs)."""
     interval: int
     """The current interleaving ``N``: one RD frame every ``N`` (the economy's ``N_econ``
     when that schedule runs)."""
@@ -73,8 +85,10 @@ class Decision:
 class Switch:
     """Decides RD or FD for each frame and keeps the timing and gate state for it."""
 
-    def __init__(self, params: SwitchingParams) -> None:
+    def __init__(self, params: SwitchingParams, budget: RDBudget | None = None) -> None:
         self.params = params
+        self.budget = budget or RDBudget(None, params.rd_budget_window)
+        """Grants the RD frames this switch wants (shared with the rest of the loop)."""
         self.t_rd: float | None = None
         self.t_fd: float | None = None
         self.gated = False
@@ -88,7 +102,8 @@ class Switch:
         """The last RD detection was confident enough for the FD to take over from it."""
 
     def reset(self) -> None:
-        """A new track (init, or a recovery hand-back): the FD has to earn its runs again."""
+        """A new track (init, or a recovery hand-back): the FD has to earn its runs again.
+        At init the budget starts full too; a hand-back keeps what the loss left of it."""
         self.gated = False
         self.since_rd = 0
         self._share_credit = 0.0
@@ -112,31 +127,56 @@ class Switch:
         else:
             self.economy_interval = max(1, self.economy_interval // 2)
 
-    def observe(self, choice: Choice, seconds: float) -> None:
-        """Fold one step's time into ``t_RD`` or ``t_FD`` (EMA)."""
+    def observe(self, rd_calls: int, seconds: float) -> None:
+        """Fold one step's time into ``t_RD`` or ``t_FD`` (EMA): a step without an RD
+        call is an FD frame; one with ``k`` calls counts as an RD frame of one call, its
+        time beyond ``t_FD`` divided by ``k``."""
         a = self.params.time_ema
-        if choice is Choice.RD:
-            self.t_rd = seconds if self.t_rd is None else a * self.t_rd + (1 - a) * seconds
-        else:
+        if rd_calls == 0:
             self.t_fd = seconds if self.t_fd is None else a * self.t_fd + (1 - a) * seconds
+            return
+        if rd_calls > 1 and self.t_fd is not None:
+            seconds = self.t_fd + (seconds - self.t_fd) / rd_calls
+        self.t_rd = seconds if self.t_rd is None else a * self.t_rd + (1 - a) * seconds
 
     def interval(self) -> int:
         if self.t_rd is None or self.t_fd is None:
             return 1
         return interleave_interval(self.t_rd, self.t_fd, 1.0 / self.params.f_target, self.params.max_fd_run + 1)
 
+    def implied_budget(self) -> float | None:
+        """The RD calls per frame that ``f_target`` allows at the current step times:
+        ``(τ − t_FD)/(t_RD − t_FD)``, at least one call every ``max_fd_run + 1`` frames
+        (as the speed rule); None before both times are known or when the RD costs no
+        more than the FD."""
+        if self.t_rd is None or self.t_fd is None or self.t_rd <= self.t_fd:
+            return None
+        floor = 1.0 / (self.params.max_fd_run + 1)
+        return max(floor, (1.0 / self.params.f_target - self.t_fd) / (self.t_rd - self.t_fd))
+
+    def budget_rate(self) -> float | None:
+        """The budget's rate for the next frame: ``rd_budget`` (0: none) or what
+        ``f_target`` implies, whichever is lower; None (unbounded) in the ablation modes."""
+        p = self.params
+        if p.mode != "hybrid":
+            return None
+        rates = [r for r in (p.rd_budget or None, self.implied_budget()) if r is not None]
+        return min(rates) if rates else None
+
     def vouch(self, confident: bool) -> None:
         """After an RD frame: whether its detection was confident. The economy schedule
         lets the FD take over on the next frame only from a confident one."""
         self._vouched = confident
 
-    def fallback(self) -> None:
-        """The loop replaced an uncertain FD detection by an RD one on this frame: it
+    def fallback(self, replaced: bool) -> None:
+        """The FD's detection on this frame was uncertain (or strayed): the economy's next
+        FD run is halved. ``replaced``: the loop replaced it by an RD detection, which
         counts as this cycle's RD frame (and, in fixed-share mode, spends the share's
-        credit), so the RD budget moves to where it was needed instead of growing."""
-        self.since_rd = 0
-        if self.params.rd_share > 0:
-            self._share_credit -= 1.0
+        credit), so the RD moves to where it was needed instead of adding to it."""
+        if replaced:
+            self.since_rd = 0
+            if self.params.rd_share > 0:
+                self._share_credit -= 1.0
         self.economy_interval = max(1, self.economy_interval // 2)
 
     def update_gate(self, q_t: float) -> bool:
@@ -147,8 +187,22 @@ class Switch:
             self.gated = True
         return self.gated
 
-    def choose(self, q_t: float) -> Decision:
-        """The detector for this frame, given the quality after the previous frame."""
+    def choose(self, q_t: float, lost: bool = False) -> Decision:
+        """The detector for this frame, given the quality after the previous frame and
+        whether the target is LOST: the schedule's choice (:meth:`_want`), an RD frame
+        only where the budget grants it. The first decision of a frame: the budget's
+        credit for the frame accrues here."""
+        self.budget.next_frame(self.budget_rate())
+        decision = self._want(q_t)
+        if decision.choice is Choice.RD:
+            cause = Cause.LOST if lost else Cause.GATE if decision.reason == "gate" else Cause.SCHEDULE
+            if not self.budget.grant(cause):
+                decision = Decision(Choice.FD, "budget", decision.interval)
+        self._advance(decision)
+        return decision
+
+    def _want(self, q_t: float) -> Decision:
+        """What the schedule asks for on this frame, before the budget."""
         p = self.params
         n = self.interval()
         gated = p.rd_share == 0 and self.update_gate(q_t)
@@ -170,6 +224,10 @@ class Switch:
             decision = Decision(Choice.RD if due else Choice.FD, "economy", every)
         else:
             decision = Decision(Choice.RD if self.since_rd + 1 >= n else Choice.FD, "schedule", n)
+        return decision
+
+    def _advance(self, decision: Decision) -> None:
+        """The schedule's state after this frame's decision."""
         if decision.choice is Choice.RD:
             self.since_rd = 0
             if decision.reason == "share":
@@ -180,4 +238,3 @@ class Switch:
                     self._rd_run, self.economy_interval = 0, 2
         else:
             self.since_rd += 1
-        return decision

@@ -22,6 +22,7 @@ import numpy as np
 
 from hclt_cli.detectors.base import Detection, FastDetector, Frame, ReliableDetector
 from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
 from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
@@ -51,7 +52,9 @@ class HCLTracker:
         """What the switch is told each step cost (:mod:`hclt_cli.loop.clock`)."""
         self.name = name or f"hclt:{rd.name}"
         self.observer = TrackingStateObserver(params.observer)
-        self.switch = Switch(params.switching)
+        self.budget = RDBudget(None, params.switching.rd_budget_window)
+        """Every RD call of a step is granted by it and counted (:mod:`hclt_cli.loop.budget`)."""
+        self.switch = Switch(params.switching, self.budget)
         self.quality = QualityScore(params.quality)
         self.hysteresis = Hysteresis(params.hysteresis)
         self.histogram = HistogramSimilarity(params.quality)
@@ -84,6 +87,8 @@ class HCLTracker:
         self._last_good: tuple[int, Box, tuple[float, float]] | None = None
         """(frame, box, velocity) of the last frame that was not bad: where a loss is
         taken to have happened."""
+        self._fd_calls = 0
+        """FD detections made in the current step."""
 
     # -- Tracker protocol ---------------------------------------------------------------
 
@@ -102,6 +107,7 @@ class HCLTracker:
         self.quality.reset()
         self.hysteresis.reset()
         self.switch.reset()
+        self.budget.reset()
         self._init_size = box.size
         if self.sweep is not None:
             self.sweep.reset(box.size)
@@ -143,6 +149,7 @@ class HCLTracker:
         work = self._work(frame)
         rec = FrameRecord(index, timestamp)
         lost = self.hysteresis.state is TrackState.LOST
+        self._fd_calls = 0
 
         t = time.perf_counter()
         v_cam = self.camera.estimate(work, self.box, dt) if self.params.observer.camera_motion else None
@@ -152,13 +159,13 @@ class HCLTracker:
         center, anchor = self._predict(work, dt, v_cam, lost, rec)
         rec.t_predict_ms = _ms(t)
 
-        decision = self.switch.choose(self.quality.q_t)
+        decision = self.switch.choose(self.quality.q_t, lost)
         rec.detector, rec.switch_reason, rec.interval = decision.choice.value, decision.reason, decision.interval
         size = self.box.size
         rec.search_cx, rec.search_cy, rec.search_w, rec.search_h = center[0], center[1], size[0], size[1]
 
         t = time.perf_counter()
-        choice, det, calls = self._detect(work, decision.choice, center, size, anchor, lost, rec)
+        choice, det = self._detect(work, decision.choice, center, size, anchor, lost, rec)
         rec.t_detect_ms = _ms(t)
 
         t = time.perf_counter()
@@ -182,10 +189,23 @@ class HCLTracker:
         rec.t_sweep_ms = _ms(t)
 
         self._commit(out, flow is not None, rec)
+        self._count_calls(rec)
         step_s = time.perf_counter() - t_start
-        self.switch.observe(choice, self.clock.step_seconds(calls, step_s))
+        self.switch.observe(rec.rd_calls, self.clock.step_seconds(rec.rd_calls, rec.fd_calls, step_s))
         rec.t_step_ms = step_s * 1000.0
         return rec.scaled(1.0 / self.scale)
+
+    def _count_calls(self, rec: FrameRecord) -> None:
+        """The step's detector calls into the record: the RD's by cause, as the budget
+        granted them, and the FD's."""
+        calls, rec.rd_denied = self.budget.take_counts()
+        rec.rd_schedule, rec.rd_gate = calls[Cause.SCHEDULE], calls[Cause.GATE]
+        rec.rd_doubt, rec.rd_drift = calls[Cause.DOUBT], calls[Cause.DRIFT]
+        rec.rd_lost, rec.rd_recovery = calls[Cause.LOST], calls[Cause.RECOVERY]
+        rec.rd_sweep, rec.rd_handover = calls[Cause.SWEEP], calls[Cause.HANDOVER]
+        rec.rd_calls, rec.fd_calls = sum(calls.values()), self._fd_calls
+        if self.budget.bounded:
+            rec.rd_credit = self.budget.credit
 
     def _predict(self, work: np.ndarray, dt: float, v_cam: np.ndarray | None, lost: bool,
                  rec: FrameRecord) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -244,37 +264,46 @@ class HCLTracker:
         rec.state = self.hysteresis.state.value
 
     def _detect(self, work: np.ndarray, choice: Choice, center: tuple[float, float], size: tuple[float, float],
-                anchor: tuple[float, float], lost: bool, rec: FrameRecord) -> tuple[Choice, Detection, list[Choice]]:
-        """Run the chosen detector: ``(choice, detection, calls)``, ``calls`` being every
-        detector call made, in order.
+                anchor: tuple[float, float], lost: bool, rec: FrameRecord) -> tuple[Choice, Detection]:
+        """Run the chosen detector: ``(choice, detection)``.
 
         An FD detection that doubts itself (confidence below ``fd_fallback_score``) or, in
         the economy schedule, strays from the prediction (the drift guard) is replaced by
-        an RD detection on the same frame. On an economy RD frame the FD searches too, and
-        whether its box agreed with the RD's sets how long the next FD run may be (only
-        after an FD run: there is nothing to judge after an RD frame)."""
+        an RD detection on the same frame, where the budget grants one; where it does not,
+        the FD's detection stands (a stray one is then caught by the drift guard, as in
+        the paper). On an economy RD frame the FD searches too, and whether its box agreed
+        with the RD's sets how long the next FD run may be (only after an FD run: there is
+        nothing to judge after an RD frame)."""
         sw = self.params.switching
         if choice is Choice.FD:
             self._fd_ready()
-            det = self.fd.detect(work, center, size)
+            det = self._fd_detect(work, center, size)
             stray = self.switch.economy and self._strays(det.box, anchor)
             if det.confidence >= sw.fd_fallback_score and not stray:
-                return Choice.FD, det, [Choice.FD]
+                return Choice.FD, det
+            replaced = self.budget.grant(Cause.LOST if lost else Cause.DRIFT if stray else Cause.DOUBT)
+            self.switch.fallback(replaced)
+            if not replaced:
+                return Choice.FD, det
             rec.detector, rec.switch_reason = Choice.RD.value, "drift" if stray else "fallback"
-            self.switch.fallback()
             det = self.rd.detect(work, center, size, elapsed=self._rd_elapsed())
             self.switch.vouch(det.confidence >= sw.fd_fallback_score)
-            return Choice.RD, det, [Choice.FD, Choice.RD]
+            return Choice.RD, det
         elapsed = self._rd_elapsed()
         det = self.rd.detect(work, center, size, elapsed=elapsed)
         self.switch.vouch(det.confidence >= sw.fd_fallback_score)
         if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
-            return Choice.RD, det, [Choice.RD]
+            return Choice.RD, det
         self._fd_ready()
-        check = self.fd.detect(work, center, size)
+        check = self._fd_detect(work, center, size)
         rec.fd_check_iou = check.box.iou(det.box)
         self.switch.agreement(rec.fd_check_iou >= sw.agree_iou)
-        return Choice.RD, det, [Choice.RD, Choice.FD]
+        return Choice.RD, det
+
+    def _fd_detect(self, work: np.ndarray, center: tuple[float, float], size: tuple[float, float]) -> Detection:
+        """An FD detection, counted for the step's cost."""
+        self._fd_calls += 1
+        return self.fd.detect(work, center, size)
 
     def _rd_elapsed(self) -> int:
         """Frames since the RD last gave the track its size (its size smoothing catches up
@@ -361,7 +390,7 @@ class HCLTracker:
         if self.recovery is not None:
             rec.recovery_active = True
             rec.x, rec.y, rec.w, rec.h = out.as_tuple()
-            found = self.recovery.step(work, rec)
+            found = self.recovery.step(work, rec, self.budget)
             if found is not None:
                 self._restart(work, found, rec.q_cand)
                 self.hysteresis.reset()
@@ -394,7 +423,9 @@ class HCLTracker:
         (``docs/design-choices.md``)."""
         if self.sweep is None or rec.recovered or self.hysteresis.state is not TrackState.LOST:
             return box
-        result = self.sweep.step(work, box, own_confidence, self.appearance.test(self.histogram))
+        result = self.sweep.step(work, box, own_confidence, self.appearance.test(self.histogram), self.budget)
+        if result is None:
+            return box
         rec.sweep_active, (rec.sweep_cx, rec.sweep_cy) = True, result.center
         rec.sweep_side, rec.sweep_score = result.side, result.score
         if result.found is None:
@@ -464,7 +495,8 @@ class HCLTracker:
                 detector.detect(work, box.center, box.size)
                 times.append(time.perf_counter() - t)
                 self.clock.seed(choice, times[-1])
-            self.switch.observe(choice, self.clock.step_seconds([choice], sorted(times)[len(times) // 2]))
+            rd_calls, fd_calls = (1, 0) if choice is Choice.RD else (0, 1)
+            self.switch.observe(rd_calls, self.clock.step_seconds(rd_calls, fd_calls, sorted(times)[len(times) // 2]))
 
     def _work(self, frame: Frame) -> np.ndarray:
         if self.scale == 1.0:

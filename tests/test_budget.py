@@ -1,0 +1,188 @@
+"""The RD budget: its rate and bursts, its priorities, and that the loop counts and pays
+every RD call it makes, whatever asked for it."""
+
+from __future__ import annotations
+
+import pytest
+
+from hclt_cli.loop.budget import TIER, Cause, RDBudget
+from hclt_cli.loop.switching import Choice, Switch
+from hclt_cli.params import SwitchingParams
+
+
+def _asking(budget: RDBudget, cause: Cause, frames: int) -> list[bool]:
+    """``cause`` asks for one call on every frame: which were granted."""
+    granted = []
+    for _ in range(frames):
+        budget.next_frame(budget.per_frame)
+        granted.append(budget.grant(cause))
+    return granted
+
+
+def test_the_budget_grants_its_rate_on_average_and_spreads_the_calls():
+    budget = RDBudget(0.25, window=8)  # two calls of credit at the start
+    granted = _asking(budget, Cause.SCHEDULE, 400)
+    assert sum(granted) == pytest.approx(0.25 * 400, abs=2)
+    # once the start's credit is spent, one call every fourth frame, never two in a row
+    steady = granted[20:]
+    assert not any(a and b for a, b in zip(steady, steady[1:], strict=False))
+    assert all(sum(steady[k:k + 4]) == 1 for k in range(0, len(steady) - 4, 4))
+
+
+def test_no_span_of_frames_holds_more_than_its_share_and_a_window():
+    budget = RDBudget(0.2, window=10)
+    granted = _asking(budget, Cause.LOST, 300)  # the highest tier, asking every frame
+    for n in (1, 5, 10, 30, 100):
+        worst = max(sum(granted[k:k + n]) for k in range(len(granted) - n + 1))
+        assert worst <= 0.2 * (n + 10) + 1e-9
+
+
+def test_a_loss_is_granted_what_a_doubt_and_the_schedule_must_leave():
+    """At the same credit, the schedule keeps two calls for the tiers above it and the
+    doubts keep one for a loss."""
+    loss = {Cause.LOST, Cause.RECOVERY, Cause.SWEEP, Cause.HANDOVER}
+    for credit, granted in ((0.9, set()), (1.5, loss), (2.5, loss | {Cause.GATE, Cause.DOUBT, Cause.DRIFT}),
+                            (3.0, set(Cause))):
+        for cause in Cause:
+            budget = RDBudget(0.5, window=10)
+            budget.credit = credit
+            assert budget.grant(cause) == (cause in granted), (credit, cause)
+    assert TIER[Cause.HANDOVER] == TIER[Cause.RECOVERY] == TIER[Cause.SWEEP] == TIER[Cause.LOST] == 0
+
+
+def test_a_small_budget_still_grants_every_tier():
+    budget = RDBudget(0.05, window=10)  # depth 1 call: no room for reserves
+    assert budget.grant(Cause.SCHEDULE)
+
+
+def test_calls_are_counted_by_cause_until_taken():
+    budget = RDBudget(None, window=30)
+    for cause in (Cause.SCHEDULE, Cause.SWEEP, Cause.SWEEP):
+        assert budget.grant(cause)
+    calls, denied = budget.take_counts()
+    assert calls == {Cause.SCHEDULE: 1, Cause.SWEEP: 2} and denied == 0
+    assert budget.take_counts() == ({}, 0)
+    scarce = RDBudget(0.1, window=10)
+    assert scarce.grant(Cause.LOST) and not scarce.grant(Cause.LOST)
+    assert scarce.take_counts()[1] == 1
+
+
+def test_the_switch_runs_the_fd_where_the_budget_refuses_the_rd():
+    sw = Switch(SwitchingParams(rd_budget=0.25, rd_budget_window=4))  # one call of credit
+    decisions = [sw.choose(0.1) for _ in range(12)]  # Q_t under τ_low: the gate wants every frame
+    rd = [d for d in decisions if d.choice is Choice.RD]
+    assert [d.reason for d in rd] == ["gate"] * len(rd)
+    assert {d.reason for d in decisions if d.choice is Choice.FD} == {"budget"}
+    assert len(rd) == pytest.approx(0.25 * 12 + 1, abs=1)
+
+
+def test_f_target_implies_a_budget_from_the_step_times():
+    sw = Switch(SwitchingParams(f_target=50.0))  # τ = 20 ms
+    sw.observe(1, 0.050)
+    sw.observe(0, 0.005)
+    # (τ − t_FD)/(t_RD − t_FD) = 15/45: the speed rule's N = 3 before rounding
+    assert sw.implied_budget() == pytest.approx(1 / 3)
+    assert sw.budget_rate() == pytest.approx(1 / 3)
+    budgeted = Switch(SwitchingParams(f_target=50.0, rd_budget=0.2))
+    budgeted.observe(1, 0.050)
+    budgeted.observe(0, 0.005)
+    assert budgeted.budget_rate() == pytest.approx(0.2)  # the lower of the two
+    assert Switch(SwitchingParams(mode="rd-only", rd_budget=0.2)).budget_rate() is None  # ablations are not budgeted
+
+
+def test_a_step_with_several_rd_calls_counts_as_that_many_rd_frames():
+    sw = Switch(SwitchingParams())
+    sw.observe(0, 0.001)
+    sw.observe(3, 0.031)  # three RD calls of 10 ms beside the FD frame's 1 ms
+    assert sw.t_rd == pytest.approx(0.011)
+
+
+CAUSE_COLUMNS = {Cause.SCHEDULE: "rd_schedule", Cause.GATE: "rd_gate", Cause.DOUBT: "rd_doubt",
+                 Cause.DRIFT: "rd_drift", Cause.LOST: "rd_lost", Cause.RECOVERY: "rd_recovery",
+                 Cause.SWEEP: "rd_sweep", Cause.HANDOVER: "rd_handover"}
+
+
+def _counted(detector, counts: dict[str, int], key: str) -> None:
+    """Count every ``detect`` call of ``detector`` (the loop, its recovery and its sweep
+    share the one instance) into ``counts[key]``."""
+    inner = detector.detect
+
+    def detect(*args, **kwargs):
+        counts[key] += 1
+        return inner(*args, **kwargs)
+
+    detector.detect = detect
+
+
+def _yamaha_run(model_dir, data_root, **values):
+    """``hclt:vittrack`` over the long-term sequence as ``hclt eval`` runs it, every
+    detector call counted: (records, calls per step)."""
+    from hclt_cli.eval.datasets import load_sequence, read_frame
+    from hclt_cli.params import load_profile
+    from hclt_cli.runtime.config import RuntimeConfig
+    from hclt_cli.trackers import TrackerBuilder
+
+    seq = load_sequence(data_root / "vot" / "yamaha", dataset="vot")
+    params = load_profile("pc").params().with_values({"runtime.rd": "vittrack", "recovery.worker": "inline",
+                                                      **values})
+    builder = TrackerBuilder(model_dir)
+    tracker = builder.hybrid(params, RuntimeConfig(intra_op_threads=1, opencv_threads=1))
+    counts = {"rd": 0, "fd": 0}
+    try:
+        tracker.init(read_frame(seq.frames[0]), seq.init_box)
+        _counted(tracker.rd, counts, "rd")
+        _counted(tracker.fd, counts, "fd")
+        records, made = [], []
+        for path in seq.frames[1:]:
+            before = dict(counts)
+            records.append(tracker.step(read_frame(path)))
+            made.append((counts["rd"] - before["rd"], counts["fd"] - before["fd"]))
+    finally:
+        tracker.close()
+    return records, made
+
+
+@pytest.mark.slow
+def test_every_rd_call_of_the_loop_its_recovery_and_its_sweep_is_counted_by_its_cause(model_dir, data_root):
+    records, made = _yamaha_run(model_dir, data_root, **{"switching.rd_budget": 0})
+    seen: dict[Cause, int] = dict.fromkeys(Cause, 0)
+    for rec, (rd_calls, fd_calls) in zip(records, made, strict=True):
+        by_cause = {c: getattr(rec, col) for c, col in CAUSE_COLUMNS.items()}
+        assert rec.rd_calls == rd_calls == sum(by_cause.values()), rec
+        assert rec.fd_calls == fd_calls, rec
+        for cause, n in by_cause.items():
+            seen[cause] += n
+    # the long-term sequence exercises every cause but the drift guard (scripted below)
+    assert all(seen[c] > 0 for c in Cause if c is not Cause.DRIFT), seen
+
+
+@pytest.mark.slow
+def test_the_loop_never_spends_more_than_its_budget(model_dir, data_root):
+    records, made = _yamaha_run(model_dir, data_root, **{"switching.rd_budget": 0.2,
+                                                         "switching.rd_budget_window": 10})
+    calls = [rd for rd, _ in made]
+    assert sum(calls) <= 0.2 * (len(calls) + 10)
+    for n in (5, 30, 200):
+        assert max(sum(calls[k:k + n]) for k in range(len(calls) - n + 1)) <= 0.2 * (n + 10) + 1e-9
+    assert sum(r.rd_denied for r in records) > 0  # the budget did refuse calls here
+    assert {r.switch_reason for r in records if r.detector == "FD"} >= {"budget"}
+
+
+def test_a_stray_fd_box_is_replaced_by_the_rd_as_a_drift_call_or_guarded_when_refused():
+    from tests.test_loop import Scripted, _frame, _tracker
+
+    from hclt_cli.geometry import Box
+
+    rd, fd = Scripted("rd"), Scripted("fd", offset=(200.0, 0.0), score=0.99)
+    t = _tracker(rd, fd, use_feedforward="off", warmup_frames=0)
+    t.init(_frame(), Box(100, 100, 20, 20))
+    records = [t.step(_frame()) for _ in range(6)]
+    drift = [r for r in records if r.rd_drift]
+    assert drift and all(r.switch_reason == "drift" and r.rd_calls == 1 and r.fd_calls == 1 for r in drift)
+    # with no budget left for it, the FD's stray box is caught by the drift guard instead
+    rd, fd = Scripted("rd"), Scripted("fd", offset=(200.0, 0.0), score=0.99)
+    t = _tracker(rd, fd, use_feedforward="off", warmup_frames=0, rd_budget=0.01, rd_budget_window=1)
+    t.init(_frame(), Box(100, 100, 20, 20))
+    records = [t.step(_frame()) for _ in range(6)]
+    guarded = [r for r in records if r.detector == "FD" and r.rd_denied]
+    assert guarded and all(r.drift_guard and r.rd_calls == 0 for r in guarded)
