@@ -166,7 +166,9 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     """
     from hclt_cli.io.frames import check_init_box, open_input, start_frames
     from hclt_cli.io.live_view import parse_address
-    from hclt_cli.io.outputs import close_all, open_outputs
+    from hclt_cli.io.outputs import close_all, open_outputs, output_files
+    from hclt_cli.io.path_guard import refuse_collisions
+    from hclt_cli.io.sources import files_read
 
     start = as_box(box)
     overrides = tuple((key, str(value)) for key, value in (params or {}).items())
@@ -179,6 +181,10 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     if max_frames is not None and max_frames < 1:
         raise InputError(f"max_frames must be at least 1, got {max_frames}")
     live_address = parse_address(live) if live is not None else None
+    if out is not None:
+        written, removed = output_files(Path(out), not video, Path(out) / "track.mcap" if mcap else None)
+        inputs = files_read(str(source)) + ([("the device profile", profile.path)] if profile.path else [])
+        refuse_collisions(inputs, written, removed)
     with ExitStack() as stack:
         run_params = builder.hybrid_params(name) if hybrid else profile.params()
         src, run_params = open_input(stack, str(source), run_params, set(dict(overrides)) | set(profile.overrides),

@@ -66,7 +66,9 @@ from hclt_cli.geometry import Box
 from hclt_cli.io.fps_report import RecordSummary
 from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
-from hclt_cli.io.outputs import open_outputs
+from hclt_cli.io.outputs import open_outputs, output_files
+from hclt_cli.io.path_guard import refuse_collisions
+from hclt_cli.io.sources import files_read
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.params import HCLTParams, Profile, builtin_profiles, load_profile
 from hclt_cli.pipeline import RunStats
@@ -128,6 +130,13 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
                          "exclude each other")
     prof = load_profile(device)
     spec, box = _source_and_box(source, init_box, init_from)
+    written, removed = output_files(out_dir, False, None) if out_dir is not None else ([], [])
+    refuse_collisions(
+        [*files_read(spec), *((what, path) for what, path in (
+            ("the --device profile", prof.path), ("the --init-from file", init_from),
+            ("the --calibration file", calibration)) if path is not None)],
+        [*written, *((what, path) for what, path in (("--json", json_path), ("--save-calibration", save_calibration))
+                     if path is not None)], removed)
     builder = TrackerBuilder(model_dir)
     info = probe_device()
     detected = detect_mode(info, rd_npu_check(prof.params(), builder))

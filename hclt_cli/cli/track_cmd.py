@@ -28,9 +28,10 @@ from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.live_view import LiveView, is_loopback, parse_address
-from hclt_cli.io.outputs import close_all, open_outputs
+from hclt_cli.io.outputs import close_all, open_outputs, output_files
+from hclt_cli.io.path_guard import refuse_collisions
 from hclt_cli.io.sink_thread import SinkThread
-from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked
+from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked, files_read
 from hclt_cli.io.video_sink import VIDEO_CODECS, AnnotatedVideoSink
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, load_profile, parse_assignments
@@ -97,6 +98,13 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     if no_mcap and mcap_path is not None:
         raise InputError("--mcap and --no-mcap exclude each other")
     live = parse_address(live_address) if live_address is not None else None
+    out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
+    mcap = None if no_mcap else mcap_path or out / "track.mcap"
+    written, removed = output_files(out, no_video, mcap)
+    inputs = [*files_read(source), *((what, path) for what, path in (
+        ("the --device profile", profile.path), ("the --init-from file", init_from),
+        ("the --calibration file", calibration)) if path is not None)]
+    refuse_collisions(inputs, [*written, ("the report", out / "report.json")], removed)
 
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
@@ -105,8 +113,6 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         stack.callback(tracker.close)
         frames, sampler, first = start_frames(stack, source, src, hclt_params, realtime, read_ahead=not inline_io)
         check_init_box(box, first.image)
-        out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
-        mcap = None if no_mcap else mcap_path or out / "track.mcap"
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
         sinks = open_outputs(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,

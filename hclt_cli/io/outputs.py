@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hclt_cli.io.csv_log import CsvRecordWriter
+from hclt_cli.io.path_guard import Named, same_file
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.params import HCLTParams
@@ -30,9 +31,8 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     (:data:`~hclt_cli.io.video_sink.VIDEO_CODECS`); ``live`` (host, port) adds the live
     view (:mod:`hclt_cli.io.live_view`), always on a thread of its own that drops images
     when it falls behind, whatever ``threads`` says: a viewer must never hold the loop up."""
-    for path, kept in ((out / "track.mp4", not no_video), (out / "track.mcap", mcap_path == out / "track.mcap")):
-        if not kept:
-            path.unlink(missing_ok=True)
+    for _, path in output_files(out, no_video, mcap_path)[1]:
+        path.unlink(missing_ok=True)
     opened: list[tuple[Sink, Path | None]] = []
     jpegs = None
     try:
@@ -62,6 +62,20 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
                 created.unlink(missing_ok=True)
         raise
     return [sink for sink, _ in opened]
+
+
+def output_files(out: Path, no_video: bool, mcap_path: Path | None) -> tuple[list[Named], list[Named]]:
+    """``(written, removed)``: the files :func:`open_outputs` writes in ``out`` (and the
+    MCAP log wherever ``mcap_path`` puts it), and those of an earlier run it removes, each
+    named for a message (:func:`hclt_cli.io.path_guard.refuse_collisions` checks them)."""
+    written: list[Named] = [("the CSV", out / "track.csv")]
+    removed: list[Named] = []
+    (removed if no_video else written).append(("the video", out / "track.mp4"))
+    if mcap_path is not None:
+        written.append(("the MCAP log", mcap_path))
+    if mcap_path is None or not same_file(mcap_path, out / "track.mcap"):
+        removed.append(("an earlier run's MCAP log", out / "track.mcap"))
+    return written, removed
 
 
 def close_all(sinks: Sequence[Sink]) -> BaseException | None:

@@ -503,6 +503,22 @@ def open_source(
     return VideoFileSource(path, folder_fps)
 
 
+def files_read(spec: str) -> list[tuple[str, Path]]:
+    """The files a run from ``spec`` reads, named for a message: the video file, or every
+    image of a folder; none for a camera, a stream or a pipeline. A spec that names
+    nothing readable gives none (:func:`open_source` says why)."""
+    text = spec.strip()
+    path = Path(text).expanduser()
+    if not path.exists() or _URL.match(text) or text.isdigit():
+        return []
+    if path.is_dir():
+        try:
+            return [("an image of the source folder", image) for image in _folder_images(path)]
+        except InputError:
+            return []
+    return [("the source", path)]
+
+
 def _check_readable(path: Path) -> None:
     """An :class:`InputError` saying why ``path`` cannot be opened (permission denied, an
     I/O error), which OpenCV would only report as "no frame decoded"."""
