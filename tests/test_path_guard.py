@@ -1,4 +1,4 @@
-"""An output is never an input: ``hclt track`` and
+"""An output is never an input and two outputs are never one file: ``hclt track`` and
 the library's ``track(out=...)`` refuse such paths with one line before anything is
 opened for writing, so the source, the ground truth, a profile or a calibration file
 survive a mistyped ``--out`` or ``--mcap`` byte for byte."""
@@ -73,6 +73,10 @@ CASES = {
                                    "--out", "{X}/run"], "the --calibration file"),
     "the report is the ground truth": (["{X}/track.mp4", "--init-from", "{X}/run/report.json", "--out", "{X}/run"],
                                        "the --init-from file"),
+    "--mcap is the CSV": (["{X}/track.mp4", "--mcap", "{X}/run/track.csv", "--out", "{X}/run"], "are one file"),
+    "--mcap is the video": (["{X}/track.mp4", "--mcap", "{X}/run/track.mp4", "--out", "{X}/run"], "are one file"),
+    "--mcap is the report": (["{X}/track.mp4", "--mcap", "{X}/run/./report.json", "--out", "{X}/run"],
+                             "are one file"),
 }
 
 
@@ -119,7 +123,8 @@ def test_hard_links_are_one_file_and_distinct_files_pass(tmp_path):
 
 def test_hclt_profile_refuses_them_too(work, model_dir):
     before = snapshot(work)
-    for extra, message in ((["--json", str(work / "track.mp4")], "is the source"),):
+    for extra, message in ((["--json", str(work / "track.mp4")], "is the source"),
+                           (["--out", str(work / "run"), "--json", str(work / "run" / "track.csv")], "are one file")):
         status, stderr = hclt_here("profile", "--device", "pc", str(work / "track.mp4"), "--init", "166,153,44,32",
                                    *extra, "--model-dir", str(model_dir))
         assert status == 2 and stderr.count("\n") == 1 and message in stderr, stderr

@@ -1,13 +1,14 @@
-"""An output may never be an input.
+"""An output may never be an input, and two outputs never one file.
 
 A run that opens its own source video for writing truncates it while it is still being
-read, which loses a user's data without a word. So every command that writes files
-names its inputs and outputs here first, and is refused with one line before anything
-is opened for writing.
+read, and two outputs given one name leave only the last one written: both lose a
+user's data without a word. So every command that writes files names its inputs and
+outputs here first, and is refused with one line before anything is opened for writing.
 
 "The same file" is decided as the operating system sees it, not by spelling: an output
 that exists is compared with the inputs by device and inode (so a symlink, a hard link,
-``..`` or another spelling of the same path is caught).
+``..`` or another spelling of the same path is caught), and two outputs, which need not
+exist yet, by their resolved paths as well.
 """
 
 from __future__ import annotations
@@ -25,17 +26,23 @@ Named = tuple[str, Path]
 
 def refuse_collisions(inputs: Iterable[Named], outputs: Iterable[Named], removed: Iterable[Named] = ()) -> None:
     """An :class:`InputError` if an output (or a file the run removes, ``removed``) is one
-    of the ``inputs``."""
+    of the ``inputs``, or if two ``outputs`` are one file."""
     read: dict[tuple[int, int], Named] = {}
     for what, path in inputs:
         identity = _identity(path)
         if identity is not None:
             read.setdefault(identity, (what, path))
+    written: list[tuple[str, Path, Path, tuple[int, int] | None]] = []
     for what, path in outputs:
         identity = _identity(path)
         if identity in read:
             source, source_path = read[identity]
             raise InputError(f"{what} {path} is {source} {source_path}: an output may never overwrite an input")
+        resolved = _resolved(path)
+        for other, other_path, other_resolved, other_identity in written:
+            if resolved == other_resolved or (identity is not None and identity == other_identity):
+                raise InputError(f"{what} {path} and {other} {other_path} are one file: give them different names")
+        written.append((what, path, resolved, identity))
     for what, path in removed:
         identity = _identity(path)
         if identity in read:
