@@ -109,7 +109,8 @@ def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(
     _, stderr = local.communicate(timeout=600)
     assert local.returncode == 0, stderr
     expected = _result_files(tmp_path / "local")
-    assert len(expected) == 2 * 4 + 4 + 2  # boxes per pair, records per hybrid sequence, a config per tracker
+    # boxes per pair, records per hybrid sequence, a config and an (empty) lock per tracker
+    assert len(expected) == 2 * 4 + 4 + 2 * 2
 
     # The worker node is killed once the first result is in, with both nodes still busy:
     # its job is retried on the head, and nothing it had done is lost or counted twice.

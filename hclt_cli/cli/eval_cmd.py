@@ -26,6 +26,7 @@ from hclt_cli.cli.options import model_dir_option
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError, Terminated
 from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
+from hclt_cli.eval.folder_lock import folders_locked
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
 from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
 from hclt_cli.eval.longterm_plots import plot_longterm
@@ -33,6 +34,7 @@ from hclt_cli.eval.plots import plot_success_precision
 from hclt_cli.eval.redetection import CONVENTIONS as REDETECTION_CONVENTIONS
 from hclt_cli.eval.redetection import RedetectionReport, redetection_report
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
+from hclt_cli.eval.results import safe_name
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
 from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.sparse import is_sparse, parse_sparse_name
@@ -108,38 +110,41 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
 
     seqs = select_sequences(discover(root, dataset), sequences)
     setup = EvalSetup(dataset, results_dir, builder, runtime)
-    todo, done = pending_jobs(names, seqs, setup)
-    if rerun:
-        todo, done = todo + done, []
-    console.print(f"[bold]{len(seqs)}[/] sequences, [bold]{len(names)}[/] trackers, "
-                  f"{len(done)} runs cached, {len(todo)} to run (results in {results_dir / dataset})")
-    mark_configs(names, setup)
-    _run_with_progress(todo, setup, jobs, console, engine, address)
+    folders = [results_dir / dataset / safe_name(n) for n in names]
+    with folders_locked(folders, lambda folder, holder: click.echo(
+            f"hclt eval: waiting for {holder}, which is writing {folder}", err=True)):
+        todo, done = pending_jobs(names, seqs, setup)
+        if rerun:
+            todo, done = todo + done, []
+        console.print(f"[bold]{len(seqs)}[/] sequences, [bold]{len(names)}[/] trackers, "
+                      f"{len(done)} runs cached, {len(todo)} to run (results in {results_dir / dataset})")
+        mark_configs(names, setup)
+        _run_with_progress(todo, setup, jobs, console, engine, address)
 
-    reports = [analyse(n, seqs, results_dir, dataset) for n in names]
-    extra = {"device": profile.name, "params_override": overrides,
-             "hybrid_params": {n: builder.hybrid_params(n).as_dict() for n in names if n.startswith(HYBRID_PREFIX)}}
-    outcomes = {rep.name: sequence_outcomes(rep.results, seqs) for rep in reports} if longterm else {}
-    lt_reports = {name: outcomes_report(o) for name, o in outcomes.items()}
-    redetection = {name: redetection_report(o, lt_reports[name].overall.tau) for name, o in outcomes.items()}
-    if lt_reports:
-        extra["longterm"] = {"conventions": {**LT_CONVENTIONS, **REDETECTION_CONVENTIONS},
-                             **{n: {**lt.as_dict(), "redetection": redetection[n].as_dict()}
-                                for n, lt in lt_reports.items()}}
-    report_path = results_dir / dataset / "report.json"
-    write_report(report_path, report_dict(reports, dataset=dataset, root=root, extra=extra))
-    _print_summary(console, reports, per_sequence)
-    _print_hybrid_comparison(console, reports, builder)
-    if lt_reports:
-        _print_longterm(console, lt_reports)
-        _print_redetection(console, redetection)
-    if plots:
-        title = f"{dataset} ({len(seqs)} sequences)"
-        paths = plot_success_precision(reports, results_dir / dataset, title=title)
+        reports = [analyse(n, seqs, results_dir, dataset) for n in names]
+        extra = {"device": profile.name, "params_override": overrides,
+                 "hybrid_params": {n: builder.hybrid_params(n).as_dict() for n in names if n.startswith(HYBRID_PREFIX)}}
+        outcomes = {rep.name: sequence_outcomes(rep.results, seqs) for rep in reports} if longterm else {}
+        lt_reports = {name: outcomes_report(o) for name, o in outcomes.items()}
+        redetection = {name: redetection_report(o, lt_reports[name].overall.tau) for name, o in outcomes.items()}
         if lt_reports:
-            paths += plot_longterm(lt_reports, results_dir / dataset, title=title)
-        console.print("plots: " + ", ".join(str(p) for p in paths))
-    console.print(f"report: {report_path}")
+            extra["longterm"] = {"conventions": {**LT_CONVENTIONS, **REDETECTION_CONVENTIONS},
+                                 **{n: {**lt.as_dict(), "redetection": redetection[n].as_dict()}
+                                    for n, lt in lt_reports.items()}}
+        report_path = results_dir / dataset / "report.json"
+        write_report(report_path, report_dict(reports, dataset=dataset, root=root, extra=extra))
+        _print_summary(console, reports, per_sequence)
+        _print_hybrid_comparison(console, reports, builder)
+        if lt_reports:
+            _print_longterm(console, lt_reports)
+            _print_redetection(console, redetection)
+        if plots:
+            title = f"{dataset} ({len(seqs)} sequences)"
+            paths = plot_success_precision(reports, results_dir / dataset, title=title)
+            if lt_reports:
+                paths += plot_longterm(lt_reports, results_dir / dataset, title=title)
+            console.print("plots: " + ", ".join(str(p) for p in paths))
+        console.print(f"report: {report_path}")
 
 
 def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Console, engine: str,

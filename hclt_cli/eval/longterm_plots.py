@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import partial
 from pathlib import Path
 from typing import Literal
 
@@ -21,6 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from hclt_cli.eval.longterm import LongTermReport
+from hclt_cli.io.atomic import write_atomic
 
 ISO_F = (0.2, 0.4, 0.6, 0.8)
 LegendCorner = Literal["lower left", "lower right"]
@@ -97,6 +99,6 @@ def _finish(fig: plt.Figure, ax: plt.Axes, path: Path, legend: LegendCorner) -> 
     ax.grid(alpha=0.3)
     ax.legend(loc=legend, fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
+    write_atomic(path, partial(fig.savefig, format="png"))
     plt.close(fig)
     return path

@@ -4,6 +4,7 @@ by the score in brackets (AUC for success, precision at 20 px for precision)."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import matplotlib
@@ -13,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from hclt_cli.eval.metrics import PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS  # noqa: E402
 from hclt_cli.eval.report import TrackerReport  # noqa: E402
+from hclt_cli.io.atomic import write_atomic  # noqa: E402
 
 COLOURS = plt.get_cmap("tab10")
 """Ten distinct colours; curves past the tenth are dashed so no two look alike."""
@@ -44,7 +46,7 @@ def plot_success_precision(reports: list[TrackerReport], out_dir: Path, title: s
         ax.legend(loc="lower left" if kind == "success" else "lower right", fontsize=8)
         fig.tight_layout()
         path = out_dir / f"{kind}.png"
-        fig.savefig(path)
+        write_atomic(path, partial(fig.savefig, format="png"))
         plt.close(fig)
         paths.append(path)
     return paths

@@ -14,15 +14,15 @@ terms, state...) for long-term analysis and the RD share — without its wall-cl
 times, so that with a modelled scheduling clock every file but ``_time.txt`` is the same
 on every run, on a busy machine as on an idle one.
 
-Files are written to a temporary name and renamed, so an interrupted run never leaves a
-half-written result that a later run would mistake for a finished one.
+Files are written to a temporary name of the writer's own and renamed
+(:mod:`hclt_cli.io.atomic`), so an interrupted run never leaves a half-written result
+that a later run would mistake for a finished one.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from hclt_cli.geometry import Box
+from hclt_cli.io.atomic import write_atomic, write_text_atomic
 from hclt_cli.io.csv_log import CsvRecordWriter, read_records
 from hclt_cli.io.json_out import write_json
 from hclt_cli.loop.record import CALL_COLUMNS, DECISION_COLUMNS, FrameRecord
@@ -82,18 +83,18 @@ def write_result(results_dir: Path, dataset: str, tracker: str, sequence: str, r
     boxes_path, time_path = result_paths(results_dir, dataset, tracker, sequence)
     boxes_path.parent.mkdir(parents=True, exist_ok=True)
     if records:
-        path = records_path(results_dir, dataset, tracker, sequence)
-        tmp = path.with_name(path.name + ".tmp")
-        with CsvRecordWriter(tmp, DECISION_COLUMNS) as writer:
-            for record in records:
-                writer.log(record)
-        os.replace(tmp, path)
+        def write_records(tmp: Path) -> None:
+            with CsvRecordWriter(tmp, DECISION_COLUMNS) as writer:
+                for record in records:
+                    writer.log(record)
+
+        write_atomic(records_path(results_dir, dataset, tracker, sequence), write_records)
     box_lines = [
         f"{b.x:.3f},{b.y:.3f},{b.w:.3f},{b.h:.3f},{s:.5f}" for b, s in zip(result.boxes, result.scores, strict=True)
     ]
     time_lines = [f"{t:.6f},{f:.6f}" for t, f in zip(result.tracker_s, result.frame_s, strict=True)]
-    _write_atomic(time_path, "\n".join(time_lines) + "\n")
-    _write_atomic(boxes_path, "\n".join(box_lines) + "\n")
+    write_text_atomic(time_path, "\n".join(time_lines) + "\n")
+    write_text_atomic(boxes_path, "\n".join(box_lines) + "\n")
 
 
 def read_result(results_dir: Path, dataset: str, tracker: str, sequence: str) -> SequenceResult | None:
@@ -143,9 +144,3 @@ def write_config(results_dir: Path, dataset: str, tracker: str, config: dict[str
             old.unlink()
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json(path, config, sort_keys=True)
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)

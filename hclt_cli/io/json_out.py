@@ -3,19 +3,20 @@
 Python's ``json`` writes ``NaN`` and ``Infinity`` by default, which ``JSON.parse``, ``jq``
 and most parsers refuse; a report with "no LOST frame" in it must still load. Non-finite
 numbers are written as ``null`` (the absence of a value, which is what they mean here).
-The file is written beside its name and renamed, so a reader never sees half a report and
-an interrupted or failed write leaves the previous file (or none), never an empty one.
+The file is written beside its name and renamed (:mod:`hclt_cli.io.atomic`), so a reader
+never sees half a report and an interrupted or failed write leaves the previous file (or
+none), never an empty one.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 from hclt_cli.errors import OutputError
+from hclt_cli.io.atomic import write_text_atomic
 
 
 def strict(value: Any) -> Any:
@@ -37,14 +38,9 @@ def dumps(value: Any, **kwargs: Any) -> str:
 def write_json(path: Path, data: Any, *, sort_keys: bool = False) -> None:
     """Write ``data`` as indented strict JSON at ``path``, atomically; an
     :class:`OutputError` line when the disk refuses."""
-    tmp = path.with_name(path.name + ".tmp")
+    text = dumps(data, indent=2, sort_keys=sort_keys) + "\n"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with tmp.open("w", encoding="utf-8") as fh:
-            fh.write(dumps(data, indent=2, sort_keys=sort_keys) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        tmp.replace(path)
+        write_text_atomic(path, text, sync=True)
     except OSError as err:
-        tmp.unlink(missing_ok=True)
         raise OutputError(f"cannot write {path}: {err.strerror or err}") from None

@@ -9,9 +9,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+from functools import partial
 from pathlib import Path
 from typing import Any
 
+from hclt_cli.io.atomic import write_atomic
 from hclt_cli.io.json_out import write_json
 from hclt_cli.params import Profile
 
@@ -83,7 +85,7 @@ def plot_pareto(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    write_atomic(path, partial(fig.savefig, format="png", dpi=120))
     plt.close(fig)
     return path
 

@@ -1,0 +1,45 @@
+"""Writing a file whole or not at all: the text goes to a temporary file beside it,
+which is then renamed over it, so a reader sees the old file or the new one and an
+interrupted write leaves no half file under the real name.
+
+The temporary name is unique to the writer (its process id and a random token): with a
+fixed ``<name>.tmp``, two processes writing one file at once would write into one
+temporary, and one of them would rename the other's half-written text into place.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from collections.abc import Callable
+from pathlib import Path
+
+
+def temp_beside(path: Path) -> Path:
+    """A name beside ``path`` that no other writer uses, for writing it before the rename."""
+    return path.with_name(f"{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
+
+
+def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Have ``write`` write the file at the temporary name it is given, then rename it to
+    ``path``; the temporary is removed if ``write`` fails."""
+    tmp = temp_beside(path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: Path, text: str, *, sync: bool = False) -> None:
+    """Write ``text`` (UTF-8) at ``path`` through a temporary of its own; ``sync`` flushes it
+    to the disk before the rename, for files that must survive a power loss."""
+
+    def write(tmp: Path) -> None:
+        with tmp.open("x", encoding="utf-8") as fh:
+            fh.write(text)
+            if sync:
+                fh.flush()
+                os.fsync(fh.fileno())
+
+    write_atomic(path, write)
