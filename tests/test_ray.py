@@ -1,11 +1,14 @@
 """``hclt tune`` and ``hclt eval --engine ray`` on a real two-node Ray cluster on this
-machine (a head and a worker node, one CPU each, started once for the module): a 3×3
-grid whose best profile ``hclt eval --device`` reproduces, and evaluation result files
-identical to ``--jobs 1`` although the worker node is killed part-way (its jobs are
-retried on the head). The tune test runs first: the other one kills a node."""
+machine (a head and a worker node, one CPU each, on 127.0.0.1 only, started once for
+the module): a 3×3 grid whose best profile ``hclt eval --device`` reproduces, searches
+and evaluations stopped by a signal, addresses with nothing behind them, and evaluation
+result files identical to ``--jobs 1`` although the worker node is killed part-way (its
+jobs are retried on the head). The test that kills a node runs last."""
 
 from __future__ import annotations
 
+import contextlib
+import ipaddress
 import json
 import os
 import signal
@@ -22,7 +25,6 @@ pytestmark = pytest.mark.slow
 
 SEQUENCES = "uav123_wakeboard7,uav123_person9,dtb70_Surfing06,Crossing"
 TRACKERS = "kcf,hclt:vittrack"
-RAY = Path(sys.executable).parent / "ray"
 
 
 def _free_port() -> int:
@@ -33,22 +35,22 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict[str, str]]]:
-    """``(address, env)`` of a head and a worker node started with ``ray start``; Ray
-    2.61 requires a token, made here in the tests' own home."""
+    """``(address, env)`` of a head and a worker node on 127.0.0.1 (``tests/ray_cluster.py``),
+    with the token Ray 2.61 requires made in the tests' own home; both nodes must say
+    they are on 127.0.0.1."""
     home = tmp_path_factory.mktemp("ray-home")
-    env = {**os.environ, "HOME": str(home), "RAY_USAGE_STATS_ENABLED": "0"}
-    subprocess.run([str(RAY), "get-auth-token", "--generate"], env=env, capture_output=True, check=True)
-    env["RAY_AUTH_TOKEN_PATH"] = str(home / ".ray" / "auth_token")
-    address = f"127.0.0.1:{_free_port()}"
-    common = ["--num-cpus", "1", "--node-ip-address", "127.0.0.1", "--disable-usage-stats"]
+    env = {**os.environ, "HOME": str(home), "RAY_USAGE_STATS_ENABLED": "0", "RAY_AUTH_MODE": "token"}
+    cluster = subprocess.Popen([sys.executable, str(Path(__file__).with_name("ray_cluster.py"))], env=env,
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    assert cluster.stdin is not None and cluster.stdout is not None
     try:
-        subprocess.run([str(RAY), "start", "--head", "--port", address.split(":")[1], "--include-dashboard",
-                        "false", *common], env=env, capture_output=True, check=True, timeout=120)
-        subprocess.run([str(RAY), "start", "--address", address, *common], env=env, capture_output=True,
-                       check=True, timeout=120)
+        address = cluster.stdout.readline().strip()
+        nodes = [cluster.stdout.readline().strip() for _ in range(2)]
+        assert address.startswith("127.0.0.1:") and nodes == ["127.0.0.1", "127.0.0.1"], (address, nodes)
         yield address, env
     finally:
-        subprocess.run([str(RAY), "stop", "--force"], env=env, capture_output=True, timeout=120)
+        cluster.stdin.close()
+        cluster.wait(timeout=120)
 
 
 def _eval(results: Path, data_root: Path, model_dir: Path, env: dict[str, str], *extra: str) -> subprocess.Popen[str]:
@@ -102,6 +104,130 @@ def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_clus
     assert report["trackers"]["hclt:vittrack"]["sequence_mean"]["auc"] == pytest.approx(best["auc"], abs=1e-9)
 
 
+@pytest.mark.parametrize("address, status, message", [
+    ("127.0.0.1:1", 1, "connection refused"),
+    ("nosuch.invalid:6379", 1, "unknown host"),
+    ("127.0.0.1:99999", 2, "--address expects HOST:PORT"),
+])
+def test_a_cluster_that_is_not_there_is_one_line_at_once(address, status, message, tmp_path, data_root, model_dir):
+    """Before any work and before Ray starts (Ray itself retries an address for minutes,
+    deaf to SIGTERM): nothing is written."""
+    done = subprocess.run([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
+                           "Crossing", "--trackers", "kcf", "--results", str(tmp_path / "r"), "--model-dir",
+                           str(model_dir), "--engine", "ray", "--address", address],
+                          capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"})
+    assert done.returncode == status and done.stderr.count("\n") == 1, done.stderr
+    assert message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert not (tmp_path / "r").exists() and "0/" not in done.stdout  # no config, no progress bar
+
+
+def _loopback(hex_address: str) -> bool:
+    """Whether a ``/proc/net/tcp{,6}`` local address (``0100007F:1F90``) is on loopback."""
+    raw = bytes.fromhex(hex_address.split(":")[0])
+    host = ipaddress.ip_address(b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4)))
+    mapped = getattr(host, "ipv4_mapped", None)
+    return (mapped or host).is_loopback
+
+
+def _listening(root: int) -> list[str]:
+    """The local addresses of every TCP socket that ``root`` or a process below it
+    listens on (``/proc/net/tcp`` and ``tcp6``, state 0A)."""
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            with contextlib.suppress(OSError, IndexError):
+                parents[int(entry)] = int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    tree, grew = {root}, True
+    while grew:
+        below = {pid for pid, parent in parents.items() if parent in tree} - tree
+        tree |= below
+        grew = bool(below)
+    sockets = set()
+    for pid in tree:
+        with contextlib.suppress(OSError):
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                with contextlib.suppress(OSError):
+                    link = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if link.startswith("socket:["):
+                        sockets.add(link[8:-1])
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] == "0A" and fields[9] in sockets:
+                found.append(fields[1])
+    return found
+
+
+def _first_trial_done(out: Path, proc: subprocess.Popen[str]) -> None:
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(p.stat().st_size for p in (out / "ray").rglob("result.json")):
+            return
+        time.sleep(0.1)
+    pytest.fail(f"no trial finished (exit status {proc.poll()})")
+
+
+@pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
+def test_a_stopped_search_keeps_its_finished_trials_and_a_local_ray_stays_on_loopback(
+        stop, request, tmp_path, data_root, model_dir):
+    """Ctrl-C on a local instance (whose node and sockets must all be on 127.0.0.1) once a
+    trial is done, and SIGTERM on the module's cluster as soon as the search starts: exit
+    130 or 143, every finished trial written, no traceback and no native stack dump."""
+    out = tmp_path / "tune"
+    if stop == "SIGINT":
+        where = ["--jobs", "2"]
+        env = {**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"}
+    else:
+        address, env = request.getfixturevalue("ray_cluster")
+        where = ["--address", address]
+    grid = ",".join(f"{0.70 + 0.01 * i:.2f}" for i in range(16))
+    with (tmp_path / "stderr").open("w") as stderr_file:
+        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
+                                 "uav123_wakeboard7", "--rd", "nanotrack-v2", "--grid", f"switching.agree_iou={grid}",
+                                 *where, "--out", str(out), "--model-dir", str(model_dir)], env=env,
+                                stdout=subprocess.PIPE, stderr=stderr_file, text=True)
+        assert proc.stdout is not None
+        announced = next((line for line in proc.stdout if line.startswith("Ray:")), "")
+        if stop == "SIGINT":
+            assert announced.startswith("Ray: a local instance on 127.0.0.1, 2 CPUs"), announced
+            listening = _listening(proc.pid)
+            assert listening and all(_loopback(a) for a in listening), listening
+        else:
+            assert announced.startswith(f"Ray: the cluster at {address}, 2 nodes on 127.0.0.1,"), announced
+        if stop == "SIGINT":
+            _first_trial_done(out, proc)
+        proc.send_signal(getattr(signal, stop))
+        proc.communicate(timeout=120)
+    stderr = (tmp_path / "stderr").read_text()
+    assert proc.returncode == {"SIGINT": 130, "SIGTERM": 143}[stop], stderr
+    assert "Traceback" not in stderr and "***" not in stderr, stderr
+    finished = [p for p in (out / "ray").rglob("result.json") if p.stat().st_size]
+    rows = (out / "trials.csv").read_text().splitlines()[1:]
+    assert (1 if stop == "SIGINT" else 0) <= len(rows) == len(finished) < 16, (rows, finished)
+    assert len(json.loads((out / "trials.json").read_text())["trials"]) == len(rows)
+    assert (out / "best.toml").is_file() == bool(rows)
+
+
+def test_sigterm_ends_an_evaluation_on_ray_keeping_its_finished_sequences(ray_cluster, tmp_path, data_root,
+                                                                           model_dir):
+    address, env = ray_cluster
+    results = tmp_path / "results"
+    proc = _eval(results, data_root, model_dir, env, "--engine", "ray", "--address", address)
+    deadline = time.monotonic() + 300
+    while not list(results.rglob("*_time.txt")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    assert f"Ray: the cluster at {address}, 2 nodes on 127.0.0.1" in stdout
+    lines = stderr.strip().splitlines()
+    assert lines[-1].startswith("hclt: error: terminated by SIGTERM"), stderr
+    assert "Traceback" not in stderr and "***" not in stderr and "SIGTERM received" not in stderr, stderr
+    assert 1 <= len(list(results.rglob("*_time.txt"))) < 8
+
+
 def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(
         ray_cluster, tmp_path, data_root, model_dir):
     address, env = ray_cluster
@@ -124,13 +250,3 @@ def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(
     assert cut.returncode == 0, stderr
     assert not Path(f"/proc/{raylet}/cmdline").exists() or not Path(f"/proc/{raylet}/cmdline").read_bytes()
     assert _result_files(tmp_path / "cut") == expected
-
-
-def test_a_cluster_that_is_not_there_is_one_line(tmp_path, data_root, model_dir):
-    done = subprocess.run([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
-                           "Crossing", "--trackers", "kcf", "--results", str(tmp_path / "r"), "--model-dir",
-                           str(model_dir), "--engine", "ray", "--address", f"127.0.0.1:{_free_port()}"],
-                          capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"})
-    assert done.returncode != 0 and "Traceback" not in done.stderr, done.stderr
-    assert done.stderr.strip().count("\n") == 0 and "Ray cluster" in done.stderr, done.stderr

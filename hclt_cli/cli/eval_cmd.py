@@ -95,6 +95,11 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     if address is not None and engine != "ray":
         raise InputError("--address is for --engine ray")
     if engine == "ray":  # the workers may run elsewhere: every path they read must be absolute
+        from hclt_cli.eval.ray_engine import probe, require_ray
+
+        require_ray()
+        if address is not None:
+            probe(address)
         root, model_dir = root.resolve(), model_dir.resolve() if model_dir else None
     profile = load_profile(device)
     overrides = parse_assignments(params)
@@ -165,7 +170,8 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
             if engine == "ray":
                 from hclt_cli.eval.ray_engine import run_jobs_on_ray
 
-                run_jobs_on_ray(todo, setup, advance, address=address, workers=jobs)
+                run_jobs_on_ray(todo, setup, advance, address=address, workers=jobs,
+                                announce=lambda line: console.print(line, highlight=False))
             else:
                 run_jobs(todo, setup, jobs, advance)
 

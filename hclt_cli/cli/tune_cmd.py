@@ -11,10 +11,13 @@ from rich.console import Console
 from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
+from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import ConfigError
+from hclt_cli.errors import ConfigError, OutputError
 from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
+from hclt_cli.eval.ray_engine import probe, require_ray
 from hclt_cli.eval.runner import EvalSetup
+from hclt_cli.io.atomic import temp_beside
 from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder
 from hclt_cli.tune.objective import OBJECTIVES, parse_weights
@@ -73,19 +76,42 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     runtime, _ = runtime_for_here(base)
     builder.check([f"{HYBRID_PREFIX}{rd}"], runtime)  # a bad RD or a missing model fails here, not on a worker
     seqs = select_sequences(discover(root, dataset), sequences)
+    require_ray()
+    if address is not None:
+        probe(address)
+    _writable_folder(out_dir)
     setup = EvalSetup(dataset, out_dir, builder, runtime)  # trials write no result files
     console.print(f"[bold]hclt tune[/] hclt:{rd} on {len(seqs)} sequences, {search} search over "
                   f"{', '.join(space.names)}, objective {goal}")
-    rows = run_search(space, rd, seqs, setup, search=search, samples=samples, goal=goal, weights=weight_map,
-                      storage=out_dir / "ray", address=address, workers=jobs)
+    with GracefulStop() as stopper:
+        rows = run_search(space, rd, seqs, setup, search=search, samples=samples, goal=goal, weights=weight_map,
+                          storage=out_dir / "ray", address=address, workers=jobs, stop=stopper.event,
+                          announce=lambda line: console.print(line, highlight=False))
+        stopper.hold()  # what was finished is written whole
     paths = write_trials(rows, space.names, out_dir)
-    best = best_trial(rows)
-    note = (f"hclt tune: {trial_tracker(rd, best['params'])} on {len(seqs)} sequences of {root}, "
-            f"objective {goal} = {best['objective']:.4f} (AUC {best['auc']:.4f})")
-    paths.append(write_profile(profile, rd, best["params"], out_dir / "best.toml", note))
-    paths.append(plot_pareto(rows, out_dir / "pareto.png", f"hclt:{rd}, {len(rows)} trials"))
-    _print_trials(console, rows, space.names)
+    if rows:
+        best = best_trial(rows)
+        note = (f"hclt tune: {trial_tracker(rd, best['params'])} on {len(seqs)} sequences of {root}, "
+                f"objective {goal} = {best['objective']:.4f} (AUC {best['auc']:.4f})")
+        paths.append(write_profile(profile, rd, best["params"], out_dir / "best.toml", note))
+        paths.append(plot_pareto(rows, out_dir / "pareto.png", f"hclt:{rd}, {len(rows)} trials"))
+        _print_trials(console, rows, space.names)
     console.print("wrote: " + ", ".join(str(p) for p in paths))
+    if stopper.cause is not None:
+        Console(stderr=True).print(f"hclt tune: stopped by {stopper.cause} after {len(rows)} finished trials",
+                                   highlight=False)
+        raise click.exceptions.Exit(SIGNAL_EXIT.get(stopper.cause, 1))
+
+
+def _writable_folder(folder: Path) -> None:
+    """An :class:`OutputError` now, before Ray starts, if ``folder`` cannot be made or written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe_file = temp_beside(folder / "trials.csv")
+        probe_file.touch()
+        probe_file.unlink()
+    except OSError as err:
+        raise OutputError(f"--out {folder}: {(err.strerror or str(err)).lower()}") from None
 
 
 def _print_trials(console: Console, rows: list[dict[str, object]], names: list[str]) -> None:

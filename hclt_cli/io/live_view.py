@@ -19,7 +19,6 @@ too (:class:`~hclt_cli.io.sink_thread.SinkThread`).
 
 from __future__ import annotations
 
-import ipaddress
 import threading
 import time
 from typing import Any
@@ -64,15 +63,6 @@ def parse_address(text: str) -> tuple[str, int]:
     if not 0 <= port <= 65535 or not host:
         raise InputError(f"--live expects [HOST:]PORT with a port in 0..65535, got {text!r}")
     return host, port
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False  # a host name: it may resolve to any interface
 
 
 class LiveView:

@@ -8,7 +8,10 @@ do not depend on what else the cluster runs."""
 
 from __future__ import annotations
 
+import logging
 import os
+import threading
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -31,12 +34,21 @@ def trial_tracker(rd: str, config: dict[str, Any]) -> str:
 
 def run_search(space: SearchSpace, rd: str, sequences: list[Sequence], setup: EvalSetup, *, search: str,
                samples: int, goal: str, weights: dict[str, float], storage: Path,
-               address: str | None, workers: int) -> list[dict[str, Any]]:
-    """Every trial's parameters and scores, ordered by their parameters (Ray Tune
-    finishes them in whatever order the cluster runs them)."""
+               address: str | None, workers: int, stop: threading.Event,
+               announce: Callable[[str], None] = lambda _line: None) -> list[dict[str, Any]]:
+    """Every finished trial's parameters and scores, ordered by their parameters (Ray
+    Tune finishes them in whatever order the cluster runs them).
+
+    Setting ``stop`` (the command's Ctrl-C or SIGTERM) ends the search after the trials
+    that are done: the running ones are dropped and the rows are those that finished.
+    Ray Tune's own Ctrl-C handler is kept out, so that the signal stays the command's.
+    ``announce`` gets one line saying where the trials run."""
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # with verbose=0: no tables of Ray Tune's own on stdout
-    with connect(address, workers):
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
+    with connect(address, workers, announce):
         from ray import tune
+
+        from hclt_cli.tune.stopping import StopWhenSet
 
         setup = replace(setup, runtime=replace(setup.runtime, intra_op_threads=1, opencv_threads=1))
 
@@ -49,15 +61,24 @@ def run_search(space: SearchSpace, rd: str, sequences: list[Sequence], setup: Ev
             param_space=_param_space(tune, space, search),
             tune_config=tune.TuneConfig(metric="objective", mode="max", search_alg=_searcher(search),
                                         num_samples=samples, reuse_actors=True),
-            run_config=tune.RunConfig(storage_path=str(storage.resolve()), name="trials", verbose=0),
+            run_config=tune.RunConfig(storage_path=str(storage.resolve()), name="trials", verbose=0,
+                                      stop=StopWhenSet(stop)),
         )
+        if stop.is_set():  # stopped while Ray started: no trial ran
+            return []
+        # Trials a stop cut short have no scores, which Ray Tune logs as a failure to fetch
+        # them; the rows below say which trials finished, and a trial that failed is an error.
+        logging.getLogger("ray.tune.analysis.experiment_analysis").setLevel(logging.CRITICAL)
         results = tuner.fit()
         rows = []
         for index in range(len(results)):
             result = results[index]
-            if result.error is not None:
-                raise ClusterError(f"a trial failed: {str(result.error).strip().splitlines()[-1]}")
             metrics = result.metrics or {}
+            if stop.is_set() and "objective" not in metrics:
+                continue  # stopped before it finished
+            if result.error is not None or "objective" not in metrics:
+                cause = str(result.error).strip().splitlines()[-1] if result.error else "it reported no scores"
+                raise ClusterError(f"a trial failed: {cause}")
             rows.append({"params": dict(result.config or {}),
                          **{k: float(metrics[k]) for k in ("objective", "auc", "lt_f", "fps")}})
         return sorted(rows, key=lambda r: sorted(r["params"].items()))

@@ -1,0 +1,45 @@
+"""What ``hclt eval --engine ray`` and ``hclt tune`` refuse before Ray starts or anything
+is written: Ray not installed, an ``--out`` that cannot be a folder. Run in this process:
+none of it gets as far as importing Ray."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import sys
+
+from hclt_cli.cli import main
+
+
+def hclt_here(*args: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+            status = 0
+        except SystemExit as exit_:
+            status = exit_.code if isinstance(exit_.code, int) else 1
+    return status, out.getvalue(), err.getvalue()
+
+
+def test_without_ray_an_evaluation_on_ray_writes_nothing(monkeypatch, tmp_path, data_root, model_dir):
+    monkeypatch.setitem(sys.modules, "ray", None)  # what an installation without Ray imports
+    status, stdout, stderr = hclt_here("eval", "--root", str(data_root), "--sequences", "Crossing", "--trackers",
+                                       "kcf", "--results", str(tmp_path / "r"), "--model-dir", str(model_dir),
+                                       "--engine", "ray")
+    assert status == 2 and stderr.count("\n") == 1 and "pip install 'hclt[ray]'" in stderr, stderr
+    assert not (tmp_path / "r").exists() and "0/" not in stdout  # no config.json, no progress bar
+
+
+def test_tune_refuses_an_out_that_is_a_file_before_ray_starts(monkeypatch, tmp_path, data_root, model_dir):
+    import hclt_cli.tune.search
+
+    def no_ray(*_args: object) -> None:
+        raise AssertionError("Ray was started")
+
+    monkeypatch.setattr(hclt_cli.tune.search, "connect", no_ray)
+    (tmp_path / "a-file").write_text("")
+    status, _, stderr = hclt_here("tune", "--root", str(data_root), "--sequences", "Crossing", "--rd",
+                                  "nanotrack-v2", "--grid", "switching.agree_iou=0.7,0.8", "--out",
+                                  str(tmp_path / "a-file"), "--model-dir", str(model_dir))
+    assert status == 2 and stderr.count("\n") == 1 and "--out" in stderr and "Traceback" not in stderr, stderr
