@@ -37,6 +37,7 @@ from hclt_cli.detectors.base import Frame
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError
 from hclt_cli.geometry import Box, box_from_values
+from hclt_cli.io.frames import check_init_box
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import HCLTParams, load_profile
 from hclt_cli.pipeline import RunStats, track_frames
@@ -103,9 +104,12 @@ class TrackerHandle:
         self._started = False
 
     def init(self, frame: Frame, box: BoxLike) -> Update:
-        """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it)."""
+        """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it); the box must
+        lie mostly inside the frame, as for ``hclt track``."""
         start = as_box(box)
-        record = self._tracker.init(checked_frame(frame), start)
+        image = checked_frame(frame)
+        check_init_box(start, image)
+        record = self._tracker.init(image, start)
         self._started = True
         return Update(start, 1.0, False, record if isinstance(record, FrameRecord) else None)
 
@@ -164,7 +168,7 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing is printed. Leaving the
     loop early (``break``) closes the source and finishes every output.
     """
-    from hclt_cli.io.frames import check_init_box, open_input, start_frames
+    from hclt_cli.io.frames import open_input, start_frames
     from hclt_cli.io.live_view import parse_address
     from hclt_cli.io.outputs import close_all, open_outputs, output_files
     from hclt_cli.io.path_guard import refuse_collisions

@@ -24,6 +24,7 @@ from typing import Any
 import cv2
 
 from hclt_cli.detectors.base import Frame
+from hclt_cli.errors import InputError
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.tracking import TrackResult, register_tracker
@@ -35,13 +36,17 @@ class OpenCVTracker:
     ``scored``: whether the tracker has ``getTrackingScore()``.
     """
 
-    def __init__(self, name: str, tracker: Any, *, scored: bool) -> None:
+    def __init__(self, name: str, tracker: Any, *, scored: bool, min_side: int | None = None) -> None:
         self.name = name
         self._tracker = tracker
         self._scored = scored
+        self._min_side = min_side
 
     def init(self, frame: Frame, box: Box) -> None:
-        self._tracker.init(frame, tuple(round(v) for v in box.as_tuple()))
+        rect = tuple(round(v) for v in box.as_tuple())
+        if self._min_side is not None:
+            _check_inside(self.name, rect, frame, self._min_side)
+        self._tracker.init(frame, rect)
 
     def track(self, frame: Frame) -> TrackResult:
         t0 = time.perf_counter()
@@ -56,10 +61,23 @@ class OpenCVTracker:
         return TrackResult(Box(*(float(v) for v in rect)), score, elapsed, {"ok": bool(ok)})
 
 
-def _opencv(name: str, runtime: RuntimeConfig, tracker: Any, *, scored: bool) -> OpenCVTracker:
+def _check_inside(name: str, rect: tuple[int, ...], frame: Frame, min_side: int) -> None:
+    """An :class:`InputError` unless ``rect`` lies wholly inside ``frame`` and is at least
+    ``min_side`` pixels each way."""
+    x, y, w, h = rect
+    height, width = frame.shape[:2]
+    if w < min_side or h < min_side:
+        raise InputError(f"{name} needs a first box of at least {min_side}x{min_side} px, got {w}x{h}")
+    if x < 0 or y < 0 or x + w > width or y + h > height:
+        raise InputError(f"{name} needs a first box wholly inside the {width}x{height} frame, got "
+                         f"{x},{y},{w},{h}")
+
+
+def _opencv(name: str, runtime: RuntimeConfig, tracker: Any, *, scored: bool,
+            min_side: int | None = None) -> OpenCVTracker:
     """Apply the runtime's OpenCV thread budget (OpenCV's dnn runs the networks) and wrap."""
     runtime.apply_opencv()
-    return OpenCVTracker(name, tracker, scored=scored)
+    return OpenCVTracker(name, tracker, scored=scored, min_side=min_side)
 
 
 @register_tracker("cv2-nano", "OpenCV TrackerNano with the NanoTrack v2 weights (baseline)")
@@ -78,6 +96,13 @@ def cv2_vit(store: Any, runtime: RuntimeConfig) -> OpenCVTracker:
     return _opencv("cv2-vit", runtime, cv2.TrackerVit.create(params), scored=True)
 
 
+MIL_MIN_SIDE = 5
+"""OpenCV's TrackerMIL never returns from ``init`` on a box 1 px wide or high, or as
+small as 4×4 px, and fails with ``bad_alloc`` or an assertion on a box that leaves the
+frame (measured with OpenCV 5.1); from 5×5 px inside the frame it starts. So ``cv2-mil`` refuses
+the others before OpenCV sees them."""
+
+
 @register_tracker("cv2-mil", "OpenCV TrackerMIL, no model (baseline)")
 def cv2_mil(store: Any, runtime: RuntimeConfig) -> OpenCVTracker:
-    return _opencv("cv2-mil", runtime, cv2.TrackerMIL.create(), scored=False)
+    return _opencv("cv2-mil", runtime, cv2.TrackerMIL.create(), scored=False, min_side=MIL_MIN_SIDE)

@@ -86,6 +86,29 @@ def test_bad_boxes_are_one_line_errors(box, message):
             kcf.init(first_frames(1)[0], box)
 
 
+@pytest.mark.parametrize("name", ["kcf", "hclt:nanotrack-v2", "cv2-mil"])
+@pytest.mark.parametrize("box", [(5000, 5000, 20, 20), (0, 0, 1e9, 1e9)])
+def test_a_box_outside_the_frame_is_the_error_hclt_track_gives(name, box, model_dir):
+    """Before any detector sees it: KCF reported (5000, 5000) at a low score, the hybrid a
+    2-px box, and a 1e9-px box made OpenCV allocate exabytes."""
+    with hclt_cli.create_tracker(name, model_dir=model_dir) as tracker:
+        with pytest.raises(InputError, match="lies outside the 320x240 frame"):
+            tracker.init(first_frames(1)[0], box)
+
+
+@pytest.mark.parametrize("box, message", [
+    ((100, 100, 1, 1), "at least 5x5 px"),  # OpenCV's TrackerMIL never returns from this init
+    ((100, 100, 4, 4), "at least 5x5 px"),
+    ((305, 100, 20, 20), "wholly inside the 320x240 frame"),  # bad_alloc in OpenCV
+    ((100, -3, 20, 20), "wholly inside"),
+])
+def test_cv2_mil_refuses_the_boxes_opencv_cannot_start_on(box, message):
+    with hclt_cli.create_tracker("cv2-mil") as mil:
+        with pytest.raises(InputError, match=message):
+            mil.init(first_frames(1)[0], box)
+        mil.init(first_frames(1)[0], (100, 100, 5, 5))  # the smallest it starts on
+
+
 def test_bad_frames_names_and_order_are_clear_errors():
     with hclt_cli.create_tracker("kcf") as kcf:
         with pytest.raises(InputError, match="before init"):

@@ -74,6 +74,55 @@ def test_an_unknown_tracker_is_one_line_before_the_handshake(model_dir):
     assert "@@TRAX" not in done.stdout
 
 
+GONE_CLIENT = """
+import os, sys, trax, trax.client
+client = trax.client.Client(stream=(1, 0), timeout=60, log=lambda _message: None)
+client.initialize({"color": trax.FileImage.create(sys.argv[1])}, [(trax.Rectangle.create(10, 10, 20, 20), {})], {})
+os._exit(0)
+"""
+
+
+def _kcf_server(stdin: object = subprocess.PIPE) -> subprocess.Popen[bytes]:
+    return subprocess.Popen([sys.executable, "-m", "hclt_cli", "trax", "--tracker", "kcf"], stdin=stdin,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "TRAX": "1"}, bufsize=0)
+
+
+def test_a_region_outside_the_image_ends_the_session_with_its_reason(data_root):
+    """In the protocol's quit message, as the client reads it; nothing on stderr, which
+    the VOT toolkit folds into the protocol's stream (a 1e9-px box made OpenCV allocate
+    exabytes and the server exit with a traceback)."""
+    frame = load_sequence(data_root / "otb" / "Crossing").frames[0]
+    proc = _kcf_server()
+    assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
+    client = trax.client.Client(stream=(proc.stdin.fileno(), proc.stdout.fileno()), timeout=60,
+                                log=lambda _message: None)
+    with pytest.raises(trax.TraxException, match="terminated the session: init box 0,0,1e.09,1e.09 lies outside"):
+        client.initialize({"color": trax.FileImage.create(str(frame))}, [(trax.Rectangle.create(0, 0, 1e9, 1e9),
+                                                                          {})], {})
+    assert proc.wait(timeout=30) == 2 and proc.stderr.read() == b""
+
+
+@pytest.mark.parametrize("client", ["not TraX", "gone mid-session"])
+def test_a_client_that_is_not_there_is_one_line_and_a_clean_exit(client, data_root):
+    proc = _kcf_server()
+    assert proc.stdout is not None and proc.stderr is not None
+    if client == "not TraX":
+        assert proc.stdin is not None
+        proc.stdin.write(bytes(range(256)) * 8)
+        proc.stdin.close()
+    elif client == "gone mid-session":  # a client process that dies after its first request
+        assert proc.stdin is not None
+        frame = load_sequence(data_root / "otb" / "Crossing").frames[0]
+        gone = subprocess.run([sys.executable, "-c", GONE_CLIENT, str(frame)], stdin=proc.stdout, stdout=proc.stdin,
+                              timeout=60)
+        assert gone.returncode == 0
+        proc.stdin.close()
+    assert proc.wait(timeout=60) == 2
+    stderr = proc.stderr.read()
+    assert stderr.decode().count("\n") == 1, stderr
+    assert stderr.startswith(b"hclt: error: the TraX client") and b"Traceback" not in stderr, stderr
+
+
 STACK = """title: hclt in the VOT toolkit
 experiments:
   baseline:

@@ -36,12 +36,15 @@ def trax(tracker: str | None, device: str, params: tuple[str, ...], model_dir: P
     if ini_label is not None:
         click.echo(ini_entry(ini_label, name, device, params, model_dir))
         return
-    from hclt_cli.integrations.trax_server import TRAX_ENV, serve
+    from hclt_cli.integrations.trax_server import TRAX_ENV, Refused, serve
 
     if TRAX_ENV not in os.environ:
         raise InputError("hclt trax speaks TraX on stdin/stdout to the client that started it (the VOT "
                          "toolkit); `hclt trax --ini LABEL` prints the trackers.ini entry for it")
-    serve(lambda: TrackerHandle(name, device=device, params=overrides, model_dir=model_dir), name)
+    try:
+        serve(lambda: TrackerHandle(name, device=device, params=overrides, model_dir=model_dir), name)
+    except Refused:
+        raise click.exceptions.Exit(2) from None  # the client has the reason; stderr is its log stream
 
 
 def ini_entry(label: str, tracker: str, device: str, params: tuple[str, ...], model_dir: Path | None) -> str:

@@ -14,55 +14,91 @@ reports its target LOST, that confidence is 0.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 from hclt_cli.api import TrackerHandle
-from hclt_cli.errors import InputError
+from hclt_cli.errors import HcltError, InputError, first_line
 from hclt_cli.eval.datasets import read_frame
 
 TRAX_ENV = "TRAX"
 """Set by a TraX client (the VOT toolkit) for the process it starts."""
 
 
+class Refused(Exception):
+    """A request the tracker could not answer (a region outside the image, an image that
+    cannot be read): the session was ended with the reason in the protocol's quit
+    message, which is where a TraX client reads it."""
+
+
 def serve(open_tracker: Callable[[], TrackerHandle], name: str) -> int:
     """Answer TraX requests on stdin/stdout until the client quits; returns the number of
     frames tracked. ``open_tracker`` makes a new tracker for each ``initialize``; the
     first is made before the handshake, so that a bad tracker name or a missing model is
-    an error of the command, not of the session."""
+    an error of the command, not of the session.
+
+    A request that cannot be answered ends the session with its reason (:class:`Refused`);
+    no client, a stream that is not TraX, or a client gone mid-session is an
+    :class:`InputError`: there is no session left to say it in."""
     trax = _trax()
     fresh: TrackerHandle | None = open_tracker()
-    server = trax.Server([trax.Region.RECTANGLE, trax.Region.POLYGON], [trax.Image.PATH],
-                         tracker_name=name, tracker_family="hclt",
-                         tracker_description="hclt's tracker " + name)
     handle: TrackerHandle | None = None
+    server = None
     frames = 0
     try:
+        try:
+            server = trax.Server([trax.Region.RECTANGLE, trax.Region.POLYGON], [trax.Image.PATH],
+                                 tracker_name=name, tracker_family="hclt",
+                                 tracker_description="hclt's tracker " + name)
+        except trax.TraxException as err:
+            raise InputError(f"no TraX client on stdin/stdout ({first_line(err)})") from None
         while True:
-            request = server.wait()
+            try:
+                request = server.wait()
+            except trax.TraxException:
+                raise InputError("the TraX client closed the connection or sent what is not TraX") from None
             if request.type == trax.TraxStatus.QUIT:
                 break
-            image = read_frame(Path(request.image[trax.ImageChannel.COLOR].path()))
-            if request.type == trax.TraxStatus.INITIALIZE:
-                if handle is not None:
-                    handle.close()
-                region, _ = request.objects[0]
-                handle, fresh = fresh or open_tracker(), None
-                update = handle.init(image, region_bounds(region))
-            else:
-                assert handle is not None, "a TraX client sends initialize before frame"
-                update = handle.update(image)
-                frames += 1
+            try:
+                image = read_frame(Path(request.image[trax.ImageChannel.COLOR].path()))
+                if request.type == trax.TraxStatus.INITIALIZE:
+                    if handle is not None:
+                        handle.close()
+                    region, _ = request.objects[0]
+                    handle, fresh = fresh or open_tracker(), None
+                    update = handle.init(image, region_bounds(region))
+                elif handle is None:
+                    raise InputError("a frame request before any initialize")
+                else:
+                    update = handle.update(image)
+                    frames += 1
+            except HcltError as err:
+                _quit(server, first_line(err))
+                server = None
+                raise Refused(first_line(err)) from None
             box = update.box
-            server.status([(trax.Rectangle.create(box.x, box.y, box.w, box.h),
-                            {"confidence": f"{update.score:.6f}"})])
+            try:
+                server.status([(trax.Rectangle.create(box.x, box.y, box.w, box.h),
+                                {"confidence": f"{update.score:.6f}"})])
+            except trax.TraxException:
+                raise InputError("the TraX client left in the middle of the session") from None
     finally:
         for tracker in (handle, fresh):
             if tracker is not None:
                 tracker.close()
-        server.quit()
+        if server is not None:
+            _quit(server)
     return frames
+
+
+def _quit(server: Any, reason: str | None = None) -> None:
+    """End the session (telling the client ``reason``), if the client is still there."""
+    from trax import TraxException
+
+    with contextlib.suppress(TraxException):
+        server.quit(reason=reason)
 
 
 def region_bounds(region: Any) -> tuple[float, float, float, float]:
