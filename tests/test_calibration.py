@@ -74,13 +74,46 @@ def test_bad_calibration_files_are_one_line_input_errors(
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("case", ["binary", "latin-1", "Infinity", "1e999", "nested"])
+def test_a_calibration_that_is_not_strict_json_is_one_line_before_the_run(tmp_path: Path, case: str,
+                                                                           sample_dir: Path, model_dir: Path):
+    """Through load_calibration, HybridTracker(calibration=) and hclt track: a binary or
+    non-UTF-8 file, an infinite cost (which stalled the modelled clock after a frame) and
+    JSON nested past Python's recursion limit."""
+    import contextlib
+    import io
+
+    import hclt_cli
+    from hclt_cli.cli import main
+
+    path = tmp_path / "cal.json"
+    save_calibration(BOARD, path)
+    data = path.read_text()
+    content = {"binary": bytes(range(256)), "latin-1": data.replace('"rk3588"', '"r\u00e9"').encode("latin-1"),
+               "Infinity": data.replace('"detector_ms": {}', '"detector_ms": {"lightfc": Infinity}').encode(),
+               "1e999": data.replace('"detector_ms": {}', '"detector_ms": {"lightfc": 1e999}').encode(),
+               "nested": b"[" * 100_000 + b"]" * 100_000}[case]
+    path.write_bytes(content)
+    with pytest.raises(InputError) as err:
+        load_calibration(path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+    with pytest.raises(InputError):
+        hclt_cli.HybridTracker(calibration=path, model_dir=model_dir)
+    stderr = io.StringIO()
+    with contextlib.redirect_stderr(stderr), pytest.raises(SystemExit) as exit_:
+        main(["track", str(sample_dir / "synthetic" / "clip.mp4"), "--init", "166,153,44,32", "--calibration",
+              str(path), "--out", str(tmp_path / "run"), "--model-dir", str(model_dir)])
+    assert exit_.value.code == 2 and stderr.getvalue().count("\n") == 1, stderr.getvalue()
+    assert not (tmp_path / "run").exists()
+
+
 def test_non_positive_times_are_refused(tmp_path: Path):
     path = tmp_path / "cal.json"
     save_calibration(BOARD, path)
     data = json.loads(path.read_text())
     data["kernels_ms"]["lk30"] = 0
     path.write_text(json.dumps(data))
-    with pytest.raises(InputError, match="non-positive times for lk30"):
+    with pytest.raises(InputError, match="non-positive or infinite times for lk30"):
         load_calibration(path)
 
 

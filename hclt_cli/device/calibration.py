@@ -11,6 +11,7 @@ estimates from a borrowed benchmark into ones based on the user's own board
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -61,11 +62,17 @@ def load_calibration(path: Path) -> Calibration:
     """Read a file written by :func:`save_calibration`; anything else is one
     :class:`InputError` line saying what is wrong with it."""
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(path.read_text(encoding="utf-8"), parse_constant=_no_constant)
     except OSError as err:
         raise InputError(f"cannot read calibration {path}: {err.strerror or err}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"calibration {path} is not JSON (not UTF-8 text)") from None
     except json.JSONDecodeError as err:
         raise InputError(f"calibration {path} is not JSON ({err.msg}, line {err.lineno})") from None
+    except RecursionError:
+        raise InputError(f"calibration {path} is not a calibration (nested too deeply)") from None
+    except ValueError as err:  # from _no_constant
+        raise InputError(f"calibration {path}: {err}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InputError(f'{path} is not an hclt calibration file (no "format": "{FORMAT}")')
     if data.get("version") not in READABLE:
@@ -89,9 +96,16 @@ def load_calibration(path: Path) -> Calibration:
         raise InputError(f"calibration {path}: {err}") from None
 
 
+def _no_constant(name: str) -> Any:
+    """``NaN`` and ``Infinity`` are not JSON: Python's reader takes them, hclt does not."""
+    raise ValueError(f"{name} is not a time (strict JSON has no {name})")
+
+
 def _times(raw: Any) -> dict[str, float]:
+    """Milliseconds by name: finite and positive (an infinite cost would stall the
+    modelled clock)."""
     times = {str(name): float(ms) for name, ms in dict(raw).items()}
-    bad = [name for name, ms in times.items() if not ms > 0]
+    bad = [name for name, ms in times.items() if not 0 < ms < math.inf]
     if bad:
-        raise ValueError(f"non-positive times for {', '.join(bad)}")
+        raise ValueError(f"non-positive or infinite times for {', '.join(bad)}")
     return times
