@@ -3,6 +3,8 @@ trial, the Pareto front and the profile it writes."""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from hclt_cli.errors import ConfigError
@@ -33,6 +35,21 @@ def test_grids_and_ranges_parse_and_are_checked_against_the_parameters(tmp_path)
     path.write_text("[grids]\n")
     with pytest.raises(ConfigError, match="unknown table"):
         load_space(path)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("grid = 5", "grid must be a table [grid]"),
+    ("grid = [1, 2]", "grid must be a table [grid]"),
+    ('range = "x"', "range must be a table [range]"),
+    ('[grid]\n"quality.hist_bins" = [[8, 8, 4], [4, 4, 4]]', "grid quality.hist_bins: [8, 8, 4] is not a number"),
+    ('[range]\n"quality.beta" = [true, 0.9]', "range quality.beta must be [low, high]"),
+])
+def test_a_space_file_of_the_wrong_shape_is_one_line_naming_the_key(text, message, tmp_path):
+    path = tmp_path / "space.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(ConfigError, match=re.escape(message)) as err:
+        load_space(path)
+    assert "\n" not in str(err.value)
 
 
 def test_the_objective_and_its_weights():

@@ -81,16 +81,35 @@ def load_space(path: Path) -> SearchSpace:
     if unknown:
         tables = ", ".join(sorted(unknown))
         raise ConfigError(f"search space {path.name}: unknown table(s) {tables}; use [grid], [range]")
+    for table, form in (("grid", 'NAME = [V1, V2, ...]'), ("range", "NAME = [LOW, HIGH]")):
+        if not isinstance(data.get(table, {}), dict):
+            raise ConfigError(f"search space {path.name}: {table} must be a table [{table}] of {form}")
     space = SearchSpace()
     for name, values in data.get("grid", {}).items():
         if not isinstance(values, list):
             raise ConfigError(f"search space {path.name}: grid {name} must be a list of values")
+        odd = next((v for v in values if not _scalar(v)), None)
+        if odd is not None:
+            raise ConfigError(f"search space {path.name}: grid {name}: {odd!r} is not a number, a word or "
+                              "true/false (a trial's tracker name carries each value)")
         space.grid[name] = values
     for name, bounds in data.get("range", {}).items():
-        if not (isinstance(bounds, list) and len(bounds) == 2 and all(isinstance(b, (int, float)) for b in bounds)):
+        if not (isinstance(bounds, list) and len(bounds) == 2 and all(_number_value(b) for b in bounds)):
             raise ConfigError(f"search space {path.name}: range {name} must be [low, high]")
         space.ranges[name] = (bounds[0], bounds[1])
     return space
+
+
+def _number_value(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _scalar(value: Any) -> bool:
+    """A value that ``hclt:<rd>[name=value,...]`` can carry: a number, true/false, or a
+    word without the name's own separators."""
+    if isinstance(value, str):
+        return bool(value) and not any(c in value for c in ",[]= ")
+    return isinstance(value, (int, float, bool))
 
 
 def _split(text: str, option: str, form: str) -> tuple[str, str]:
