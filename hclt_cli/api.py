@@ -35,7 +35,7 @@ import numpy as np
 
 from hclt_cli.detectors.base import Frame
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import InputError
+from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.geometry import Box, box_from_values
 from hclt_cli.io.frames import check_init_box
 from hclt_cli.loop.record import FrameRecord
@@ -84,19 +84,23 @@ class TrackerHandle:
     """Any tracker hclt knows, by its command-line name: ``kcf``, ``lightfc``,
     ``vittrack``, ``cv2-nano``, ``hclt:vittrack[quality.beta=0.7]``...
 
-    ``params`` (names as in ``hclt params``) apply to hybrids on top of the ``device``
-    profile. Use it as a context manager, or call :meth:`close`: the hybrid's recovery
-    search runs on a worker thread.
+    ``params`` (names as in ``hclt params``) apply on top of the ``device`` profile: all
+    of them to a hybrid, the ``runtime`` ones (threads) to a plain tracker; an unknown
+    name is an error for both. Use it as a context manager, or call :meth:`close`: the
+    hybrid's recovery search runs on a worker thread.
     """
 
     def __init__(self, name: str, *, device: str = "pc", params: Mapping[str, Any] | None = None,
                  model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
+        if not isinstance(name, str) or not name.strip():
+            raise ConfigError(f"a tracker name is text such as 'kcf' or 'hclt:vittrack', got {name!r}")
         overrides = tuple((key, str(value)) for key, value in (params or {}).items())
         builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides,
                                  Path(calibration) if calibration else None)
         self.params: HCLTParams | None = builder.hybrid_params(name) if name.startswith(HYBRID_PREFIX) else None
         """The hybrid's parameters (None for a plain tracker)."""
-        runtime, self.note = runtime_for_here(self.params or load_profile(device).params())
+        checked = self.params or load_profile(device).params().with_values(dict(overrides))
+        runtime, self.note = runtime_for_here(checked)
         """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
         runtime.apply_opencv()
         self._tracker: Tracker = builder.build(name, runtime)

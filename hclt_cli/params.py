@@ -576,6 +576,8 @@ def _coerce(group: Any, name: str, raw: Any) -> Any:
     """Turn ``raw`` (a TOML value or a command-line string) into the field's type."""
     hint = typing.get_type_hints(type(group))[name]
     try:
+        if isinstance(raw, bool) and hint is not bool:  # TOML's true is not a number of threads
+            raise ValueError(raw)
         if hint is bool:
             if isinstance(raw, bool):
                 return raw
@@ -599,6 +601,8 @@ def _coerce(group: Any, name: str, raw: Any) -> Any:
             return str(raw)
         if typing.get_origin(hint) is tuple:
             items = raw if isinstance(raw, (list, tuple)) else str(raw).strip("()[] ").split(",")
+            if any(isinstance(v, bool) or (isinstance(v, float) and not v.is_integer()) for v in items):
+                raise ValueError(raw)
             return tuple(int(v) for v in items)
     except (TypeError, ValueError):
         pass
@@ -672,13 +676,18 @@ def load_profile(name_or_path: str) -> Profile:
         raise ConfigError(f"cannot read profile {path}: it is not UTF-8 text") from None
     except (OSError, tomllib.TOMLDecodeError) as err:
         raise ConfigError(f"cannot read profile {path}: {err}") from None
-    description = str(data.pop("description", ""))
+    description = data.pop("description", "")
+    if not isinstance(description, str):
+        raise ConfigError(f"profile {path.name}: description must be text, got {description!r}")
     costs = _costs(path, data.pop("costs", {}))
     groups = _groups()
     overrides: dict[str, Any] = {}
     for group, values in data.items():
-        if group not in groups or not isinstance(values, dict):
+        if group not in groups:
             raise ConfigError(f"profile {path.name}: unknown section [{group}]; sections: {', '.join(groups)}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"profile {path.name}: {group} must be a table [{group}] of name = value, "
+                              f"got {group} = {values!r}")
         for name, value in values.items():
             overrides[f"{group}.{name}"] = value
     profile = Profile(path.stem if path not in known.values() else name_or_path, path, description, overrides, costs)
@@ -690,8 +699,14 @@ def _costs(path: Path, table: Any) -> dict[str, float]:
     """The ``[costs]`` table of a profile: positive finite milliseconds by name."""
     if not isinstance(table, dict):
         raise ConfigError(f"profile {path.name}: [costs] must be a table of detector = milliseconds")
+    from hclt_cli.detectors.base import detector_specs
+
+    known = [*detector_specs(), "loop"]
     costs = {}
     for name, value in table.items():
+        if name not in known:
+            raise ConfigError(f"profile {path.name}: [costs] {name}: not a detector nor loop; known: "
+                              f"{', '.join(known)}")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
             raise ConfigError(f"profile {path.name}: [costs] {name} = {value!r} is not a time in milliseconds")
         costs[str(name)] = float(value)

@@ -58,7 +58,7 @@ HYBRID_PREFIX = "hclt:"
 
 def split_tracker_list(text: str) -> list[str]:
     """Split ``--trackers`` on commas outside brackets, so that
-    ``kcf,hclt:nanotrack-v3[rd_share=0.33,beta=0.7]`` is two names."""
+    ``kcf,hclt:nanotrack-v3[rd_share=0.33,beta=0.7]`` is two names; each name once."""
     names, depth, current = [], 0, ""
     for ch in text:
         depth += ch == "["
@@ -69,11 +69,11 @@ def split_tracker_list(text: str) -> list[str]:
         else:
             current += ch
     names.append(current.strip())
-    return [n for n in names if n]
+    return list(dict.fromkeys(n for n in names if n))  # a name given twice is run and counted once
 
 
-def parse_hybrid_name(name: str) -> tuple[str | None, dict[str, str]]:
-    """``hclt:<rd>[name=value,...]`` → (rd or None for the profile's, parameter overrides).
+def parse_hybrid_name(name: str) -> tuple[str, dict[str, str]]:
+    """``hclt:<rd>[name=value,...]`` → (rd, parameter overrides).
 
     The bracketed overrides are part of the name, so each variant gets its own results
     folder and several variants can be compared in one run.
@@ -87,7 +87,9 @@ def parse_hybrid_name(name: str) -> tuple[str | None, dict[str, str]]:
             raise ConfigError(f"bad tracker name {name!r}: expected hclt:<rd>[name=value,...]")
         body, inner = body[:-1].split("[", 1)
         overrides = parse_assignments([a for a in inner.split(",") if a.strip()])
-    return (body or None), overrides
+    if not body.strip():
+        raise ConfigError(f"bad tracker name {name!r}: the hybrid needs its RD, hclt:<rd> (e.g. hclt:vittrack)")
+    return body.strip(), overrides
 
 
 @dataclass(frozen=True)
@@ -126,9 +128,7 @@ class TrackerBuilder:
 
         rd, from_name = parse_hybrid_name(name)
         params = load_profile(self.profile).params().with_values(dict(self.overrides)).with_values(from_name)
-        if rd is not None:
-            params = params.with_values({"runtime.rd": rd})
-        return params
+        return params.with_values({"runtime.rd": rd})
 
     def clock(self, params: Any) -> Any:
         """The scheduling clock ``params`` ask for: the wall clock for ``measured``, else

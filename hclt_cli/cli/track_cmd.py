@@ -64,7 +64,7 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
               help="Write the MCAP log here instead of <out>/track.mcap.")
 @click.option("--no-mcap", is_flag=True, help="Do not write the MCAP log.")
 @click.option("--mcap-images", default="1", show_default=True, metavar="N|off",
-              help="Put every N-th frame into the MCAP log as JPEG, or 'off'.")
+              help="Put every N-th frame into the MCAP log as JPEG; 0 or 'off' for none.")
 @click.option("--live", "live_address", metavar="[HOST:]PORT", default=None,
               help="Serve the run live to Foxglove (WebSocket, the MCAP log's topics) on this port; loopback unless "
                    "HOST says otherwise. Needs hclt[live].")
@@ -231,7 +231,7 @@ def _image_every(text: str) -> int | None:
     except ValueError:
         raise InputError(f"--mcap-images expects a number or 'off', got {text!r}") from None
     if n < 1:
-        raise InputError("--mcap-images must be ≥ 1 or 'off'")
+        raise InputError(f"--mcap-images must be ≥ 1 (every N-th frame), or 0 or 'off' for none, got {n}")
     return n
 
 

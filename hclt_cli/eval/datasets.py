@@ -123,10 +123,10 @@ def discover(root: Path, dataset: str = "otb") -> list[Sequence]:
 
 
 def select_sequences(sequences: list[Sequence], wanted: str | None) -> list[Sequence]:
-    """The sequences named in ``wanted`` (comma-separated, in that order), or all of them."""
+    """The sequences named in ``wanted`` (comma-separated, in that order, each once), or all of them."""
     if not wanted:
         return sequences
-    names = [w.strip() for w in wanted.split(",") if w.strip()]
+    names = list(dict.fromkeys(w.strip() for w in wanted.split(",") if w.strip()))  # each counts once
     by_name = {s.name: s for s in sequences}
     missing = [n for n in names if n not in by_name]
     if missing:

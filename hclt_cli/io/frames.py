@@ -15,12 +15,18 @@ from hclt_cli.params import HCLTParams
 
 MIN_INSIDE = 0.5
 """Share of the init box that must lie inside the first frame."""
+MIN_FRAME_SIDE = 2
+"""Frames narrower or lower than this are refused: the RDs keep a box at least 2 px wide
+with 2 px inside the frame (upstream's clip margin), which a 1-px frame cannot hold, so
+the box they report there lies outside it."""
 
 
 def check_init_box(box: Box, frame: Any) -> None:
     """An :class:`InputError` unless ``box`` has an area and lies mostly inside ``frame``: a
     target entering the view is a real case, a box outside it a typo."""
     h, w = frame.shape[:2]
+    if min(w, h) < MIN_FRAME_SIDE:
+        raise InputError(f"frames of {w}x{h} px are too small to track (at least {MIN_FRAME_SIDE} px each way)")
     text = ",".join(f"{v:g}" for v in box.as_tuple())
     if not box.is_finite() or box.w <= 0 or box.h <= 0:
         raise InputError(f"init box {text} has no area (width and height must be > 0)")

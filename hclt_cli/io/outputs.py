@@ -5,6 +5,7 @@ through here, so their files are the same."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,8 +21,9 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
                  params: HCLTParams, profile: str, source: str, *, threads: bool = False,
                  drop_frames: bool = False, video_codec: str = "auto",
                  live: tuple[str, int] | None = None) -> list[Sink]:
-    """The run's outputs in ``out``, all opened or none: a sink that cannot be opened
-    removes the files the others had created. The default video and MCAP files a previous
+    """The run's outputs in ``out``, all opened or none: a sink that cannot be opened (a
+    live port taken) removes the files the others had created, and ``out`` if it made it.
+    The default video and MCAP files a previous
     run left in ``out`` are removed when this run does not write them, so the folder never
     mixes two runs.
 
@@ -33,6 +35,7 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     when it falls behind, whatever ``threads`` says: a viewer must never hold the loop up."""
     for _, path in output_files(out, no_video, mcap_path)[1]:
         path.unlink(missing_ok=True)
+    new_folder = not out.exists()
     opened: list[tuple[Sink, Path | None]] = []
     jpegs = None
     try:
@@ -60,6 +63,9 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
             sink.close()
             if created is not None:
                 created.unlink(missing_ok=True)
+        if new_folder:
+            with contextlib.suppress(OSError):  # not empty: something else wrote there meanwhile
+                out.rmdir()
         raise
     return [sink for sink, _ in opened]
 

@@ -22,8 +22,8 @@ from functools import partial
 from pathlib import Path
 from typing import Literal
 
-from hclt_cli.errors import ModelCorruptError
-from hclt_cli.modelstore.download import DEFAULT_POLICY, DownloadPolicy, download
+from hclt_cli.errors import ModelCorruptError, first_line
+from hclt_cli.modelstore.download import DEFAULT_POLICY, DownloadError, DownloadPolicy, download
 from hclt_cli.modelstore.manifest import ModelEntry, ModelFile
 from hclt_cli.modelstore.store import ModelStore, NotDownloadableError, placement_hint
 from hclt_cli.modelstore.verify import check_file
@@ -100,13 +100,21 @@ def _pull_converted(store: ModelStore, entry: ModelEntry, folder: Path, force: b
     outcomes = []
     for spec in entry.sources:
         local = store.model_dir / entry.name / spec.name if store.model_dir else None
-        if local is not None and check_file(local, spec).ok:
+        check = check_file(local, spec) if local is not None and local.exists() else None
+        if local is not None and check is not None and check.ok:
             sources[spec.name] = local
             outcomes.append(PullOutcome(spec, local, "in model-dir"))
-        else:
+            continue
+        try:
             outcome = _fetch(entry, spec, folder, force, mirror, policy, progress)
-            sources[spec.name] = outcome.path
-            outcomes.append(outcome)
+        except DownloadError as err:
+            if local is None or check is None:
+                raise
+            # the copy the user pointed at is what is wrong; that the fetch failed too is second
+            raise ModelCorruptError(f"model {entry.name}: {local} fails its check ({check.problem}), and "
+                                    f"fetching a good copy failed: {first_line(err)}") from None
+        sources[spec.name] = outcome.path
+        outcomes.append(outcome)
     folder.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=".converting-", dir=folder))
     try:

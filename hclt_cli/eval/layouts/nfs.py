@@ -43,28 +43,30 @@ def read_nfs(folder: Path, benchmark: Benchmark) -> list[Sequence]:
     if abs(len(rows) - len(frames)) > 1:
         raise DatasetError(f"{name}: {len(frames)} frames in {frame_dir} but {len(rows)} rows in {anno.name}")
     n = min(len(rows), len(frames))
-    gt = tuple(_box(row, benchmark) for row in rows[:n])
+    gt = tuple(_box(row, benchmark, f"{anno}:{number}") for number, row in rows[:n])
     return [Sequence(name, "nfs", folder, tuple(frames[:n]), gt)]
 
 
-def _rows(path: Path, name: str) -> list[list[str]]:
+def _rows(path: Path, name: str) -> list[tuple[int, list[str]]]:
+    """The annotation's rows as (line number, fields)."""
     try:
         lines = path.read_text(encoding="utf-8-sig").splitlines()
     except (OSError, UnicodeDecodeError) as err:
         raise DatasetError(f"{name}: cannot read {path}: {err}") from None
-    rows = [line.split() for line in lines if line.strip()]
-    for number, row in enumerate(rows, start=1):
+    rows = [(number, line.split()) for number, line in enumerate(lines, start=1) if line.strip()]
+    for number, row in rows:
         if len(row) < 7:
             raise DatasetError(f"{path}:{number}: {len(row)} fields, expected id xmin ymin xmax ymax frame lost …")
     return rows
 
 
-def _box(row: list[str], benchmark: Benchmark) -> Box | None:
+def _box(row: list[str], benchmark: Benchmark, where: str) -> Box | None:
+    """The row's box (None where the target is absent); ``where`` is ``file:line``."""
     try:
         xmin, ymin, xmax, ymax = (float(v) for v in row[1:5])
         lost = int(row[6])
     except ValueError:
-        raise DatasetError(f"not a row of numbers: {' '.join(row)[:60]!r}") from None
+        raise DatasetError(f"{where}: not a row of numbers: {' '.join(row)[:60]!r}") from None
     if lost or not all(math.isfinite(v) for v in (xmin, ymin, xmax, ymax)):
         return None
     if benchmark.nonpositive_size_is_absent and (xmax <= xmin or ymax <= ymin):
