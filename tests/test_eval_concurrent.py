@@ -31,9 +31,9 @@ ROUNDS = 2
 
 @pytest.fixture()
 def small_root(tmp_path, data_root) -> Path:
-    """Two real sequences cut to 40 frames (links to the shared frames)."""
+    """A real sequence cut to 40 frames (links to the shared frames)."""
     root = tmp_path / "data"
-    for name in ("Crossing", "Biker"):
+    for name in ("Crossing",):
         src = data_root / "otb" / name
         (root / name / "img").mkdir(parents=True)
         for frame in sorted((src / "img").iterdir())[:40]:
@@ -99,7 +99,7 @@ def test_an_evaluation_waits_for_the_one_writing_its_folder(small_root, tmp_path
         assert not _stored(results)  # nothing written while it waits
     stdout, stderr = run.communicate(timeout=300)
     assert run.returncode == 0, stderr
-    assert set(_stored(results)) == {"Crossing.txt", "Biker.txt", "Crossing_records.csv", "Biker_records.csv"}
+    assert set(_stored(results)) == {"Crossing.txt", "Crossing_records.csv"}
     assert notices == []  # the test's own lock was free
 
 

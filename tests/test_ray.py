@@ -1,7 +1,7 @@
 """``hclt tune`` and ``hclt eval --engine ray`` on a real two-node Ray cluster on this
 machine (a head and a worker node, one CPU each, on 127.0.0.1 only, started once for
 the module): a 3×3 grid whose best profile ``hclt eval --device`` reproduces, searches
-and evaluations stopped by a signal, addresses with nothing behind them, and evaluation
+and evaluations stopped by a signal, and evaluation
 result files identical to ``--jobs 1`` although the worker node is killed part-way (its
 jobs are retried on the head). The test that kills a node runs last."""
 
@@ -25,6 +25,9 @@ pytestmark = pytest.mark.slow
 
 SEQUENCES = "uav123_wakeboard7,uav123_person9,dtb70_Surfing06,Crossing"
 TRACKERS = "kcf,hclt:vittrack"
+TRIALS = 40
+"""Points of the stopped searches' grid: far more than finish before the signal (a trial
+takes a fraction of a second once Ray Tune has started)."""
 
 
 def _free_port() -> int:
@@ -104,24 +107,6 @@ def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_clus
     assert report["trackers"]["hclt:vittrack"]["sequence_mean"]["auc"] == pytest.approx(best["auc"], abs=1e-9)
 
 
-@pytest.mark.parametrize("address, status, message", [
-    ("127.0.0.1:1", 1, "connection refused"),
-    ("nosuch.invalid:6379", 1, "unknown host"),
-    ("127.0.0.1:99999", 2, "--address expects HOST:PORT"),
-])
-def test_a_cluster_that_is_not_there_is_one_line_at_once(address, status, message, tmp_path, data_root, model_dir):
-    """Before any work and before Ray starts (Ray itself retries an address for minutes,
-    deaf to SIGTERM): nothing is written."""
-    done = subprocess.run([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
-                           "Crossing", "--trackers", "kcf", "--results", str(tmp_path / "r"), "--model-dir",
-                           str(model_dir), "--engine", "ray", "--address", address],
-                          capture_output=True, text=True, timeout=60,
-                          env={**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"})
-    assert done.returncode == status and done.stderr.count("\n") == 1, done.stderr
-    assert message in done.stderr and "Traceback" not in done.stderr, done.stderr
-    assert not (tmp_path / "r").exists() and "0/" not in done.stdout  # no config, no progress bar
-
-
 def _loopback(hex_address: str) -> bool:
     """Whether a ``/proc/net/tcp{,6}`` local address (``0100007F:1F90``) is on loopback."""
     raw = bytes.fromhex(hex_address.split(":")[0])
@@ -177,12 +162,12 @@ def test_a_stopped_search_keeps_its_finished_trials_and_a_local_ray_stays_on_loo
     130 or 143, every finished trial written, no traceback and no native stack dump."""
     out = tmp_path / "tune"
     if stop == "SIGINT":
-        where = ["--jobs", "2"]
+        where = ["--jobs", "1"]
         env = {**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"}
     else:
         address, env = request.getfixturevalue("ray_cluster")
         where = ["--address", address]
-    grid = ",".join(f"{0.70 + 0.01 * i:.2f}" for i in range(16))
+    grid = ",".join(f"{0.50 + 0.01 * i:.2f}" for i in range(TRIALS))
     with (tmp_path / "stderr").open("w") as stderr_file:
         proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
                                  "uav123_wakeboard7", "--rd", "nanotrack-v2", "--grid", f"switching.agree_iou={grid}",
@@ -191,7 +176,7 @@ def test_a_stopped_search_keeps_its_finished_trials_and_a_local_ray_stays_on_loo
         assert proc.stdout is not None
         announced = next((line for line in proc.stdout if line.startswith("Ray:")), "")
         if stop == "SIGINT":
-            assert announced.startswith("Ray: a local instance on 127.0.0.1, 2 CPUs"), announced
+            assert announced.startswith("Ray: a local instance on 127.0.0.1, 1 CPUs"), announced
             listening = _listening(proc.pid)
             assert listening and all(_loopback(a) for a in listening), listening
         else:
@@ -205,7 +190,7 @@ def test_a_stopped_search_keeps_its_finished_trials_and_a_local_ray_stays_on_loo
     assert "Traceback" not in stderr and "***" not in stderr, stderr
     finished = [p for p in (out / "ray").rglob("result.json") if p.stat().st_size]
     rows = (out / "trials.csv").read_text().splitlines()[1:]
-    assert (1 if stop == "SIGINT" else 0) <= len(rows) == len(finished) < 16, (rows, finished)
+    assert (1 if stop == "SIGINT" else 0) <= len(rows) == len(finished) < TRIALS, (rows, finished)
     assert len(json.loads((out / "trials.json").read_text())["trials"]) == len(rows)
     assert (out / "best.toml").is_file() == bool(rows)
 

@@ -1,12 +1,14 @@
 """What ``hclt eval --engine ray`` and ``hclt tune`` refuse before Ray starts or anything
-is written: Ray not installed, an ``--out`` that cannot be a folder. Run in this process:
-none of it gets as far as importing Ray."""
+is written: Ray not installed, an ``--address`` with no cluster behind it, an ``--out``
+that cannot be a folder. Run in this process: none of it gets as far as importing Ray."""
 
 from __future__ import annotations
 
 import contextlib
 import io
 import sys
+
+import pytest
 
 from hclt_cli.cli import main
 
@@ -29,6 +31,21 @@ def test_without_ray_an_evaluation_on_ray_writes_nothing(monkeypatch, tmp_path, 
                                        "--engine", "ray")
     assert status == 2 and stderr.count("\n") == 1 and "pip install 'hclt[ray]'" in stderr, stderr
     assert not (tmp_path / "r").exists() and "0/" not in stdout  # no config.json, no progress bar
+
+
+@pytest.mark.parametrize("address, status, message", [
+    ("127.0.0.1:1", 1, "connection refused"),
+    ("nosuch.invalid:6379", 1, "unknown host"),
+    ("127.0.0.1:99999", 2, "--address expects HOST:PORT"),
+])
+def test_a_cluster_that_is_not_there_is_one_line_at_once(address, status, message, tmp_path, data_root, model_dir):
+    """Ray itself retried such an address for minutes behind a progress bar, deaf to
+    SIGTERM; hclt probes it first and writes nothing."""
+    code, stdout, stderr = hclt_here("eval", "--root", str(data_root), "--sequences", "Crossing", "--trackers", "kcf",
+                                     "--results", str(tmp_path / "r"), "--model-dir", str(model_dir), "--engine",
+                                     "ray", "--address", address)
+    assert code == status and stderr.count("\n") == 1 and message in stderr, stderr
+    assert not (tmp_path / "r").exists() and "0/" not in stdout
 
 
 def test_tune_refuses_an_out_that_is_a_file_before_ray_starts(monkeypatch, tmp_path, data_root, model_dir):

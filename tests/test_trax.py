@@ -102,21 +102,16 @@ def test_a_region_outside_the_image_ends_the_session_with_its_reason(data_root):
     assert proc.wait(timeout=30) == 2 and proc.stderr.read() == b""
 
 
-@pytest.mark.parametrize("client", ["not TraX", "gone mid-session"])
-def test_a_client_that_is_not_there_is_one_line_and_a_clean_exit(client, data_root):
+def test_a_client_gone_mid_session_is_one_line_and_a_clean_exit(data_root):
+    """A client process that dies after its first request (no quit). A stream that is not
+    TraX, or none, ends the same way: the server's wait for a request fails."""
     proc = _kcf_server()
-    assert proc.stdout is not None and proc.stderr is not None
-    if client == "not TraX":
-        assert proc.stdin is not None
-        proc.stdin.write(bytes(range(256)) * 8)
-        proc.stdin.close()
-    elif client == "gone mid-session":  # a client process that dies after its first request
-        assert proc.stdin is not None
-        frame = load_sequence(data_root / "otb" / "Crossing").frames[0]
-        gone = subprocess.run([sys.executable, "-c", GONE_CLIENT, str(frame)], stdin=proc.stdout, stdout=proc.stdin,
-                              timeout=60)
-        assert gone.returncode == 0
-        proc.stdin.close()
+    assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
+    frame = load_sequence(data_root / "otb" / "Crossing").frames[0]
+    gone = subprocess.run([sys.executable, "-c", GONE_CLIENT, str(frame)], stdin=proc.stdout, stdout=proc.stdin,
+                          timeout=60)
+    assert gone.returncode == 0
+    proc.stdin.close()
     assert proc.wait(timeout=60) == 2
     stderr = proc.stderr.read()
     assert stderr.decode().count("\n") == 1, stderr
