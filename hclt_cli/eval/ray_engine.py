@@ -81,8 +81,9 @@ def connect(address: str | None, workers: int,
         with _sigterm_kept():
             try:
                 ray.init(**options, log_to_driver=False, include_dashboard=False, configure_logging=False)
-            except (ConnectionError, RuntimeError, ValueError) as err:
-                raise ClusterError(f"cannot reach the Ray cluster at {address}: {first_line(err)}") from None
+            except (ConnectionError, RuntimeError, ValueError, ray.exceptions.RayError) as err:
+                where = f"reach the Ray cluster at {address}" if address else "start a local Ray instance"
+                raise ClusterError(f"cannot {where}: {first_line(err)}") from None
     try:
         if started_here and address is None and not is_loopback(node_address(ray)):
             raise ClusterError(f"the local Ray instance registered on {node_address(ray)}, not on {LOOPBACK} "
@@ -140,6 +141,7 @@ def probe(address: str) -> None:
 
 @contextlib.contextmanager
 def _sigterm_kept() -> Iterator[None]:
+    """Put SIGTERM's handler back as it was before the block (see :func:`connect`)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
