@@ -1,7 +1,7 @@
 """A Ray cluster of a head and a worker node on this machine, one CPU each, bound to
-127.0.0.1 only: the tests' cluster. Run as a program, it prints the head's address and
-then each node's address as Ray reports it (one line each), and keeps the cluster up
-until its standard input closes.
+127.0.0.1 only: the tests' cluster. Run as a program, it prints the head's address,
+each node's address as Ray reports it and the process id of the worker node's raylet
+(one line each), and keeps the cluster up until its standard input closes.
 
 ``ray start`` cannot make one: on Linux it rewrites ``--node-ip-address 127.0.0.1`` to
 the host's network address, and with that rewrite turned off
@@ -18,6 +18,7 @@ import sys
 os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"  # before Ray is imported: its node is 127.0.0.1
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
+from ray._private.ray_constants import PROCESS_TYPE_RAYLET  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
 
@@ -29,6 +30,8 @@ def main() -> None:
         print(cluster.address, flush=True)
         for address in sorted(n.node_ip_address for n in (cluster.head_node, *cluster.worker_nodes)):
             print(address, flush=True)
+        (worker,) = cluster.worker_nodes
+        print(worker.all_processes[PROCESS_TYPE_RAYLET][0].process.pid, flush=True)
         sys.stdin.read()
     finally:
         cluster.shutdown()

@@ -12,7 +12,6 @@ import ipaddress
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -30,17 +29,11 @@ TRIALS = 40
 takes a fraction of a second once Ray Tune has started)."""
 
 
-def _free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return int(probe.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
-def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict[str, str]]]:
-    """``(address, env)`` of a head and a worker node on 127.0.0.1 (``tests/ray_cluster.py``),
-    with the token Ray 2.61 requires made in the tests' own home; both nodes must say
-    they are on 127.0.0.1."""
+def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, dict[str, str], int]]:
+    """``(address, env, worker raylet's pid)`` of a head and a worker node on 127.0.0.1
+    (``tests/ray_cluster.py``), with the token Ray 2.61 requires made in the tests' own
+    home; both nodes must say they are on 127.0.0.1."""
     home = tmp_path_factory.mktemp("ray-home")
     env = {**os.environ, "HOME": str(home), "RAY_USAGE_STATS_ENABLED": "0", "RAY_AUTH_MODE": "token"}
     cluster = subprocess.Popen([sys.executable, str(Path(__file__).with_name("ray_cluster.py"))], env=env,
@@ -50,7 +43,7 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str,
         address = cluster.stdout.readline().strip()
         nodes = [cluster.stdout.readline().strip() for _ in range(2)]
         assert address.startswith("127.0.0.1:") and nodes == ["127.0.0.1", "127.0.0.1"], (address, nodes)
-        yield address, env
+        yield address, env, int(cluster.stdout.readline())
     finally:
         cluster.stdin.close()
         cluster.wait(timeout=120)
@@ -69,23 +62,8 @@ def _result_files(results: Path) -> dict[str, bytes]:
             if p.is_file() and not p.name.endswith("_time.txt") and p.name != "report.json"}
 
 
-def _worker_raylet() -> int:
-    """The PID of the raylet started last: the worker node's."""
-    raylets = []
-    for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
-        try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            started = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19])
-        except (OSError, IndexError, ValueError):
-            continue
-        if cmdline and cmdline[0].endswith(b"/raylet"):
-            raylets.append((started, pid))
-    assert len(raylets) >= 2, raylets
-    return max(raylets)[1]
-
-
 def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_cluster, tmp_path, data_root, model_dir):
-    address, env = ray_cluster
+    address, env, _ = ray_cluster
     out = tmp_path / "tune"
     done = subprocess.run([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
                            "uav123_wakeboard7", "--rd", "vittrack", "--grid", "switching.agree_iou=0.7,0.8,0.9",
@@ -155,32 +133,20 @@ def _first_trial_done(out: Path, proc: subprocess.Popen[str]) -> None:
 
 
 @pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
-def test_a_stopped_search_keeps_its_finished_trials_and_a_local_ray_stays_on_loopback(
-        stop, request, tmp_path, data_root, model_dir):
-    """Ctrl-C on a local instance (whose node and sockets must all be on 127.0.0.1) once a
-    trial is done, and SIGTERM on the module's cluster as soon as the search starts: exit
-    130 or 143, every finished trial written, no traceback and no native stack dump."""
+def test_a_stopped_search_writes_its_finished_trials(stop, ray_cluster, tmp_path, data_root, model_dir):
+    """Ctrl-C once a trial is done, SIGTERM as soon as the search starts: exit 130 or
+    143, every finished trial written, no traceback and no native stack dump."""
+    address, env, _ = ray_cluster
     out = tmp_path / "tune"
-    if stop == "SIGINT":
-        where = ["--jobs", "1"]
-        env = {**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"}
-    else:
-        address, env = request.getfixturevalue("ray_cluster")
-        where = ["--address", address]
     grid = ",".join(f"{0.50 + 0.01 * i:.2f}" for i in range(TRIALS))
     with (tmp_path / "stderr").open("w") as stderr_file:
         proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
                                  "uav123_wakeboard7", "--rd", "nanotrack-v2", "--grid", f"switching.agree_iou={grid}",
-                                 *where, "--out", str(out), "--model-dir", str(model_dir)], env=env,
+                                 "--address", address, "--out", str(out), "--model-dir", str(model_dir)], env=env,
                                 stdout=subprocess.PIPE, stderr=stderr_file, text=True)
         assert proc.stdout is not None
         announced = next((line for line in proc.stdout if line.startswith("Ray:")), "")
-        if stop == "SIGINT":
-            assert announced.startswith("Ray: a local instance on 127.0.0.1, 1 CPUs"), announced
-            listening = _listening(proc.pid)
-            assert listening and all(_loopback(a) for a in listening), listening
-        else:
-            assert announced.startswith(f"Ray: the cluster at {address}, 2 nodes on 127.0.0.1,"), announced
+        assert announced.startswith(f"Ray: the cluster at {address}, 2 nodes on 127.0.0.1,"), announced
         if stop == "SIGINT":
             _first_trial_done(out, proc)
         proc.send_signal(getattr(signal, stop))
@@ -195,27 +161,36 @@ def test_a_stopped_search_keeps_its_finished_trials_and_a_local_ray_stays_on_loo
     assert (out / "best.toml").is_file() == bool(rows)
 
 
-def test_sigterm_ends_an_evaluation_on_ray_keeping_its_finished_sequences(ray_cluster, tmp_path, data_root,
-                                                                           model_dir):
-    address, env = ray_cluster
+def test_a_local_ray_instance_stays_on_loopback_and_sigterm_ends_the_evaluation(tmp_path, data_root, model_dir):
+    """Ray's node and every socket it listens on are on 127.0.0.1; SIGTERM then ends the
+    evaluation with 143 and one line, without Ray's SIGTERM exit (15) or its native stack
+    dump, and what it kept is whole."""
     results = tmp_path / "results"
-    proc = _eval(results, data_root, model_dir, env, "--engine", "ray", "--address", address)
-    deadline = time.monotonic() + 300
-    while not list(results.rglob("*_time.txt")) and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGTERM)
-    stdout, stderr = proc.communicate(timeout=120)
+    env = {**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"}
+    with (tmp_path / "stderr").open("w") as stderr_file:
+        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
+                                 SEQUENCES, "--trackers", TRACKERS, "--results", str(results), "--model-dir",
+                                 str(model_dir), "--no-plots", "--engine", "ray", "--jobs", "1"], env=env,
+                                stdout=subprocess.PIPE, stderr=stderr_file, text=True)
+        assert proc.stdout is not None
+        announced = next((line for line in proc.stdout if "Ray:" in line), "")
+        assert "Ray: a local instance on 127.0.0.1, 1 CPUs" in announced, announced
+        listening = _listening(proc.pid)
+        assert listening and all(_loopback(a) for a in listening), listening
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=120)
+    stderr = (tmp_path / "stderr").read_text()
     assert proc.returncode == 143, stderr
-    assert f"Ray: the cluster at {address}, 2 nodes on 127.0.0.1" in stdout
     lines = stderr.strip().splitlines()
     assert lines[-1].startswith("hclt: error: terminated by SIGTERM"), stderr
     assert "Traceback" not in stderr and "***" not in stderr and "SIGTERM received" not in stderr, stderr
-    assert 1 <= len(list(results.rglob("*_time.txt"))) < 8
+    for boxes in (p for p in results.rglob("*.txt") if not p.name.endswith("_time.txt")):
+        assert (boxes.parent / f"{boxes.stem}_time.txt").is_file()
 
 
 def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(
         ray_cluster, tmp_path, data_root, model_dir):
-    address, env = ray_cluster
+    address, env, raylet = ray_cluster
     local = _eval(tmp_path / "local", data_root, model_dir, env, "--jobs", "1")
     _, stderr = local.communicate(timeout=600)
     assert local.returncode == 0, stderr
@@ -229,7 +204,6 @@ def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(
     deadline = time.monotonic() + 300
     while not any((tmp_path / "cut").rglob("*.txt")) and time.monotonic() < deadline and cut.poll() is None:
         time.sleep(0.1)
-    raylet = _worker_raylet()
     os.kill(raylet, signal.SIGKILL)
     _, stderr = cut.communicate(timeout=600)
     assert cut.returncode == 0, stderr

@@ -49,9 +49,9 @@ def run_jobs_on_ray(jobs: list[Job], setup: EvalSetup, progress: ProgressFn, *, 
     """Run ``jobs`` as Ray tasks on the cluster at ``address`` (or a local instance with
     ``workers`` CPUs), writing each result as it arrives; ``announce`` gets one line
     saying where they run."""
-    with connect(address, workers, announce) as ray:
-        _run(ray, jobs, replace(setup, runtime=replace(setup.runtime, intra_op_threads=1, opencv_threads=1)),
-             progress)
+    worker_setup = replace(setup, runtime=replace(setup.runtime, intra_op_threads=1, opencv_threads=1))
+    with signals_between_calls() as raise_pending_signal, connect(address, workers, announce) as ray:
+        _run(ray, jobs, worker_setup, progress, raise_pending_signal)
 
 
 @contextlib.contextmanager
@@ -153,7 +153,8 @@ def _sigterm_kept() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
 
 
-def _run(ray: Any, jobs: list[Job], setup: EvalSetup, progress: ProgressFn) -> None:
+def _run(ray: Any, jobs: list[Job], setup: EvalSetup, progress: ProgressFn,
+         raise_pending_signal: Callable[[], None]) -> None:
     from ray.util.queue import Queue
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -178,26 +179,25 @@ def _run(ray: Any, jobs: list[Job], setup: EvalSetup, progress: ProgressFn) -> N
 
     try:
         while pending:
-            with signals_between_calls() as raise_pending_signal:
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
-                drain()
-                for ref in ready:
-                    job = pending.pop(ref)
-                    try:
-                        result, records = ray.get(ref)
-                    except ray.exceptions.RayTaskError as err:
-                        if isinstance(err.cause, HcltError):
-                            raise err.cause from None  # the worker's own one-line error
-                        raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray: "
-                                           f"{first_line(err.cause or err)}") from None
-                    except ray.exceptions.RayError as err:
-                        raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray (finished jobs "
-                                           f"are kept): {first_line(err)}") from None
-                    write_result(setup.results_dir, setup.dataset, job.tracker, job.sequence.name, result, records)
-                    key = (job.tracker, job.sequence.name)
-                    if counted[key] < len(job.sequence.frames):
-                        progress(job, len(job.sequence.frames) - counted[key])
-                        counted[key] = len(job.sequence.frames)
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
+            drain()
+            for ref in ready:
+                job = pending.pop(ref)
+                try:
+                    result, records = ray.get(ref)
+                except ray.exceptions.RayTaskError as err:
+                    if isinstance(err.cause, HcltError):
+                        raise err.cause from None  # the worker's own one-line error
+                    raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray: "
+                                       f"{first_line(err.cause or err)}") from None
+                except ray.exceptions.RayError as err:
+                    raise ClusterError(f"{job.tracker} on {job.sequence.name} failed on Ray (finished jobs "
+                                       f"are kept): {first_line(err)}") from None
+                write_result(setup.results_dir, setup.dataset, job.tracker, job.sequence.name, result, records)
+                key = (job.tracker, job.sequence.name)
+                if counted[key] < len(job.sequence.frames):
+                    progress(job, len(job.sequence.frames) - counted[key])
+                    counted[key] = len(job.sequence.frames)
             raise_pending_signal()
         drain()
     except BaseException:
