@@ -25,7 +25,7 @@ pytestmark = pytest.mark.slow
 SEQUENCES = "uav123_wakeboard7,uav123_person9,dtb70_Surfing06,Crossing"
 TRACKERS = "kcf,hclt:vittrack"
 TRIALS = 40
-"""Points of the stopped searches' grid: far more than finish before the signal (a trial
+"""Points of the stopped search's grid: far more than finish before the signal (a trial
 takes a fraction of a second once Ray Tune has started)."""
 
 
@@ -132,10 +132,10 @@ def _first_trial_done(out: Path, proc: subprocess.Popen[str]) -> None:
     pytest.fail(f"no trial finished (exit status {proc.poll()})")
 
 
-@pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM"])
-def test_a_stopped_search_writes_its_finished_trials(stop, ray_cluster, tmp_path, data_root, model_dir):
-    """Ctrl-C once a trial is done, SIGTERM as soon as the search starts: exit 130 or
-    143, every finished trial written, no traceback and no native stack dump."""
+def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_path, data_root, model_dir):
+    """Once a trial is done: exit 130, every finished trial written (the unfinished ones
+    raised KeyError), no traceback. SIGTERM takes the same way out (exit 143); its
+    native stack dump is the local instance's test below."""
     address, env, _ = ray_cluster
     out = tmp_path / "tune"
     grid = ",".join(f"{0.50 + 0.01 * i:.2f}" for i in range(TRIALS))
@@ -147,18 +147,17 @@ def test_a_stopped_search_writes_its_finished_trials(stop, ray_cluster, tmp_path
         assert proc.stdout is not None
         announced = next((line for line in proc.stdout if line.startswith("Ray:")), "")
         assert announced.startswith(f"Ray: the cluster at {address}, 2 nodes on 127.0.0.1,"), announced
-        if stop == "SIGINT":
-            _first_trial_done(out, proc)
-        proc.send_signal(getattr(signal, stop))
+        _first_trial_done(out, proc)
+        proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=120)
     stderr = (tmp_path / "stderr").read_text()
-    assert proc.returncode == {"SIGINT": 130, "SIGTERM": 143}[stop], stderr
+    assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "***" not in stderr, stderr
     finished = [p for p in (out / "ray").rglob("result.json") if p.stat().st_size]
     rows = (out / "trials.csv").read_text().splitlines()[1:]
-    assert (1 if stop == "SIGINT" else 0) <= len(rows) == len(finished) < TRIALS, (rows, finished)
+    assert 1 <= len(rows) == len(finished) < TRIALS, (rows, finished)
     assert len(json.loads((out / "trials.json").read_text())["trials"]) == len(rows)
-    assert (out / "best.toml").is_file() == bool(rows)
+    assert (out / "best.toml").is_file()
 
 
 def test_a_local_ray_instance_stays_on_loopback_and_sigterm_ends_the_evaluation(tmp_path, data_root, model_dir):
