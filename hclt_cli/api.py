@@ -174,6 +174,7 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     """
     from hclt_cli.io.frames import open_input, start_frames
     from hclt_cli.io.live_view import parse_address
+    from hclt_cli.io.mcap_images import parse_mcap_images
     from hclt_cli.io.outputs import close_all, open_outputs, output_files
     from hclt_cli.io.path_guard import refuse_collisions
     from hclt_cli.io.sources import files_read
@@ -219,8 +220,8 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
         if out is not None or live_address is not None:
             folder = Path(out) if out is not None else Path(stack.enter_context(tempfile.TemporaryDirectory()))
             sinks = open_outputs(folder, src.fps, not video or out is None, folder / "track.mcap" if mcap and out
-                                 else None, 1, run_params, profile.name, src.description, threads=True,
-                                 drop_frames=src.live or realtime, live=live_address)
+                                 else None, parse_mcap_images(None), run_params, profile.name, src.description,
+                                 threads=True, drop_frames=src.live or realtime, live=live_address)
         try:
             record = loop.init(first.image, start, first.index, first.timestamp)
             _write(sinks, first.image, record)

@@ -4,6 +4,7 @@ reading never holds the run up."""
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import subprocess
@@ -73,6 +74,44 @@ def test_a_subscribed_viewer_gets_the_mcap_logs_messages_and_nobody_watching_cos
     state = next(p for t, _, p in viewer.received if t == STATE_TOPIC)
     assert state == encode_message(first.state)  # byte for byte what the MCAP log holds
     assert next(lt for t, lt, _ in viewer.received if t == STATE_TOPIC) == first.log_time
+
+
+def test_with_video_a_viewer_gets_the_h264_stream_from_a_keyframe_on():
+    """``video=True``: the image topic is ``foxglove.CompressedVideo``; the access units
+    before the first keyframe a viewer could decode on are not sent, every one after is,
+    and the record's frame gets no JPEG."""
+    import av
+
+    from hclt_cli.io.h264 import EncoderSettings, H264Encoder
+
+    view = LiveView("127.0.0.1", 0, video=True)
+    encoder = H264Encoder(30.0, 64, 48, EncoderSettings(tune="zerolatency"))
+    frames = [np.full((48, 64, 3), 10 * i, np.uint8) for i in range(20)]
+    units = [unit for i, frame in enumerate(frames) for unit in encoder.encode(frame, i / 30)]
+    units += encoder.close()
+    try:
+        assert not view.wants_video()
+        viewer = Viewer(view.url, (IMAGE_TOPIC, STATE_TOPIC))
+        deadline = time.monotonic() + 10
+        while not view.wants_video() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        reader = threading.Thread(target=viewer.read_until_closed, kwargs={"timeout_s": 20})
+        reader.start()
+        view.write(frames[0], FrameRecord(frame=0, x=1, y=2, w=10, h=10))
+        for unit in units[3:]:  # joins mid-GOP: frames 3..14 are P-frames, 15 a keyframe
+            view.write_video(unit)
+        deadline = time.monotonic() + 10
+        while len(viewer.received) < 1 + 5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        view.close()
+    reader.join(timeout=30)
+    viewer.close()
+    images = viewer.payloads(IMAGE_TOPIC)
+    assert len(images) == 5 and all(m["format"] == "h264" for m in images)  # frames 15..19
+    assert [lt for t, lt, _ in viewer.received if t == IMAGE_TOPIC][0] == round(15 / 30 * 1e9)
+    decoder = av.CodecContext.create("h264", "r")
+    assert [len(decoder.decode(av.Packet(base64.b64decode(m["data"])))) for m in images] == [1] * 5
 
 
 @pytest.mark.slow

@@ -5,8 +5,11 @@ and the Foxglove types checked field by field against Foxglove's published layou
 from __future__ import annotations
 
 import base64
+import contextlib
+import dataclasses
 import json
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -290,3 +293,108 @@ def test_chunks_are_closed_by_log_time_not_made_small(tmp_path: Path):
     assert len(spans) == 6
     assert all(end - start <= CHUNK_SECONDS * 1e9 for start, end in spans)
     assert all(later[0] > earlier[1] for earlier, later in zip(spans, spans[1:]))
+
+
+# -- the H.264 stream as foxglove.CompressedVideo -------------------------------------------
+
+
+def write_video_log(path: Path, n: int, fps: float = 30.0, *, copy_mid_run: Path | None = None) -> None:
+    """A log with ``video=True`` fed as ``hclt track`` feeds it: records on this thread,
+    the encoder's access units handed over as they come out. ``copy_mid_run`` gets a
+    copy of the file as it is on disk after frame 61 (as a SIGKILL would leave it)."""
+    from hclt_cli.io.h264 import EncoderSettings, H264Encoder
+
+    encoder = H264Encoder(fps, 160, 120, EncoderSettings())
+    with McapLog(path, metadata=METADATA, video=True) as log:
+        for k, record in enumerate(records(n)):
+            record = dataclasses.replace(record, timestamp=k / fps)
+            log.write(frame(k % 20), record)
+            for unit in encoder.encode(frame(k % 20), k / fps):
+                log.write_video(unit)
+            if copy_mid_run is not None and k == 61:
+                shutil.copy(path, copy_mid_run)
+        for unit in encoder.close():
+            log.write_video(unit)
+
+
+def video_chunks(path: Path) -> list[list[tuple[bool, bytes, int]]]:
+    """Each whole chunk's CompressedVideo messages as (keyframe, Annex B bytes, log time),
+    read with the streaming reader up to where the file ends (a killed run's file ends in
+    the middle of the chunk in progress)."""
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    schemas, video_channels, chunks = {}, set(), []
+    with path.open("rb") as f, contextlib.suppress(EndOfFile):
+        for record in StreamReader(f, emit_chunks=True, skip_magic=False).records:
+            inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+            units = []
+            for item in inner:
+                if isinstance(item, Schema):
+                    schemas[item.id] = item.name
+                elif isinstance(item, Channel) and schemas.get(item.schema_id) == "foxglove.CompressedVideo":
+                    video_channels.add(item.id)
+                elif isinstance(item, Message) and item.channel_id in video_channels:
+                    message = json.loads(item.data)
+                    assert message["format"] == "h264" and message["frame_id"] == "camera"
+                    stamp = message["timestamp"]
+                    assert item.log_time == stamp["sec"] * 10**9 + stamp["nsec"]
+                    data = base64.b64decode(message["data"])
+                    units.append((7 in nal_types(data), data, item.log_time))
+            if isinstance(record, Chunk):
+                chunks.append(units)
+    return chunks
+
+
+def nal_types(data: bytes) -> list[int]:
+    types, start = [], 0
+    while (found := data.find(b"\x00\x00\x01", start)) >= 0:
+        types.append(data[found + 3] & 0x1F)
+        start = found + 3
+    return types
+
+
+def decode_each(units: list[bytes]) -> int:
+    """Decode the messages in order with PyAV, one packet each; every one must give exactly
+    one picture (no errors, nothing held back). Returns the pictures decoded."""
+    import av
+
+    decoder = av.CodecContext.create("h264", "r")
+    pictures = 0
+    for data in units:
+        got = decoder.decode(av.Packet(data))
+        assert len(got) == 1
+        pictures += 1
+    assert decoder.decode(None) == []
+    return pictures
+
+
+def test_video_mode_logs_the_h264_stream_and_every_chunk_starts_with_a_keyframe(tmp_path: Path):
+    path = tmp_path / "run.mcap"
+    write_video_log(path, 90)
+    messages, _, summary = read(path)  # every message validates against its registered schema
+    assert {name for name, *_ in messages} == {"foxglove.CompressedVideo", "foxglove.ImageAnnotations",
+                                               "hclt.FrameRecord"}
+    assert sum(name == "foxglove.CompressedImage" for name, *_ in messages) == 0
+    chunks = [c for c in video_chunks(path) if c]
+    assert all(chunk[0][0] for chunk in chunks)  # SPS + keyframe first: any chunk decodes alone
+    assert len(chunks) == 90 / 30 / 0.5  # a keyframe (and chunk) every half second
+    units = [data for chunk in chunks for _, data, _ in chunk]
+    assert decode_each(units) == 90
+    for chunk in chunks:
+        assert decode_each([data for _, data, _ in chunk]) == len(chunk)
+    times = [t for chunk in chunks for _, _, t in chunk]
+    states = [m.log_time for _, topic, _, m in messages if topic == "/hclt/state"]
+    assert times == states  # each picture at its record's time, as the annotations pair with it
+
+
+def test_a_video_log_cut_mid_run_decodes_up_to_its_last_whole_chunk(tmp_path: Path):
+    """The file as it is on disk after frame 61 of 90 (what SIGKILL leaves): every
+    CompressedVideo message of its whole chunks decodes, from the first on, and only the
+    chunk in progress is lost: frame 60's keyframe (out of the encoder, which holds one
+    frame back, with frame 61) had just closed the chunk before it."""
+    write_video_log(tmp_path / "run.mcap", 90, copy_mid_run=tmp_path / "killed.mcap")
+    chunks = video_chunks(tmp_path / "killed.mcap")
+    units = [data for chunk in chunks for _, data, _ in chunk]
+    assert decode_each(units) == len(units) == 60

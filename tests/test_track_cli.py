@@ -99,6 +99,10 @@ def _outputs(out: Path) -> tuple[list[dict[str, str]], list[tuple[str, int, obje
             if channel.topic == "/hclt/state":
                 data = {k: v for k, v in json.loads(message.data).items() if not k.startswith("t_")}
             messages.append((channel.topic, message.log_time, data))
+    # Each topic in time order: the video's access units come from the encoder's thread
+    # and the records from the log's own, so how the topics interleave in the file is the
+    # threads' timing, not what was written.
+    messages.sort(key=lambda m: (m[0], m[1]))
     capture, frames = cv2.VideoCapture(str(out / "track.mp4")), []
     while (frame := capture.read()[1]) is not None:
         frames.append(frame)
@@ -107,7 +111,8 @@ def _outputs(out: Path) -> tuple[list[dict[str, str]], list[tuple[str, int, obje
 
 def test_outputs_written_on_threads_are_those_written_inline(tmp_path, data_root, model_dir):
     """Sinks on their own threads and the file decoded ahead change when things happen,
-    never what is written: same rows, same MCAP messages in the same order, same video."""
+    never what is written: same rows, same MCAP messages on every topic in the same order,
+    same video."""
     seq = load_sequence(data_root / "otb" / "Crossing")
     runs = {}
     for mode in ("threads", "inline"):

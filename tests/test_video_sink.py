@@ -13,6 +13,7 @@ import pytest
 from hclt_cli.errors import OutputError
 from hclt_cli.io import h264, video_sink
 from hclt_cli.io.draw import draw_record
+from hclt_cli.io.h264 import AccessUnit, EncoderSettings
 from hclt_cli.io.video_sink import AnnotatedVideoSink, resolve_codec
 from hclt_cli.loop.record import FrameRecord
 
@@ -56,10 +57,10 @@ def test_h264_is_the_default_where_pyav_has_it_and_plays_back(tmp_path):
 
 
 def test_odd_frame_sizes_are_padded_to_what_h264_needs(tmp_path):
-    writer = h264.H264Writer(tmp_path / "odd.mp4", 25.0, 161, 121)
-    for frame in frames(10, 161, 121):
-        writer.write(frame)
-    writer.close()
+    encoder = h264.H264Encoder(25.0, 161, 121, EncoderSettings(), tmp_path / "odd.mp4")
+    for i, frame in enumerate(frames(10, 161, 121)):
+        encoder.encode(frame, i / 25)
+    encoder.close()
     back = decoded(tmp_path / "odd.mp4")
     assert len(back) == 10 and back[0].shape == (122, 162, 3)
 
@@ -68,11 +69,11 @@ def test_a_killed_run_keeps_all_but_the_last_quarter_second_of_video(tmp_path):
     """The file as it is on disk mid-run (the encoder never closed, as after SIGKILL)
     decodes up to its last fragment."""
     fps = 20.0
-    writer = h264.H264Writer(tmp_path / "live.mp4", fps, 160, 120)
-    for frame in frames(45, 160, 120):
-        writer.write(frame)
+    encoder = h264.H264Encoder(fps, 160, 120, EncoderSettings(), tmp_path / "live.mp4")
+    for i, frame in enumerate(frames(45, 160, 120)):
+        encoder.encode(frame, i / fps)
     shutil.copy(tmp_path / "live.mp4", tmp_path / "killed.mp4")
-    writer.close()
+    encoder.close()
     kept = len(decoded(tmp_path / "killed.mp4"))
     assert 45 - h264.FRAGMENT_S * fps - 1 <= kept < 45
 
@@ -100,3 +101,114 @@ def test_an_unwritable_video_path_is_a_one_line_output_error(tmp_path):
     sink = AnnotatedVideoSink(blocker / "v.mp4", 30.0)
     with pytest.raises(OutputError, match="cannot"):
         sink.write(frames(1, 160, 120)[0], record(0))
+
+
+# -- the H.264 stream for the MCAP log and the live view ----------------------------------
+
+
+def nal_types(data: bytes) -> list[int]:
+    """The NAL unit types of an Annex B byte string."""
+    types, start = [], 0
+    while (found := data.find(b"\x00\x00\x01", start)) >= 0:
+        types.append(data[found + 3] & 0x1F)
+        start = found + 3
+    return types
+
+
+def decode_units(units: list[AccessUnit]) -> list[np.ndarray]:
+    """Each unit decoded on its own as Foxglove's player takes it: one packet, one picture."""
+    import av
+
+    decoder = av.CodecContext.create("h264", "r")
+    pictures = []
+    for unit in units:
+        got = decoder.decode(av.Packet(unit.data))
+        assert len(got) == 1  # exactly one picture per message, none held back (no B-frames)
+        pictures.append(got[0].to_ndarray(format="bgr24"))
+    assert decoder.decode(None) == []
+    return pictures
+
+
+class Collect:
+    """A consumer that keeps what it is handed."""
+
+    def __init__(self, wanting: bool = True) -> None:
+        self.units: list[AccessUnit] = []
+        self.wanting = wanting
+
+    def wants_video(self) -> bool:
+        return self.wanting
+
+    def write_video(self, unit: AccessUnit) -> None:
+        self.units.append(unit)
+
+
+@pytest.mark.parametrize("mp4", [True, False])
+def test_consumers_get_the_annotated_stream_in_annex_b_with_sps_on_every_keyframe(tmp_path, mp4):
+    """With an MP4 the consumers get its own packets (one encode), without one the sink
+    encodes for them alone; either way each unit is Annex B, a keyframe carries SPS and
+    PPS (Foxglove starts decoding there), keyframes come every half second of frame time,
+    and the pictures are the annotated frames."""
+    fps = 20.0
+    sink = AnnotatedVideoSink(tmp_path / "v.mp4" if mp4 else None, fps)
+    collect = Collect()
+    sink.consumers.append(collect)
+    shots = frames(45, 160, 120)
+    for i, frame in enumerate(shots):
+        sink.write(frame, FrameRecord(frame=i, timestamp=3.0 + i / fps, x=5 + 2 * i, y=10, w=20, h=20,
+                                      state="NORMAL", detector="FD"))
+    sink.close()
+    units = collect.units
+    assert len(units) == 45 and [u.seconds for u in units] == [3.0 + i / fps for i in range(45)]
+    assert all(u.data.startswith((b"\x00\x00\x00\x01", b"\x00\x00\x01")) for u in units)
+    keys = [i for i, u in enumerate(units) if u.keyframe]
+    assert keys == list(range(0, 45, round(h264.KEYFRAME_S * fps)))
+    assert all({7, 8, 5} <= set(nal_types(units[i].data)) for i in keys)
+    assert not any(7 in nal_types(u.data) for u in units if not u.keyframe)
+    pictures = decode_units(units)
+    expected = draw_record(shots[30], FrameRecord(frame=30, x=65, y=10, w=20, h=20, state="NORMAL", detector="FD"))
+    assert float(np.mean(np.abs(pictures[30].astype(int) - expected.astype(int)))) < 4
+    if mp4:
+        assert (tmp_path / "v.mp4").exists() and len(decoded(tmp_path / "v.mp4")) == 45
+        assert sink.name == "video"
+    else:
+        assert not (tmp_path / "v.mp4").exists() and sink.name == "h264"
+
+
+def test_keyframes_follow_frame_time_so_a_live_run_that_drops_frames_keeps_the_spacing(tmp_path):
+    """Frames 0.2 s apart (a slow camera, or frames the sink dropped): a keyframe every
+    third frame, the first one at or past half a second."""
+    encoder = h264.H264Encoder(30.0, 160, 120, EncoderSettings(tune=h264.LIVE_TUNE))
+    units = []
+    for i, frame in enumerate(frames(10, 160, 120)):
+        units += encoder.encode(frame, i * 0.2)
+    units += encoder.close()
+    assert [i for i, u in enumerate(units) if u.keyframe] == [0, 3, 6, 9]
+
+
+def test_a_live_only_stream_is_encoded_only_while_someone_watches(tmp_path):
+    """No MP4, and the one consumer a live view with nobody subscribed: nothing is drawn or
+    encoded; once a viewer subscribes, the first unit it gets is a keyframe."""
+    sink = AnnotatedVideoSink(None, 30.0)
+    viewer = Collect(wanting=False)
+    sink.consumers.append(viewer)
+    shots = frames(12, 160, 120)
+    for i in range(6):
+        sink.write(shots[i], record(i))
+    assert viewer.units == [] and sink.frames == 0
+    viewer.wanting = True
+    for i in range(6, 12):
+        sink.write(shots[i], record(i))
+    sink.close()
+    assert len(viewer.units) == 6 and viewer.units[0].keyframe
+    assert len(decode_units(viewer.units)) == 6
+
+
+def test_encoder_threads_are_the_cores_the_tracker_and_decoder_leave():
+    assert h264.encoder_threads(2, 1) == 1  # this 2-core host at the pc profile
+    assert h264.encoder_threads(4, 1) == 2
+    assert h264.encoder_threads(8, 2) == h264.MAX_THREADS
+    assert h264.encoder_threads(1, 2) == 1
+    files = EncoderSettings.for_run(live=False, cores=8, tracker_threads=1)
+    live = EncoderSettings.for_run(live=True, cores=8, tracker_threads=1)
+    assert files.tune is None and live.tune == "zerolatency" and files.preset == live.preset == "ultrafast"

@@ -66,6 +66,7 @@ from hclt_cli.geometry import Box
 from hclt_cli.io.fps_report import RecordSummary
 from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
+from hclt_cli.io.mcap_images import McapImages
 from hclt_cli.io.outputs import open_outputs, output_files
 from hclt_cli.io.path_guard import refuse_collisions
 from hclt_cli.io.sources import files_read
@@ -232,7 +233,7 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
         out = out_dir or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))
         # Decoding and sinks stay on the tracking thread (no read-ahead, no sink threads): the
         # stage split adds up each frame's stages, which threads would overlap.
-        sinks = open_outputs(out, src.fps, False, None, None, params, prof.name, src.description)
+        sinks = open_outputs(out, src.fps, False, None, McapImages("off"), params, prof.name, src.description)
         for sink in sinks:
             stack.callback(sink.close)
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))

@@ -29,6 +29,8 @@ from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.live_view import LiveView, parse_address
+from hclt_cli.io.mcap_images import HELP as MCAP_IMAGES_HELP
+from hclt_cli.io.mcap_images import parse_mcap_images
 from hclt_cli.io.outputs import close_all, open_outputs, output_files
 from hclt_cli.io.path_guard import refuse_collisions
 from hclt_cli.io.sink_thread import SinkThread
@@ -63,8 +65,7 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.option("--mcap", "mcap_path", type=click.Path(path_type=Path), default=None,
               help="Write the MCAP log here instead of <out>/track.mcap.")
 @click.option("--no-mcap", is_flag=True, help="Do not write the MCAP log.")
-@click.option("--mcap-images", default="1", show_default=True, metavar="N|off",
-              help="Put every N-th frame into the MCAP log as JPEG; 0 or 'off' for none.")
+@click.option("--mcap-images", default=None, metavar="video|jpeg|N|off", help=MCAP_IMAGES_HELP)
 @click.option("--live", "live_address", metavar="[HOST:]PORT", default=None,
               help="Serve the run live to Foxglove (WebSocket, the MCAP log's topics) on this port; loopback unless "
                    "HOST says otherwise. Needs hclt[live].")
@@ -84,7 +85,7 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @model_dir_option
 def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
           params: tuple[str, ...], out_dir: Path | None, no_video: bool, video_codec: str,
-          mcap_path: Path | None, no_mcap: bool, mcap_images: str, live_address: str | None, realtime: bool,
+          mcap_path: Path | None, no_mcap: bool, mcap_images: str | None, live_address: str | None, realtime: bool,
           inline_io: bool, calibration: Path | None, max_frames: int | None, no_feedforward: bool, no_feedback: bool,
           rd_only: bool, fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
     """Track one target in SOURCE: a video file, an image folder, a camera index or
@@ -95,7 +96,7 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     overrides.update(_ablations(rd, fd, no_feedforward, no_feedback, rd_only, fd_only, rd_share))
     profile = load_profile(device)
     hclt_params = profile.params().with_values(overrides)
-    image_every = _image_every(mcap_images)
+    images = parse_mcap_images(mcap_images)
     if no_mcap and mcap_path is not None:
         raise InputError("--mcap and --no-mcap exclude each other")
     live = parse_address(live_address) if live_address is not None else None
@@ -116,7 +117,9 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
         check_init_box(box, first.image)
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
-        sinks = open_outputs(out, src.fps, no_video, mcap, image_every, hclt_params, profile.name, src.description,
+        if images.note and (mcap is not None or live is not None):
+            console.print(f"[yellow]note:[/] {images.note}", highlight=False)
+        sinks = open_outputs(out, src.fps, no_video, mcap, images, hclt_params, profile.name, src.description,
                              threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec,
                              live=live)
         for sink in sinks:
@@ -221,18 +224,6 @@ def _ablations(rd: str | None, fd: str | None, no_ff: bool, no_fb: bool, rd_only
     if rd_share is not None:
         values["rd_share"] = rd_share
     return values
-
-
-def _image_every(text: str) -> int | None:
-    if text.strip().lower() in {"off", "0", "none", "no"}:
-        return None
-    try:
-        n = int(text)
-    except ValueError:
-        raise InputError(f"--mcap-images expects a number or 'off', got {text!r}") from None
-    if n < 1:
-        raise InputError(f"--mcap-images must be ≥ 1 (every N-th frame), or 0 or 'off' for none, got {n}")
-    return n
 
 
 def _stem(source: str) -> str:

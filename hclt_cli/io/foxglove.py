@@ -1,9 +1,10 @@
 """Foxglove's well-known message types, as JSON messages and their JSON Schemas.
 
 Foxglove recognises a topic by its schema *name* (``foxglove.CompressedImage``,
-``foxglove.ImageAnnotations``) and then reads the fields by their published names, so
-both must match Foxglove's schemas exactly (docs.foxglove.dev, "Message schemas"; the
-JSON Schemas of github.com/foxglove/foxglove-sdk ``schemas/jsonschema/``). The schemas
+``foxglove.CompressedVideo``, ``foxglove.ImageAnnotations``) and then reads the fields by
+their published names, so both must match Foxglove's schemas exactly (docs.foxglove.dev,
+"Message schemas"; the JSON Schemas of github.com/foxglove/foxglove-sdk
+``schemas/jsonschema/``). The schemas
 below are written from that layout: time is ``{sec, nsec}``, colours are RGBA in [0, 1],
 points are ``{x, y}`` pixels with the origin at the top-left corner of the top-left
 pixel, image data is base64 in JSON. Every field that Foxglove's newest schemas mark
@@ -116,6 +117,18 @@ COMPRESSED_IMAGE_SCHEMA: dict[str, Any] = _object(
     },
     "foxglove.CompressedImage",
 )
+COMPRESSED_VIDEO_SCHEMA: dict[str, Any] = _object(
+    {
+        "timestamp": _time_schema(),
+        "frame_id": {"type": "string"},
+        "data": {"type": "string", "contentEncoding": "base64"},
+        "format": {"type": "string"},
+    },
+    "foxglove.CompressedVideo",
+)
+"""One frame of a video stream. For ``format`` ``h264`` Foxglove wants Annex B data,
+exactly one frame per message, an SPS (and PPS) in every keyframe's message, and no
+B-frames."""
 IMAGE_ANNOTATIONS_SCHEMA: dict[str, Any] = _object(
     {
         "circles": {"type": "array", "items": _circle_annotation_schema()},
@@ -166,6 +179,15 @@ def compressed_image(stamp: dict[str, int], jpeg: bytes, frame_id: str) -> dict[
         "frame_id": frame_id,
         "data": base64.b64encode(jpeg).decode("ascii"),
         "format": "jpeg",
+    }
+
+
+def compressed_video(stamp: dict[str, int], annex_b: bytes, frame_id: str) -> dict[str, Any]:
+    return {
+        "timestamp": stamp,
+        "frame_id": frame_id,
+        "data": base64.b64encode(annex_b).decode("ascii"),
+        "format": "h264",
     }
 
 

@@ -9,12 +9,17 @@ backlog per client, dropping what a slow client cannot take. The messages are th
 log's, byte for byte (:func:`~hclt_cli.io.mcap_log.frame_messages`), so a recording and
 a live view of one run show the same thing.
 
+The images follow the MCAP log's choice. With ``video`` they are the annotated H.264
+stream (``foxglove.CompressedVideo``), the access units the video sink encodes for the
+MP4 and the log (:meth:`LiveView.write_video`); a viewer starts at the next keyframe,
+and with no other output wanting the stream the encoder runs only while someone watches.
+Otherwise they are JPEGs of the decoded frame, at most :data:`IMAGE_FPS` a second, shared
+with the MCAP log (:class:`~hclt_cli.io.jpeg.JpegOnce`).
+
 A viewer must never slow the tracker: nothing is built for a topic no client subscribes
-to (a run with ``--live`` and nobody watching costs nothing but the server thread),
-images go out at most :data:`IMAGE_FPS` times a second, the JPEG is shared with the MCAP
-log (:class:`~hclt_cli.io.jpeg.JpegOnce`), and the sink
-always runs on its own thread with images dropped when it falls behind, for file input
-too (:class:`~hclt_cli.io.sink_thread.SinkThread`).
+to (a run with ``--live`` and nobody watching costs nothing but the server thread), and
+the sink always runs on its own thread with images dropped when it falls behind, for file
+input too (:class:`~hclt_cli.io.sink_thread.SinkThread`).
 """
 
 from __future__ import annotations
@@ -27,9 +32,11 @@ import numpy as np
 
 from hclt_cli.errors import InputError, OutputError
 from hclt_cli.io import foxglove as schemas
+from hclt_cli.io.h264 import AccessUnit
 from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
 from hclt_cli.io.mcap_log import (
     ANNOTATIONS_TOPIC,
+    FRAME_ID,
     IMAGE_TOPIC,
     STATE_TOPIC,
     encode_message,
@@ -42,7 +49,7 @@ from hclt_cli.loop.record import FrameRecord
 DEFAULT_HOST = "127.0.0.1"
 """Loopback unless asked otherwise: the camera's images are not for the whole network."""
 IMAGE_FPS = 15.0
-"""Images sent per second at most: enough to watch, while a file tracked several times
+"""JPEG images sent per second at most: enough to watch, while a file tracked several times
 faster than a camera would otherwise cost the tracker a JPEG encoding per frame for a
 viewer who sees a fraction of them (the box, state and annotations still go out every
 frame)."""
@@ -72,7 +79,7 @@ class LiveView:
     name = "live"
     frame_use = "optional"
 
-    def __init__(self, host: str, port: int, *, jpegs: JpegOnce | None = None) -> None:
+    def __init__(self, host: str, port: int, *, jpegs: JpegOnce | None = None, video: bool = False) -> None:
         try:
             import foxglove
         except ImportError:
@@ -85,11 +92,15 @@ class LiveView:
             raise OutputError(f"--live {host}:{port}: cannot serve there: {err}") from None
         self.url = f"ws://{f'[{host}]' if ':' in host else host}:{self._server.port}"
         self._jpegs = jpegs
+        self.video = video
+        self._video_started = False
+        """Whether the image topic's viewers have had a keyframe to start from."""
         self._frame_size = (0, 0)
         self._next_image_s = 0.0
+        image_schema = schemas.COMPRESSED_VIDEO_SCHEMA if video else schemas.COMPRESSED_IMAGE_SCHEMA
         self._channels = {
             topic: foxglove.Channel(topic, schema=schema, message_encoding="json", context=self._context)
-            for topic, schema in ((IMAGE_TOPIC, schemas.COMPRESSED_IMAGE_SCHEMA),
+            for topic, schema in ((IMAGE_TOPIC, image_schema),
                                   (ANNOTATIONS_TOPIC, schemas.IMAGE_ANNOTATIONS_SCHEMA),
                                   (STATE_TOPIC, record_schema()))
         }
@@ -102,6 +113,26 @@ class LiveView:
     def write_record(self, record: FrameRecord) -> None:
         self._publish(None, record)
 
+    def wants_video(self) -> bool:
+        """With ``video``: whether a viewer subscribes to the images now."""
+        channel = self._channels.get(IMAGE_TOPIC)
+        watched = self.video and channel is not None and channel.has_sinks()
+        if not watched:
+            self._video_started = False
+        return watched
+
+    def write_video(self, unit: AccessUnit) -> None:
+        """Publish one access unit of the H.264 stream, from the first keyframe a viewer can
+        decode on (called on the video sink's thread; the SDK's channels are thread-safe)."""
+        channel = self._channels.get(IMAGE_TOPIC)
+        if channel is None or not self.wants_video():
+            return
+        self._video_started = self._video_started or unit.keyframe
+        if self._video_started:
+            stamp = schemas.timestamp(unit.seconds)
+            channel.log(encode_message(schemas.compressed_video(stamp, unit.data, FRAME_ID)),
+                        log_time=stamp["sec"] * 1_000_000_000 + stamp["nsec"])
+
     def watched_topics(self) -> set[str]:
         """The topics some viewer subscribes to now (nothing is built for the others)."""
         return {topic for topic, channel in self._channels.items() if channel.has_sinks()}
@@ -112,7 +143,7 @@ class LiveView:
             return
         jpeg = None
         now = time.monotonic()
-        if frame is not None and IMAGE_TOPIC in watched and now >= self._next_image_s:
+        if frame is not None and not self.video and IMAGE_TOPIC in watched and now >= self._next_image_s:
             self._next_image_s = now + 1.0 / IMAGE_FPS
             jpeg = self._jpegs.encode(record.frame, frame) if self._jpegs else encode_jpeg(frame)
         messages = frame_messages(record, overlay_extras(record, self._frame_size), jpeg)

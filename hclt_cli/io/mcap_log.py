@@ -3,8 +3,17 @@ overlays with no setup.
 
 Three topics, all JSON-encoded with their JSON Schemas registered in the file:
 
-* ``/camera/image`` — ``foxglove.CompressedImage``, JPEG, frame ``camera``; every
-  ``image_every``-th logged frame (``None`` writes no images, for long runs);
+* ``/camera/image`` — the camera's images, one of:
+
+  - ``foxglove.CompressedVideo`` (``video=True``, the default of ``hclt track``): the
+    annotated H.264 stream, the very access units the MP4 holds
+    (:class:`~hclt_cli.io.video_sink.AnnotatedVideoSink` hands them over through
+    :meth:`McapLog.write_video`), so a frame is encoded once for both files. A chunk is
+    closed before each keyframe, so every chunk starts with one and decodes on its own;
+  - ``foxglove.CompressedImage``, JPEG of the frame as decoded, every ``image_every``-th
+    logged frame (``None`` writes no images), for tools that want single pictures;
+
+  frame ``camera`` either way;
 * ``/hclt/annotations`` — ``foxglove.ImageAnnotations`` with the same timestamp as the
   image, which is how Foxglove's Image panel pairs them: the box as a closed polygon
   coloured by state, the search region, a text with state, detector and ``Q_t``, plus any
@@ -16,8 +25,9 @@ Three topics, all JSON-encoded with their JSON Schemas registered in the file:
 The run's parameters and profile go into MCAP metadata records. :meth:`McapLog.close`
 finishes the file (summary, indexes, CRCs); the caller calls it in ``finally`` so that
 Ctrl-C, an error or a dead stream still leave a complete file. A process killed outright
-loses the summary and the chunk in progress (at most :data:`CHUNK_SECONDS`); every earlier message
-is still there for a streaming reader or ``mcap recover``.
+loses the summary and the chunk in progress (at most :data:`CHUNK_SECONDS`, or the
+keyframe interval with video); every earlier message is still there for a streaming
+reader or ``mcap recover``.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import threading
 import typing
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -40,6 +51,7 @@ from hclt_cli import __version__
 from hclt_cli.errors import OutputError
 from hclt_cli.io import foxglove
 from hclt_cli.io.foxglove import RGBA, Circle, Polyline
+from hclt_cli.io.h264 import AccessUnit
 from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
 from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
 from hclt_cli.loop.record import FrameRecord
@@ -58,6 +70,9 @@ CHUNK_BYTES = 1024 * 1024
 index entry of about 650 bytes per chunk in memory until the file is finished, so chunks
 are bounded by time rather than made small: 64 KiB chunks with 320x240 images were one
 every 4 frames, 0.16 KB of memory a frame for as long as the run lasted."""
+VIDEO_CHUNK_SECONDS = 2 * CHUNK_SECONDS
+"""With video, chunks close at keyframes; a chunk spanning this much log time with no
+keyframe (a live run whose encoder dropped every image meanwhile) is closed anyway."""
 FALLBACK_FPS = 30.0
 """A record without a timestamp is placed at ``frame / FALLBACK_FPS`` seconds."""
 
@@ -77,10 +92,12 @@ class McapLog:
     """Write one run to an MCAP file; see the module docstring for the topics.
 
     ``metadata`` maps a record name (``params``, ``profile``...) to its string pairs;
-    ``image_every`` = N writes every N-th frame's image (None: no images); ``jpegs``
-    (keyed by the record's frame index) shares their encoding with the live view, so each
-    frame is encoded once. ``write(frame, record)`` makes it
-    a pipeline sink like the CSV and video ones.
+    ``video`` makes ``/camera/image`` the H.264 stream handed to :meth:`write_video`;
+    otherwise ``image_every`` = N writes every N-th frame's image as JPEG (None: no
+    images), and ``jpegs`` (keyed by the record's frame index) shares their encoding with
+    the live view, so each frame is encoded once. ``write(frame, record)`` makes it a
+    pipeline sink like the CSV and video ones. The video arrives on the encoder's thread
+    and the records on the sink's own, so every write to the file holds a lock.
     """
 
     name = "mcap"
@@ -94,12 +111,16 @@ class McapLog:
         metadata: dict[str, dict[str, str]],
         image_every: int | None = 1,
         jpegs: JpegOnce | None = None,
+        video: bool = False,
     ) -> None:
         if image_every is not None and image_every < 1:
             raise ValueError(f"image_every must be >= 1 or None, got {image_every}")
         self.path = Path(path)
-        self.image_every = image_every
+        self.video = video
+        self.image_every = None if video else image_every
         self._jpegs = jpegs
+        self._lock = threading.Lock()
+        self.video_frames = 0
         self.frames = 0
         self._chunk_start: int | None = None
         """Log time (ns) of the first frame in the chunk in progress."""
@@ -112,7 +133,8 @@ class McapLog:
             raise OutputError(f"cannot write {self.path}: {err.strerror}") from None
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
         self._writer.start(profile="", library="hclt")
-        self._image = self._channel(IMAGE_TOPIC, foxglove.COMPRESSED_IMAGE_SCHEMA)
+        self._image = self._channel(IMAGE_TOPIC, foxglove.COMPRESSED_VIDEO_SCHEMA if video
+                                    else foxglove.COMPRESSED_IMAGE_SCHEMA)
         self._annotations = self._channel(ANNOTATIONS_TOPIC, foxglove.IMAGE_ANNOTATIONS_SCHEMA)
         self._state = self._channel(STATE_TOPIC, record_schema())
         for name, values in metadata.items():
@@ -140,23 +162,47 @@ class McapLog:
         if frame is not None and self.image_every and self.frames % self.image_every == 0:
             jpeg = self._jpegs.encode(record.frame, frame) if self._jpegs else encode_jpeg(frame)
         messages = frame_messages(record, extra_annotations or (), jpeg)
-        if messages.image is not None:
-            self._write(self._image, messages.log_time, messages.image)
-        self._write(self._annotations, messages.log_time, messages.annotations)
-        self._write(self._state, messages.log_time, messages.state)
-        self.frames += 1
-        self._end_chunk_by_time(messages.log_time)
+        with self._lock:
+            if messages.image is not None:
+                self._write(self._image, messages.log_time, messages.image)
+            self._write(self._annotations, messages.log_time, messages.annotations)
+            self._write(self._state, messages.log_time, messages.state)
+            self.frames += 1
+            self._end_chunk_by_time(messages.log_time)
+
+    def wants_video(self) -> bool:
+        return self.video
+
+    def write_video(self, unit: AccessUnit) -> None:
+        """Log one access unit of the H.264 stream at its frame's time; a keyframe starts a
+        new chunk. A unit that arrives after :meth:`close` (the encoder flushed after an
+        error closed the log first) is dropped: the file is finished."""
+        stamp = foxglove.timestamp(unit.seconds)
+        log_time = stamp["sec"] * 1_000_000_000 + stamp["nsec"]
+        with self._lock:
+            if self._file is None:
+                return
+            if unit.keyframe and self._chunk_start is not None:
+                self._flush_chunk()
+            self._write(self._image, log_time, foxglove.compressed_video(stamp, unit.data, FRAME_ID))
+            self.video_frames += 1
+            self._end_chunk_by_time(log_time)
 
     def _end_chunk_by_time(self, log_time: int) -> None:
-        """Close the chunk in progress once it spans :data:`CHUNK_SECONDS`."""
+        """Close the chunk in progress once it spans :data:`CHUNK_SECONDS` (with video:
+        :data:`VIDEO_CHUNK_SECONDS`, as keyframes close them)."""
+        span = VIDEO_CHUNK_SECONDS if self.video else CHUNK_SECONDS
         if self._chunk_start is None or log_time < self._chunk_start:
             self._chunk_start = log_time
-        elif log_time - self._chunk_start >= CHUNK_SECONDS * 1e9:
-            try:
-                self._writer.flush()
-            except OSError as err:
-                raise self._output_error(err) from None
-            self._chunk_start = None
+        elif log_time - self._chunk_start >= span * 1e9:
+            self._flush_chunk()
+
+    def _flush_chunk(self) -> None:
+        try:
+            self._writer.flush()
+        except OSError as err:
+            raise self._output_error(err) from None
+        self._chunk_start = None
 
     def write(self, frame: np.ndarray, record: FrameRecord) -> None:
         """The pipeline sink's call: :meth:`log` with the recovery fan and its last
@@ -182,9 +228,10 @@ class McapLog:
 
     def close(self) -> None:
         """Finish the file (summary and indexes) and close it; idempotent."""
-        if self._file is None:
-            return
-        file, self._file = self._file, None
+        with self._lock:
+            if self._file is None:
+                return
+            file, self._file = self._file, None
         try:
             try:
                 self._writer.finish()
@@ -206,9 +253,10 @@ class McapSink(McapLog):
 
     def __init__(
         self, path: Path, *, params: HCLTParams, profile: str, source: str, image_every: int | None = 1,
-        jpegs: JpegOnce | None = None,
+        jpegs: JpegOnce | None = None, video: bool = False,
     ) -> None:
-        super().__init__(path, metadata=run_metadata(params, profile, source), image_every=image_every, jpegs=jpegs)
+        super().__init__(path, metadata=run_metadata(params, profile, source), image_every=image_every, jpegs=jpegs,
+                         video=video)
 
 
 def run_metadata(params: HCLTParams, profile: str, source: str) -> dict[str, dict[str, str]]:
@@ -236,9 +284,14 @@ class FrameMessages:
     state: dict[str, Any]
 
 
+def record_seconds(record: FrameRecord) -> float:
+    """The time a frame is logged at: its record's timestamp, or its index at
+    :data:`FALLBACK_FPS` when it has none."""
+    return record.timestamp if math.isfinite(record.timestamp) else record.frame / FALLBACK_FPS
+
+
 def frame_messages(record: FrameRecord, extras: Iterable[Extra], jpeg: bytes | None) -> FrameMessages:
-    seconds = record.timestamp if math.isfinite(record.timestamp) else record.frame / FALLBACK_FPS
-    stamp = foxglove.timestamp(seconds)
+    stamp = foxglove.timestamp(record_seconds(record))
     image = foxglove.compressed_image(stamp, jpeg, FRAME_ID) if jpeg is not None else None
     return FrameMessages(stamp["sec"] * 1_000_000_000 + stamp["nsec"], image,
                          image_annotations(stamp, record, extras), record_message(record))

@@ -6,10 +6,13 @@ through here, so their files are the same."""
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from hclt_cli.io.csv_log import CsvRecordWriter
+from hclt_cli.io.h264 import EncoderSettings
+from hclt_cli.io.mcap_images import McapImages
 from hclt_cli.io.path_guard import Named, same_file
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.video_sink import AnnotatedVideoSink
@@ -17,7 +20,7 @@ from hclt_cli.params import HCLTParams
 from hclt_cli.pipeline import Sink
 
 
-def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, image_every: int | None,
+def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, images: McapImages,
                  params: HCLTParams, profile: str, source: str, *, threads: bool = False,
                  drop_frames: bool = False, video_codec: str = "auto",
                  live: tuple[str, int] | None = None) -> list[Sink]:
@@ -32,32 +35,52 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     hold up the loop. ``video_codec`` is ``--video-codec``
     (:data:`~hclt_cli.io.video_sink.VIDEO_CODECS`); ``live`` (host, port) adds the live
     view (:mod:`hclt_cli.io.live_view`), always on a thread of its own that drops images
-    when it falls behind, whatever ``threads`` says: a viewer must never hold the loop up."""
+    when it falls behind, whatever ``threads`` says: a viewer must never hold the loop up.
+
+    ``images`` (:mod:`hclt_cli.io.mcap_images`) says how the MCAP log and the live view
+    carry images. With ``video`` the annotated video sink draws and encodes each frame once
+    and hands the H.264 stream to both; it runs without an MP4 under ``--no-video`` (and
+    then, with only a live view to feed, on a dropping thread of its own, encoding only
+    while someone watches). x264's threads are sized to the cores the tracker leaves
+    (:func:`~hclt_cli.io.h264.encoder_threads`), with ``zerolatency`` for live input."""
     for _, path in output_files(out, no_video, mcap_path)[1]:
         path.unlink(missing_ok=True)
     new_folder = not out.exists()
     opened: list[tuple[Sink, Path | None]] = []
     jpegs = None
+    settings = EncoderSettings.for_run(live=drop_frames, cores=os.cpu_count() or 1,
+                                       tracker_threads=params.runtime.intra_op_threads)
+    video_only_live = images.video and no_video and mcap_path is None and live is not None
     try:
         opened.append((CsvRecordWriter(out / "track.csv"), out / "track.csv"))
-        if not no_video:
-            opened.append((AnnotatedVideoSink(out / "track.mp4", fps or 30.0, video_codec), out / "track.mp4"))
-        if mcap_path is not None and live is not None:
+        video = None
+        if not no_video or (images.video and (mcap_path is not None or live is not None)):
+            video = AnnotatedVideoSink(None if no_video else out / "track.mp4", fps or 30.0, video_codec, settings)
+            if not video_only_live:
+                opened.append((video, video.path))
+        if mcap_path is not None and live is not None and images.kind == "jpeg":
             from hclt_cli.io.jpeg import JpegOnce
 
             jpegs = JpegOnce()  # the two send the same JPEG: encode it once
         if mcap_path is not None:
             from hclt_cli.io.mcap_log import McapSink
 
-            mcap = McapSink(mcap_path, params=params, profile=profile, source=source, image_every=image_every,
-                            jpegs=jpegs)
+            mcap = McapSink(mcap_path, params=params, profile=profile, source=source, image_every=images.jpeg_every,
+                            jpegs=jpegs, video=images.video)
             opened.append((mcap, mcap_path))
+            if images.video and video is not None:
+                video.consumers.append(mcap)
         if threads:
             opened = [(SinkThread(sink, drop_frames=drop_frames), created) for sink, created in opened]
         if live is not None:
             from hclt_cli.io.live_view import LiveView
 
-            opened.append((SinkThread(LiveView(*live, jpegs=jpegs), drop_frames=True), None))
+            view = LiveView(*live, jpegs=jpegs, video=images.video)
+            if video is not None and images.video:
+                video.consumers.append(view)
+            if video is not None and video_only_live:  # a viewer must never hold the loop up
+                opened.append((SinkThread(video, drop_frames=True), None))
+            opened.append((SinkThread(view, drop_frames=True), None))
     except BaseException:
         for sink, created in opened:
             sink.close()

@@ -1,12 +1,16 @@
-"""The annotated video: every processed frame with its overlay, one output frame per
-input frame (live input may drop frames the encoder cannot keep up with, and counts them).
+"""The annotated video: every processed frame with its overlay, drawn once, encoded once,
+for the MP4 and for whoever else carries the stream (the MCAP log and the live view, as
+``foxglove.CompressedVideo``). Live input may drop frames the encoder cannot keep up
+with, and counts them.
 
 The writer opens on the first frame, when the size is known. The codec
 (:data:`VIDEO_CODECS`) is H.264 in fragmented MP4 when PyAV is installed
 (:mod:`hclt_cli.io.h264`: plays in browsers, survives a killed process), else OpenCV's
 MPEG-4 Part 2 in ``.mp4``, which desktop players open but browsers do not; ``.avi`` is
-always MJPEG. On close the container is finalised, which is what makes a run interrupted
-by Ctrl-C still produce a playable file.
+always MJPEG. The H.264 access units go to every :class:`VideoConsumer`: with an H.264 MP4
+they are the MP4's own; with another codec, or no MP4 at all (``--no-video``), the sink
+runs an H.264 encoder for the consumers alone. On close the container is finalised,
+which is what makes a run interrupted by Ctrl-C still produce a playable file.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import numpy as np
 from hclt_cli.errors import OutputError
 from hclt_cli.io import h264
 from hclt_cli.io.draw import draw_record
+from hclt_cli.io.h264 import AccessUnit, EncoderSettings
+from hclt_cli.io.mcap_log import record_seconds
 from hclt_cli.loop.record import FrameRecord
 
 VIDEO_CODECS = ("auto", "h264", "mp4v")
@@ -28,6 +34,16 @@ VIDEO_CODECS = ("auto", "h264", "mp4v")
 SUFFIXES = (".mp4", ".avi")
 OPENCV_FOURCC = {".avi": "MJPG"}
 """OpenCV's codec by extension where it is not the chosen one."""
+
+
+class VideoConsumer(Protocol):
+    """An output that carries the H.264 stream (the MCAP log, the live view)."""
+
+    def wants_video(self) -> bool:
+        """Whether it takes access units now (a live view with nobody watching does not)."""
+        ...
+
+    def write_video(self, unit: AccessUnit) -> None: ...
 
 
 class _Writer(Protocol):
@@ -53,14 +69,24 @@ def resolve_codec(codec: str, path: Path) -> str:
 
 
 class AnnotatedVideoSink:
-    name = "video"
+    """The annotated frames to ``path`` (None: no file, the H.264 stream for the
+    consumers only, and the sink is named ``h264``) and to every consumer added to
+    :attr:`consumers`."""
 
-    def __init__(self, path: Path, fps: float, codec: str = "auto") -> None:
-        if path.suffix.lower() not in SUFFIXES:
+    def __init__(self, path: Path | None, fps: float, codec: str = "auto",
+                 settings: EncoderSettings | None = None) -> None:
+        if path is not None and path.suffix.lower() not in SUFFIXES:
             raise OutputError(f"video output {path}: use one of {', '.join(SUFFIXES)}")
         self.path, self.fps = path, fps if fps and fps > 0 else 30.0
-        self.codec = resolve_codec(codec, path)
+        self.name = "video" if path is not None else "h264"
+        self.codec = resolve_codec(codec, path) if path is not None else "h264"
+        self.settings = settings or EncoderSettings()
+        self.consumers: list[VideoConsumer] = []
         self._writer: _Writer | None = None
+        self._encoder: h264.H264Encoder | None = None
+        self._opened = False
+        self._keyframe_next = False
+        """A consumer started wanting the stream: the next frame is a keyframe it can start from."""
         self.frames = 0
         self.last_draw_s = 0.0
         """How long the last :meth:`write` spent drawing the overlay; the rest of it was
@@ -68,31 +94,58 @@ class AnnotatedVideoSink:
         overlay's cost, encoding the container's."""
 
     def write(self, frame: np.ndarray, record: FrameRecord) -> None:
-        if self._writer is None:
-            self._writer = self._open(frame.shape[1], frame.shape[0])
+        wanting = any(consumer.wants_video() for consumer in self.consumers)
+        if self.path is None and not wanting:
+            self._keyframe_next = True  # nothing to write: a viewer who comes later starts at a keyframe
+            return
+        if not self._opened:
+            self._open(frame.shape[1], frame.shape[0])
         t0 = time.perf_counter()
         annotated = draw_record(frame, record)
         self.last_draw_s = time.perf_counter() - t0
-        self._writer.write(annotated)
+        if self._writer is not None:
+            self._writer.write(annotated)
+        if self._encoder is not None and (wanting or self._encoder.path is not None):
+            self._hand_out(self._encoder.encode(annotated, record_seconds(record), keyframe=self._keyframe_next))
+            self._keyframe_next = False
         self.frames += 1
 
-    def _open(self, width: int, height: int) -> _Writer:
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise OutputError(f"cannot create {self.path.parent}: {err.strerror}") from None
-        if self.codec == "h264":
-            return h264.H264Writer(self.path, self.fps, width, height)
-        fourcc = cv2.VideoWriter.fourcc(*OPENCV_FOURCC.get(self.path.suffix.lower(), "mp4v"))
-        writer = cv2.VideoWriter(str(self.path), fourcc, self.fps, (width, height))
+    def _hand_out(self, units: list[AccessUnit]) -> None:
+        for unit in units:
+            for consumer in self.consumers:
+                consumer.write_video(unit)
+
+    def _open(self, width: int, height: int) -> None:
+        self._opened = True
+        if self.path is not None:
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                raise OutputError(f"cannot create {self.path.parent}: {err.strerror}") from None
+        if self.path is not None and self.codec == "h264":
+            self._encoder = h264.H264Encoder(self.fps, width, height, self.settings, self.path)
+            return
+        if self.path is not None:
+            self._writer = self._open_opencv(self.path, width, height)
+        if self.consumers:
+            self._encoder = h264.H264Encoder(self.fps, width, height, self.settings)
+
+    def _open_opencv(self, path: Path, width: int, height: int) -> _Writer:
+        fourcc = cv2.VideoWriter.fourcc(*OPENCV_FOURCC.get(path.suffix.lower(), "mp4v"))
+        writer = cv2.VideoWriter(str(path), fourcc, self.fps, (width, height))
         if not writer.isOpened():
-            raise OutputError(f"cannot write video {self.path}")
+            raise OutputError(f"cannot write video {path}")
         return _OpenCvWriter(writer)
 
     def close(self) -> None:
-        if self._writer is not None:
-            writer, self._writer = self._writer, None
-            writer.close()
+        writer, self._writer = self._writer, None
+        encoder, self._encoder = self._encoder, None
+        try:
+            if encoder is not None:
+                self._hand_out(encoder.close())
+        finally:
+            if writer is not None:
+                writer.close()
 
 
 class _OpenCvWriter:
