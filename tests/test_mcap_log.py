@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
+from mcap_core import read_with_mcap_core
 
 from hclt_cli.errors import OutputError
 from hclt_cli.io.foxglove import Circle, Polyline
@@ -398,3 +399,34 @@ def test_a_video_log_cut_mid_run_decodes_up_to_its_last_whole_chunk(tmp_path: Pa
     chunks = video_chunks(tmp_path / "killed.mcap")
     units = [data for chunk in chunks for _, data, _ in chunk]
     assert decode_each(units) == len(units) == 60
+
+
+# -- Foxglove's own reader ------------------------------------------------------------------
+
+
+def test_foxglove_reads_the_video_log_finished_and_cut_short(tmp_path: Path):
+    """``@mcap/core`` (what Foxglove's app opens files with) reads the finished log
+    through its summary and chunk index, and the file a kill would leave record by
+    record; either way the CompressedVideo messages it hands out decode with PyAV."""
+    write_video_log(tmp_path / "run.mcap", 90, copy_mid_run=tmp_path / "killed.mcap")
+    finished = read_with_mcap_core(tmp_path / "run.mcap")
+    topics = {(m["topic"], m["schema"], m["encoding"]) for m in finished["messages"]}
+    assert topics == {("/camera/image", "foxglove.CompressedVideo", "json"),
+                      ("/hclt/annotations", "foxglove.ImageAnnotations", "json"),
+                      ("/hclt/state", "hclt.FrameRecord", "json")}
+    assert len(finished["messages"]) == 3 * 90 and finished["chunks"] >= 6
+    video = [m for m in finished["messages"] if m["schema"] == "foxglove.CompressedVideo"]
+    assert decode_each([base64.b64decode(m["json"]["data"]) for m in video]) == 90
+    cut = read_with_mcap_core(tmp_path / "killed.mcap", streaming=True)
+    assert not cut["complete"]
+    video = [m for m in cut["messages"] if m["schema"] == "foxglove.CompressedVideo"]
+    assert decode_each([base64.b64decode(m["json"]["data"]) for m in video]) == 60
+
+
+def test_foxglove_reads_the_jpeg_log(tmp_path: Path):
+    path = tmp_path / "run.mcap"
+    write(path)
+    messages = read_with_mcap_core(path)["messages"]
+    images = [m for m in messages if m["topic"] == "/camera/image"]
+    assert len(messages) == 15 and {m["schema"] for m in images} == {"foxglove.CompressedImage"}
+    assert all(m["json"]["format"] == "jpeg" for m in images)

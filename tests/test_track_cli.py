@@ -3,6 +3,7 @@ from one, bad input, and a run interrupted by SIGINT."""
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import csv
 import io
@@ -82,10 +83,12 @@ def test_tracks_an_otb_folder_with_every_output(tmp_path, data_root, model_dir):
     assert report["cpu_ms_per_frame"] > 0
     # the stated end-to-end accuracy on this real sequence (RD alone scores about 0.7)
     assert mean_iou(rows, seq.gt) > 0.6
-    # the MCAP log is written by default, beside the rest, one state message per frame
+    # the MCAP log is written by default, beside the rest, one state message per frame and
+    # the video's own H.264 stream
     with (out / "track.mcap").open("rb") as f:
-        topics = [channel.topic for _, channel, _ in make_reader(f).iter_messages()]
-    assert topics.count("/hclt/state") == len(seq.frames)
+        messages = [(schema.name, channel.topic) for schema, channel, _ in make_reader(f).iter_messages()]
+    assert messages.count(("hclt.FrameRecord", "/hclt/state")) == len(seq.frames)
+    assert messages.count(("foxglove.CompressedVideo", "/camera/image")) == len(seq.frames)
 
 
 def _outputs(out: Path) -> tuple[list[dict[str, str]], list[tuple[str, int, object]], list[np.ndarray]]:
@@ -171,6 +174,8 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     (["--init", "10,10,20,20", "--mcap", "/tmp/x.mcap", "--no-mcap"], "exclude each other"),
     (["--init", "10,10,20,20", "--live", "nowhere"], "--live expects [HOST:]PORT"),
     (["--init", "10,10,20,20", "--video-codec", "vp9"], "'vp9' is not one of"),
+    (["--init", "10,10,20,20", "--mcap-images", "often"], "--mcap-images expects video, jpeg, a number N or"),
+    (["--init", "10,10,20,20", "--mcap-images", "-2"], "a number N >= 1"),
     ([], "--init"),
 ])
 def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_path):
@@ -328,7 +333,9 @@ def test_a_killed_run_leaves_every_output_readable_up_to_its_last_second(kill_af
     """SIGKILL gives no chance to close anything: the CSV keeps every row (flushed per
     row), the fragmented H.264 video and the MCAP log all but their last fraction of a
     second (the fragment and the chunk in progress, and what was queued for them); all of
-    them are readable without repair."""
+    them are readable without repair, and PyAV decodes every CompressedVideo message of
+    the log's whole chunks."""
+    import av
     from mcap.exceptions import EndOfFile
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
@@ -351,7 +358,7 @@ def test_a_killed_run_leaves_every_output_readable_up_to_its_last_second(kill_af
     assert [int(r["frame"]) for r in rows] == list(range(len(rows)))
     second = 30  # frames: a folder's nominal rate
     assert len(rows) - second <= video_frames(out / "track.mp4") <= len(rows)
-    states, topics = [], {}
+    states, topics, video = [], {}, []
     with (out / "track.mcap").open("rb") as f:
         with contextlib.suppress(EndOfFile):  # the chunk in progress was lost with the process
             for record in StreamReader(f).records:
@@ -359,7 +366,56 @@ def test_a_killed_run_leaves_every_output_readable_up_to_its_last_second(kill_af
                     topics[record.id] = record.topic
                 elif isinstance(record, Message) and topics[record.channel_id] == "/hclt/state":
                     states.append(json.loads(record.data)["frame"])
+                elif isinstance(record, Message) and topics[record.channel_id] == "/camera/image":
+                    video.append(base64.b64decode(json.loads(record.data)["data"]))
     assert states == list(range(len(states))) and len(states) >= len(rows) - second
+    # the H.264 stream up to the last whole chunk: every access unit decodes, from the first
+    decoder = av.CodecContext.create("h264", "r")
+    assert [len(decoder.decode(av.Packet(unit))) for unit in video] == [1] * len(video)
+    assert len(video) >= len(rows) - second
+
+
+@pytest.mark.parametrize(("choice", "jpegs"), [("jpeg", 12), ("4", 3), ("off", 0)])
+def test_mcap_images_as_jpeg_every_nth_or_none(choice, jpegs, tmp_path, sample_dir, model_dir):
+    """``--mcap-images jpeg`` logs the decoded frames as JPEG CompressedImage, ``N`` every
+    N-th of them, ``off`` none; annotations and state are logged for every frame."""
+    clip = sample_dir / "synthetic"
+    out = tmp_path / "run"
+    result = hclt("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"), "--out",
+                  str(out), "--model-dir", str(model_dir), "--max-frames", "12", "--mcap-images", choice)
+    assert result.returncode == 0, result.stderr
+    with (out / "track.mcap").open("rb") as f:
+        messages = [(schema.name, channel.topic, message) for schema, channel, message in
+                    make_reader(f).iter_messages()]
+    images = [m for name, topic, m in messages if topic == "/camera/image"]
+    assert len(images) == jpegs and {name for name, topic, _ in messages if topic == "/camera/image"} <= {
+        "foxglove.CompressedImage"}
+    assert all(json.loads(m.data)["format"] == "jpeg" for m in images)
+    assert sum(topic == "/hclt/state" for _, topic, _ in messages) == 12
+
+
+def test_without_pyav_the_log_falls_back_to_jpeg_and_says_so(tmp_path, sample_dir, model_dir, monkeypatch):
+    """No PyAV: the video is MPEG-4 Part 2, the MCAP log carries JPEG images, and one
+    note says why; asking for ``--mcap-images video`` then is a one-line error."""
+    from hclt_cli.io import h264
+
+    monkeypatch.setattr(h264, "available", lambda: False)
+    clip = sample_dir / "synthetic"
+    out = tmp_path / "run"
+    args = ("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"), "--out", str(out),
+            "--model-dir", str(model_dir), "--max-frames", "6")
+    status, stderr = hclt_here(*args)
+    assert status == 0, stderr
+    assert "note: MCAP images as JPEG: the H.264 stream needs PyAV" in stderr
+    with (out / "track.mcap").open("rb") as f:
+        names = [schema.name for schema, channel, _ in make_reader(f).iter_messages()
+                 if channel.topic == "/camera/image"]
+    assert names == ["foxglove.CompressedImage"] * 6
+    assert load_strict(out / "report.json")["video_codec"] == "mp4v"
+    status, stderr = hclt_here(*args, "--mcap-images", "video")
+    assert status == 2 and stderr.strip().splitlines() == [
+        "hclt: error: --mcap-images video: the H.264 stream needs PyAV with its H.264 encoder: "
+        "pip install 'hclt[h264]'"]
 
 
 def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, model_dir):

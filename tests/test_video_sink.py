@@ -212,3 +212,19 @@ def test_encoder_threads_are_the_cores_the_tracker_and_decoder_leave():
     files = EncoderSettings.for_run(live=False, cores=8, tracker_threads=1)
     live = EncoderSettings.for_run(live=True, cores=8, tracker_threads=1)
     assert files.tune is None and live.tune == "zerolatency" and files.preset == live.preset == "ultrafast"
+
+
+def test_a_stream_for_a_live_view_alone_is_encoded_at_most_max_fps(monkeypatch):
+    """A file tracked faster than a viewer needs: with no MP4 behind the stream, frames
+    come closer than ``1 / max_fps`` apart on the clock are not encoded at all."""
+    now = [0.0]
+    monkeypatch.setattr(video_sink.time, "monotonic", lambda: now[0])
+    sink = AnnotatedVideoSink(None, 30.0, max_fps=10.0)
+    viewer = Collect()
+    sink.consumers.append(viewer)
+    for i, frame in enumerate(frames(9, 160, 120)):
+        now[0] = i * 0.05  # 20 frames a second
+        sink.write(frame, record(i))
+    sink.close()
+    assert len(viewer.units) == 5 and sink.frames == 5
+    assert len(decode_units(viewer.units)) == 5

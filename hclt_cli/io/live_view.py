@@ -12,7 +12,8 @@ a live view of one run show the same thing.
 The images follow the MCAP log's choice. With ``video`` they are the annotated H.264
 stream (``foxglove.CompressedVideo``), the access units the video sink encodes for the
 MP4 and the log (:meth:`LiveView.write_video`); a viewer starts at the next keyframe,
-and with no other output wanting the stream the encoder runs only while someone watches.
+and with no other output wanting the stream the encoder runs only while someone watches,
+at most :data:`IMAGE_FPS` frames a second.
 Otherwise they are JPEGs of the decoded frame, at most :data:`IMAGE_FPS` a second, shared
 with the MCAP log (:class:`~hclt_cli.io.jpeg.JpegOnce`).
 
@@ -49,10 +50,10 @@ from hclt_cli.loop.record import FrameRecord
 DEFAULT_HOST = "127.0.0.1"
 """Loopback unless asked otherwise: the camera's images are not for the whole network."""
 IMAGE_FPS = 15.0
-"""JPEG images sent per second at most: enough to watch, while a file tracked several times
-faster than a camera would otherwise cost the tracker a JPEG encoding per frame for a
-viewer who sees a fraction of them (the box, state and annotations still go out every
-frame)."""
+"""Images sent per second at most (JPEGs, or the frames of a stream encoded for the live
+view alone): enough to watch, while a file tracked several times faster than a camera
+would otherwise cost an encoding per frame for a viewer who sees a fraction of them (the
+box, state and annotations still go out every frame)."""
 STOP_WAIT_S = 0.25
 """How long the end of a run waits for the server to close its connections."""
 BACKLOG = 64

@@ -41,7 +41,8 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     carry images. With ``video`` the annotated video sink draws and encodes each frame once
     and hands the H.264 stream to both; it runs without an MP4 under ``--no-video`` (and
     then, with only a live view to feed, on a dropping thread of its own, encoding only
-    while someone watches). x264's threads are sized to the cores the tracker leaves
+    while someone watches and at most :data:`~hclt_cli.io.live_view.IMAGE_FPS` frames a
+    second). x264's threads are sized to the cores the tracker leaves
     (:func:`~hclt_cli.io.h264.encoder_threads`), with ``zerolatency`` for live input."""
     for _, path in output_files(out, no_video, mcap_path)[1]:
         path.unlink(missing_ok=True)
@@ -55,7 +56,13 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
         opened.append((CsvRecordWriter(out / "track.csv"), out / "track.csv"))
         video = None
         if not no_video or (images.video and (mcap_path is not None or live is not None)):
-            video = AnnotatedVideoSink(None if no_video else out / "track.mp4", fps or 30.0, video_codec, settings)
+            max_fps: float | None = None
+            if video_only_live:
+                from hclt_cli.io.live_view import IMAGE_FPS
+
+                max_fps = IMAGE_FPS
+            video = AnnotatedVideoSink(None if no_video else out / "track.mp4", fps or 30.0, video_codec, settings,
+                                       max_fps=max_fps)
             if not video_only_live:
                 opened.append((video, video.path))
         if mcap_path is not None and live is not None and images.kind == "jpeg":

@@ -74,7 +74,7 @@ class AnnotatedVideoSink:
     :attr:`consumers`."""
 
     def __init__(self, path: Path | None, fps: float, codec: str = "auto",
-                 settings: EncoderSettings | None = None) -> None:
+                 settings: EncoderSettings | None = None, max_fps: float | None = None) -> None:
         if path is not None and path.suffix.lower() not in SUFFIXES:
             raise OutputError(f"video output {path}: use one of {', '.join(SUFFIXES)}")
         self.path, self.fps = path, fps if fps and fps > 0 else 30.0
@@ -87,6 +87,11 @@ class AnnotatedVideoSink:
         self._opened = False
         self._keyframe_next = False
         """A consumer started wanting the stream: the next frame is a keyframe it can start from."""
+        self.max_fps = max_fps
+        """Frames encoded per second of wall time at most, for a stream with no file behind it
+        that only a live view watches: a file tracked several times faster than a camera
+        would otherwise cost an encode per frame for a viewer who sees a fraction of them."""
+        self._next_s = 0.0
         self.frames = 0
         self.last_draw_s = 0.0
         """How long the last :meth:`write` spent drawing the overlay; the rest of it was
@@ -98,6 +103,11 @@ class AnnotatedVideoSink:
         if self.path is None and not wanting:
             self._keyframe_next = True  # nothing to write: a viewer who comes later starts at a keyframe
             return
+        if self.path is None and self.max_fps:
+            now = time.monotonic()
+            if now < self._next_s:
+                return
+            self._next_s = now + 1.0 / self.max_fps
         if not self._opened:
             self._open(frame.shape[1], frame.shape[0])
         t0 = time.perf_counter()
