@@ -6,10 +6,12 @@ and backwards until ``--frames`` frames, so the motion stays continuous) at each
 
 * **decode only**: ``cv2.VideoCapture.read`` in a loop, the ceiling of any pipeline;
 * ``hclt track`` with only the CSV (``--no-video --no-mcap``), the reference row;
-* with the annotated video (H.264 and MPEG-4 Part 2), with the MCAP log, with all
-  outputs, each with sinks and decoding on their own threads (the default);
+* with the annotated video, with the MCAP log (its images as the H.264 stream, the
+  default, or as JPEG with ``--mcap-images jpeg``), with all outputs (the H.264 MP4 and
+  the MCAP log sharing one encode; the JPEG log; an MPEG-4 Part 2 MP4, which leaves the
+  log an H.264 encode of its own), each with sinks and decoding on their own threads;
 * all outputs with ``--inline-io``: decoding and every sink on the tracking thread, one
-  after the other, which is how ``hclt track`` ran before it had sink threads.
+  after the other.
 
 With ``--live``, the clip is also served as an MJPEG stream over loopback HTTP at 30 FPS
 (the test suite's stand-in camera) and tracked live, with no outputs and with all of
@@ -19,15 +21,16 @@ them: a live run never waits for a sink, so the rows show what each sink had to 
 
 Runs of the same row are interleaved across ``--repeats`` rounds (a busy moment of the
 host then hits every row alike) and the median is shown. Each row gives pipeline and
-tracker FPS from the run's ``report.json``, its CPU time per frame (all threads), and its
-pipeline FPS as a share of the reference row. The CPU-bound ceiling of a row is
-``cores × 1000 / CPU ms per frame``: no threading makes the work of a frame take less
-CPU than it does.
+tracker FPS from the run's ``report.json``, its pipeline FPS as a share of the reference
+row, its CPU time per frame (all threads), and the CPU-bound ceiling that puts on this
+machine's cores, ``cores × 1000 / CPU ms per frame`` (no threading makes the work of a
+frame take less CPU than it does), as FPS, as a share of the reference row and as what
+the run reached of it; then the MP4's and the MCAP log's bytes per frame and their ratio.
 
     python benchmarks/pipeline_throughput.py [--rd vittrack] [--frames 536] [--heights 360,720] [--repeats 3] [--live]
 
-Models come from ``HCLT_MODEL_DIR``, the sequence from ``HCLT_DATA_ROOT`` (or
-``--data-root``).
+``--rd lightfc`` is the ``pc`` profile's own RD, so those rows are the defaults. Models
+come from ``HCLT_MODEL_DIR``, the sequence from ``HCLT_DATA_ROOT`` (or ``--data-root``).
 """
 
 from __future__ import annotations
@@ -66,11 +69,12 @@ ROWS = (
     Row(REFERENCE, ("--no-video", "--no-mcap")),
     Row("+ video (H.264)", ("--no-mcap", "--video-codec", "h264")),
     Row("+ video (MPEG-4 Part 2)", ("--no-mcap", "--video-codec", "mp4v")),
-    Row("+ MCAP", ("--no-video",)),
-    Row("all outputs (H.264)", ("--video-codec", "h264")),
-    Row("all outputs (MPEG-4 Part 2)", ("--video-codec", "mp4v")),
-    Row("all outputs (H.264), --inline-io", ("--video-codec", "h264", "--inline-io")),
-    Row("all outputs (MPEG-4 Part 2), --inline-io", ("--video-codec", "mp4v", "--inline-io")),
+    Row("+ MCAP (H.264 stream)", ("--no-video",)),
+    Row("+ MCAP (JPEG)", ("--no-video", "--mcap-images", "jpeg")),
+    Row("all outputs (H.264, one encode)", ("--video-codec", "h264")),
+    Row("all outputs (H.264 video, JPEG MCAP)", ("--video-codec", "h264", "--mcap-images", "jpeg")),
+    Row("all outputs (MPEG-4 Part 2 video, H.264 MCAP)", ("--video-codec", "mp4v")),
+    Row("all outputs (H.264, one encode), --inline-io", ("--video-codec", "h264", "--inline-io")),
     Row("tracker + CSV, --live, nobody watching", ("--no-video", "--no-mcap", "--live", "127.0.0.1:0")),
     Row("tracker + CSV, --live, a viewer that stopped reading", ("--no-video", "--no-mcap", "--live", "127.0.0.1:0"),
         stalled_viewer=True),
@@ -144,9 +148,13 @@ def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[in
     report = json.loads((out / "report.json").read_text())
     dropped = sum(s["images_dropped"] for s in report.get("sinks", {}).values())
     sampler = report.get("sampler", {})
+    frames = report["frames"]
+    sizes = {name: (out / f"track.{name}").stat().st_size / frames if (out / f"track.{name}").exists() else 0.0
+             for name in ("mp4", "mcap")}
     return {"pipeline": report["fps"]["pipeline"], "tracker": report["fps"]["tracker"],
-            "cpu_ms": report["cpu_ms_per_frame"], "dropped": dropped, "frames": report["frames"],
-            "received": sampler.get("received", 0), "rate_drops": sampler.get("dropped_rate", 0)}
+            "cpu_ms": report["cpu_ms_per_frame"], "dropped": dropped, "frames": frames,
+            "received": sampler.get("received", 0), "rate_drops": sampler.get("dropped_rate", 0),
+            "mp4_bytes": sizes["mp4"], "mcap_bytes": sizes["mcap"]}
 
 
 def main() -> None:
@@ -193,17 +201,22 @@ def main() -> None:
         table = Table(title=f"{h}p, {args.frames} frames, RD {args.rd}, {cores} cores "
                             f"(median of {args.repeats})")
         for name in ("row", "pipeline FPS", "× reference", "tracker FPS", "CPU ms / frame", "CPU ceiling FPS",
+                     "ceiling × reference", "× ceiling", "MP4 KB / frame", "MCAP KB / frame", "MCAP / MP4",
                      "images dropped", "rate drops / received"):
             table.add_column(name, justify="left" if name == "row" else "right")
-        table.add_row("decode only", f"{statistics.median(decode[h]):.0f}", "", "", "", "", "")
+        table.add_row("decode only", f"{statistics.median(decode[h]):.0f}")
         reference = statistics.median(r["pipeline"] for r in runs[(h, REFERENCE)])
         for row in rows + live_rows:
             rs = runs[(h, row.label)]
             pipeline, cpu = statistics.median(r["pipeline"] for r in rs), statistics.median(r["cpu_ms"] for r in rs)
+            mp4, mcap = (statistics.median(r[k] for r in rs) / 1024 for k in ("mp4_bytes", "mcap_bytes"))
+            ceiling = cores * 1000 / cpu
             live = row in LIVE_ROWS
             table.add_row(row.label, f"{pipeline:.0f}", "" if live else f"{pipeline / reference:.2f}",
-                          f"{statistics.median(r['tracker'] for r in rs):.0f}", f"{cpu:.1f}",
-                          f"{cores * 1000 / cpu:.0f}", f"{sum(r['dropped'] for r in rs):.0f}",
+                          f"{statistics.median(r['tracker'] for r in rs):.0f}", f"{cpu:.1f}", f"{ceiling:.0f}",
+                          "" if live else f"{ceiling / reference:.2f}", f"{pipeline / ceiling:.2f}",
+                          f"{mp4:.1f}" if mp4 else "", f"{mcap:.1f}" if mcap else "",
+                          f"{mcap / mp4:.2f}" if mp4 and mcap else "", f"{sum(r['dropped'] for r in rs):.0f}",
                           f"{sum(r['rate_drops'] for r in rs):.0f} / {sum(r['received'] for r in rs):.0f}"
                           if live else "")
         console.print(table)
