@@ -166,13 +166,14 @@ def main() -> None:
     parser.add_argument("--heights", default="360,720")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--live", action="store_true", help="add the live MJPEG rows")
-    parser.add_argument("--only", default=None, metavar="TEXT",
-                        help="run only the rows whose label contains TEXT (and the reference row)")
+    parser.add_argument("--only", default=None, metavar="TEXT[,TEXT...]",
+                        help="run only the rows whose label contains one of the TEXTs (and the reference row)")
     parser.add_argument("--json", type=Path, default=None, help="also write every run's numbers here")
     args = parser.parse_args()
     heights = [int(h) for h in args.heights.split(",")]
-    rows = tuple(r for r in ROWS if args.only is None or args.only in r.label or r.label == REFERENCE)
-    live_rows = tuple(r for r in LIVE_ROWS if args.live and (args.only is None or args.only in r.label))
+    only = args.only.split(",") if args.only else None
+    rows = tuple(r for r in ROWS if only is None or any(t in r.label for t in only) or r.label == REFERENCE)
+    live_rows = tuple(r for r in LIVE_ROWS if args.live and (only is None or any(t in r.label for t in only)))
     console = Console()
     cores = os.cpu_count() or 1
     runs: dict[tuple[int, str], list[dict[str, float]]] = {}

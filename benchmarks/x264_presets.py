@@ -4,11 +4,11 @@ The clip of ``pipeline_throughput.py`` (``otb/uav123_wakeboard7`` at ``--height`
 forwards and backwards, stored as MPEG-4 Part 2 and decoded back, as ``hclt track`` sees
 it) is converted to 4:2:0 once; then every configuration encodes the same ``--frames``
 frames through PyAV's libx264 as :mod:`hclt_cli.io.h264` does (CRF 23, no B-frames, a
-keyframe every half second), interleaved over ``--repeats`` rounds. Each row gives the
+keyframe every ``--keyframe-s``, half a second by default), interleaved over ``--repeats`` rounds. Each row gives the
 process CPU time per frame of the encode alone (median), the bytes per frame, and the
 luma PSNR of the decoded frames against what went in.
 
-    python benchmarks/x264_presets.py [--frames 240] [--height 720] [--repeats 3]
+    python benchmarks/x264_presets.py [--frames 240] [--height 720] [--repeats 3] [--keyframe-s 0.5]
 """
 
 from __future__ import annotations
@@ -51,13 +51,13 @@ def clip_frames(sequence: Path, frames: int, height: int) -> list[np.ndarray]:
     return out
 
 
-def encode(yuvs: list[np.ndarray], width: int, height: int, preset: str, tune: str | None,
+def encode(yuvs: list[np.ndarray], width: int, height: int, keyframe_s: float, preset: str, tune: str | None,
            threads: int) -> tuple[float, list[bytes]]:
     """(CPU ms per frame, packets) of one encode."""
     context = av.CodecContext.create("libx264", "w")
     context.width, context.height, context.pix_fmt = width, height, "yuv420p"
     context.time_base, context.framerate = Fraction(1, round(FPS)), Fraction(round(FPS))
-    options = {"preset": preset, "crf": str(CRF), "bf": "0", "g": str(round(FPS * KEYFRAME_S))}
+    options = {"preset": preset, "crf": str(CRF), "bf": "0", "g": str(round(FPS * keyframe_s))}
     if tune:
         options["tune"] = tune
     context.options = options
@@ -88,6 +88,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=240)
     parser.add_argument("--height", type=int, default=720)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--keyframe-s", type=float, default=KEYFRAME_S)
     args = parser.parse_args()
     images = clip_frames(args.data_root / args.sequence, args.frames, args.height)
     height, width = images[0].shape[:2]
@@ -96,11 +97,12 @@ def main() -> None:
     sizes, quality = {}, {}
     for _ in range(args.repeats):
         for config in CONFIGS:
-            ms, packets = encode(yuvs, width, height, *config)
+            ms, packets = encode(yuvs, width, height, args.keyframe_s, *config)
             cpu[config].append(ms)
             sizes[config] = sum(map(len, packets)) / len(yuvs) / 1024
             quality.setdefault(config, psnr(packets, yuvs, height))
-    table = Table(title=f"x264 on {len(yuvs)} frames of {width}x{height}, CRF {CRF} (median of {args.repeats})")
+    table = Table(title=f"x264 on {len(yuvs)} frames of {width}x{height}, CRF {CRF}, a keyframe every "
+                        f"{args.keyframe_s:g} s (median of {args.repeats})")
     for name in ("preset", "tune", "threads", "CPU ms / frame", "KB / frame", "PSNR dB"):
         table.add_column(name, justify="left" if name in ("preset", "tune") else "right")
     for config in CONFIGS:

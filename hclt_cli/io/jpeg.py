@@ -1,7 +1,7 @@
 """Each frame's JPEG, encoded once for every output that sends it.
 
-The MCAP log and the live view both carry the camera image as JPEG, and at 720p the
-encoding costs more than a cheap tracker step. The two run on threads of their own, so
+With ``--mcap-images jpeg`` the MCAP log and the live view both carry the camera image as
+JPEG, and at 720p the encoding costs more than a cheap tracker step. The two run on threads of their own, so
 whichever reaches a frame first encodes it and the other takes the bytes.
 """
 

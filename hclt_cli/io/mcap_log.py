@@ -120,7 +120,6 @@ class McapLog:
         self.image_every = None if video else image_every
         self._jpegs = jpegs
         self._lock = threading.Lock()
-        self.video_frames = 0
         self.frames = 0
         self._chunk_start: int | None = None
         """Log time (ns) of the first frame in the chunk in progress."""
@@ -162,11 +161,13 @@ class McapLog:
         if frame is not None and self.image_every and self.frames % self.image_every == 0:
             jpeg = self._jpegs.encode(record.frame, frame) if self._jpegs else encode_jpeg(frame)
         messages = frame_messages(record, extra_annotations or (), jpeg)
+        image = encode_message(messages.image) if messages.image is not None else None
+        annotations, state = encode_message(messages.annotations), encode_message(messages.state)
         with self._lock:
-            if messages.image is not None:
-                self._write(self._image, messages.log_time, messages.image)
-            self._write(self._annotations, messages.log_time, messages.annotations)
-            self._write(self._state, messages.log_time, messages.state)
+            if image is not None:
+                self._write(self._image, messages.log_time, image)
+            self._write(self._annotations, messages.log_time, annotations)
+            self._write(self._state, messages.log_time, state)
             self.frames += 1
             self._end_chunk_by_time(messages.log_time)
 
@@ -179,13 +180,13 @@ class McapLog:
         error closed the log first) is dropped: the file is finished."""
         stamp = foxglove.timestamp(unit.seconds)
         log_time = stamp["sec"] * 1_000_000_000 + stamp["nsec"]
+        message = encode_message(foxglove.compressed_video(stamp, unit.data, FRAME_ID))
         with self._lock:
             if self._file is None:
                 return
             if unit.keyframe and self._chunk_start is not None:
                 self._flush_chunk()
-            self._write(self._image, log_time, foxglove.compressed_video(stamp, unit.data, FRAME_ID))
-            self.video_frames += 1
+            self._write(self._image, log_time, message)
             self._end_chunk_by_time(log_time)
 
     def _end_chunk_by_time(self, log_time: int) -> None:
@@ -214,10 +215,10 @@ class McapLog:
         """:meth:`write` for a frame whose image was dropped: its annotations and state."""
         self.log(None, record, overlay_extras(record, self._frame_size))
 
-    def _write(self, channel: int, log_time: int, message: dict[str, Any]) -> None:
+    def _write(self, channel: int, log_time: int, data: bytes) -> None:
         try:
             self._writer.add_message(
-                channel_id=channel, log_time=log_time, publish_time=log_time, data=encode_message(message),
+                channel_id=channel, log_time=log_time, publish_time=log_time, data=data,
                 sequence=self.frames,
             )
         except OSError as err:

@@ -126,7 +126,6 @@ class AnnotatedVideoSink:
                 consumer.write_video(unit)
 
     def _open(self, width: int, height: int) -> None:
-        self._opened = True
         if self.path is not None:
             try:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -134,11 +133,12 @@ class AnnotatedVideoSink:
                 raise OutputError(f"cannot create {self.path.parent}: {err.strerror}") from None
         if self.path is not None and self.codec == "h264":
             self._encoder = h264.H264Encoder(self.fps, width, height, self.settings, self.path)
-            return
-        if self.path is not None:
-            self._writer = self._open_opencv(self.path, width, height)
-        if self.consumers:
-            self._encoder = h264.H264Encoder(self.fps, width, height, self.settings)
+        else:
+            if self.path is not None:
+                self._writer = self._open_opencv(self.path, width, height)
+            if self.consumers:
+                self._encoder = h264.H264Encoder(self.fps, width, height, self.settings)
+        self._opened = True
 
     def _open_opencv(self, path: Path, width: int, height: int) -> _Writer:
         fourcc = cv2.VideoWriter.fourcc(*OPENCV_FOURCC.get(path.suffix.lower(), "mp4v"))
