@@ -430,3 +430,16 @@ def test_foxglove_reads_the_jpeg_log(tmp_path: Path):
     images = [m for m in messages if m["topic"] == "/camera/image"]
     assert len(messages) == 15 and {m["schema"] for m in images} == {"foxglove.CompressedImage"}
     assert all(m["json"]["format"] == "jpeg" for m in images)
+
+
+def test_with_video_a_stream_that_stops_still_has_its_records_chunked_by_time(tmp_path: Path):
+    """No access unit for longer than the stall limit (an encoder that stopped delivering):
+    the records' chunks close by time all the same, so a kill loses a bounded stretch."""
+    from hclt_cli.io.mcap_log import VIDEO_STALL_SECONDS
+
+    path = tmp_path / "run.mcap"
+    with McapLog(path, metadata=METADATA, video=True) as log:
+        for k, record in enumerate(records(150)):  # 5 s at 30 FPS, no video at all
+            log.write(frame(k % 20), dataclasses.replace(record, timestamp=k / 30))
+    spans = [(c.message_start_time, c.message_end_time) for c in read(path)[2].chunk_indexes]
+    assert len(spans) == 3 and all(end - start <= VIDEO_STALL_SECONDS * 1e9 for start, end in spans)

@@ -70,9 +70,12 @@ CHUNK_BYTES = 1024 * 1024
 index entry of about 650 bytes per chunk in memory until the file is finished, so chunks
 are bounded by time rather than made small: 64 KiB chunks with 320x240 images were one
 every 4 frames, 0.16 KB of memory a frame for as long as the run lasted."""
-VIDEO_CHUNK_SECONDS = 2 * CHUNK_SECONDS
-"""With video, chunks close at keyframes; a chunk spanning this much log time with no
-keyframe (a live run whose encoder dropped every image meanwhile) is closed anyway."""
+VIDEO_STALL_SECONDS = 2.0
+"""With video, chunks close at keyframes, which come every half second of frame time while
+any video flows; the chunk in progress is closed by time only once this much log time has
+passed since the last access unit (an encoder that stopped delivering): long enough that
+an encoder merely behind the records (a few queued frames of a slow camera) never splits a
+group of pictures between two chunks."""
 FALLBACK_FPS = 30.0
 """A record without a timestamp is placed at ``frame / FALLBACK_FPS`` seconds."""
 
@@ -123,6 +126,8 @@ class McapLog:
         self.frames = 0
         self._chunk_start: int | None = None
         """Log time (ns) of the first frame in the chunk in progress."""
+        self._video_time = 0
+        """Log time (ns) of the last access unit logged."""
         self._frame_size = (0, 0)
         """The last image's width and height, for the overlays of a frame logged without one."""
         try:
@@ -187,15 +192,18 @@ class McapLog:
             if unit.keyframe and self._chunk_start is not None:
                 self._flush_chunk()
             self._write(self._image, log_time, message)
+            self._video_time = log_time
             self._end_chunk_by_time(log_time)
 
     def _end_chunk_by_time(self, log_time: int) -> None:
-        """Close the chunk in progress once it spans :data:`CHUNK_SECONDS` (with video:
-        :data:`VIDEO_CHUNK_SECONDS`, as keyframes close them)."""
-        span = VIDEO_CHUNK_SECONDS if self.video else CHUNK_SECONDS
+        """Close the chunk in progress once it spans :data:`CHUNK_SECONDS`; with video, once
+        :data:`VIDEO_STALL_SECONDS` have passed since the last access unit."""
         if self._chunk_start is None or log_time < self._chunk_start:
             self._chunk_start = log_time
-        elif log_time - self._chunk_start >= span * 1e9:
+        elif self.video:
+            if log_time - max(self._chunk_start, self._video_time) >= VIDEO_STALL_SECONDS * 1e9:
+                self._flush_chunk()
+        elif log_time - self._chunk_start >= CHUNK_SECONDS * 1e9:
             self._flush_chunk()
 
     def _flush_chunk(self) -> None:
