@@ -26,6 +26,8 @@ MISSING_PYAV = "the H.264 stream needs PyAV with its H.264 encoder: pip install 
 
 @dataclass(frozen=True)
 class McapImages:
+    """One ``--mcap-images`` choice, as :func:`parse_mcap_images` resolved it."""
+
     kind: Literal["video", "jpeg", "off"]
     every: int = 1
     """With ``jpeg``: every ``every``-th frame."""
