@@ -174,8 +174,8 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     (["--init", "10,10,20,20", "--mcap", "/tmp/x.mcap", "--no-mcap"], "exclude each other"),
     (["--init", "10,10,20,20", "--live", "nowhere"], "--live expects [HOST:]PORT"),
     (["--init", "10,10,20,20", "--video-codec", "vp9"], "'vp9' is not one of"),
-    (["--init", "10,10,20,20", "--mcap-images", "often"], "--mcap-images expects video, jpeg, a number N or"),
-    (["--init", "10,10,20,20", "--mcap-images", "-2"], "a number N >= 1"),
+    (["--init", "10,10,20,20", "--mcap-images", "often"], "--mcap-images expects video, jpeg, N ≥ 1"),
+    (["--init", "10,10,20,20", "--mcap-images", "-2"], "or 0 or 'off' for none, got '-2'"),
     ([], "--init"),
 ])
 def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_path):

@@ -61,10 +61,11 @@ def parse_mcap_images(text: str | None) -> McapImages:
         return McapImages("jpeg")
     if word in OFF_WORDS:
         return McapImages("off")
+    expects = "--mcap-images expects video, jpeg, N ≥ 1 (every N-th frame as JPEG), or 0 or 'off' for none"
     try:
         every = int(word)
     except ValueError:
-        raise InputError(f"--mcap-images expects video, jpeg, a number N or off, got {text!r}") from None
+        raise InputError(f"{expects}, got {text!r}") from None
     if every < 1:
-        raise InputError(f"--mcap-images expects video, jpeg, a number N >= 1 or off, got {text!r}")
+        raise InputError(f"{expects}, got {text!r}")
     return McapImages("jpeg", every)
