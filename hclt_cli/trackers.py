@@ -145,15 +145,18 @@ class TrackerBuilder:
             tables.append((f"calibration {self.calibration}", load_calibration(self.calibration).detector_ms))
         return modelled_clock(tables, params.runtime.rd, params.runtime.fd)
 
-    def hybrid(self, params: Any, runtime: RuntimeConfig, name: str | None = None, clock: Any = None) -> Any:
+    def hybrid(self, params: Any, runtime: RuntimeConfig, name: str | None = None, clock: Any = None, *,
+               rd: ReliableDetector | None = None, budget: Any = None) -> Any:
         """The closed loop over the RD and FD that ``params`` name, with the distracted
-        search when it is on, on ``clock`` (default: :meth:`clock`)."""
+        search when it is on, on ``clock`` (default: :meth:`clock`). ``rd`` is an RD
+        already built (another target's twin, :mod:`hclt_cli.detectors.sharing`);
+        ``budget`` an RD budget the loop is given instead of owning one."""
         from hclt_cli.loop.recovery import DistractedSearch
         from hclt_cli.loop.sweep import GlobalSweep
         from hclt_cli.loop.tracker import HCLTracker
 
         # The registry's kind check makes these the protocols the loop needs.
-        rd = cast(ReliableDetector, self.detector(params.runtime.rd, runtime, kind="rd"))
+        rd = rd or self.rd(params, runtime)
         fd = cast(FastDetector, self.detector(params.runtime.fd, runtime, kind="fd"))
         theta_p = params.quality.theta_p
         recovery = None
@@ -161,7 +164,27 @@ class TrackerBuilder:
             sweep = GlobalSweep(rd, params.sweep, theta_p) if params.sweep.use_sweep else None
             recovery = DistractedSearch(rd, params.recovery, theta_p, sweep)
         return HCLTracker(rd, fd, params, recovery=recovery, name=name or f"{HYBRID_PREFIX}{params.runtime.rd}",
-                          clock=clock or self.clock(params))
+                          clock=clock or self.clock(params), budget=budget)
+
+    def rd(self, params: Any, runtime: RuntimeConfig) -> ReliableDetector:
+        """The RD ``params`` name, its networks loaded."""
+        return cast(ReliableDetector, self.detector(params.runtime.rd, runtime, kind="rd"))
+
+    def multi(self, params: Any, runtime: RuntimeConfig, targets: int, rd: ReliableDetector | None = None) -> Any:
+        """A closed loop over ``targets`` targets (:mod:`hclt_cli.loop.multi`): one hybrid
+        per target, their RDs twins of ``rd`` (built here when not given: one set of
+        sessions for all), their RD calls paid from one shared budget."""
+        from hclt_cli.detectors.sharing import twin
+        from hclt_cli.loop.budget import RDBudget
+        from hclt_cli.loop.multi import MultiTargetLoop, TargetBudget
+
+        if targets < 1:
+            raise ConfigError("a multi-target run needs at least one target")
+        shared = RDBudget(None, params.switching.rd_budget_window)
+        first = rd or self.rd(params, runtime)
+        rds = [first, *(twin(first) for _ in range(targets - 1))]
+        trackers = [self.hybrid(params, runtime, rd=one, budget=TargetBudget(shared)) for one in rds]
+        return MultiTargetLoop(trackers, shared)
 
     def sparse(self, name: str, runtime: RuntimeConfig) -> Tracker:
         """A ``skip:`` or ``interleave:`` baseline (:mod:`hclt_cli.sparse`), its FD the

@@ -45,15 +45,17 @@ class HCLTracker:
     """
 
     def __init__(self, rd: ReliableDetector, fd: FastDetector, params: HCLTParams, recovery: Recovery | None = None,
-                 name: str | None = None, clock: Clock | None = None) -> None:
+                 name: str | None = None, clock: Clock | None = None, budget: RDBudget | None = None) -> None:
         self.rd, self.fd, self.params = rd, fd, params
         self.recovery = recovery
         self.clock = clock or MeasuredClock()
         """What the switch is told each step cost (:mod:`hclt_cli.loop.clock`)."""
         self.name = name or f"hclt:{rd.name}"
         self.observer = TrackingStateObserver(params.observer)
-        self.budget = RDBudget(None, params.switching.rd_budget_window)
-        """Every RD call of a step is granted by it and counted (:mod:`hclt_cli.loop.budget`)."""
+        self.budget = budget or RDBudget(None, params.switching.rd_budget_window)
+        """Every RD call of a step is granted by it and counted (:mod:`hclt_cli.loop.budget`);
+        given, it is a target's account at a budget several targets share
+        (:mod:`hclt_cli.loop.multi`), whose owner advances it."""
         self.switch = Switch(params.switching, self.budget)
         self.quality = QualityScore(params.quality)
         self.hysteresis = Hysteresis(params.hysteresis)

@@ -1,0 +1,194 @@
+"""Several targets in one video on one RD budget.
+
+One :class:`~hclt_cli.loop.tracker.HCLTracker` per target (each its own observer,
+switch, quality score, FD and recovery; the RD's networks shared, see
+:mod:`hclt_cli.detectors.sharing`), and one RD budget for all of them: a frame's RD
+calls, counted across every target, are paid from one token bucket that accrues once per
+frame. A wrapper that ran one whole tracker per target would make the RD cost grow with
+every target; here the budget caps what the frame costs, and its priorities decide which
+target gets the RD: a call for a LOST target before a doubt of another target's FD, before
+any schedule call (the reserve of :mod:`hclt_cli.loop.budget` holds across targets, since
+they draw on one bucket).
+
+Within a frame the targets step in order of need — LOST ones first, then by rising
+``Q_t`` — so where credit is short the target that needs the RD most asks first. The
+order is a function of the previous frame's states only: the same frames give the same
+grants on any machine.
+
+The bucket's rate is ``switching.rd_budget`` RD calls per frame across all targets, or
+what ``f_target`` allows for the whole frame, whichever is lower: a frame of ``n``
+targets costs the sum of their steps, so with each target's step times ``t_RD`` (one RD
+call) and ``t_FD`` (none) the frame meets ``τ`` with ``k`` RD calls when
+``k ≤ (τ − Σ t_FD) / mean(t_RD − t_FD)``; for one target this is the switch's own rate
+(:meth:`~hclt_cli.loop.switching.Switch.budget_rate`), so a group of one tracks exactly
+as a lone tracker.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from hclt_cli.detectors.base import Frame
+from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import Cause, RDBudget
+from hclt_cli.loop.quality import TrackState
+from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.tracker import HCLTracker
+from hclt_cli.params import SwitchingParams
+
+
+class TargetBudget(RDBudget):
+    """One target's account at a budget several targets share: every call is granted (or
+    refused) by the shared bucket, and counted here too, so each target's records show
+    its own calls. The bucket belongs to the group: a new frame and a reset are the
+    group's to make, so this account's :meth:`next_frame` changes nothing and its
+    :meth:`reset` clears only its counts."""
+
+    def __init__(self, shared: RDBudget) -> None:
+        super().__init__(None, shared.window)
+        self.shared = shared
+        self._own: Counter[Cause] = Counter()
+        self._own_denied = 0
+        self._count_lock = threading.Lock()
+
+    @property  # type: ignore[override]
+    def credit(self) -> float:
+        """The shared bucket's credit."""
+        return self.shared.credit
+
+    @credit.setter
+    def credit(self, value: float) -> None:
+        """The base class sets its own credit; an account has none."""
+
+    @property
+    def bounded(self) -> bool:
+        return self.shared.bounded
+
+    def reset(self) -> None:
+        with self._count_lock:
+            self._own, self._own_denied = Counter(), 0
+
+    def next_frame(self, per_frame: float | None) -> None:
+        """The group advances the shared bucket once per frame, for every target."""
+
+    def allows(self, cause: Cause) -> bool:
+        return self.shared.allows(cause)
+
+    def grant(self, cause: Cause) -> bool:
+        granted = self.shared.grant(cause)
+        with self._count_lock:
+            if granted:
+                self._own[cause] += 1
+            else:
+                self._own_denied += 1
+        return granted
+
+    def take_counts(self) -> tuple[Counter[Cause], int]:
+        with self._count_lock:
+            calls, denied = self._own, self._own_denied
+            self._own, self._own_denied = Counter(), 0
+            return calls, denied
+
+
+def shared_rate(params: SwitchingParams, times: Sequence[tuple[float | None, float | None]]) -> float | None:
+    """The shared bucket's rate for the next frame, in RD calls across all targets:
+    ``rd_budget`` (0: none) or what ``f_target`` allows for the whole frame, whichever is
+    lower; None (unbounded) in the ablation modes. ``times`` holds each target's step
+    times ``(t_RD, t_FD)`` in seconds (None until known)."""
+    if params.mode != "hybrid":
+        return None
+    rates = [r for r in (params.rd_budget or None, _implied(params, times)) if r is not None]
+    return min(rates) if rates else None
+
+
+def _implied(params: SwitchingParams, times: Sequence[tuple[float | None, float | None]]) -> float | None:
+    """``(τ − Σ t_FD) / mean(t_RD − t_FD)``, at least one call per target every
+    ``max_fd_run + 1`` frames; None before every time is known or when the RD costs no
+    more than the FD."""
+    known = [(rd, fd) for rd, fd in times if rd is not None and fd is not None]
+    if not known or len(known) < len(times) or any(rd <= fd for rd, fd in known):
+        return None
+    n = len(known)
+    floor = n / (params.max_fd_run + 1)
+    spare = 1.0 / params.f_target - sum(fd for _, fd in known)
+    return max(floor, spare / (sum(rd - fd for rd, fd in known) / n))
+
+
+@dataclass(frozen=True, slots=True)
+class FrameTargets:
+    """One frame of several targets: each target's record, in target order (target
+    ``i + 1`` is ``records[i]``), and the frame's whole tracking time."""
+
+    records: tuple[FrameRecord, ...]
+    t_step_ms: float
+
+    @property
+    def frame(self) -> int:
+        return self.records[0].frame
+
+
+class MultiTargetLoop:
+    """The closed loop over several targets: ``init`` with one box per target, then
+    ``step`` every frame (a pipeline stepper, as a lone tracker is).
+
+    ``trackers`` must each hold a :class:`TargetBudget` of ``budget`` (the builder makes
+    them so); their RDs may share networks (:func:`~hclt_cli.detectors.sharing.twin`).
+    """
+
+    def __init__(self, trackers: Sequence[HCLTracker], budget: RDBudget) -> None:
+        if not trackers:
+            raise ValueError("a multi-target loop needs at least one tracker")
+        for tracker in trackers:
+            if not isinstance(tracker.budget, TargetBudget) or tracker.budget.shared is not budget:
+                raise ValueError("every tracker of the group must hold an account at the group's budget")
+        self.trackers = tuple(trackers)
+        self.budget = budget
+        self.params = trackers[0].params
+        self.clock = trackers[0].clock
+        """The first target's scheduling clock (every target's is of the same kind), for reports."""
+
+    def __len__(self) -> int:
+        return len(self.trackers)
+
+    def init(self, frame: Frame, boxes: Sequence[Box], frame_index: int = 0,
+             timestamp: float = math.nan) -> FrameTargets:
+        """Start every target on its box in ``frame`` (one box per tracker, in order)."""
+        if len(boxes) != len(self.trackers):
+            raise ValueError(f"{len(boxes)} boxes for {len(self.trackers)} targets")
+        t0 = time.perf_counter()
+        self.budget.reset()
+        records = tuple(t.init(frame, box, frame_index, timestamp) for t, box in zip(self.trackers, boxes, strict=True))
+        return FrameTargets(records, (time.perf_counter() - t0) * 1000.0)
+
+    def step(self, frame: Frame, frame_index: int | None = None, timestamp: float = math.nan) -> FrameTargets:
+        """Track every target in one frame: the shared bucket accrues once, then the
+        targets step in order of need, each granted its RD calls by the bucket."""
+        t0 = time.perf_counter()
+        self.budget.next_frame(shared_rate(self.params.switching, [(t.switch.t_rd, t.switch.t_fd)
+                                                                   for t in self.trackers]))
+        records: list[FrameRecord | None] = [None] * len(self.trackers)
+        for i in self.order():
+            records[i] = self.trackers[i].step(frame, frame_index, timestamp)
+        self.budget.take_counts()  # the accounts hold the counts; the bucket's own would only grow
+        done = tuple(r for r in records if r is not None)
+        return FrameTargets(done, (time.perf_counter() - t0) * 1000.0)
+
+    def order(self) -> list[int]:
+        """The targets' indices in the order they step on the next frame: LOST first, then
+        by rising ``Q_t``, ties in target order."""
+        def need(i: int) -> tuple[bool, float, int]:
+            tracker = self.trackers[i]
+            q_t = tracker.quality.q_t
+            return tracker.hysteresis.state is not TrackState.LOST, q_t if math.isfinite(q_t) else 0.0, i
+
+        return sorted(range(len(self.trackers)), key=need)
+
+    def close(self) -> None:
+        """Stop every target's recovery worker (idempotent)."""
+        for tracker in self.trackers:
+            tracker.close()

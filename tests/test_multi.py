@@ -1,0 +1,149 @@
+"""Several targets on one RD budget: a group of one tracks exactly as a lone tracker,
+the RD's sessions are loaded once, each target's calls are its own, and the frame's RD
+calls across all targets keep to the shared rate, a LOST target's first."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from hclt_cli.eval.datasets import read_ground_truth
+from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import Cause, RDBudget
+from hclt_cli.loop.multi import MultiTargetLoop, TargetBudget, shared_rate
+from hclt_cli.params import load_profile
+from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.trackers import TrackerBuilder
+
+FRAMES = 40
+
+
+def _frames(data_root: Path, name: str, n: int = FRAMES) -> tuple[list[np.ndarray], list[Box | None]]:
+    folder = data_root / "otb" / name
+    images = sorted((folder / "img").glob("*.jpg"))[:n]
+    truth = read_ground_truth(folder / "groundtruth_rect.txt")[:n]
+    return [cv2.imread(str(p)) for p in images], truth
+
+
+def _builder(model_dir: Path) -> TrackerBuilder:
+    return TrackerBuilder(model_dir)
+
+
+def _params(**values: object):
+    return load_profile("pc").params().with_values({"switching.clock": "modelled", **values})
+
+
+def _plain(record) -> dict:
+    values = dataclasses.asdict(record)
+    return {k: v for k, v in values.items() if not k.startswith("t_")}  # timings differ run to run
+
+
+@pytest.mark.parametrize("values", [{}, {"switching.rd_budget": 0.3}, {"switching.f_target": 80.0}],
+                         ids=["defaults", "rd_budget", "f_target"])
+def test_a_group_of_one_tracks_exactly_as_a_lone_tracker(model_dir, data_root, values):
+    frames, truth = _frames(data_root, "Crossing")
+    builder, params, runtime = _builder(model_dir), _params(**values), RuntimeConfig(intra_op_threads=1)
+    lone = builder.hybrid(params, runtime)
+    group = builder.multi(params, runtime, 1)
+    try:
+        assert truth[0] is not None
+        lone.init(frames[0], truth[0])
+        group.init(frames[0], [truth[0]])
+        bounded_frames = 0
+        for frame in frames[1:]:
+            alone, together = lone.step(frame), group.step(frame).records
+            assert len(together) == 1
+            assert _plain(together[0]) == pytest.approx(_plain(alone), nan_ok=True)
+            bounded_frames += math.isfinite(alone.rd_credit)
+        assert bounded_frames > 0 or not values  # the rate bounded the bucket: the equality says something
+    finally:
+        lone.close()
+        group.close()
+
+
+def test_targets_share_the_rd_sessions_but_not_their_templates(model_dir, data_root):
+    frames, truth = _frames(data_root, "Crossing", 2)
+    builder, runtime = _builder(model_dir), RuntimeConfig(intra_op_threads=1)
+    group = builder.multi(_params(), runtime, 2)
+    one, two = (t.rd for t in group.trackers)
+    sessions = {k for k, v in vars(one).items() if k != "_template" and hasattr(v, "run")}
+    assert sessions and all(getattr(one, k) is getattr(two, k) for k in sessions)
+    first, second = Box(160, 60, 30, 60), Box(20, 120, 40, 40)
+    group.init(frames[0], [first, second])
+    assert one._template is not two._template
+    # each twin detects as a detector of its own would
+    alone = builder.rd(_params(), runtime)
+    for twin_rd, box in ((one, first), (two, second)):
+        alone.init(frames[0], box)
+        a, b = twin_rd.detect(frames[1], box.center, box.size), alone.detect(frames[1], box.center, box.size)
+        assert a.box.as_tuple() == pytest.approx(b.box.as_tuple()) and a.score == pytest.approx(b.score)
+    group.close()
+
+
+def test_shared_rate_is_the_lone_rate_for_one_target_and_a_whole_frame_for_several():
+    params = load_profile("pc").params()
+    lone = builder_switch(params)
+    lone.t_rd, lone.t_fd = 0.050, 0.002
+    assert shared_rate(params.switching, [(lone.t_rd, lone.t_fd)]) == lone.budget_rate()
+    # two targets at 30 FPS, 18 ms RD steps and 1 ms FD steps: (33.3 − 2) / 17 calls a frame
+    two = shared_rate(params.switching, [(0.018, 0.001), (0.018, 0.001)])
+    assert two == pytest.approx((1 / 30 - 0.002) / 0.017)
+    capped = params.with_values({"switching.rd_budget": 0.25})
+    assert shared_rate(capped.switching, [(0.018, 0.001), (0.018, 0.001)]) == 0.25
+    assert shared_rate(capped.switching, [(None, None), (0.018, 0.001)]) == 0.25
+
+
+def builder_switch(params):
+    from hclt_cli.loop.switching import Switch
+
+    return Switch(params.switching)
+
+
+def test_accounts_count_their_own_calls_from_one_bucket_that_keeps_its_priorities():
+    shared = RDBudget(None, 4)
+    a, b = TargetBudget(shared), TargetBudget(shared)
+    shared.next_frame(1.0)  # depth 4, full
+    assert shared.credit == 4
+    a.next_frame(100.0)  # an account cannot advance the bucket
+    assert shared.credit == 4 and a.credit == 4
+    assert a.grant(Cause.SCHEDULE) and a.grant(Cause.SCHEDULE)  # 4 → 2: the schedule leaves 2
+    assert not b.grant(Cause.SCHEDULE)  # another target's schedule is refused the reserve...
+    assert b.grant(Cause.LOST) and b.grant(Cause.LOST)  # ...which a loss may spend
+    assert a.take_counts() == ({Cause.SCHEDULE: 2}, 0)
+    assert b.take_counts() == ({Cause.LOST: 2}, 1)
+    assert shared.credit == 0
+
+
+def test_two_targets_keep_to_the_shared_rate_and_a_lost_target_steps_first(model_dir, data_root):
+    frames, truth = _frames(data_root, "Crossing")
+    builder, runtime = _builder(model_dir), RuntimeConfig(intra_op_threads=1)
+    budget = 0.25
+    group = builder.multi(_params(**{"switching.rd_budget": budget}), runtime, 2)
+    try:
+        assert truth[0] is not None
+        group.init(frames[0], [truth[0], Box(20, 120, 40, 40)])
+        calls = 0
+        window = group.params.switching.rd_budget_window
+        for n, frame in enumerate(frames[1:], start=1):
+            result = group.step(frame)
+            calls += sum(r.rd_calls for r in result.records)
+            assert calls <= budget * (n + window) + 1e-9
+            assert [r.frame for r in result.records] == [n, n]
+        assert calls > 0
+        group.trackers[1].hysteresis.state = type(group.trackers[1].hysteresis.state).LOST
+        assert group.order()[0] == 1
+    finally:
+        group.close()
+
+
+def test_a_group_refuses_trackers_that_own_their_budgets(model_dir):
+    builder = _builder(model_dir)
+    params, runtime = _params(), RuntimeConfig(intra_op_threads=1)
+    lone = builder.hybrid(params, runtime)
+    with pytest.raises(ValueError, match="account"):
+        MultiTargetLoop([lone], RDBudget(None, 30))
