@@ -14,20 +14,26 @@ import time
 from collections.abc import Callable, Generator, Iterator
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
-from hclt_cli.loop.record import FrameRecord
 from hclt_cli.timings import Timings
 
+R = TypeVar("R")
+"""What a stepper returns for a frame and its sinks take: a
+:class:`~hclt_cli.loop.record.FrameRecord`, or
+several targets' records together (:class:`~hclt_cli.loop.targets.FrameTargets`)."""
+R_in = TypeVar("R_in", contravariant=True)
+R_out = TypeVar("R_out", covariant=True)
 
-class Sink(Protocol):
+
+class Sink(Protocol[R_in]):
     """Something that takes every processed frame and its record (video, CSV, MCAP)."""
 
     name: str
 
-    def write(self, frame: np.ndarray, record: FrameRecord) -> None: ...
+    def write(self, frame: np.ndarray, record: R_in) -> None: ...
 
     def close(self) -> None: ...
 
@@ -38,8 +44,8 @@ class FrameLike(Protocol):
     timestamp: float
 
 
-class Stepper(Protocol):
-    def step(self, frame: np.ndarray, frame_index: int | None = None, timestamp: float = ...) -> FrameRecord: ...
+class Stepper(Protocol[R_out]):
+    def step(self, frame: np.ndarray, frame_index: int | None = None, timestamp: float = ...) -> R_out: ...
 
 
 @dataclass
@@ -68,10 +74,10 @@ class RunStats:
         return len(self.track_ms)
 
 
-def track_frames(frames: Iterator[FrameLike], tracker: Stepper, sinks: list[Sink], stats: RunStats, *,
+def track_frames(frames: Iterator[FrameLike], tracker: Stepper[R], sinks: list[Sink[Any]], stats: RunStats, *,
                  stop: threading.Event,
                  whole: Callable[[], AbstractContextManager[object]] = nullcontext,
-                 ) -> Generator[tuple[FrameLike, FrameRecord], None, None]:
+                 ) -> Generator[tuple[FrameLike, R], None, None]:
     """Track every frame ``frames`` yields until it ends or ``stop`` is set, yielding each
     frame with its record once every sink has it, and filling the caller's ``stats`` as
     it goes (so they are there even when a sink raises).

@@ -14,6 +14,7 @@ from typing import IO
 
 from hclt_cli.errors import OutputError
 from hclt_cli.loop.record import COLUMNS, FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 
 
 class CsvRecordWriter:
@@ -43,7 +44,7 @@ class CsvRecordWriter:
     def write_record(self, record: FrameRecord) -> None:
         self.log(record)
 
-    def log(self, record: FrameRecord) -> None:
+    def log(self, record: FrameRecord | _Numbered) -> None:
         assert self._file is not None, "writer is closed"
         try:
             self._writer.writerow([_cell(getattr(record, c)) for c in self.columns])
@@ -65,6 +66,39 @@ class CsvRecordWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class TargetsCsvWriter:
+    """The CSV of a run with several targets: the columns of :class:`CsvRecordWriter`
+    after a ``target`` column (1, 2, ...), one row per target per frame, in target order;
+    also a pipeline sink of :class:`~hclt_cli.loop.targets.FrameTargets`."""
+
+    name = "csv"
+    frame_use = "none"
+
+    def __init__(self, path: Path) -> None:
+        self._rows = CsvRecordWriter(path, ("target", *COLUMNS))
+        self.path = path
+
+    def write(self, frame: object, targets: FrameTargets) -> None:
+        self.write_record(targets)
+
+    def write_record(self, targets: FrameTargets) -> None:
+        for target, record in enumerate(targets.records, start=1):
+            self._rows.log(_Numbered(target, record))
+
+    def close(self) -> None:
+        self._rows.close()
+
+
+class _Numbered:
+    """A record read as a row with its target's number in front."""
+
+    def __init__(self, target: int, record: FrameRecord) -> None:
+        self.target, self._record = target, record
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._record, name)
 
 
 def _cell(value: object) -> object:

@@ -14,10 +14,13 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from hclt_cli.geometry import Box
 from hclt_cli.loop.record import CALL_COLUMNS, FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.pipeline import RunStats
 from hclt_cli.timings import Timings
 
@@ -63,6 +66,48 @@ class RecordSummary:
         if state not in self.stage_ms_by_state:
             self.stage_ms_by_state[state] = Timings()
         return self.stage_ms_by_state[state]
+
+
+class TargetsSummary:
+    """Running totals of a run with several targets: one :class:`RecordSummary` per
+    target and one over every target's records (``total``)."""
+
+    def __init__(self, targets: int) -> None:
+        self.total = RecordSummary()
+        self.targets = [RecordSummary() for _ in range(targets)]
+        self.last: tuple[FrameRecord, ...] = ()
+        """The last frame's records, for progress displays."""
+
+    def add(self, frame: FrameTargets) -> None:
+        for summary, record in zip(self.targets, frame.records, strict=True):
+            summary.add(record)
+            self.total.add(record)
+        self.last = frame.records
+
+    def report(self, starts: Sequence[Box], frames: int) -> dict[str, Any]:
+        """What ``report.json`` says of each target, and the RD calls of all together per
+        frame (``frames``: tracked frames)."""
+        rd_calls = self.total.calls["rd_calls"]
+        return {
+            "targets": [{"target": n, "init": list(box.as_tuple()), **_tracking(summary)}
+                        for n, (summary, box) in enumerate(zip(self.targets, starts, strict=True), start=1)],
+            "rd_calls_per_frame_all_targets": rd_calls / frames if frames else math.nan,
+        }
+
+
+def _tracking(summary: RecordSummary) -> dict[str, Any]:
+    """How one target's tracking went."""
+    tracked = summary.detectors["RD"] + summary.detectors["FD"]
+    return {
+        "rd_share": summary.detectors["RD"] / tracked if tracked else math.nan,
+        "fd_share": summary.detectors["FD"] / tracked if tracked else math.nan,
+        "calls_per_frame": {c: summary.calls[c] / tracked if tracked else math.nan for c in CALL_COLUMNS},
+        "lost_frames": summary.states["LOST"],
+        "recoveries": summary.recoveries,
+        "sweep_handovers": summary.sweeps,
+        "drift_guard_frames": summary.drift_guards,
+        "step_ms": summary.stage_ms["t_step_ms"].summary(),
+    }
 
 
 def build_report(stats: RunStats, summary: RecordSummary, *, source: str, profile: str,

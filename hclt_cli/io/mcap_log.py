@@ -50,11 +50,13 @@ from mcap.writer import Writer
 from hclt_cli import __version__
 from hclt_cli.errors import OutputError
 from hclt_cli.io import foxglove
+from hclt_cli.io.draw import target_colour
 from hclt_cli.io.foxglove import RGBA, Circle, Polyline
 from hclt_cli.io.h264 import AccessUnit
 from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
 from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams
 
 IMAGE_TOPIC = "/camera/image"
@@ -140,9 +142,14 @@ class McapLog:
         self._image = self._channel(IMAGE_TOPIC, foxglove.COMPRESSED_VIDEO_SCHEMA if video
                                     else foxglove.COMPRESSED_IMAGE_SCHEMA)
         self._annotations = self._channel(ANNOTATIONS_TOPIC, foxglove.IMAGE_ANNOTATIONS_SCHEMA)
-        self._state = self._channel(STATE_TOPIC, record_schema())
+        self._state = self._channel(STATE_TOPIC, self.state_schema())
         for name, values in metadata.items():
             self._writer.add_metadata(name, {str(k): str(v) for k, v in values.items()})
+
+    @staticmethod
+    def state_schema() -> dict[str, Any]:
+        """The JSON Schema of the state topic's messages."""
+        return record_schema()
 
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
         schema_id = self._writer.register_schema(
@@ -268,6 +275,47 @@ class McapSink(McapLog):
                          video=video)
 
 
+class McapTargetsSink(McapSink):
+    """The MCAP log of a run with several targets
+    (:class:`~hclt_cli.loop.targets.FrameTargets`): per frame one image, one
+    ``/hclt/annotations`` message holding every target's box, search region and label in
+    the target's own colour (Foxglove pairs one annotation message with each image), and
+    one ``/hclt/state`` message per target, its record with a ``target`` field (1, 2, ...)."""
+
+    @staticmethod
+    def state_schema() -> dict[str, Any]:
+        schema = record_schema()
+        return {**schema, "properties": {"target": {"type": "integer"}, **schema["properties"]},
+                "required": ["target", *schema["required"]]}
+
+    def write(self, frame: np.ndarray, record: FrameTargets) -> None:  # type: ignore[override]
+        self._frame_size = (frame.shape[1], frame.shape[0])
+        self.log_targets(frame, record)
+
+    def write_record(self, record: FrameTargets) -> None:  # type: ignore[override]
+        self.log_targets(None, record)
+
+    def log_targets(self, frame: np.ndarray | None, targets: FrameTargets) -> None:
+        """Log one frame of several targets (its image every ``image_every``-th frame)."""
+        if self._file is None:
+            raise RuntimeError(f"{self.path}: log() after close()")
+        first = targets.records[0]
+        jpeg = None
+        if frame is not None and self.image_every and self.frames % self.image_every == 0:
+            jpeg = self._jpegs.encode(first.frame, frame) if self._jpegs else encode_jpeg(frame)
+        messages = targets_messages(targets, self._frame_size, jpeg)
+        image = encode_message(messages.image) if messages.image is not None else None
+        annotations, states = encode_message(messages.annotations), [encode_message(s) for s in messages.states]
+        with self._lock:
+            if image is not None:
+                self._write(self._image, messages.log_time, image)
+            self._write(self._annotations, messages.log_time, annotations)
+            for state in states:
+                self._write(self._state, messages.log_time, state)
+            self.frames += 1
+            self._end_chunk_by_time(messages.log_time)
+
+
 def run_metadata(params: HCLTParams, profile: str, source: str) -> dict[str, dict[str, str]]:
     """Two metadata records: ``params`` (every parameter as ``group.name``, the names
     ``--param`` takes) and ``run`` (profile, source, hclt version)."""
@@ -293,9 +341,9 @@ class FrameMessages:
     state: dict[str, Any]
 
 
-def record_seconds(record: FrameRecord) -> float:
-    """The time a frame is logged at: its record's timestamp, or its index at
-    :data:`FALLBACK_FPS` when it has none."""
+def record_seconds(record: FrameRecord | FrameTargets) -> float:
+    """The time a frame is logged at: its record's timestamp (several targets share their
+    frame's), or its index at :data:`FALLBACK_FPS` when it has none."""
     return record.timestamp if math.isfinite(record.timestamp) else record.frame / FALLBACK_FPS
 
 
@@ -304,6 +352,40 @@ def frame_messages(record: FrameRecord, extras: Iterable[Extra], jpeg: bytes | N
     image = foxglove.compressed_image(stamp, jpeg, FRAME_ID) if jpeg is not None else None
     return FrameMessages(stamp["sec"] * 1_000_000_000 + stamp["nsec"], image,
                          image_annotations(stamp, record, extras), record_message(record))
+
+
+@dataclass(frozen=True)
+class TargetsMessages:
+    """One frame of several targets' messages: one image, one annotation message, one
+    state message per target."""
+
+    log_time: int
+    image: dict[str, Any] | None
+    annotations: dict[str, Any]
+    states: list[dict[str, Any]]
+
+
+def targets_messages(targets: FrameTargets, frame_size: tuple[int, int], jpeg: bytes | None) -> TargetsMessages:
+    """The messages of one frame of several targets (``frame_size``: width, height, for
+    the recovery fans)."""
+    records = targets.records
+    first = frame_messages(records[0], (), jpeg)
+    stamp = foxglove.timestamp(record_seconds(targets))
+    merged: dict[str, list[dict[str, Any]]] = {"circles": [], "points": [], "texts": []}
+    for target, record in enumerate(records, start=1):
+        colour = target_rgba(target)
+        one = image_annotations(stamp, record, overlay_extras(record, frame_size), colour=colour,
+                                label=f"{target} ")
+        for key in merged:
+            merged[key].extend(one[key])
+    states = [{"target": target, **record_message(record)} for target, record in enumerate(records, start=1)]
+    return TargetsMessages(first.log_time, first.image, merged, states)
+
+
+def target_rgba(target: int) -> RGBA:
+    """Target ``target``'s colour, as in the annotated video."""
+    b, g, r = target_colour(target)
+    return (r / 255.0, g / 255.0, b / 255.0, 1.0)
 
 
 def overlay_extras(record: FrameRecord, frame_size: tuple[int, int]) -> list[Extra]:
@@ -324,9 +406,11 @@ def overlay_extras(record: FrameRecord, frame_size: tuple[int, int]) -> list[Ext
 
 
 def image_annotations(
-    stamp: dict[str, int], record: FrameRecord, extras: Iterable[Extra]
+    stamp: dict[str, int], record: FrameRecord, extras: Iterable[Extra], *, colour: RGBA | None = None,
+    label: str = "",
 ) -> dict[str, Any]:
-    """``foxglove.ImageAnnotations`` for one record.
+    """``foxglove.ImageAnnotations`` for one record; ``colour`` replaces the box's state
+    colour and ``label`` goes before the text (a target's, when there are several).
 
     The search rectangle is the region's centre and the target size it was built from
     (``search_*`` fields); the detector's own context multiple is not in the record.
@@ -340,7 +424,7 @@ def image_annotations(
     box = foxglove.rectangle(
         record.x + record.w / 2, record.y + record.h / 2, record.w, record.h
     )
-    state_color = STATE_COLORS.get(record.state, SEARCH_COLOR)
+    state_color = colour or STATE_COLORS.get(record.state, SEARCH_COLOR)
     if box:
         points.append(foxglove.points_annotation(stamp, foxglove.LINE_LOOP, box, state_color, 2.0))
     for extra in extras:
@@ -350,9 +434,9 @@ def image_annotations(
         else:
             circles.append(foxglove.circle_annotation(stamp, extra))
     q_t = f"{record.q_t:.2f}" if math.isfinite(record.q_t) else "-"
-    label = f"{record.state} {record.detector} Q_t={q_t}"
+    text = f"{label}{record.state} {record.detector} Q_t={q_t}"
     anchor = (box[0][0], max(box[0][1] - 4.0, 14.0)) if box else (4.0, 18.0)
-    texts = [foxglove.text_annotation(stamp, anchor, label, 14.0, TEXT_COLOR, TEXT_BACKGROUND)]
+    texts = [foxglove.text_annotation(stamp, anchor, text, 14.0, TEXT_COLOR, TEXT_BACKGROUND)]
     return {"circles": circles, "points": points, "texts": texts}
 
 

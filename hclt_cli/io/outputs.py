@@ -10,12 +10,13 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from hclt_cli.io.csv_log import CsvRecordWriter
+from hclt_cli.errors import InputError
+from hclt_cli.io.csv_log import CsvRecordWriter, TargetsCsvWriter
 from hclt_cli.io.h264 import EncoderSettings
 from hclt_cli.io.mcap_images import McapImages
 from hclt_cli.io.path_guard import Named, same_file
 from hclt_cli.io.sink_thread import SinkThread
-from hclt_cli.io.video_sink import AnnotatedVideoSink
+from hclt_cli.io.video_sink import AnnotatedVideoSink, TargetsVideoSink
 from hclt_cli.params import HCLTParams
 from hclt_cli.pipeline import Sink
 
@@ -23,7 +24,7 @@ from hclt_cli.pipeline import Sink
 def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, images: McapImages,
                  params: HCLTParams, profile: str, source: str, *, threads: bool = False,
                  drop_frames: bool = False, video_codec: str = "auto",
-                 live: tuple[str, int] | None = None) -> list[Sink]:
+                 live: tuple[str, int] | None = None, targets: int = 1) -> list[Sink]:
     """The run's outputs in ``out``, all opened or none: a sink that cannot be opened (a
     live port taken) removes the files the others had created, and ``out`` if it made it.
     The default video and MCAP files a previous
@@ -43,7 +44,15 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     then, with only a live view to feed, on a dropping thread of its own, encoding only
     while someone watches and at most :data:`~hclt_cli.io.live_view.IMAGE_FPS` frames a
     second). x264's threads are sized to the cores the tracker leaves
-    (:func:`~hclt_cli.io.h264.encoder_threads`), with ``zerolatency`` for live input."""
+    (:func:`~hclt_cli.io.h264.encoder_threads`), with ``zerolatency`` for live input.
+
+    ``targets`` above 1 opens the sinks of a multi-target run, which take
+    :class:`~hclt_cli.loop.targets.FrameTargets`: a ``target`` column in the CSV, each
+    target in its colour in the video (and so in the H.264 stream the MCAP log carries),
+    one annotation per target in the MCAP log. The live view follows one target."""
+    if targets > 1 and live is not None:
+        raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
+    several = targets > 1
     for _, path in output_files(out, no_video, mcap_path)[1]:
         path.unlink(missing_ok=True)
     new_folder = not out.exists()
@@ -53,7 +62,8 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
                                        tracker_threads=params.runtime.intra_op_threads)
     video_only_live = images.video and no_video and mcap_path is None and live is not None
     try:
-        opened.append((CsvRecordWriter(out / "track.csv"), out / "track.csv"))
+        csv = TargetsCsvWriter(out / "track.csv") if several else CsvRecordWriter(out / "track.csv")
+        opened.append((csv, out / "track.csv"))
         video = None
         if not no_video or (images.video and (mcap_path is not None or live is not None)):
             max_fps: float | None = None
@@ -61,8 +71,9 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
                 from hclt_cli.io.live_view import IMAGE_FPS
 
                 max_fps = IMAGE_FPS
-            video = AnnotatedVideoSink(None if no_video else out / "track.mp4", fps or 30.0, video_codec, settings,
-                                       max_fps=max_fps)
+            video_sink = TargetsVideoSink if several else AnnotatedVideoSink
+            video = video_sink(None if no_video else out / "track.mp4", fps or 30.0, video_codec, settings,
+                               max_fps=max_fps)
             if not video_only_live:
                 opened.append((video, video.path))
         if mcap_path is not None and live is not None and images.kind == "jpeg":
@@ -70,10 +81,11 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
 
             jpegs = JpegOnce()  # the two send the same JPEG: encode it once
         if mcap_path is not None:
-            from hclt_cli.io.mcap_log import McapSink
+            from hclt_cli.io.mcap_log import McapSink, McapTargetsSink
 
-            mcap = McapSink(mcap_path, params=params, profile=profile, source=source, image_every=images.jpeg_every,
-                            jpegs=jpegs, video=images.video)
+            mcap_sink = McapTargetsSink if several else McapSink
+            mcap = mcap_sink(mcap_path, params=params, profile=profile, source=source, image_every=images.jpeg_every,
+                             jpegs=jpegs, video=images.video)
             opened.append((mcap, mcap_path))
             if images.video and video is not None:
                 video.consumers.append(mcap)

@@ -24,10 +24,11 @@ import numpy as np
 
 from hclt_cli.errors import OutputError
 from hclt_cli.io import h264
-from hclt_cli.io.draw import draw_record
+from hclt_cli.io.draw import draw_record, draw_targets
 from hclt_cli.io.h264 import AccessUnit, EncoderSettings
 from hclt_cli.io.mcap_log import record_seconds
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 
 VIDEO_CODECS = ("auto", "h264", "mp4v")
 """``--video-codec``: ``auto`` is ``h264`` where PyAV provides it, else ``mp4v``."""
@@ -111,7 +112,7 @@ class AnnotatedVideoSink:
         if not self._opened:
             self._open(frame.shape[1], frame.shape[0])
         t0 = time.perf_counter()
-        annotated = draw_record(frame, record)
+        annotated = self._annotate(frame, record)
         self.last_draw_s = time.perf_counter() - t0
         if self._writer is not None:
             self._writer.write(annotated)
@@ -119,6 +120,9 @@ class AnnotatedVideoSink:
             self._hand_out(self._encoder.encode(annotated, record_seconds(record), keyframe=self._keyframe_next))
             self._keyframe_next = False
         self.frames += 1
+
+    def _annotate(self, frame: np.ndarray, record: FrameRecord) -> np.ndarray:
+        return draw_record(frame, record)
 
     def _hand_out(self, units: list[AccessUnit]) -> None:
         for unit in units:
@@ -156,6 +160,17 @@ class AnnotatedVideoSink:
         finally:
             if writer is not None:
                 writer.close()
+
+
+class TargetsVideoSink(AnnotatedVideoSink):
+    """The annotated video of a run with several targets, each drawn in its own colour
+    with its number (:func:`~hclt_cli.io.draw.draw_targets`); takes
+    :class:`~hclt_cli.loop.targets.FrameTargets`. As for one target, each frame is drawn
+    and encoded once, for the MP4 and for the consumers of the H.264 stream."""
+
+    def _annotate(self, frame: np.ndarray, record: FrameRecord | FrameTargets) -> np.ndarray:
+        records = record.records if isinstance(record, FrameTargets) else (record,)
+        return draw_targets(frame, records)
 
 
 class _OpenCvWriter:

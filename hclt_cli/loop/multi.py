@@ -31,13 +31,13 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from hclt_cli.detectors.base import Frame
 from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.loop.quality import TrackState
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import SwitchingParams
 
@@ -117,19 +117,6 @@ def _implied(params: SwitchingParams, times: Sequence[tuple[float | None, float 
     floor = n / (params.max_fd_run + 1)
     spare = 1.0 / params.f_target - sum(fd for _, fd in known)
     return max(floor, spare / (sum(rd - fd for rd, fd in known) / n))
-
-
-@dataclass(frozen=True, slots=True)
-class FrameTargets:
-    """One frame of several targets: each target's record, in target order (target
-    ``i + 1`` is ``records[i]``), and the frame's whole tracking time."""
-
-    records: tuple[FrameRecord, ...]
-    t_step_ms: float
-
-    @property
-    def frame(self) -> int:
-        return self.records[0].frame
 
 
 class MultiTargetLoop:
