@@ -172,8 +172,8 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing is printed. Leaving the
     loop early (``break``) closes the source and finishes every output.
     """
+    from hclt_cli.io.address import parse_address
     from hclt_cli.io.frames import open_input, start_frames
-    from hclt_cli.io.live_view import parse_address
     from hclt_cli.io.mcap_images import parse_mcap_images
     from hclt_cli.io.outputs import close_all, open_outputs, output_files
     from hclt_cli.io.path_guard import refuse_collisions

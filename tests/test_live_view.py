@@ -21,7 +21,8 @@ from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import load_sequence
 from hclt_cli.hosts import is_loopback
 from hclt_cli.io import live_view
-from hclt_cli.io.live_view import LiveView, parse_address
+from hclt_cli.io.address import parse_address
+from hclt_cli.io.live_view import LiveView
 from hclt_cli.io.mcap_log import ANNOTATIONS_TOPIC, IMAGE_TOPIC, STATE_TOPIC, encode_message, frame_messages
 from hclt_cli.loop.record import FrameRecord
 

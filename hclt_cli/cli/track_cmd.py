@@ -25,10 +25,11 @@ from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError, first_line
 from hclt_cli.hosts import is_loopback
+from hclt_cli.io.address import parse_address
 from hclt_cli.io.fps_report import RecordSummary, build_report
 from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
-from hclt_cli.io.live_view import LiveView, parse_address
+from hclt_cli.io.live_view import LiveView
 from hclt_cli.io.mcap_images import HELP as MCAP_IMAGES_HELP
 from hclt_cli.io.mcap_images import parse_mcap_images
 from hclt_cli.io.outputs import close_all, open_outputs, output_files

@@ -47,8 +47,6 @@ from hclt_cli.io.mcap_log import (
 )
 from hclt_cli.loop.record import FrameRecord
 
-DEFAULT_HOST = "127.0.0.1"
-"""Loopback unless asked otherwise: the camera's images are not for the whole network."""
 IMAGE_FPS = 15.0
 """Images sent per second at most (JPEGs, or the frames of a stream encoded for the live
 view alone): enough to watch, while a file tracked several times faster than a camera
@@ -58,19 +56,6 @@ STOP_WAIT_S = 0.25
 """How long the end of a run waits for the server to close its connections."""
 BACKLOG = 64
 """Messages the server queues per client before dropping (about 20 frames)."""
-
-
-def parse_address(text: str) -> tuple[str, int]:
-    """``PORT``, ``HOST:PORT`` or ``[IPv6]:PORT`` → (host, port); port 0 takes a free one."""
-    host, sep, port_text = text.strip().rpartition(":")
-    host = host.strip("[]") if sep else DEFAULT_HOST
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise InputError(f"--live expects [HOST:]PORT, got {text!r}") from None
-    if not 0 <= port <= 65535 or not host:
-        raise InputError(f"--live expects [HOST:]PORT with a port in 0..65535, got {text!r}")
-    return host, port
 
 
 class LiveView:
