@@ -5,7 +5,7 @@ loop."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import closing
 from pathlib import Path
 from typing import Any
@@ -17,7 +17,8 @@ from hclt_cli.cli.signals import GracefulStop
 from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box, parse_box
-from hclt_cli.io.fps_report import RecordSummary
+from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.pipeline import RunStats, Sink, Stepper, track_frames
 
 
@@ -41,8 +42,26 @@ def init_box(text: str | None, path: Path | None) -> Box:
     return first
 
 
-def run(console: Console, frames: Iterator[Any], tracker: Stepper, sinks: list[Sink], stats: RunStats,
-         summary: RecordSummary, stopper: GracefulStop, src: Any, sampler: Any) -> None:
+def init_boxes(texts: Sequence[str], path: Path | None, select: bool) -> list[Box]:
+    """The targets' boxes from ``--init`` (repeatable) or ``--init-from``; none with
+    ``--select``, whose page gives them."""
+    if select:
+        if texts or path is not None:
+            raise InputError("--select draws the boxes in the browser: give it without --init or --init-from")
+        return []
+    if len(texts) > 1:
+        if path is not None:
+            raise InputError("give the boxes with --init (repeated) or --init-from, not both")
+        return [init_box(text, None) for text in texts]
+    return [init_box(texts[0] if texts else None, path)]
+
+
+def run(console: Console, frames: Iterator[Any], tracker: Stepper[Any], sinks: list[Sink[Any]], stats: RunStats,
+        summary: Any, stopper: GracefulStop, src: Any, sampler: Any,
+        watch: Callable[[Any], None] | None = None) -> None:
+    """Track ``frames`` with a progress bar until they end or ``stopper`` stops the run;
+    ``summary.add`` gets every frame's record (a :class:`FrameRecord`, or several
+    targets' :class:`FrameTargets`), and so does ``watch`` when given."""
     columns = [TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[fps]} FPS  {task.fields[state]}"), TimeElapsedColumn()]
     with Progress(*columns, console=console, transient=False) as bar:
@@ -58,7 +77,9 @@ def run(console: Console, frames: Iterator[Any], tracker: Stepper, sinks: list[S
                 sampler.report_tracking_rate(1.0 / ema[0])
             if stats.frames % 5 == 0:
                 bar.update(task, advance=5, fps=f"{1.0 / ema[0]:.0f}" if ema[0] > 0 else "-",
-                           state=f"{record.state} Q={record.q_t:.2f}")
+                           state=_state_text(record))
+            if watch is not None:
+                watch(record)
 
         if sampler is not None:
             sampler.tracking_started()
@@ -67,6 +88,12 @@ def run(console: Console, frames: Iterator[Any], tracker: Stepper, sinks: list[S
             for _, record in run:
                 on_record(record)
         bar.update(task, completed=stats.frames)
+
+
+def _state_text(record: FrameRecord | FrameTargets) -> str:
+    if isinstance(record, FrameTargets):
+        return "  ".join(f"{n}:{r.state}" for n, r in enumerate(record.records, start=1))
+    return f"{record.state} Q={record.q_t:.2f}"
 
 
 def limited(frames: Iterator[Any], n: int | None) -> Iterator[Any]:

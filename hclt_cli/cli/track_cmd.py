@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator, Sequence
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import click
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
@@ -24,9 +26,10 @@ from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError, first_line
+from hclt_cli.geometry import Box
 from hclt_cli.hosts import is_loopback
 from hclt_cli.io.address import parse_address
-from hclt_cli.io.fps_report import RecordSummary, build_report
+from hclt_cli.io.fps_report import RecordSummary, TargetsSummary, build_report
 from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.live_view import LiveView
@@ -37,9 +40,12 @@ from hclt_cli.io.path_guard import refuse_collisions
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked, files_read
 from hclt_cli.io.video_sink import VIDEO_CODECS, AnnotatedVideoSink
-from hclt_cli.loop.tracker import HCLTracker
+from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams, load_profile, parse_assignments
 from hclt_cli.pipeline import RunStats, Sink
+from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.select.server import SelectionServer
 from hclt_cli.trackers import TrackerBuilder
 
 EARLY_END_EXIT = 3
@@ -49,7 +55,11 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 
 @click.command()
 @click.argument("source")
-@click.option("--init", "init_box", metavar="X,Y,W,H", help="Target box on the first frame (pixels, top-left + size).")
+@click.option("--init", "init_boxes", metavar="X,Y,W,H", multiple=True,
+              help="Target box on the first frame (pixels, top-left + size); repeat it to track several targets.")
+@click.option("--select", "select_address", metavar="[HOST:]PORT", default=None,
+              help="Draw the target box(es) in a browser instead: serves the first frame on this port (loopback "
+                   "unless HOST says otherwise; 0 takes a free port) and prints the URL.")
 @click.option("--init-from", type=click.Path(path_type=Path),
               help="Take the box from the first line of an OTB/VOT ground-truth file.")
 @click.option("--device", default="pc", show_default=True, help="Device profile: pc, rk3588, or a .toml file.")
@@ -84,15 +94,18 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.option("--rd-share", type=click.FloatRange(0.0, 1.0, min_open=True), default=None,
               help="Ablation: RD on this share of frames (fixed schedule).")
 @model_dir_option
-def track(source: str, init_box: str | None, init_from: Path | None, device: str, rd: str | None, fd: str | None,
+def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, init_from: Path | None, device: str,
+          rd: str | None, fd: str | None,
           params: tuple[str, ...], out_dir: Path | None, no_video: bool, video_codec: str,
           mcap_path: Path | None, no_mcap: bool, mcap_images: str | None, live_address: str | None, realtime: bool,
           inline_io: bool, calibration: Path | None, max_frames: int | None, no_feedforward: bool, no_feedback: bool,
           rd_only: bool, fd_only: bool, rd_share: float | None, model_dir: Path | None) -> None:
-    """Track one target in SOURCE: a video file, an image folder, a camera index or
-    /dev/video device, an rtsp:// or http:// stream, or a GStreamer pipeline."""
+    """Track one target, or several on one RD budget, in SOURCE: a video file, an image
+    folder, a camera index or /dev/video device, an rtsp:// or http:// stream, or a
+    GStreamer pipeline."""
     console = Console(stderr=True)
-    box = run_setup.init_box(init_box, init_from)
+    boxes = run_setup.init_boxes(init_boxes, init_from, select_address is not None)
+    select = parse_address(select_address, "--select") if select_address is not None else None
     overrides = parse_assignments(params)
     overrides.update(_ablations(rd, fd, no_feedforward, no_feedback, rd_only, fd_only, rd_share))
     profile = load_profile(device)
@@ -101,6 +114,8 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     if no_mcap and mcap_path is not None:
         raise InputError("--mcap and --no-mcap exclude each other")
     live = parse_address(live_address) if live_address is not None else None
+    if live is not None and len(boxes) > 1:
+        raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
     out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
     mcap = None if no_mcap else mcap_path or out / "track.mcap"
     written, removed = output_files(out, no_video, mcap)
@@ -112,32 +127,46 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
     with ExitStack() as stack:
         explicit = set(overrides) | set(profile.overrides)
         src, hclt_params = open_input(stack, source, hclt_params, explicit, realtime)
-        tracker = _build_tracker(hclt_params, TrackerBuilder(model_dir, device, calibration=calibration), console)
-        stack.callback(tracker.close)
+        builder = TrackerBuilder(model_dir, device, calibration=calibration)
+        runtime = _runtime(hclt_params, console)
+        rd_detector = builder.rd(hclt_params, runtime)  # the models load while a live source starts (or a page waits)
         frames, sampler, first = start_frames(stack, source, src, hclt_params, realtime, read_ahead=not inline_io)
-        check_init_box(box, first.image)
+        page = None
+        if select is not None:
+            page = _serve_selection(console, stack, select, first, frames if src.live else None, live is not None)
+            selection = page.wait_for_selection()
+            first, boxes = selection.frame, list(selection.boxes)
+        check_boxes(boxes, first.image)
+        several = len(boxes) > 1
+        tracker = (builder.multi(hclt_params, runtime, len(boxes), rd=rd_detector) if several
+                   else builder.hybrid(hclt_params, runtime, rd=rd_detector))
+        stack.callback(tracker.close)
         # Entered before the sinks so that it is still in force while they close.
         stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
         if images.note and (mcap is not None or live is not None):
             console.print(f"[yellow]note:[/] {images.note}", highlight=False)
         sinks = open_outputs(out, src.fps, no_video, mcap, images, hclt_params, profile.name, src.description,
                              threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec,
-                             live=live)
+                             live=live, targets=len(boxes))
         for sink in sinks:
             stack.callback(sink.close)
         stack.callback(stopper.hold)  # the sinks close unaborted even if init fails (the run's own finally holds too)
 
         _announce_live(console, sinks, live)
-        summary, stats = RecordSummary(), RunStats()
-        init_record = tracker.init(first.image, box, first.index, first.timestamp)
+        summary: Any = TargetsSummary(len(boxes)) if several else RecordSummary()
+        stats = RunStats()
+        progress = _PageProgress(page) if page is not None else None
+        init_record = tracker.init(first.image, boxes if several else boxes[0], first.index, first.timestamp)
         for sink in sinks:
             sink.write(first.image, init_record)
+        if progress is not None:
+            progress(init_record)
         remaining = run_setup.limited(frames, max_frames - 1 if max_frames else None)
-        runtime = hclt_params.runtime
+        targets = f", {len(boxes)} targets" if several else ""
         console.print(f"[bold]hclt track[/] {src.description} → {out}/  "
-                      f"(profile {profile.name}, RD {runtime.rd}, FD {runtime.fd})")
+                      f"(profile {profile.name}, RD {hclt_params.runtime.rd}, FD {hclt_params.runtime.fd}{targets})")
         try:
-            run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper, src, sampler)
+            run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper, src, sampler, watch=progress)
         except KeyboardInterrupt:
             stats.end_reason = "interrupted (Ctrl-C pressed twice)"
             raise
@@ -168,9 +197,13 @@ def track(source: str, init_box: str | None, init_from: Path | None, device: str
             threaded = {s.name: s.report() for s in sinks if isinstance(s, SinkThread)}
             if threaded:
                 extra["sinks"] = threaded
-            report = build_report(stats, summary, source=src.description, profile=profile.name,
-                                  params=hclt_params.as_dict(), extra=extra, init_frames=1)
+            if several:
+                extra.update(summary.report(boxes, stats.frames))
+            report = build_report(stats, summary.total if several else summary, source=src.description,
+                                  profile=profile.name, params=hclt_params.as_dict(), extra=extra, init_frames=1)
             write_json(out / "report.json", report)
+            if progress is not None:
+                progress.finish(report)
             if sink_error is not None and not failed:
                 raise sink_error
     _print_summary(console, report, out)
@@ -197,12 +230,76 @@ def _codec(sink: Sink) -> str:
 
 
 
-def _build_tracker(params: HCLTParams, builder: TrackerBuilder, console: Console) -> HCLTracker:
+def _runtime(params: HCLTParams, console: Console) -> RuntimeConfig:
     runtime, note = runtime_for_here(params)
     if note:
         console.print(f"[yellow]note:[/] {note}")
     runtime.apply_opencv()
-    return builder.hybrid(params, runtime)
+    return runtime
+
+
+def check_boxes(boxes: list[Box], image: np.ndarray) -> None:
+    """Every target's box must have an area and lie mostly inside the first frame; with
+    several, the message names the box."""
+    for n, box in enumerate(boxes, start=1):
+        try:
+            check_init_box(box, image)
+        except InputError as err:
+            raise InputError(f"box {n}: {err}" if len(boxes) > 1 else str(err)) from None
+
+
+def _serve_selection(console: Console, stack: ExitStack, address: tuple[str, int], first: Any,
+                     live_frames: Iterator[Any] | None, live_view: bool) -> SelectionServer:
+    """The selection page for ``first`` (with newer frames from ``live_frames`` for a
+    camera or stream), its URL printed."""
+    def check(boxes: Sequence[Box], image: np.ndarray) -> None:
+        if live_view and len(boxes) > 1:
+            raise InputError("--live follows one target: draw one box")
+        check_boxes(list(boxes), image)
+
+    newer = (lambda: next(live_frames, None)) if live_frames is not None else None
+    page = SelectionServer(*address, first, check=check, newer=newer)
+    stack.callback(page.close)
+    console.print(f"select the target(s): {page.url}", highlight=False)
+    if not is_loopback(address[0]):
+        console.print(f"hclt: warning: --select on {address[0]} serves the camera's images to anyone who can reach "
+                      f"this port; use 127.0.0.1 unless that is meant", style="yellow", highlight=False)
+    return page
+
+
+class _PageProgress:
+    """Feeds the selection page the run's state: frames, FPS, each target's state."""
+
+    def __init__(self, page: SelectionServer) -> None:
+        self.page = page
+        self.frames = 0
+        self._ema: float | None = None
+        self._last: FrameRecord | FrameTargets | None = None
+
+    def __call__(self, record: FrameRecord | FrameTargets) -> None:
+        self.frames += 1
+        step = record.t_step_ms / 1000.0
+        if self.frames > 1 and step > 0:
+            self._ema = step if self._ema is None else 0.9 * self._ema + 0.1 * step
+        self._last = record
+        self.page.publish(self._state())
+
+    def _state(self) -> dict[str, Any]:
+        fps = 1.0 / self._ema if self._ema else None
+        return {"frames": self.frames, "fps": fps, "targets": _targets_state(self._last)}
+
+    def finish(self, report: dict[str, Any]) -> None:
+        fps = report["fps"]["tracker"]
+        self.page.finish(report["end_reason"], {**self._state(), "fps": fps if math.isfinite(fps) else None})
+
+
+def _targets_state(record: FrameRecord | FrameTargets | None) -> list[dict[str, Any]]:
+    if record is None:
+        return []
+    records = record.records if isinstance(record, FrameTargets) else (record,)
+    return [{"target": n, "state": r.state, "detector": r.detector, "q_t": r.q_t if math.isfinite(r.q_t) else None,
+             "box": [v for v in r.box.as_tuple()] if r.box.is_finite() else None}
+            for n, r in enumerate(records, start=1)]
 
 
 def _ablations(rd: str | None, fd: str | None, no_ff: bool, no_fb: bool, rd_only: bool, fd_only: bool,
@@ -247,6 +344,9 @@ def _print_summary(console: Console, report: dict[str, Any], out: Path) -> None:
         ("recoveries / sweep hand-overs", f"{report['recoveries']} / {report['sweep_handovers']}"),
         ("step p50 / p95 ms", f"{stages['step']['p50']:.2f} / {stages['step']['p95']:.2f}"),
     ]
+    for target in report.get("targets", ()):
+        rows.append((f"target {target['target']}: RD share, LOST",
+                     f"{_pct(target['rd_share'])}, {target['lost_frames']} frames"))
     if "sampler" in report:
         counters = report["sampler"]
         rows.append(("sampled / received", f"{counters.get('sampled', 0)} / {counters.get('received', 0)}"))
