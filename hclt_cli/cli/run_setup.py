@@ -58,17 +58,18 @@ def init_boxes(texts: Sequence[str], path: Path | None, select: bool) -> list[Bo
 
 def run(console: Console, frames: Iterator[Any], tracker: Stepper[Any], sinks: list[Sink[Any]], stats: RunStats,
         summary: Any, stopper: GracefulStop, src: Any, sampler: Any,
-        watch: Callable[[Any], None] | None = None) -> None:
+        watch: Callable[[Any, Any], None] | None = None) -> None:
     """Track ``frames`` with a progress bar until they end or ``stopper`` stops the run;
     ``summary.add`` gets every frame's record (a :class:`FrameRecord`, or several
-    targets' :class:`FrameTargets`), and so does ``watch`` when given."""
+    targets' :class:`FrameTargets`); ``watch``, when given, gets every frame's image and
+    record."""
     columns = [TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[fps]} FPS  {task.fields[state]}"), TimeElapsedColumn()]
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task("tracking", total=src.frame_count - 1 if src.frame_count else None, fps="-", state="")
         ema: list[float] = []
 
-        def on_record(record: Any) -> None:
+        def on_record(image: Any, record: Any) -> None:
             summary.add(record)
             step = record.t_step_ms / 1000.0
             ema.append(step if not ema else 0.9 * ema[-1] + 0.1 * step)
@@ -79,14 +80,14 @@ def run(console: Console, frames: Iterator[Any], tracker: Stepper[Any], sinks: l
                 bar.update(task, advance=5, fps=f"{1.0 / ema[0]:.0f}" if ema[0] > 0 else "-",
                            state=_state_text(record))
             if watch is not None:
-                watch(record)
+                watch(image, record)
 
         if sampler is not None:
             sampler.tracking_started()
         # closed here, not when collected: its finally fills the run's wall and CPU time
         with closing(track_frames(frames, tracker, sinks, stats, stop=stopper.event, whole=stopper.deferred)) as run:
-            for _, record in run:
-                on_record(record)
+            for item, record in run:
+                on_record(item.image, record)
         bar.update(task, completed=stats.frames)
 
 

@@ -160,7 +160,7 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
         for sink in sinks:
             sink.write(first.image, init_record)
         if progress is not None:
-            progress(init_record)
+            progress(first.image, init_record)
         remaining = run_setup.limited(frames, max_frames - 1 if max_frames else None)
         targets = f", {len(boxes)} targets" if several else ""
         console.print(f"[bold]hclt track[/] {src.description} → {out}/  "
@@ -276,13 +276,13 @@ class _PageProgress:
         self._ema: float | None = None
         self._last: FrameRecord | FrameTargets | None = None
 
-    def __call__(self, record: FrameRecord | FrameTargets) -> None:
+    def __call__(self, image: np.ndarray, record: FrameRecord | FrameTargets) -> None:
         self.frames += 1
         step = record.t_step_ms / 1000.0
         if self.frames > 1 and step > 0:
             self._ema = step if self._ema is None else 0.9 * self._ema + 0.1 * step
         self._last = record
-        self.page.publish(self._state())
+        self.page.publish(self._state(), image, _records(record))
 
     def _state(self) -> dict[str, Any]:
         fps = 1.0 / self._ema if self._ema else None
@@ -293,10 +293,14 @@ class _PageProgress:
         self.page.finish(report["end_reason"], {**self._state(), "fps": fps if math.isfinite(fps) else None})
 
 
+def _records(record: FrameRecord | FrameTargets) -> tuple[FrameRecord, ...]:
+    return record.records if isinstance(record, FrameTargets) else (record,)
+
+
 def _targets_state(record: FrameRecord | FrameTargets | None) -> list[dict[str, Any]]:
     if record is None:
         return []
-    records = record.records if isinstance(record, FrameTargets) else (record,)
+    records = _records(record)
     return [{"target": n, "state": r.state, "detector": r.detector, "q_t": r.q_t if math.isfinite(r.q_t) else None,
              "box": [v for v in r.box.as_tuple()] if r.box.is_finite() else None}
             for n, r in enumerate(records, start=1)]

@@ -19,6 +19,8 @@ let page = null;
 let version = 0;
 let phase = "selecting";
 let live = false;
+let shownFrame = null;
+let loadingLive = false;
 
 function colour(i, alpha = 1) {
   const [r, g, b] = COLOURS[i % COLOURS.length];
@@ -36,19 +38,16 @@ function boxOf(a, b) {
   return [Math.min(a[0], b[0]), Math.min(a[1], b[1]), Math.abs(a[0] - b[0]), Math.abs(a[1] - b[1])];
 }
 
-function draw(targets) {
+function draw() {
   ctx.drawImage(image, 0, 0, canvas.width, canvas.height);
   const width = Math.max(2, canvas.width / 320);
   ctx.font = `${Math.max(12, Math.round(canvas.width / 50))}px sans-serif`;
-  const shown = targets || boxes.map((box, i) => ({target: i + 1, box: box}));
-  for (const t of shown) {
-    if (!t.box) continue;
-    const [x, y, w, h] = t.box;
-    ctx.lineWidth = t.state === "LOST" ? width / 2 : width;
-    ctx.strokeStyle = colour(t.target - 1);
+  for (const [i, [x, y, w, h]] of boxes.entries()) {
+    ctx.lineWidth = width;
+    ctx.strokeStyle = colour(i);
     ctx.strokeRect(x, y, w, h);
-    ctx.fillStyle = colour(t.target - 1);
-    ctx.fillText(String(t.target) + (t.state === "LOST" ? " LOST" : ""), x + 3, Math.max(y - 4, 14));
+    ctx.fillStyle = colour(i);
+    ctx.fillText(String(i + 1), x + 3, Math.max(y - 4, 14));
   }
   if (drag && drag.end) {
     const [x, y, w, h] = boxOf(drag.start, drag.end);
@@ -152,6 +151,11 @@ function showStatus(status) {
   const text = {selecting: "Waiting for a selection.", starting: "Starting…", running: "Tracking.",
                 ended: `Run ended: ${status.end_reason}.`}[phase] || phase;
   document.getElementById("phase").textContent = text;
+  if (phase !== "selecting") {
+    document.getElementById("hint").textContent = "The run, as hclt tracks it: each target in its colour.";
+    document.getElementById("controls").hidden = true;
+    document.getElementById("boxes").hidden = true;
+  }
   if (status.frames !== undefined) {
     const fps = status.fps === null || status.fps === undefined ? "-" : status.fps.toFixed(1);
     document.getElementById("progress").textContent = `frame ${status.frames}, ${fps} FPS`;
@@ -175,7 +179,14 @@ function showStatus(status) {
       return row;
     });
     document.querySelector("#targets tbody").replaceChildren(...rows);
-    if (image.complete) draw(status.targets);
+  }
+  if ((phase === "running" || phase === "ended") && status.frames !== shownFrame && !loadingLive) {
+    // the server draws the targets on the frame they were tracked on
+    shownFrame = status.frames;
+    loadingLive = true;
+    image.onload = () => { loadingLive = false; ctx.drawImage(image, 0, 0, canvas.width, canvas.height); };
+    image.onerror = () => { loadingLive = false; };
+    image.src = `live.jpg?f=${status.frames}`;
   }
   listBoxes();
 }

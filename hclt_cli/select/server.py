@@ -36,6 +36,8 @@ import numpy as np
 
 from hclt_cli.errors import InputError, OutputError
 from hclt_cli.geometry import Box, box_from_values
+from hclt_cli.io.draw import draw_targets
+from hclt_cli.loop.record import FrameRecord
 
 STATIC = {"/": ("page.html", "text/html; charset=utf-8"), "/page.js": ("page.js", "text/javascript; charset=utf-8"),
           "/page.css": ("page.css", "text/css; charset=utf-8")}
@@ -85,6 +87,7 @@ class SelectionServer:
         self._pages: set[str] = set()
         self._next_page = 0
         self._status: dict[str, Any] = {"phase": "selecting"}
+        self._latest: tuple[np.ndarray, tuple[FrameRecord, ...]] | None = None
         self._end_seen = threading.Event()
         try:
             self._httpd = ThreadingHTTPServer((host, port), _handler(self))
@@ -133,10 +136,13 @@ class SelectionServer:
         finally:
             done.set()
 
-    def publish(self, status: dict[str, Any]) -> None:
-        """The run's state for the page (``phase`` running), replaced as a whole."""
+    def publish(self, status: dict[str, Any], image: np.ndarray, records: Sequence[FrameRecord]) -> None:
+        """The run's state for the page (``phase`` running), replaced as a whole, with the
+        frame it was tracked on and its records: the page's picture is drawn from them
+        only when a page asks, on the server's thread."""
         with self._lock:
             self._status = {**status, "phase": "running"}
+            self._latest = (image, tuple(records))
 
     def finish(self, end_reason: str, final: dict[str, Any]) -> None:
         """The run ended: the page shows ``end_reason`` with the ``final`` state. Waits
@@ -175,6 +181,15 @@ class SelectionServer:
     def frame_jpeg(self) -> bytes:
         with self._lock:
             return self._jpeg
+
+    def live_jpeg(self) -> bytes:
+        """The last tracked frame with every target drawn on it (the selection frame
+        until the run has tracked one)."""
+        with self._lock:
+            latest = self._latest
+        if latest is None:
+            return self.frame_jpeg()
+        return _jpeg(draw_targets(*latest))
 
     def page_closed(self, page: str) -> None:
         with self._lock:
@@ -255,6 +270,8 @@ def _handler(server: SelectionServer) -> type[BaseHTTPRequestHandler]:
                 self._send(HTTPStatus.OK, _static(name), kind)
             elif path == "/frame.jpg":
                 self._send(HTTPStatus.OK, server.frame_jpeg(), "image/jpeg")
+            elif path == "/live.jpg":
+                self._send(HTTPStatus.OK, server.live_jpeg(), "image/jpeg")
             elif path == "/status":
                 self._json(HTTPStatus.OK, server.status())
             else:
