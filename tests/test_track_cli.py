@@ -177,6 +177,11 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     (["--init", "10,10,20,20", "--mcap-images", "often"], "--mcap-images expects video, jpeg, N ≥ 1"),
     (["--init", "10,10,20,20", "--mcap-images", "-2"], "or 0 or 'off' for none, got '-2'"),
     ([], "--init"),
+    (["--init", "10,10,20,20", "--init", "30,30,20,20", "--live", "0"], "--live follows one target"),
+    (["--init", "10,10,20,20", "--init", "30,30,0,20"], "box 2: init box 30,30,0,20 has no area"),
+    (["--init", "10,10,20,20", "--init", "900,30,20,20"], "box 2: init box 900,30,20,20 lies outside"),
+    (["--init", "10,10,20,20", "--select", "0"], "--select draws the boxes in the browser"),
+    (["--select", "nowhere"], "--select expects [HOST:]PORT"),
 ])
 def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_path):
     status, stderr = hclt_here("track", str(sample_dir / "synthetic" / "clip.mp4"), *args,
@@ -454,3 +459,39 @@ def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, 
     assert report["params"]["observer"]["camera_motion"] is True  # on by default for live input
     assert report["clock"] == {"kind": "measured"}  # live, the tracker must keep up with real frames
     assert isinstance(counters["kept_up"], bool)
+
+
+def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(tmp_path, data_root, model_dir):
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    start = seq.gt[0]
+    assert start is not None
+    other = Box(20, 120, 40, 40)
+    out = tmp_path / "run"
+    result = hclt("track", str(seq.frames[0].parent), "--init", ",".join(f"{v:g}" for v in start.as_tuple()),
+                  "--init", "20,120,40,40", "--max-frames", "20", "--out", str(out), "--model-dir", str(model_dir))
+    assert result.returncode == 0, result.stderr
+    with (out / "track.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[:2] == ["target", "frame"]
+    assert [(r["target"], r["frame"]) for r in rows[:4]] == [("1", "0"), ("2", "0"), ("1", "1"), ("2", "1")]
+    assert len(rows) == 40
+    for row, box in zip(rows[:2], (start, other), strict=True):
+        assert tuple(float(row[k]) for k in "xywh") == pytest.approx(box.as_tuple(), abs=1e-3)
+    assert video_frames(out / "track.mp4") == 20
+    report = load_strict(out / "report.json")
+    assert [t["target"] for t in report["targets"]] == [1, 2]
+    assert report["targets"][0]["init"] == pytest.approx(list(start.as_tuple()))
+    rd_calls = sum(int(r["rd_calls"]) for r in rows)
+    assert report["rd_calls_per_frame_all_targets"] == pytest.approx(rd_calls / 19)
+    assert sum(t["calls_per_frame"]["rd_calls"] * 19 for t in report["targets"]) == pytest.approx(rd_calls)
+    with (out / "track.mcap").open("rb") as f:
+        messages = [(channel.topic, json.loads(message.data)) for _, channel, message in make_reader(f).iter_messages()]
+    annotations = [m for topic, m in messages if topic == "/hclt/annotations"]
+    states = [m for topic, m in messages if topic == "/hclt/state"]
+    images = [m for topic, m in messages if topic == "/camera/image"]
+    assert len(annotations) == len(images) == 20 and len(states) == 40
+    assert [s["target"] for s in states[:4]] == [1, 2, 1, 2]
+    texts = [t["text"] for t in annotations[0]["texts"]]
+    assert len(texts) == 2 and texts[0].startswith("1 ") and texts[1].startswith("2 ")
+    boxes = [p for p in annotations[0]["points"] if p["thickness"] == 2.0]
+    assert len(boxes) == 2 and boxes[0]["outline_color"] != boxes[1]["outline_color"]
