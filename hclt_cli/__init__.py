@@ -20,9 +20,21 @@ __version__ = "0.1.0"
 os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
 
 if TYPE_CHECKING:  # what a type checker sees; at run time the names load on first use
-    from hclt_cli.api import Box, BoxLike, HybridTracker, TrackerHandle, Update, as_box, create_tracker, track
+    from hclt_cli.api import (
+        Box,
+        BoxLike,
+        HybridTracker,
+        MultiTracker,
+        TrackerHandle,
+        Update,
+        as_box,
+        create_tracker,
+        track,
+        track_targets,
+    )
 
-_API = ("Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker", "track")
+_API = ("Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackerHandle", "Update", "as_box", "create_tracker",
+        "track", "track_targets")
 """The library API (:mod:`hclt_cli.api`), loaded on first use: ``import hclt_cli`` (and
 so the ``hclt`` command's start-up) must not pull in OpenCV and onnxruntime."""
 
@@ -35,5 +47,5 @@ def __getattr__(name: str) -> object:
     raise AttributeError(f"module 'hclt_cli' has no attribute {name!r}")
 
 
-__all__ = ["Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "__version__", "as_box", "create_tracker",
-           "track"]
+__all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackerHandle", "Update", "__version__", "as_box",
+           "create_tracker", "track", "track_targets"]

@@ -37,8 +37,9 @@ from hclt_cli.detectors.base import Frame
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.geometry import Box, box_from_values
-from hclt_cli.io.frames import check_init_box
+from hclt_cli.io.frames import check_boxes, check_init_box
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams, load_profile
 from hclt_cli.pipeline import RunStats, track_frames
 from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder
@@ -172,6 +173,75 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing is printed. Leaving the
     loop early (``break``) closes the source and finishes every output.
     """
+    start = as_box(box)
+    name = tracker or f"{HYBRID_PREFIX}{load_profile(device).params().runtime.rd}"
+    if not name.startswith(HYBRID_PREFIX):
+        if out is not None or live is not None:
+            raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
+        yield from _track_plain(source, start, name, device=device, params=params, model_dir=model_dir,
+                                realtime=realtime, max_frames=max_frames)
+        return
+    for record in _track_hybrid(source, [start], name, device=device, params=params, model_dir=model_dir, out=out,
+                                video=video, mcap=mcap, live=live, realtime=realtime, max_frames=max_frames):
+        assert isinstance(record, FrameRecord)
+        yield _update(record, start if record.detector == "init" else None)
+
+
+def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None = None, *, device: str = "pc",
+                  params: Mapping[str, Any] | None = None, model_dir: Path | str | None = None,
+                  out: Path | str | None = None, video: bool = True, mcap: bool = True, realtime: bool = False,
+                  max_frames: int | None = None) -> Iterator[list[Update]]:
+    """Track several targets through ``source`` as ``hclt track --init B1 --init B2 ...``
+    does (one hybrid per target on one RD budget, :class:`MultiTracker`), yielding each
+    frame's updates in the order of ``boxes`` (the first for the init frame). ``out``
+    writes what that command writes: the CSV with a ``target`` column, the video with each
+    target in its colour, the MCAP log with one annotation per target. Otherwise as
+    :func:`track`."""
+    starts = [as_box(box) for box in boxes]
+    if not starts:
+        raise InputError("track_targets needs at least one box")
+    name = f"{HYBRID_PREFIX}{rd or load_profile(device).params().runtime.rd}"
+    for frame in _track_hybrid(source, starts, name, device=device, params=params, model_dir=model_dir, out=out,
+                               video=video, mcap=mcap, live=None, realtime=realtime, max_frames=max_frames,
+                               several=True):
+        assert isinstance(frame, FrameTargets)
+        first = frame.records[0].detector == "init"
+        yield [_update(r, start if first else None) for r, start in zip(frame.records, starts, strict=True)]
+
+
+def _update(record: FrameRecord, start: Box | None = None) -> Update:
+    """The update of a hybrid's record; ``start`` for the init frame, whose answer is the
+    box as given."""
+    if start is not None:
+        return Update(start, 1.0, False, record)
+    return Update(record.box, record.confidence, record.state == "LOST", record)
+
+
+def _track_plain(source: str | Path, start: Box, name: str, *, device: str, params: Mapping[str, Any] | None,
+                 model_dir: Path | str | None, realtime: bool, max_frames: int | None) -> Iterator[Update]:
+    """A tracker that is not a hybrid through ``source``: its updates, no outputs."""
+    from hclt_cli.io.frames import open_input, start_frames
+
+    _check_max_frames(max_frames)
+    profile = load_profile(device)
+    overrides = {key: str(value) for key, value in (params or {}).items()}
+    with ExitStack() as stack:
+        src, run_params = open_input(stack, str(source), profile.params(), set(overrides) | set(profile.overrides),
+                                     realtime)
+        handle = stack.enter_context(TrackerHandle(name, device=device, params=params, model_dir=model_dir))
+        frames, _, first = start_frames(stack, str(source), src, run_params, realtime, read_ahead=True)
+        check_init_box(start, first.image)
+        yield handle.init(first.image, start)
+        for item in itertools.islice(frames, max_frames - 1 if max_frames is not None else None):
+            yield handle.update(item.image)
+
+
+def _track_hybrid(source: str | Path, starts: list[Box], name: str, *, device: str,
+                  params: Mapping[str, Any] | None, model_dir: Path | str | None, out: Path | str | None,
+                  video: bool, mcap: bool, live: str | None, realtime: bool, max_frames: int | None,
+                  several: bool = False) -> Iterator[FrameRecord | FrameTargets]:
+    """The hybrid's records through ``source`` (several targets' together when
+    ``several``), the outputs written as ``hclt track`` writes them."""
     from hclt_cli.io.address import parse_address
     from hclt_cli.io.frames import open_input, start_frames
     from hclt_cli.io.mcap_images import parse_mcap_images
@@ -179,67 +249,120 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     from hclt_cli.io.path_guard import refuse_collisions
     from hclt_cli.io.sources import files_read
 
-    start = as_box(box)
+    _check_max_frames(max_frames)
     overrides = tuple((key, str(value)) for key, value in (params or {}).items())
     builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides)
     profile = load_profile(device)
-    name = tracker or f"{HYBRID_PREFIX}{profile.params().runtime.rd}"
-    hybrid = name.startswith(HYBRID_PREFIX)
-    if (out is not None or live is not None) and not hybrid:
-        raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
-    if max_frames is not None and max_frames < 1:
-        raise InputError(f"max_frames must be at least 1, got {max_frames}")
     live_address = parse_address(live) if live is not None else None
     if out is not None:
         written, removed = output_files(Path(out), not video, Path(out) / "track.mcap" if mcap else None)
         inputs = files_read(str(source)) + ([("the device profile", profile.path)] if profile.path else [])
         refuse_collisions(inputs, written, removed)
     with ExitStack() as stack:
-        run_params = builder.hybrid_params(name) if hybrid else profile.params()
+        run_params = builder.hybrid_params(name)
         src, run_params = open_input(stack, str(source), run_params, set(dict(overrides)) | set(profile.overrides),
                                      realtime)
         # built before the source streams: a live source's frames keep coming while models load
-        handle, loop = None, None
-        if hybrid:
-            runtime, _ = runtime_for_here(run_params)
-            runtime.apply_opencv()
-            loop = builder.hybrid(run_params, runtime, name)
-            stack.callback(loop.close)
-        else:
-            handle = stack.enter_context(TrackerHandle(name, device=device, params=params, model_dir=model_dir))
+        runtime, _ = runtime_for_here(run_params)
+        runtime.apply_opencv()
+        loop: Any = (builder.multi(run_params, runtime, len(starts)) if several
+                     else builder.hybrid(run_params, runtime, name))
+        stack.callback(loop.close)
         frames, sampler, first = start_frames(stack, str(source), src, run_params, realtime, read_ahead=True)
-        check_init_box(start, first.image)
+        check_boxes(starts, first.image)
         remaining = itertools.islice(frames, max_frames - 1 if max_frames is not None else None)
-        if handle is not None:
-            yield handle.init(first.image, start)
-            for item in remaining:
-                yield handle.update(item.image)
-            return
-        assert loop is not None
         sinks = []
         if out is not None or live_address is not None:
             folder = Path(out) if out is not None else Path(stack.enter_context(tempfile.TemporaryDirectory()))
             sinks = open_outputs(folder, src.fps, not video or out is None, folder / "track.mcap" if mcap and out
                                  else None, parse_mcap_images(None), run_params, profile.name, src.description,
-                                 threads=True, drop_frames=src.live or realtime, live=live_address)
+                                 threads=True, drop_frames=src.live or realtime, live=live_address,
+                                 targets=len(starts) if several else 1)
         try:
-            record = loop.init(first.image, start, first.index, first.timestamp)
+            record = loop.init(first.image, starts if several else starts[0], first.index, first.timestamp)
             _write(sinks, first.image, record)
-            yield Update(start, 1.0, False, record)
+            yield record
             with closing(track_frames(remaining, loop, sinks, RunStats(), stop=threading.Event())) as run:
                 for _, record in run:
                     if sampler is not None and record.t_step_ms > 0:
                         sampler.report_tracking_rate(1000.0 / record.t_step_ms)
-                    yield Update(record.box, record.confidence, record.state == "LOST", record)
+                    yield record
         finally:
             error = close_all(sinks)
             if error is not None:
                 raise error
 
 
-def _write(sinks: Sequence[Any], frame: Frame, record: FrameRecord) -> None:
+def _check_max_frames(max_frames: int | None) -> None:
+    if max_frames is not None and max_frames < 1:
+        raise InputError(f"max_frames must be at least 1, got {max_frames}")
+
+
+class MultiTracker:
+    """Several targets in one video: one hybrid closed loop per target, their RD's
+    networks loaded once and shared, every target's RD calls paid from one RD budget
+    (``switching.rd_budget`` calls per frame across all targets, or what ``f_target``
+    allows for the whole frame), a LOST target's calls first.
+
+    ``rd``, ``device``, ``params`` as for :class:`HybridTracker`. :meth:`init` takes one
+    box per target; :meth:`update` answers for every target, in that order. Use it as a
+    context manager, or call :meth:`close`: each target's recovery search has a worker
+    thread.
+    """
+
+    def __init__(self, rd: str | None = None, *, device: str = "pc", params: Mapping[str, Any] | None = None,
+                 model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
+        name = f"{HYBRID_PREFIX}{rd or load_profile(device).params().runtime.rd}"
+        overrides = tuple((key, str(value)) for key, value in (params or {}).items())
+        self._builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides,
+                                       Path(calibration) if calibration else None)
+        self.params: HCLTParams = self._builder.hybrid_params(name)
+        """The parameters every target's hybrid runs with."""
+        self._runtime, self.note = runtime_for_here(self.params)
+        """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
+        self._runtime.apply_opencv()
+        self._rd = self._builder.rd(self.params, self._runtime)
+        self._loop: Any = None
+        self.name = name
+
+    def init(self, frame: Frame, boxes: Sequence[BoxLike]) -> list[Update]:
+        """Start on one box per target in ``frame`` (BGR ``uint8``); a new call starts
+        over, with as many targets as boxes. Each box must lie mostly inside the frame, as
+        for ``hclt track``."""
+        starts = [as_box(box) for box in boxes]
+        if not starts:
+            raise InputError(f"{self.name}: init() needs at least one box")
+        image = checked_frame(frame)
+        check_boxes(starts, image)
+        self.close()
+        self._loop = self._builder.multi(self.params, self._runtime, len(starts), rd=self._rd)
+        result = self._loop.init(image, starts)
+        return [_update(r, start) for r, start in zip(result.records, starts, strict=True)]
+
+    def update(self, frame: Frame) -> list[Update]:
+        """Track every target in the next frame."""
+        if self._loop is None:
+            raise InputError(f"{self.name}: update() before init()")
+        return [_update(r) for r in self._loop.step(checked_frame(frame)).records]
+
+    def close(self) -> None:
+        """Stop the targets' recovery workers (idempotent)."""
+        if self._loop is not None:
+            self._loop.close()
+            self._loop = None
+
+    def __enter__(self) -> MultiTracker:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        self.close()
+
+
+def _write(sinks: Sequence[Any], frame: Frame, record: FrameRecord | FrameTargets) -> None:
     for sink in sinks:
         sink.write(frame, record)
 
 
-__all__ = ["Box", "BoxLike", "HybridTracker", "TrackerHandle", "Update", "as_box", "create_tracker", "track"]
+__all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackerHandle", "Update", "as_box", "create_tracker",
+           "track", "track_targets"]

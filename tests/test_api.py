@@ -170,3 +170,57 @@ def test_track_with_a_plain_tracker_yields_updates_but_writes_nothing(data_root,
     assert len(updates) == 20 and all(u.record is None for u in updates)
     with pytest.raises(InputError, match="need a hybrid"):
         next(hclt_cli.track(seq.path, seq.init_box, "kcf", model_dir=model_dir, out="unused"))
+
+
+def readme_multi_example() -> str:
+    text = (REPO / "README.md").read_text()
+    match = re.search(r"<!-- library example: several targets -->\s*```python\n(.*?)```", text, re.S)
+    assert match, "README.md has no several-target library example"
+    return match.group(1)
+
+
+def test_the_readme_several_target_example_runs(model_dir):
+    result = subprocess.run([sys.executable, "-c", readme_multi_example()], cwd=REPO, capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert re.match(r"target 1: mean IoU 0\.\d\d over 159 frames", result.stdout), result.stdout
+
+
+def test_a_multi_tracker_answers_for_every_target_and_shares_one_rd(model_dir):
+    frames = first_frames(12)
+    with hclt_cli.MultiTracker(params={"switching.clock": "modelled"}, model_dir=model_dir) as group:
+        first = group.init(frames[0], [(166, 153, 44, 32), hclt_cli.Box(20, 20, 40, 40)])
+        assert [u.box.as_tuple() for u in first] == [(166, 153, 44, 32), (20, 20, 40, 40)]
+        for frame in frames[1:]:
+            updates = group.update(frame)
+            assert len(updates) == 2 and all(u.record is not None for u in updates)
+        loop = group._loop
+        assert loop.trackers[0].rd is not loop.trackers[1].rd
+        assert loop.trackers[0].budget.shared is loop.trackers[1].budget.shared
+        again = group.init(frames[0], [(166, 153, 44, 32)])  # starts over, with one target
+        assert len(again) == 1 and len(group.update(frames[1])) == 1
+    with pytest.raises(InputError, match="at least one box"):
+        group.init(frames[0], [])
+    with pytest.raises(InputError, match="width and height"):
+        group.init(frames[0], [(10, 10, 0, 5)])
+    with pytest.raises(InputError, match="box 2: init box 900,10,20,20 lies outside the 320x240 frame"):
+        group.init(frames[0], [(166, 153, 44, 32), (900, 10, 20, 20)])  # as for one target, and hclt track
+
+
+def test_track_targets_writes_what_hclt_track_writes_for_several_targets(tmp_path, data_root, model_dir):
+    import csv
+
+    from hclt_cli.eval.datasets import load_sequence
+
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    boxes = [seq.init_box, (20, 120, 40, 40)]
+    frames = list(hclt_cli.track_targets(seq.path, boxes, model_dir=model_dir, out=tmp_path / "run", max_frames=10,
+                                         video=False))
+    assert len(frames) == 10 and all(len(f) == 2 for f in frames)
+    with (tmp_path / "run" / "track.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 20 and rows[1]["target"] == "2" and float(rows[1]["x"]) == 20.0
+    with pytest.raises(InputError, match="box 2: init box 900,10,20,20 lies outside"):
+        list(hclt_cli.track_targets(seq.path, [seq.init_box, (900, 10, 20, 20)], model_dir=model_dir,
+                                    out=tmp_path / "bad"))
+    assert not (tmp_path / "bad").exists()

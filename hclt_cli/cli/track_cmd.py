@@ -30,7 +30,7 @@ from hclt_cli.geometry import Box
 from hclt_cli.hosts import is_loopback
 from hclt_cli.io.address import parse_address
 from hclt_cli.io.fps_report import RecordSummary, TargetsSummary, build_report
-from hclt_cli.io.frames import check_init_box, open_input, start_frames
+from hclt_cli.io.frames import check_boxes, open_input, start_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.live_view import LiveView
 from hclt_cli.io.mcap_images import HELP as MCAP_IMAGES_HELP
@@ -236,16 +236,6 @@ def _runtime(params: HCLTParams, console: Console) -> RuntimeConfig:
         console.print(f"[yellow]note:[/] {note}")
     runtime.apply_opencv()
     return runtime
-
-
-def check_boxes(boxes: list[Box], image: np.ndarray) -> None:
-    """Every target's box must have an area and lie mostly inside the first frame; with
-    several, the message names the box."""
-    for n, box in enumerate(boxes, start=1):
-        try:
-            check_init_box(box, image)
-        except InputError as err:
-            raise InputError(f"box {n}: {err}" if len(boxes) > 1 else str(err)) from None
 
 
 def _serve_selection(console: Console, stack: ExitStack, address: tuple[str, int], first: Any,

@@ -5,7 +5,7 @@ input here, so they read it the same way."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import ExitStack
 from typing import Any
 
@@ -32,6 +32,16 @@ def check_init_box(box: Box, frame: Any) -> None:
         raise InputError(f"init box {text} has no area (width and height must be > 0)")
     if box.clipped(w, h).area < MIN_INSIDE * box.area:
         raise InputError(f"init box {text} lies outside the {w}x{h} frame")
+
+
+def check_boxes(boxes: Sequence[Box], image: Any) -> None:
+    """Every target's box must have an area and lie mostly inside the first frame; with
+    several, the message names the box."""
+    for n, box in enumerate(boxes, start=1):
+        try:
+            check_init_box(box, image)
+        except InputError as err:
+            raise InputError(f"box {n}: {err}" if len(boxes) > 1 else str(err)) from None
 
 
 def open_input(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[str],
