@@ -37,7 +37,7 @@ import json
 import math
 import threading
 import typing
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -100,8 +100,9 @@ class McapLog:
     ``video`` makes ``/camera/image`` the H.264 stream handed to :meth:`write_video`;
     otherwise ``image_every`` = N writes every N-th frame's image as JPEG (None: no
     images), and ``jpegs`` (keyed by the record's frame index) shares their encoding with
-    the live view, so each frame is encoded once. ``write(frame, record)`` makes it a
-    pipeline sink like the CSV and video ones. The video arrives on the encoder's thread
+    the live view, so each frame is encoded once; ``state_schema`` replaces the state
+    topic's (several targets' records carry their ``target``). ``write(frame, record)``
+    makes it a pipeline sink like the CSV and video ones. The video arrives on the encoder's thread
     and the records on the sink's own, so every write to the file holds a lock.
     """
 
@@ -117,6 +118,7 @@ class McapLog:
         image_every: int | None = 1,
         jpegs: JpegOnce | None = None,
         video: bool = False,
+        state_schema: dict[str, Any] | None = None,
     ) -> None:
         if image_every is not None and image_every < 1:
             raise ValueError(f"image_every must be >= 1 or None, got {image_every}")
@@ -142,14 +144,9 @@ class McapLog:
         self._image = self._channel(IMAGE_TOPIC, foxglove.COMPRESSED_VIDEO_SCHEMA if video
                                     else foxglove.COMPRESSED_IMAGE_SCHEMA)
         self._annotations = self._channel(ANNOTATIONS_TOPIC, foxglove.IMAGE_ANNOTATIONS_SCHEMA)
-        self._state = self._channel(STATE_TOPIC, self.state_schema())
+        self._state = self._channel(STATE_TOPIC, state_schema or record_schema())
         for name, values in metadata.items():
             self._writer.add_metadata(name, {str(k): str(v) for k, v in values.items()})
-
-    @staticmethod
-    def state_schema() -> dict[str, Any]:
-        """The JSON Schema of the state topic's messages."""
-        return record_schema()
 
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
         schema_id = self._writer.register_schema(
@@ -167,19 +164,31 @@ class McapLog:
     ) -> None:
         """Log one processed frame: its image (every ``image_every``-th, when given), its
         annotations and its record, all at the record's timestamp."""
+        def build(jpeg: bytes | None) -> TargetsMessages:
+            one = frame_messages(record, extra_annotations or (), jpeg)
+            return TargetsMessages(one.log_time, one.image, one.annotations, [one.state])
+
+        self.log_messages(frame, record.frame, build)
+
+    def log_messages(self, frame: np.ndarray | None, frame_index: int,
+                     build: Callable[[bytes | None], TargetsMessages]) -> None:
+        """Log one frame's messages, made by ``build`` from the frame's JPEG (None when
+        this frame carries no image): the image, the annotations, every state message."""
         if self._file is None:
             raise RuntimeError(f"{self.path}: log() after close()")
         jpeg = None
         if frame is not None and self.image_every and self.frames % self.image_every == 0:
-            jpeg = self._jpegs.encode(record.frame, frame) if self._jpegs else encode_jpeg(frame)
-        messages = frame_messages(record, extra_annotations or (), jpeg)
+            jpeg = self._jpegs.encode(frame_index, frame) if self._jpegs else encode_jpeg(frame)
+        messages = build(jpeg)
         image = encode_message(messages.image) if messages.image is not None else None
-        annotations, state = encode_message(messages.annotations), encode_message(messages.state)
+        annotations = encode_message(messages.annotations)
+        states = [encode_message(state) for state in messages.states]
         with self._lock:
             if image is not None:
                 self._write(self._image, messages.log_time, image)
             self._write(self._annotations, messages.log_time, annotations)
-            self._write(self._state, messages.log_time, state)
+            for state in states:
+                self._write(self._state, messages.log_time, state)
             self.frames += 1
             self._end_chunk_by_time(messages.log_time)
 
@@ -275,45 +284,50 @@ class McapSink(McapLog):
                          video=video)
 
 
-class McapTargetsSink(McapSink):
+class McapTargetsSink:
     """The MCAP log of a run with several targets
-    (:class:`~hclt_cli.loop.targets.FrameTargets`): per frame one image, one
+    (:class:`~hclt_cli.loop.targets.FrameTargets`): the images as for one target (the
+    H.264 stream handed to :meth:`write_video`, or JPEGs), and per frame one
     ``/hclt/annotations`` message holding every target's box, search region and label in
     the target's own colour (Foxglove pairs one annotation message with each image), and
     one ``/hclt/state`` message per target, its record with a ``target`` field (1, 2, ...)."""
 
-    @staticmethod
-    def state_schema() -> dict[str, Any]:
-        schema = record_schema()
-        return {**schema, "properties": {"target": {"type": "integer"}, **schema["properties"]},
-                "required": ["target", *schema["required"]]}
+    name = "mcap"
+    frame_use = "optional"
 
-    def write(self, frame: np.ndarray, record: FrameTargets) -> None:  # type: ignore[override]
+    def __init__(
+        self, path: Path, *, params: HCLTParams, profile: str, source: str, image_every: int | None = 1,
+        jpegs: JpegOnce | None = None, video: bool = False,
+    ) -> None:
+        self._log = McapLog(path, metadata=run_metadata(params, profile, source), image_every=image_every,
+                            jpegs=jpegs, video=video, state_schema=targets_state_schema())
+        self.path = self._log.path
+        self._frame_size = (0, 0)
+
+    def write(self, frame: np.ndarray, targets: FrameTargets) -> None:
         self._frame_size = (frame.shape[1], frame.shape[0])
-        self.log_targets(frame, record)
+        self._log.log_messages(frame, targets.frame, lambda jpeg: targets_messages(targets, self._frame_size, jpeg))
 
-    def write_record(self, record: FrameTargets) -> None:  # type: ignore[override]
-        self.log_targets(None, record)
+    def write_record(self, targets: FrameTargets) -> None:
+        self._log.log_messages(None, targets.frame, lambda jpeg: targets_messages(targets, self._frame_size, jpeg))
 
-    def log_targets(self, frame: np.ndarray | None, targets: FrameTargets) -> None:
-        """Log one frame of several targets (its image every ``image_every``-th frame)."""
-        if self._file is None:
-            raise RuntimeError(f"{self.path}: log() after close()")
-        first = targets.records[0]
-        jpeg = None
-        if frame is not None and self.image_every and self.frames % self.image_every == 0:
-            jpeg = self._jpegs.encode(first.frame, frame) if self._jpegs else encode_jpeg(frame)
-        messages = targets_messages(targets, self._frame_size, jpeg)
-        image = encode_message(messages.image) if messages.image is not None else None
-        annotations, states = encode_message(messages.annotations), [encode_message(s) for s in messages.states]
-        with self._lock:
-            if image is not None:
-                self._write(self._image, messages.log_time, image)
-            self._write(self._annotations, messages.log_time, annotations)
-            for state in states:
-                self._write(self._state, messages.log_time, state)
-            self.frames += 1
-            self._end_chunk_by_time(messages.log_time)
+    def wants_video(self) -> bool:
+        return self._log.wants_video()
+
+    def write_video(self, unit: AccessUnit) -> None:
+        """One access unit of the H.264 stream, every target drawn in it
+        (:class:`~hclt_cli.io.video_sink.TargetsVideoSink`)."""
+        self._log.write_video(unit)
+
+    def close(self) -> None:
+        self._log.close()
+
+
+def targets_state_schema() -> dict[str, Any]:
+    """The state topic's schema with several targets: the record's, and ``target``."""
+    schema = record_schema()
+    return {**schema, "properties": {"target": {"type": "integer"}, **schema["properties"]},
+            "required": ["target", *schema["required"]]}
 
 
 def run_metadata(params: HCLTParams, profile: str, source: str) -> dict[str, dict[str, str]]:

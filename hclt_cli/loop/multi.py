@@ -56,7 +56,7 @@ class TargetBudget(RDBudget):
         self._own_denied = 0
         self._count_lock = threading.Lock()
 
-    @property  # type: ignore[override]
+    @property
     def credit(self) -> float:
         """The shared bucket's credit."""
         return self.shared.credit
