@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.browser import chromium
+from browser import chromium
 
 URL = re.compile(r"select the target\(s\): (http://\S+)")
 
@@ -163,3 +163,49 @@ def test_bad_selections_are_refused_with_one_message_and_a_closed_page_ends_the_
     errors = [line for line in hclt.stderr().splitlines() if line.startswith("hclt: error")]
     assert errors == ["hclt: error: the selection page was closed before the run started; nothing was written"]
     assert not out.exists()
+
+
+def test_for_a_camera_the_page_takes_a_newer_frame_and_the_run_starts_on_it(tmp_path, sample_dir, model_dir,
+                                                                             browser):
+    """A live MJPEG stream on loopback stands in for the camera: the page shows a frozen
+    frame, its button takes a newer one, and the run starts on the frame the box was
+    drawn on."""
+    import cv2
+    from mjpeg_server import MjpegServer, jpegs_of
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    capture = cv2.VideoCapture(str(sample_dir / "synthetic" / "clip.mp4"))
+    frames = []
+    while len(frames) < 160:
+        ok, frame = capture.read()
+        assert ok
+        frames.append(frame)
+    server = MjpegServer(jpegs_of(frames * 4), fps=30.0)
+    out = tmp_path / "run"
+    hclt = Hclt(server.url, "--out", str(out), "--max-frames", "5", "--no-video", "--no-mcap")
+    driver = browser
+    try:
+        driver.get(hclt.wait_for_url())
+        wait = WebDriverWait(driver, 60)
+        canvas = driver.find_element(By.ID, "frame")
+        wait.until(lambda d: d.execute_script("return arguments[0].width", canvas) == 320)
+        newer = driver.find_element(By.ID, "newer")
+        assert newer.is_displayed()
+        before = driver.execute_script("return version")
+        newer.click()
+        wait.until(lambda d: d.execute_script("return version") == before + 1)
+        _drag(driver, canvas, (100, 80), (160, 140))
+        driver.find_element(By.ID, "start").click()
+        wait.until(lambda d: d.find_element(By.ID, "status").get_attribute("data-phase") == "ended")
+    finally:
+        driver.get("about:blank")
+        code = hclt.finish() if hclt.proc.poll() is None else hclt.proc.returncode
+        hclt.kill()
+        server.close()
+    assert code == 0, hclt.stderr()
+    with (out / "track.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert "target" not in rows[0]  # one box: the one-target outputs
+    assert tuple(float(rows[0][k]) for k in "xywh") == pytest.approx((100, 80, 60, 60), abs=1.0)
+    assert int(rows[0]["frame"]) > 0  # the newer frame, not the stream's first
