@@ -110,7 +110,7 @@ def test_accounts_count_their_own_calls_from_one_bucket_that_keeps_its_prioritie
     shared.next_frame(1.0)  # depth 4, full
     assert shared.credit == 4
     a.next_frame(100.0)  # an account cannot advance the bucket
-    assert shared.credit == 4 and a.credit == 4
+    assert shared.credit == 4 and a.credit == 4 and a.per_frame == 1.0 and a.bounded
     assert a.grant(Cause.SCHEDULE) and a.grant(Cause.SCHEDULE)  # 4 → 2: the schedule leaves 2
     assert not b.grant(Cause.SCHEDULE)  # another target's schedule is refused the reserve...
     assert b.grant(Cause.LOST) and b.grant(Cause.LOST)  # ...which a loss may spend

@@ -27,7 +27,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "models": ("models_cmd", "models", "List, fetch and verify model weights."),
     "params": ("params_cmd", "params", "List HCLT's parameters (names for --param and profile files)."),
     "profile": ("profile_cmd", "profile", "Per-stage latency and FPS of a device profile."),
-    "track": ("track_cmd", "track", "Track one target, or several, in a video, image folder, camera or stream."),
+    "track": ("track_cmd", "track", "Track targets in a video, image folder, camera or stream."),
     "trax": ("trax_cmd", "trax", "Serve a tracker over TraX, for the VOT toolkit."),
     "tune": ("tune_cmd", "tune", "Search HCLT parameters on sequences with Ray Tune."),
 }

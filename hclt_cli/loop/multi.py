@@ -50,8 +50,8 @@ class TargetBudget(RDBudget):
     :meth:`reset` clears only its counts."""
 
     def __init__(self, shared: RDBudget) -> None:
-        super().__init__(None, shared.window)
         self.shared = shared
+        super().__init__(None, shared.window)
         self._own: Counter[Cause] = Counter()
         self._own_denied = 0
         self._count_lock = threading.Lock()
@@ -64,6 +64,15 @@ class TargetBudget(RDBudget):
     @credit.setter
     def credit(self, value: float) -> None:
         """The base class sets its own credit; an account has none."""
+
+    @property
+    def per_frame(self) -> float | None:
+        """The shared bucket's rate (RD calls per frame, all targets)."""
+        return self.shared.per_frame
+
+    @per_frame.setter
+    def per_frame(self, value: float | None) -> None:
+        """The base class sets its own rate; an account has none."""
 
     @property
     def bounded(self) -> bool:
