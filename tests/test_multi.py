@@ -46,7 +46,7 @@ def _plain(record) -> dict:
 @pytest.mark.parametrize("values", [{}, {"switching.rd_budget": 0.3}, {"switching.f_target": 80.0}],
                          ids=["defaults", "rd_budget", "f_target"])
 def test_a_group_of_one_tracks_exactly_as_a_lone_tracker(model_dir, data_root, values):
-    frames, truth = _frames(data_root, "Crossing")
+    frames, truth = _frames(data_root, "Crossing", 25)
     builder, params, runtime = _builder(model_dir), _params(**values), RuntimeConfig(intra_op_threads=1)
     lone = builder.hybrid(params, runtime)
     group = builder.multi(params, runtime, 1)
