@@ -96,12 +96,29 @@ def test_hclt_track_refuses_an_output_that_is_an_input_or_another_output(case, w
     assert snapshot(work) == before  # nothing written, nothing removed, nothing created
 
 
+@pytest.mark.parametrize("case", ["the source is the default video", "the source is removed by --no-video",
+                                  "--mcap is the source by a symlink", "--mcap is the CSV", "--mcap is the report"])
+def test_several_targets_are_refused_the_same(case, work, model_dir):
+    """A run of several targets (``--init`` repeated) writes the same files, so the same
+    collisions are refused before anything is opened."""
+    args, message = CASES[case]
+    args = [a.replace("{X}", str(work)) for a in args] + ["--init", "166,153,44,32", "--init", "20,20,40,40"]
+    before = snapshot(work)
+    status, stderr = hclt_here("track", *args, "--model-dir", str(model_dir))
+    lines = stderr.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and message in lines[0], stderr
+    assert snapshot(work) == before
+
+
 def test_the_library_refuses_the_same_outputs(work, model_dir):
     before = snapshot(work)
     with pytest.raises(InputError, match="is the source"):
         next(hclt_cli.track(work / "track.mp4", (166, 153, 44, 32), model_dir=model_dir, out=work))
     with pytest.raises(InputError, match="would be removed"):
         next(hclt_cli.track(work / "link.mp4", (166, 153, 44, 32), model_dir=model_dir, out=work, video=False))
+    with pytest.raises(InputError, match="is the source"):  # several targets write the same files
+        next(hclt_cli.track_targets(work / "track.mp4", [(166, 153, 44, 32), (20, 20, 40, 40)], model_dir=model_dir,
+                                    out=work))
     (work / "run").mkdir()
     (work / "run" / "track.csv").symlink_to(work / "mine.toml")  # a CSV written through it would be the profile
     with pytest.raises(InputError, match="the device profile"):

@@ -461,14 +461,20 @@ def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, 
     assert isinstance(counters["kept_up"], bool)
 
 
-def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(tmp_path, data_root, model_dir):
+@pytest.mark.parametrize("mcap_images", ["video", "jpeg"])
+def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(mcap_images, tmp_path, data_root,
+                                                                           model_dir):
+    """Two targets: the CSV's rows, the report's figures and the MCAP log's annotation and
+    state messages per target; the log's images are the MP4's own H.264 stream (every
+    target drawn in it, one encode) or, with ``--mcap-images jpeg``, JPEGs."""
     seq = load_sequence(data_root / "otb" / "Crossing")
     start = seq.gt[0]
     assert start is not None
     other = Box(20, 120, 40, 40)
     out = tmp_path / "run"
     result = hclt("track", str(seq.frames[0].parent), "--init", ",".join(f"{v:g}" for v in start.as_tuple()),
-                  "--init", "20,120,40,40", "--max-frames", "20", "--out", str(out), "--model-dir", str(model_dir))
+                  "--init", "20,120,40,40", "--max-frames", "20", "--out", str(out), "--model-dir", str(model_dir),
+                  "--mcap-images", mcap_images)
     assert result.returncode == 0, result.stderr
     with (out / "track.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
@@ -485,11 +491,27 @@ def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(tmp_p
     assert report["rd_calls_per_frame_all_targets"] == pytest.approx(rd_calls / 19)
     assert sum(t["calls_per_frame"]["rd_calls"] * 19 for t in report["targets"]) == pytest.approx(rd_calls)
     with (out / "track.mcap").open("rb") as f:
-        messages = [(channel.topic, json.loads(message.data)) for _, channel, message in make_reader(f).iter_messages()]
-    annotations = [m for topic, m in messages if topic == "/hclt/annotations"]
-    states = [m for topic, m in messages if topic == "/hclt/state"]
-    images = [m for topic, m in messages if topic == "/camera/image"]
+        messages = [(schema.name, channel.topic, json.loads(message.data))
+                    for schema, channel, message in make_reader(f).iter_messages()]
+    annotations = [m for _, topic, m in messages if topic == "/hclt/annotations"]
+    states = [m for _, topic, m in messages if topic == "/hclt/state"]
+    images = [m for _, topic, m in messages if topic == "/camera/image"]
     assert len(annotations) == len(images) == 20 and len(states) == 40
+    image_schemas = {name for name, topic, _ in messages if topic == "/camera/image"}
+    if mcap_images == "video":
+        import av
+
+        assert image_schemas == {"foxglove.CompressedVideo"}
+        decoder = av.CodecContext.create("h264", "r")
+        pictures = [p.to_ndarray(format="bgr24") for m in images
+                    for p in decoder.decode(av.Packet(base64.b64decode(m["data"])))]
+        capture = cv2.VideoCapture(str(out / "track.mp4"))
+        for picture in pictures:  # the MP4's pictures: one encode for both files
+            ok, from_file = capture.read()
+            assert ok and float(np.mean(np.abs(picture.astype(int) - from_file.astype(int)))) < 1
+        assert len(pictures) == 20
+    else:
+        assert image_schemas == {"foxglove.CompressedImage"} and all(m["format"] == "jpeg" for m in images)
     assert [s["target"] for s in states[:4]] == [1, 2, 1, 2]
     texts = [t["text"] for t in annotations[0]["texts"]]
     assert len(texts) == 2 and texts[0].startswith("1 ") and texts[1].startswith("2 ")

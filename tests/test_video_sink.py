@@ -12,10 +12,11 @@ import pytest
 
 from hclt_cli.errors import OutputError
 from hclt_cli.io import h264, video_sink
-from hclt_cli.io.draw import draw_record
+from hclt_cli.io.draw import draw_record, draw_targets
 from hclt_cli.io.h264 import AccessUnit, EncoderSettings
-from hclt_cli.io.video_sink import AnnotatedVideoSink, resolve_codec
+from hclt_cli.io.video_sink import AnnotatedVideoSink, TargetsVideoSink, resolve_codec
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.targets import FrameTargets
 
 
 def frames(n: int, width: int, height: int) -> list[np.ndarray]:
@@ -228,3 +229,38 @@ def test_a_stream_for_a_live_view_alone_is_encoded_at_most_max_fps(monkeypatch):
     sink.close()
     assert len(viewer.units) == 5 and sink.frames == 5
     assert len(decode_units(viewer.units)) == 5
+
+
+def two_targets(i: int, fps: float) -> FrameTargets:
+    one = FrameRecord(frame=i, timestamp=i / fps, x=5 + 2 * i, y=10, w=20, h=20, state="NORMAL", detector="FD")
+    two = FrameRecord(frame=i, timestamp=i / fps, x=100, y=60, w=40, h=40, state="NORMAL", detector="RD")
+    return FrameTargets((one, two), 1.0)
+
+
+@pytest.mark.parametrize("mp4", [True, False])
+def test_several_targets_are_drawn_into_the_one_encode_each_in_its_colour(tmp_path, mp4):
+    """A multi-target run's video sink draws every target (its colour, its number) into
+    the frame it encodes once: the stream its consumers (the MCAP log) get is those
+    pictures at the frames' times, and the MP4 holds the same pictures."""
+    fps = 20.0
+    sink = TargetsVideoSink(tmp_path / "v.mp4" if mp4 else None, fps)
+    collect = Collect()
+    sink.consumers.append(collect)
+    shots = frames(12, 160, 120)
+    for i, frame in enumerate(shots):
+        sink.write(frame, two_targets(i, fps))
+    sink.close()
+    assert [u.seconds for u in collect.units] == [i / fps for i in range(12)]
+    pictures = decode_units(collect.units)
+    records = two_targets(9, fps).records
+
+    def diff(a: np.ndarray, b: np.ndarray) -> float:
+        return float(np.mean(np.abs(a.astype(int) - b.astype(int))))
+
+    both, first_only = draw_targets(shots[9], records), draw_targets(shots[9], records[:1])
+    around_two = (slice(45, 110), slice(90, 150))  # target 2's box and label
+    assert diff(pictures[9], both) < 4
+    assert diff(pictures[9][around_two], both[around_two]) < diff(pictures[9][around_two], first_only[around_two]) / 3
+    if mp4:
+        from_file = decoded(tmp_path / "v.mp4")
+        assert len(from_file) == 12 and diff(from_file[9], pictures[9]) < 1  # one encode: the same pictures
