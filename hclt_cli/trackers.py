@@ -134,16 +134,22 @@ class TrackerBuilder:
         """The scheduling clock ``params`` ask for: the wall clock for ``measured``, else
         the modelled one with the profile's costs (and the calibration's over them)."""
         from hclt_cli.loop.clock import MeasuredClock, modelled_clock
-        from hclt_cli.params import load_profile
 
         if params.switching.clock == "measured":
             return MeasuredClock()
+        return modelled_clock(self.cost_tables(), params.runtime.rd, params.runtime.fd)
+
+    def cost_tables(self) -> list[tuple[str, dict[str, float]]]:
+        """The cost tables the modelled costs come from, each with its source: the
+        profile's ``[costs]``, then the calibration's detector costs over them."""
+        from hclt_cli.params import load_profile
+
         tables: list[tuple[str, dict[str, float]]] = [(f"profile {self.profile}", load_profile(self.profile).costs)]
         if self.calibration is not None:
             from hclt_cli.device.calibration import load_calibration
 
             tables.append((f"calibration {self.calibration}", load_calibration(self.calibration).detector_ms))
-        return modelled_clock(tables, params.runtime.rd, params.runtime.fd)
+        return tables
 
     def hybrid(self, params: Any, runtime: RuntimeConfig, name: str | None = None, clock: Any = None, *,
                rd: ReliableDetector | None = None, budget: Any = None) -> Any:

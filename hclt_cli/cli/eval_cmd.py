@@ -17,6 +17,7 @@ from pathlib import Path
 from types import FrameType
 
 import click
+import numpy as np
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -31,11 +32,14 @@ from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
 from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
 from hclt_cli.eval.longterm_plots import plot_longterm
 from hclt_cli.eval.plots import plot_success_precision
+from hclt_cli.eval.realtime import RealtimeSetting, parse_realtime
+from hclt_cli.eval.realtime_report import realtime_section
 from hclt_cli.eval.redetection import CONVENTIONS as REDETECTION_CONVENTIONS
 from hclt_cli.eval.redetection import RedetectionReport, redetection_report
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
 from hclt_cli.eval.results import safe_name
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
+from hclt_cli.eval.step_costs import step_costs
 from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.sparse import is_sparse, parse_sparse_name
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder, split_tracker_list, tracker_names
@@ -69,6 +73,15 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 @click.option("--calibration", type=click.Path(path_type=Path, dir_okay=False), default=None,
               help="A board's calibration file (hclt profile --save-calibration): its detector costs drive "
                    "the modelled scheduling clock, so hybrids schedule as on that board.")
+@click.option("--realtime", "realtime", default=None, metavar="FPS|native",
+              help="Score as a camera would feed the tracker: frame i arrives at i/FPS (native: each sequence's "
+                   "own rate), a free tracker takes it, and frames that arrive while it is busy are answered with "
+                   "its last box (VOT-RT's rule). Step costs are modelled (the --device profile's [costs], or "
+                   "--calibration), so the result is the same on any machine and load; results go to "
+                   "<results>/realtime/<setting>-<device>/.")
+@click.option("--grace", type=click.IntRange(min=0), default=0, show_default=True,
+              help="With --realtime: the first N late steps (the init included) are forgiven, as VOT's "
+                   "realtime grace forgives a tracker's start-up.")
 @click.option("--rerun", is_flag=True, help="Run again even where results exist.")
 @click.option("--per-sequence", is_flag=True, help="Also print a per-sequence AUC table.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write success.png and precision.png.")
@@ -79,8 +92,9 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 @model_dir_option
 def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None, jobs: int, engine: str,
           address: str | None, results_dir: Path,
-          device: str, params: tuple[str, ...], calibration: Path | None, rerun: bool, per_sequence: bool,
-          plots: bool, longterm: bool, list_trackers: bool, model_dir: Path | None) -> None:
+          device: str, params: tuple[str, ...], calibration: Path | None, realtime: str | None, grace: int,
+          rerun: bool, per_sequence: bool, plots: bool, longterm: bool, list_trackers: bool,
+          model_dir: Path | None) -> None:
     """Evaluate trackers on every sequence below a dataset root (one-pass, from the first
     ground-truth box) and report success AUC, precision and speed."""
     console = Console(width=None if sys.stdout.isatty() else 160)
@@ -94,6 +108,9 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         raise InputError(f"no dataset root: pass --root PATH or set {DATA_ROOT_ENV}")
     if address is not None and engine != "ray":
         raise InputError("--address is for --engine ray")
+    if grace and realtime is None:
+        raise InputError("--grace is for --realtime")
+    setting = parse_realtime(realtime, grace) if realtime is not None else None
     if engine == "ray":  # the workers may run elsewhere: every path they read must be absolute
         from hclt_cli.eval.ray_engine import probe, require_ray
 
@@ -112,9 +129,12 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     if note:
         console.print(f"[yellow]note:[/] {note}")
     builder.check(names, runtime)
+    costs = {n: step_costs(n, builder) for n in names} if setting is not None else {}
 
     seqs = select_sequences(discover(root, dataset), sequences)
-    setup = EvalSetup(dataset, results_dir, builder, runtime)
+    if setting is not None:
+        results_dir = results_dir / "realtime" / f"{setting.label}-{profile.name}"
+    setup = EvalSetup(dataset, results_dir, builder, runtime, setting)
     folders = [results_dir / dataset / safe_name(n) for n in names]
     with folders_locked(folders, lambda folder, holder: click.echo(
             f"hclt eval: waiting for {holder}, which is writing {folder}", err=True)):
@@ -129,24 +149,32 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         reports = [analyse(n, seqs, results_dir, dataset) for n in names]
         extra = {"device": profile.name, "params_override": overrides,
                  "hybrid_params": {n: builder.hybrid_params(n).as_dict() for n in names if n.startswith(HYBRID_PREFIX)}}
-        outcomes = {rep.name: sequence_outcomes(rep.results, seqs) for rep in reports} if longterm else {}
+        scored_longterm = longterm or setting is not None
+        outcomes = {rep.name: sequence_outcomes(rep.results, seqs) for rep in reports} if scored_longterm else {}
         lt_reports = {name: outcomes_report(o) for name, o in outcomes.items()}
+        if setting is not None:
+            extra["realtime"] = realtime_section(setting, reports, lt_reports, costs, seqs, dataset,
+                                                 profile.name, calibration)
         redetection = {name: redetection_report(o, lt_reports[name].overall.tau) for name, o in outcomes.items()}
-        if lt_reports:
+        if longterm:
             extra["longterm"] = {"conventions": {**LT_CONVENTIONS, **REDETECTION_CONVENTIONS},
                                  **{n: {**lt.as_dict(), "redetection": redetection[n].as_dict()}
                                     for n, lt in lt_reports.items()}}
         report_path = results_dir / dataset / "report.json"
         write_report(report_path, report_dict(reports, dataset=dataset, root=root, extra=extra))
         _print_summary(console, reports, per_sequence)
+        if setting is not None:
+            _print_realtime(console, setting, reports, lt_reports, profile.name, calibration)
         _print_hybrid_comparison(console, reports, builder)
-        if lt_reports:
+        if longterm:
             _print_longterm(console, lt_reports)
             _print_redetection(console, redetection)
         if plots:
             title = f"{dataset} ({len(seqs)} sequences)"
+            if setting is not None:
+                title += f", real time {setting.label}, {profile.name}"
             paths = plot_success_precision(reports, results_dir / dataset, title=title)
-            if lt_reports:
+            if longterm:
                 paths += plot_longterm(lt_reports, results_dir / dataset, title=title)
             console.print("plots: " + ", ".join(str(p) for p in paths))
         console.print(f"report: {report_path}")
@@ -211,6 +239,26 @@ def _print_summary(console: Console, reports: list[TrackerReport], per_sequence:
         for i, seq in enumerate(reports[0].metrics.sequences):
             seq_table.add_row(seq.name, *(f"{rep.metrics.sequences[i].auc:.3f}" for rep in reports))
         console.print(seq_table)
+
+
+def _print_realtime(console: Console, setting: RealtimeSetting, reports: list[TrackerReport],
+                    longterm: dict[str, LongTermReport], device: str, calibration: Path | None) -> None:
+    """Per tracker: the frames it took and missed, its modelled step time, and its scores
+    over every frame, stale ones included."""
+    rate = "each sequence's own rate" if setting.fps is None else f"{setting.fps:g} FPS"
+    costs = f"{device} costs" + (f" with {calibration.name}" if calibration is not None else "")
+    table = Table(title=f"Real time at {rate} ({costs}, modelled; grace {setting.grace}): every frame scored, "
+                        "missed ones with the last box")
+    for col in ("tracker", "frames taken", "missed", "AUC", "precision@20", "LT F", "modelled ms p50 / p95"):
+        table.add_column(col, justify="left" if col == "tracker" else "right")
+    for rep in sorted(reports, key=lambda r: -r.metrics.sequence_mean.auc):
+        total = rep.frames + rep.missed
+        modelled = rep.modelled_ms()
+        ms = "—" if not modelled.size else f"{np.median(modelled):.2f} / {np.percentile(modelled, 95):.2f}"
+        table.add_row(escape(rep.name), str(rep.frames), f"{rep.missed} ({rep.missed / total:.0%})" if total else "0",
+                      f"{rep.metrics.sequence_mean.auc:.3f}", f"{rep.metrics.sequence_mean.precision:.3f}",
+                      f"{longterm[rep.name].overall.f_score:.3f}", ms)
+    console.print(table)
 
 
 def _print_hybrid_comparison(console: Console, reports: list[TrackerReport], builder: TrackerBuilder) -> None:

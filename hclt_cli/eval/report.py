@@ -31,8 +31,20 @@ class TrackerReport:
 
     @property
     def frames(self) -> int:
-        """Frames tracked (init frames excluded), the denominator of the FPS figures."""
-        return sum(len(r.boxes) - 1 for r in self.results.values())
+        """Frames tracked (init frames excluded), the denominator of the FPS figures and
+        the calls per frame: in a real-time evaluation, the frames the tracker took."""
+        return sum(r.processed - 1 for r in self.results.values())
+
+    @property
+    def missed(self) -> int:
+        """Frames answered with a stale box (a real-time evaluation's; 0 otherwise)."""
+        return sum(r.missed for r in self.results.values())
+
+    def modelled_ms(self) -> np.ndarray:
+        """A real-time evaluation's modelled step costs of the tracked frames the tracker
+        took (init frames excluded), in ms; empty otherwise."""
+        return np.array([t.cost_ms for r in self.results.values() if r.timeline is not None
+                         for t in r.timeline[1:] if not t.stale])
 
     @property
     def tracking_fps(self) -> float:
@@ -92,13 +104,15 @@ def report_dict(reports: list[TrackerReport], *, dataset: str, root: Path, extra
             "success_curve": m.sequence_mean.success_curve.tolist(),
             "precision_curve": m.sequence_mean.precision_curve.tolist(),
             "frames": rep.frames,
+            "frames_missed": rep.missed,
             "tracking_fps": rep.tracking_fps,
             "frame_fps": rep.frame_fps,
             "tracker_ms_p50": rep.per_frame_ms(50),
             "tracker_ms_p95": rep.per_frame_ms(95),
             "calls_per_frame": rep.calls_per_frame(),
             "sequences": {
-                s.name: {**_scores(s), "n_scored": s.n_scored, "tracking_fps": rep.results[s.name].tracking_fps}
+                s.name: {**_scores(s), "n_scored": s.n_scored, "tracking_fps": rep.results[s.name].tracking_fps,
+                         "frames_missed": rep.results[s.name].missed}
                 for s in m.sequences
             },
         }
@@ -115,6 +129,8 @@ def report_dict(reports: list[TrackerReport], *, dataset: str, root: Path, extra
             "first_frame": "the given GT box, scored",
             "fps": ("frames after the init frame / time inside the tracker call (tracking_fps) "
                     "or per whole frame incl. decoding (frame_fps)"),
+            "frames": ("frames the tracker took, init frame excluded; frames_missed: frames a real-time "
+                       "evaluation answered with the tracker's last box (all frames are scored)"),
         },
         **extra,
         "trackers": trackers,

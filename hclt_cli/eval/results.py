@@ -14,6 +14,12 @@ terms, state...) for long-term analysis and the RD share — without its wall-cl
 times, so that with a modelled scheduling clock every file but ``_time.txt`` is the same
 on every run, on a busy machine as on an idle one.
 
+A real-time evaluation (``hclt eval --realtime``) also writes ``<sequence>_realtime.csv``,
+one row per frame (:class:`FrameTiming`): when the frame arrived, which frame's box
+answered it (its own, or for a *stale* frame, one that arrived while the tracker was
+busy, the last frame the tracker took), and the modelled cost of the step that took it.
+Its records then hold the frames the tracker took only, each with its frame index.
+
 Files are written to a temporary name of the writer's own and renamed
 (:mod:`hclt_cli.io.atomic`), so an interrupted run never leaves a half-written result
 that a later run would mistake for a finished one.
@@ -49,18 +55,55 @@ class SequenceResult:
     calls: dict[str, int] | None = None
     """A hybrid's detector calls over the tracked frames (init excluded), from its
     records: ``rd_calls``, ``fd_calls`` and the RD's by cause (``rd_<cause>``)."""
+    timeline: tuple[FrameTiming, ...] | None = None
+    """A real-time evaluation's arrivals and answers, one per frame; None otherwise."""
+
+    @property
+    def processed(self) -> int:
+        """Frames the tracker took itself, the init frame included (every frame, outside
+        a real-time evaluation); the others were answered with its last box."""
+        return len(self.boxes) - self.missed
+
+    @property
+    def missed(self) -> int:
+        """Frames answered with a stale box (they arrived while the tracker was busy)."""
+        return 0 if self.timeline is None else sum(t.stale for t in self.timeline)
 
     @property
     def tracking_fps(self) -> float:
-        """Frames per second of the tracker call alone, init frame excluded."""
+        """Frames per second of the tracker call alone, over the frames it took, init
+        frame excluded (a stale frame costs no call)."""
         total = float(self.tracker_s[1:].sum())
-        return (len(self.boxes) - 1) / total if total > 0 else math.nan
+        return (self.processed - 1) / total if total > 0 else math.nan
 
     @property
     def frame_fps(self) -> float:
         """Frames per second including frame decoding, init frame excluded."""
         total = float(self.frame_s[1:].sum())
-        return (len(self.boxes) - 1) / total if total > 0 else math.nan
+        return (self.processed - 1) / total if total > 0 else math.nan
+
+
+@dataclass(frozen=True)
+class FrameTiming:
+    """One frame of a real-time evaluation, on the modelled clock (milliseconds from the
+    init frame's arrival)."""
+
+    frame: int
+    arrival_ms: float
+    answer_of: int
+    """The frame whose box answers this one: itself when the tracker took it."""
+    cost_ms: float
+    """The modelled cost of the step that took this frame (0 for a stale frame)."""
+    busy_until_ms: float
+    """When the tracker is free again after this frame (a forgiven grace step is free at
+    once)."""
+
+    @property
+    def stale(self) -> bool:
+        return self.answer_of != self.frame
+
+
+TIMELINE_HEADER = "frame,arrival_ms,stale,answer_of,cost_ms,busy_until_ms"
 
 
 def result_paths(results_dir: Path, dataset: str, tracker: str, sequence: str) -> tuple[Path, Path]:
@@ -70,6 +113,10 @@ def result_paths(results_dir: Path, dataset: str, tracker: str, sequence: str) -
 
 def records_path(results_dir: Path, dataset: str, tracker: str, sequence: str) -> Path:
     return results_dir / dataset / safe_name(tracker) / f"{sequence}_records.csv"
+
+
+def timeline_path(results_dir: Path, dataset: str, tracker: str, sequence: str) -> Path:
+    return results_dir / dataset / safe_name(tracker) / f"{sequence}_realtime.csv"
 
 
 def safe_name(tracker: str) -> str:
@@ -89,6 +136,11 @@ def write_result(results_dir: Path, dataset: str, tracker: str, sequence: str, r
                     writer.log(record)
 
         write_atomic(records_path(results_dir, dataset, tracker, sequence), write_records)
+    if result.timeline is not None:
+        rows = [f"{t.frame},{t.arrival_ms:.6f},{int(t.stale)},{t.answer_of},{t.cost_ms:.6f},{t.busy_until_ms:.6f}"
+                for t in result.timeline]
+        write_text_atomic(timeline_path(results_dir, dataset, tracker, sequence),
+                          "\n".join([TIMELINE_HEADER, *rows]) + "\n")
     box_lines = [
         f"{b.x:.3f},{b.y:.3f},{b.w:.3f},{b.h:.3f},{s:.5f}" for b, s in zip(result.boxes, result.scores, strict=True)
     ]
@@ -120,7 +172,31 @@ def read_result(results_dir: Path, dataset: str, tracker: str, sequence: str) ->
             calls = {c: sum(int(r[c]) for r in tracked) for c in CALL_COLUMNS}
     except (OSError, ValueError, KeyError):
         return None
-    return SequenceResult(boxes, rows[:, 4].copy(), times[:, 0].copy(), times[:, 1].copy(), rd_frames, calls)
+    timeline = None
+    timing_path = timeline_path(results_dir, dataset, tracker, sequence)
+    if timing_path.is_file():
+        timeline = _read_timeline(timing_path, len(boxes))
+        if timeline is None:
+            return None
+    return SequenceResult(boxes, rows[:, 4].copy(), times[:, 0].copy(), times[:, 1].copy(), rd_frames, calls,
+                          timeline)
+
+
+def _read_timeline(path: Path, frames: int) -> tuple[FrameTiming, ...] | None:
+    """The rows of a ``_realtime.csv``; None unless it is one row per frame, in order."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+        if not lines or lines[0] != TIMELINE_HEADER:
+            return None
+        timeline = []
+        for i, line in enumerate(lines[1:]):
+            frame, arrival, _, answer_of, cost, busy = line.split(",")
+            timeline.append(FrameTiming(int(frame), float(arrival), int(answer_of), float(cost), float(busy)))
+            if timeline[-1].frame != i:
+                return None
+    except (OSError, ValueError):
+        return None
+    return tuple(timeline) if len(timeline) == frames else None
 
 
 def config_path(results_dir: Path, dataset: str, tracker: str) -> Path:

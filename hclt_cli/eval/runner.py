@@ -23,11 +23,23 @@ from typing import Any
 
 import numpy as np
 
+from hclt_cli.detectors.base import Frame
 from hclt_cli.eval.datasets import Sequence, read_frame
-from hclt_cli.eval.results import SequenceResult, read_config, read_result, write_config, write_result
+from hclt_cli.eval.realtime import FrameArrivals, RealtimeSetting, native_rate
+from hclt_cli.eval.results import (
+    FrameTiming,
+    SequenceResult,
+    read_config,
+    read_result,
+    write_config,
+    write_result,
+)
+from hclt_cli.eval.step_costs import StepCosts, step_costs
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
+from hclt_cli.tracking import Tracker, TrackResult
 
 PROGRESS_EVERY = 10
 """Frames between progress messages from a worker (a message per frame costs more than
@@ -42,6 +54,9 @@ class EvalSetup:
     results_dir: Path
     builder: TrackerBuilder
     runtime: RuntimeConfig
+    realtime: RealtimeSetting | None = None
+    """Frames arrive at a rate and a busy tracker misses them (:mod:`hclt_cli.eval.realtime`);
+    None: the tracker takes every frame."""
 
 
 @dataclass(frozen=True)
@@ -71,15 +86,18 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
         for seq in sequences:
             job = Job(name, seq)
             stored = read_result(setup.results_dir, setup.dataset, name, seq.name) if fresh else None
-            (done if stored is not None and len(stored.boxes) == len(seq.frames) else todo).append(job)
+            complete = (stored is not None and len(stored.boxes) == len(seq.frames)
+                        and (stored.timeline is not None) == (setup.realtime is not None))
+            (done if complete else todo).append(job)
     return todo, done
 
 
 def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
     """What determines a tracker's output, as stored beside its results: its name, the
     package's source (:func:`source_fingerprint`), the library versions, the processor
-    (:func:`cpu_identity`), the sha256 of the model files it loads, and for a hybrid its
-    full parameters and scheduling clock."""
+    (:func:`cpu_identity`), the sha256 of the model files it loads, for a hybrid its
+    full parameters and scheduling clock, and in a real-time evaluation the setting and
+    every modelled cost its steps are charged."""
     from hclt_cli.trackers import HYBRID_PREFIX
 
     config: dict[str, Any] = {"tracker": name, "source": source_fingerprint(), "libraries": library_versions(),
@@ -88,6 +106,8 @@ def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
         params = setup.builder.hybrid_params(name)
         config["params"] = params.as_dict()
         config["clock"] = setup.builder.clock(params).describe()
+    if setup.realtime is not None:
+        config["realtime"] = {**setup.realtime.describe(), "costs": step_costs(name, setup.builder).describe()}
     config["models"] = _model_digests(setup.builder.detectors_of(name), setup.builder)
     return json.loads(json.dumps(config))
 
@@ -169,11 +189,19 @@ def run_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> Sequ
 
 def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tuple[SequenceResult, list[FrameRecord]]:
     """Track one sequence with one tracker: its result and, for a hybrid, its records
-    (written by the caller, so that a run that dies part-way leaves no file)."""
+    (written by the caller, so that a run that dies part-way leaves no file).
+
+    In a real-time evaluation the tracker takes only the frames that arrive while it is
+    free (:class:`~hclt_cli.eval.realtime.FrameArrivals`, on the modelled step costs of
+    :mod:`hclt_cli.eval.step_costs`); the others are answered with its last box and its
+    last confidence, and are never decoded. The hybrid is told each frame's own index,
+    so that it knows how many frames passed since the last one it took."""
     setup.runtime.apply_opencv()
     tracker = setup.builder.build(job.tracker, setup.runtime)
     seq = job.sequence
     n = len(seq.frames)
+    arrivals, costs = _realtime_rule(job, setup)
+    timeline: list[FrameTiming] = []
     boxes, scores = [seq.init_box], np.ones(n)
     tracker_s, frame_s = np.zeros(n), np.zeros(n)
     t_frame = time.perf_counter()
@@ -182,24 +210,58 @@ def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tu
     first = tracker.init(frame, seq.init_box)
     tracker_s[0] = time.perf_counter() - t_call
     frame_s[0] = time.perf_counter() - t_frame
+    if arrivals is not None and costs is not None:
+        timeline.append(_timing(arrivals, 0, 0, costs.init_seconds(frame.shape)))
     records = [first] if isinstance(first, FrameRecord) else []
     for k in range(1, n):
-        t_frame = time.perf_counter()
-        frame = read_frame(seq.frames[k])
-        result = tracker.track(frame)
-        frame_s[k] = time.perf_counter() - t_frame
-        tracker_s[k] = result.time_s
-        boxes.append(result.box)
-        scores[k] = result.score
-        if records:
-            records.append(result.info["record"])
+        if arrivals is not None and costs is not None and not arrivals.takes(k):
+            boxes.append(boxes[-1])
+            scores[k] = scores[k - 1]
+            last = timeline[-1]
+            timeline.append(FrameTiming(k, arrivals.arrival_s(k) * 1000.0, last.answer_of, 0.0, last.busy_until_ms))
+        else:
+            t_frame = time.perf_counter()
+            frame = read_frame(seq.frames[k])
+            result = _track_frame(tracker, frame, k)
+            frame_s[k] = time.perf_counter() - t_frame
+            tracker_s[k] = result.time_s
+            boxes.append(result.box)
+            scores[k] = result.score
+            if records:
+                records.append(result.info["record"])
+            if arrivals is not None and costs is not None:
+                timeline.append(_timing(arrivals, k, k, costs.step_seconds(result, frame.shape)))
         if k % PROGRESS_EVERY == 0:
             progress(PROGRESS_EVERY)
     progress(n - PROGRESS_EVERY * ((n - 1) // PROGRESS_EVERY))
     close = getattr(tracker, "close", None)
     if close is not None:
         close()
-    return SequenceResult(tuple(boxes), scores, tracker_s, frame_s), records
+    return SequenceResult(tuple(boxes), scores, tracker_s, frame_s,
+                          timeline=tuple(timeline) if arrivals is not None else None), records
+
+
+def _realtime_rule(job: Job, setup: EvalSetup) -> tuple[FrameArrivals | None, StepCosts | None]:
+    """The arrival rule and the step costs of a real-time evaluation; (None, None) otherwise."""
+    if setup.realtime is None:
+        return None, None
+    fps = setup.realtime.fps or native_rate(job.sequence.path, setup.dataset)[0]
+    return FrameArrivals(fps, setup.realtime.grace), step_costs(job.tracker, setup.builder)
+
+
+def _timing(arrivals: FrameArrivals, index: int, answer_of: int, cost_s: float) -> FrameTiming:
+    """The tracker takes frame ``index`` at a step cost of ``cost_s``."""
+    busy_until = arrivals.took(index, cost_s)
+    return FrameTiming(index, arrivals.arrival_s(index) * 1000.0, answer_of, cost_s * 1000.0, busy_until * 1000.0)
+
+
+def _track_frame(tracker: Tracker, frame: Frame, index: int) -> TrackResult:
+    """``tracker.track(frame)``; the hybrid is stepped with the frame's index, so that
+    frames it did not take count as time passed (``Δt`` > 1)."""
+    if not isinstance(tracker, HCLTracker):
+        return tracker.track(frame)
+    record = tracker.step(frame, frame_index=index)
+    return TrackResult(record.box, record.confidence, record.t_step_ms / 1000.0, {"record": record})
 
 
 def _worker(job: Job, setup: EvalSetup, messages: Any) -> None:
