@@ -128,8 +128,9 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     runtime, note = runtime_for_here(profile.params().with_values(overrides))
     if note:
         console.print(f"[yellow]note:[/] {note}")
-    builder.check(names, runtime)
+    # before the models load: a tracker --realtime cannot score is refused at once
     costs = {n: step_costs(n, builder) for n in names} if setting is not None else {}
+    builder.check(names, runtime)
 
     seqs = select_sequences(discover(root, dataset), sequences)
     if setting is not None:
