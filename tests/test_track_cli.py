@@ -156,6 +156,29 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     assert mean_iou(rows, seq.gt) > 0.5
 
 
+def test_a_realtime_run_from_a_ground_truth_is_scored_with_its_missed_frames(tmp_path, sample_dir, model_dir):
+    """The frames the replay's sampler did not hand the tracker (which ones depends on the
+    machine) are answered with its last box: the report's score is the one the CSV's rows
+    give under that rule, over every frame reached."""
+    from hclt_cli.eval.datasets import read_ground_truth
+    from hclt_cli.eval.metrics import sequence_metrics
+
+    out, gt_file = tmp_path / "run", sample_dir / "synthetic" / "groundtruth_rect.txt"
+    result = hclt("track", str(sample_dir / "synthetic" / "clip.mp4"), "--init-from", str(gt_file), "--realtime",
+                  "--out", str(out), "--model-dir", str(model_dir), "--no-video", "--no-mcap", "--max-frames", "45")
+    assert result.returncode == 0, result.stderr
+    rows = csv_rows(out / "track.csv")
+    score = load_strict(out / "report.json")["realtime_score"]
+    frames = int(rows[-1]["frame"]) + 1
+    assert score["frames"] == frames and score["frames_processed"] == len(rows)
+    assert score["frames_missed"] == frames - len(rows) and "real time: frames taken" in result.stderr
+    held, by_frame = [], {int(r["frame"]): r for r in rows}
+    for i in range(frames):
+        r = by_frame.get(i, None)
+        held.append(Box(float(r["x"]), float(r["y"]), float(r["w"]), float(r["h"])) if r else held[-1])
+    assert score["auc"] == pytest.approx(sequence_metrics("clip", held, read_ground_truth(gt_file)[:frames]).auc)
+
+
 @pytest.mark.parametrize("args, message", [
     (["--init", "1000,10,20,20"], "outside"),
     (["--init", "10,10,0,20"], "no area"),

@@ -58,11 +58,13 @@ def init_boxes(texts: Sequence[str], path: Path | None, select: bool) -> list[Bo
 
 def run(console: Console, frames: Iterator[Any], tracker: Stepper[Any], sinks: list[Sink[Any]], stats: RunStats,
         summary: Any, stopper: GracefulStop, src: Any, sampler: Any,
-        watch: Callable[[Any, Any], None] | None = None) -> None:
+        watch: Callable[[Any, Any], None] | None = None,
+        answered: list[tuple[int, Box, float]] | None = None) -> None:
     """Track ``frames`` with a progress bar until they end or ``stopper`` stops the run;
     ``summary.add`` gets every frame's record (a :class:`FrameRecord`, or several
     targets' :class:`FrameTargets`); ``watch``, when given, gets every frame's image and
-    record."""
+    record; ``answered``, when given (one target), gets every frame's ``(index, box,
+    confidence)``, for scoring the run."""
     columns = [TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[fps]} FPS  {task.fields[state]}"), TimeElapsedColumn()]
     with Progress(*columns, console=console, transient=False) as bar:
@@ -71,6 +73,8 @@ def run(console: Console, frames: Iterator[Any], tracker: Stepper[Any], sinks: l
 
         def on_record(image: Any, record: Any) -> None:
             summary.add(record)
+            if answered is not None:
+                answered.append((record.frame, record.box, record.confidence))
             step = record.t_step_ms / 1000.0
             ema.append(step if not ema else 0.9 * ema[-1] + 0.1 * step)
             ema[:] = ema[-1:]

@@ -26,6 +26,8 @@ from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError, first_line
+from hclt_cli.eval.datasets import read_ground_truth
+from hclt_cli.eval.realtime_report import live_score
 from hclt_cli.geometry import Box
 from hclt_cli.hosts import is_loopback
 from hclt_cli.io.address import parse_address
@@ -80,7 +82,9 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.option("--live", "live_address", metavar="[HOST:]PORT", default=None,
               help="Serve the run live to Foxglove (WebSocket, the MCAP log's topics) on this port; loopback unless "
                    "HOST says otherwise. Needs hclt[live].")
-@click.option("--realtime", is_flag=True, help="Replay a file at its native rate through the live sampler.")
+@click.option("--realtime", is_flag=True,
+              help="Replay a file at its native rate through the live sampler; with --init-from, report.json "
+                   "scores the run as `hclt eval --realtime` does (frames not taken answered with the last box).")
 @click.option("--inline-io", is_flag=True,
               help="Decode and write outputs on the tracking thread, one after the other (as `hclt profile` "
                    "measures), instead of on reader and writer threads.")
@@ -157,6 +161,8 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
         stats = RunStats()
         progress = _PageProgress(page) if page is not None else None
         init_record = tracker.init(first.image, boxes if several else boxes[0], first.index, first.timestamp)
+        scored = realtime and init_from is not None  # --init-from gives one target
+        answered = [(init_record.frame, init_record.box, 1.0)] if scored else None
         for sink in sinks:
             sink.write(first.image, init_record)
         if progress is not None:
@@ -166,7 +172,8 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
         console.print(f"[bold]hclt track[/] {src.description} → {out}/  "
                       f"(profile {profile.name}, RD {hclt_params.runtime.rd}, FD {hclt_params.runtime.fd}{targets})")
         try:
-            run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper, src, sampler, watch=progress)
+            run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper, src, sampler, watch=progress,
+                          answered=answered)
         except KeyboardInterrupt:
             stats.end_reason = "interrupted (Ctrl-C pressed twice)"
             raise
@@ -194,6 +201,8 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
                                      "clock": tracker.clock.describe()}
             if sampler is not None:
                 extra["sampler"] = sampler.report()
+            if answered is not None and init_from is not None:
+                extra["realtime_score"] = _live_score(answered, init_from, src, stats.end_reason)
             threaded = {s.name: s.report() for s in sinks if isinstance(s, SinkThread)}
             if threaded:
                 extra["sinks"] = threaded
@@ -212,6 +221,20 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
     if src.end_reason is not None and not ended_as_asked(src.end_reason):
         console.print(f"hclt: warning: {src.end_reason}", style="yellow", highlight=False)
         raise click.exceptions.Exit(EARLY_END_EXIT)
+
+
+def _live_score(answered: list[tuple[int, Box, float]], init_from: Path, src: Any, end_reason: str) -> dict[str, Any]:
+    """The run scored on the ground truth as a real-time evaluation scores it: every
+    frame of the file (up to the last one reached, when the run stopped early), those the
+    tracker did not take answered with its last box. Were the first frame not the file's
+    first (a replay that lost it before the tracker started), the file's first frames
+    are answered with the init box, as an evaluation answers its first frame."""
+    gt = read_ground_truth(init_from)
+    if answered[0][0] > 0:
+        answered = [(0, *answered[0][1:]), *answered]
+    reached = answered[-1][0] + 1
+    frames = src.frame_count if end_reason == END_OF_INPUT and src.frame_count else reached
+    return live_score(answered, gt, max(frames, reached))
 
 
 def _announce_live(console: Console, sinks: list[Sink], live: tuple[str, int] | None) -> None:
@@ -344,6 +367,10 @@ def _print_summary(console: Console, report: dict[str, Any], out: Path) -> None:
     if "sampler" in report:
         counters = report["sampler"]
         rows.append(("sampled / received", f"{counters.get('sampled', 0)} / {counters.get('received', 0)}"))
+    if "realtime_score" in report:
+        score = report["realtime_score"]
+        rows.append(("real time: frames taken / missed", f"{score['frames_processed']} / {score['frames_missed']}"))
+        rows.append(("real time: AUC / LT F (every frame)", f"{score['auc']:.3f} / {score['lt_f_score']:.3f}"))
     for k, v in rows:
         table.add_row(k, v)
     console.print(table)

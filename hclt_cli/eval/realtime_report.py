@@ -1,10 +1,15 @@
-"""The ``realtime`` section of a real-time evaluation's report: the setting, where each
-sequence's rate and each tracker's costs came from, and per tracker the frames it took
-and missed, its modelled step times and its scores over every frame (the AUC with the
-rest of the report; here the long-term F, precision and recall).
+"""Real-time scores as reports give them.
 
-Reads only stored results and their analysis (:mod:`hclt_cli.eval.report`,
+:func:`realtime_section` is the ``realtime`` section of a real-time evaluation's report:
+the setting, where each sequence's rate and each tracker's costs came from, and per
+tracker the frames it took and missed, its modelled step times and its scores over
+every frame (the AUC with the rest of the report; here the long-term F, precision and
+recall). It reads only stored results and their analysis (:mod:`hclt_cli.eval.report`,
 :mod:`hclt_cli.eval.longterm`), so it is re-made from the files at no cost.
+
+:func:`live_score` scores a run on the wall clock by the same rule — the frames the
+tracker did not take answered with its last box — so that a measured run on a real
+machine (``hclt track --realtime --init-from GT``) can be set beside the modelled one.
 """
 
 from __future__ import annotations
@@ -16,10 +21,12 @@ from typing import Any
 import numpy as np
 
 from hclt_cli.eval.datasets import Sequence
-from hclt_cli.eval.longterm import LongTermReport
-from hclt_cli.eval.realtime import RealtimeSetting, native_rate
+from hclt_cli.eval.longterm import LongTermReport, frame_outcomes, outcomes_report
+from hclt_cli.eval.metrics import sequence_metrics
+from hclt_cli.eval.realtime import RealtimeSetting, hold_last, native_rate
 from hclt_cli.eval.report import TrackerReport
 from hclt_cli.eval.step_costs import StepCosts
+from hclt_cli.geometry import Box
 
 CONVENTIONS = {
     "arrival": "frame i arrives at i/fps (the init frame at 0)",
@@ -31,6 +38,10 @@ CONVENTIONS = {
               "loop step at the profile's (or the calibration's) [costs]; the init frame calls each detector once"),
     "scores": "every frame is scored, stale ones with the box that answered them",
 }
+
+LIVE_RULE = ("frames arrive at the source's rate and the tracker takes the newest one whenever it is free (the "
+             "live sampler, on the wall clock); a frame it did not take is answered with the box and confidence of "
+             "the last frame it took before it; every frame is scored")
 
 
 def realtime_section(setting: RealtimeSetting, reports: list[TrackerReport], longterm: Mapping[str, LongTermReport],
@@ -59,3 +70,21 @@ def realtime_section(setting: RealtimeSetting, reports: list[TrackerReport], lon
     return {"setting": setting.describe(), "device": device,
             "calibration": str(calibration) if calibration is not None else None,
             "conventions": CONVENTIONS, "rates": rates, "trackers": trackers}
+
+
+def live_score(answered: list[tuple[int, Box, float]], gt: tuple[Box | None, ...], frames: int) -> dict[str, Any]:
+    """A run's scores over its first ``frames`` frames (at most the ground truth's), from
+    the ``(frame index, box, confidence)`` of the frames the tracker answered, the init
+    frame among them: every other frame is answered with the last box before it. The
+    init frame is scored as the one-pass evaluation scores it (the AUC), and left out of
+    the long-term F as the evaluation leaves it out."""
+    frames = min(frames, len(gt))
+    held = hold_last(frames, answered)
+    truth = list(gt[:frames])
+    metrics = sequence_metrics("live", list(held.boxes), truth)
+    longterm = outcomes_report({"live": frame_outcomes(held.boxes[1:], held.scores[1:], truth[1:])}).row()
+    return {"rule": LIVE_RULE,
+            "frames": frames, "frames_processed": held.processed, "frames_missed": frames - held.processed,
+            "auc": metrics.auc, "precision": metrics.precision, "norm_precision": metrics.norm_precision,
+            "lt_f_score": longterm["f_score"], "lt_precision": longterm["precision"],
+            "lt_recall": longterm["recall"]}
