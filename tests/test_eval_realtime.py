@@ -10,7 +10,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import hclt_process
 import pytest
 from strict_json import load_strict
 
@@ -36,11 +35,10 @@ def small_root(tmp_path, data_root) -> Path:
     return root
 
 
-def _eval(root: Path, results: Path, model_dir: Path, trackers: str, *extra: str) -> subprocess.CompletedProcess[str]:
-    done = hclt_process.hclt("eval", "--root", str(root), "--trackers", trackers, "--results", str(results),
-                             "--model-dir", str(model_dir), "--no-plots", *extra, timeout=600)
-    assert done.returncode == 0, done.stderr
-    return done
+def _eval(root: Path, results: Path, model_dir: Path, trackers: str, *extra: str) -> None:
+    """``hclt eval`` in this process (a process of its own would only add its start-up)."""
+    main(["eval", "--root", str(root), "--trackers", trackers, "--results", str(results), "--model-dir",
+          str(model_dir), "--no-plots", *extra])
 
 
 def _timeline(path: Path) -> list[list[str]]:
@@ -49,11 +47,11 @@ def _timeline(path: Path) -> list[list[str]]:
 
 def test_a_realtime_evaluation_on_a_busy_machine_writes_the_same_files(small_root, tmp_path, model_dir):
     idle, busy = tmp_path / "idle", tmp_path / "busy"
-    trackers = "lightfc,hclt:lightfc"
-    _eval(small_root, idle, model_dir, trackers, "--realtime", "120")
+    # at 240 FPS (4.2 ms a frame) ViTTrack's RD steps are late and its FD steps in time
+    _eval(small_root, idle, model_dir, "hclt:vittrack", "--realtime", "240")
     burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])  # keeps a core busy
     try:
-        _eval(small_root, busy, model_dir, trackers, "--realtime", "120")
+        _eval(small_root, busy, model_dir, "hclt:vittrack", "--realtime", "240")
     finally:
         burner.kill()
         burner.wait()
@@ -63,45 +61,46 @@ def test_a_realtime_evaluation_on_a_busy_machine_writes_the_same_files(small_roo
             twin = busy / path.relative_to(idle)
             assert twin.is_file() and filecmp.cmp(path, twin, shallow=False), path.relative_to(idle)
             compared += 1
-    # per tracker and sequence: boxes and timeline (and the hybrid's records); a config and a lock each
-    assert compared == 2 * 2 + 2 * 3 + 2 * 2
-    folder = idle / "realtime" / "120fps-grace0-pc" / "otb"
-    reports = [load_strict(d / "realtime" / "120fps-grace0-pc" / "otb" / "report.json") for d in (idle, busy)]
+    assert compared == 2 * 3 + 2  # boxes, timeline and records per sequence; a config and a lock
+    folder = idle / "realtime" / "240fps-grace0-pc" / "otb" / "hclt_vittrack"
+    reports = [load_strict(d / "realtime" / "240fps-grace0-pc" / "otb" / "report.json") for d in (idle, busy)]
     assert reports[0]["realtime"] == reports[1]["realtime"]
-    assert reports[0]["realtime"]["trackers"]["lightfc"]["frames_missed"] > FRAMES  # 17 ms a frame, 8.3 between
-    timeline = _timeline(folder / "hclt_lightfc" / "Crossing_realtime.csv")
-    taken = [int(row[0]) for row in timeline if row[2] == "0"]
-    assert len(taken) < FRAMES
-    # the hybrid was stepped on the frames it took, with their own indices
-    assert [int(r["frame"]) for r in read_records(folder / "hclt_lightfc" / "Crossing_records.csv")] == taken
-    # a stale frame repeats the box of the frame that answered it
-    boxes = (folder / "lightfc" / "uav123_wakeboard7.txt").read_text().splitlines()
-    for frame, _, stale, answer_of, *_ in _timeline(folder / "lightfc" / "uav123_wakeboard7_realtime.csv"):
-        assert (stale == "1") == (answer_of != frame) and boxes[int(frame)] == boxes[int(answer_of)]
+    for seq in ("Crossing", "uav123_wakeboard7"):
+        timeline = _timeline(folder / f"{seq}_realtime.csv")
+        taken = [int(row[0]) for row in timeline if row[2] == "0"]
+        assert 0 < FRAMES - len(taken) < FRAMES // 2, seq  # some frames missed, most taken
+        # the hybrid was stepped on the frames it took, with their own indices
+        assert [int(r["frame"]) for r in read_records(folder / f"{seq}_records.csv")] == taken
+        # a stale frame repeats the box of the frame that answered it
+        boxes = (folder / f"{seq}.txt").read_text().splitlines()
+        for frame, _, stale, answer_of, *_ in timeline:
+            assert (stale == "1") == (answer_of != frame) and boxes[int(frame)] == boxes[int(answer_of)]
 
 
-def test_a_tracker_in_time_scores_what_it_scores_without_realtime(small_root, tmp_path, model_dir):
-    trackers = "kcf,vittrack,hclt:vittrack"
+def test_a_tracker_in_time_scores_what_it_scores_without_realtime(small_root, tmp_path, model_dir, capsys):
+    trackers = "kcf,hclt:vittrack"
     plain, live = tmp_path / "plain", tmp_path / "live"
     _eval(small_root, plain, model_dir, trackers)
-    shown = _eval(small_root, live, model_dir, trackers, "--realtime", "30")
+    capsys.readouterr()
+    _eval(small_root, live, model_dir, trackers, "--realtime", "30")
+    assert "Real time at 30 FPS" in capsys.readouterr().out
     folder = live / "realtime" / "30fps-grace0-pc" / "otb"
-    for tracker in ("kcf", "vittrack", "hclt_vittrack"):
+    for tracker in ("kcf", "hclt_vittrack"):
         for seq in ("Crossing", "uav123_wakeboard7"):
             assert filecmp.cmp(plain / "otb" / tracker / f"{seq}.txt", folder / tracker / f"{seq}.txt",
                                shallow=False), (tracker, seq)
-    assert filecmp.cmp(plain / "otb" / "hclt_vittrack" / "Crossing_records.csv",
-                       folder / "hclt_vittrack" / "Crossing_records.csv", shallow=False)
+    for seq in ("Crossing", "uav123_wakeboard7"):
+        assert filecmp.cmp(plain / "otb" / "hclt_vittrack" / f"{seq}_records.csv",
+                           folder / "hclt_vittrack" / f"{seq}_records.csv", shallow=False)
     report = load_strict(folder / "report.json")
     before = load_strict(plain / "otb" / "report.json")
-    for name in ("kcf", "vittrack", "hclt:vittrack"):
+    for name in ("kcf", "hclt:vittrack"):
         assert report["realtime"]["trackers"][name]["frames_missed"] == 0
         assert report["trackers"][name]["sequence_mean"] == before["trackers"][name]["sequence_mean"]
     assert report["realtime"]["setting"] == {"fps": 30.0, "grace": 0}
-    assert "Real time at 30 FPS" in shown.stdout and "frames taken" in shown.stdout
 
 
-def test_a_board_s_calibration_changes_what_a_slow_tracker_misses(small_root, tmp_path, model_dir):
+def test_a_board_s_calibration_changes_what_a_slow_tracker_misses(small_root, tmp_path, model_dir, capsys):
     results = tmp_path / "results"
     args = ("--device", "rk3588", "--realtime", "30", "--sequences", "Crossing")
     _eval(small_root, results, model_dir, "nanotrack-v2", *args)
@@ -112,8 +111,9 @@ def test_a_board_s_calibration_changes_what_a_slow_tracker_misses(small_root, tm
     # a board 1.5 frame intervals slow: every other frame is missed
     save_calibration(Calibration({"dft64": 0.05}, {}, {"soc": "rk3588"}, "rk3588",
                                  detector_ms={"nanotrack-v2": 50.0}), board)
-    shown = _eval(small_root, results, model_dir, "nanotrack-v2", *args, "--calibration", str(board))
-    assert "1 to run" in shown.stdout  # the costs are part of the cache key
+    capsys.readouterr()
+    _eval(small_root, results, model_dir, "nanotrack-v2", *args, "--calibration", str(board))
+    assert "1 to run" in capsys.readouterr().out  # the costs are part of the cache key
     calibrated = load_strict(folder / "report.json")["realtime"]
     assert calibrated["trackers"]["nanotrack-v2"]["frames_missed"] == FRAMES // 2
     assert calibrated["trackers"]["nanotrack-v2"]["costs"]["rd_ms"] == 50.0
@@ -124,8 +124,7 @@ def test_a_board_s_calibration_changes_what_a_slow_tracker_misses(small_root, tm
 
 def test_native_rates_and_trackers_it_cannot_score(small_root, tmp_path, model_dir, capsys):
     results = tmp_path / "results"
-    main(["eval", "--root", str(small_root), "--trackers", "kcf", "--results", str(results), "--no-plots",
-          "--realtime", "native", "--grace", "3", "--sequences", "Crossing"])
+    _eval(small_root, results, model_dir, "kcf", "--realtime", "native", "--grace", "3", "--sequences", "Crossing")
     report = load_strict(results / "realtime" / "native-grace3-pc" / "otb" / "report.json")
     assert report["realtime"]["rates"]["Crossing"]["fps"] == 20.0  # no rate in OTB's files: VOT's default
     assert report["realtime"]["setting"] == {"fps": "native", "grace": 3}

@@ -148,23 +148,24 @@ json.dump(out, sys.stdout)
 """
 
 
-def _workspace(root: Path, data_root: Path, model_dir: Path) -> Path:
+def _workspace(root: Path, data_root: Path, model_dir: Path, stack: str = STACK, frames: int = FRAMES,
+               fps: float = 30) -> Path:
     """Crossing (rectangles, under ``color/`` with a ``sequence`` file) and bag (polygons,
-    frames flat), their first frames, and an entry for hclt."""
+    frames flat), their first ``frames`` frames at ``fps``, and an entry for hclt."""
     (root / "sequences").mkdir(parents=True)
     names = []
     for source, layout in ((data_root / "otb" / "Crossing", "otb"), (data_root / "vot" / "bag", "vot")):
         seq = load_sequence(source, dataset=layout)
         target = root / "sequences" / seq.name
         (target / "color").mkdir(parents=True)
-        for i, frame in enumerate(seq.frames[:FRAMES], start=1):
+        for i, frame in enumerate(seq.frames[:frames], start=1):
             (target / "color" / f"{i:08d}.jpg").symlink_to(frame.resolve())
         gt = (source / ("groundtruth_rect.txt" if layout == "otb" else "groundtruth.txt")).read_text().splitlines()
-        (target / "groundtruth.txt").write_text("\n".join(r.replace("\t", ",") for r in gt[:FRAMES]) + "\n")
-        (target / "sequence").write_text("channels.color=color/%08d.jpg\nfps=30\n")
+        (target / "groundtruth.txt").write_text("\n".join(r.replace("\t", ",") for r in gt[:frames]) + "\n")
+        (target / "sequence").write_text(f"channels.color=color/%08d.jpg\nfps={fps:g}\n")
         names.append(seq.name)
     (root / "sequences" / "list.txt").write_text("\n".join(names) + "\n")
-    (root / "stack.yaml").write_text(STACK)
+    (root / "stack.yaml").write_text(stack)
     (root / "config.yaml").write_text("registry:\n- ./trackers.ini\nstack: ./stack.yaml\n")
     ini = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER, "--model-dir",
                           str(model_dir), "--ini", "hclt"], capture_output=True, text=True, check=True)
@@ -199,3 +200,88 @@ def test_the_vot_toolkit_tests_evaluates_and_analyses_hclt(tmp_path, data_root, 
             folder = workspace / "results" / "hclt" / experiment / name
             confidence = (folder / f"{name}_001_confidence.value").read_text().split()
             assert len(confidence) == FRAMES and all(0.0 <= float(c) <= 1.0 for c in confidence)
+
+
+REALTIME_STACK = """title: hclt in the VOT toolkit's real-time experiment
+experiments:
+  realtime:
+    type: unsupervised
+    repetitions: 1
+    realtime:
+      grace: 3
+"""
+
+READ_TIMES = """
+import json, sys
+from vot.tracker import Trajectory
+from vot.workspace import Workspace
+workspace = Workspace.load(sys.argv[1])
+tracker = workspace.registry["hclt"]
+experiment = workspace.stack.experiments["realtime"]
+out = {}
+for sequence in workspace.dataset:
+    t = Trajectory.read(experiment.results(tracker, sequence), sequence.name + "_001")
+    regions = t.regions()
+    out[sequence.name] = [[None] + [[r.x, r.y, r.width, r.height] for r in regions[1:]],
+                          [float(t.properties(i).get("time", 0)) for i in range(len(regions))]]
+json.dump(out, sys.stdout)
+"""
+VOT_WITH_REALTIME_RUN = """
+import sys
+import vot.tracker
+import vot.tracker.trax
+# vot-toolkit 0.9.0 cannot run its own real-time experiment over TraX, for two reasons,
+# each mended here with the toolkit's own behaviour:
+# 1. RealtimeTrackerRuntime derives from TrackerRuntime, whose run() only raises; the
+#    run() of OnlineTrackerRuntime drives a runtime's initialize() and update(), which
+#    are what RealtimeTrackerRuntime implements (its repository has since derived it
+#    from OnlineTrackerRuntime);
+# 2. its update() passes new=None to the TraX runtime, which takes only an empty list
+#    as "no new object" for a single-object tracker.
+vot.tracker.RealtimeTrackerRuntime.run = vot.tracker.OnlineTrackerRuntime.run
+trax_update = vot.tracker.trax.TraxTrackerRuntime.update
+vot.tracker.trax.TraxTrackerRuntime.update = (
+    lambda self, frame, new=None, properties=None: trax_update(self, frame, [] if new is None else new, properties))
+from vot.utilities.cli import main
+sys.argv[0] = "vot"
+sys.exit(main())
+"""
+RT_FRAMES = 40
+RT_FPS = 1000
+"""Frames 1 ms apart: a TraX round trip with an RD step is more than two intervals long,
+so after the three forgiven late steps the toolkit skips frames, on an idle machine as
+on a busy one (a busier one only skips more)."""
+
+
+def _sent_boxes(frames: list[Path], box: tuple[float, ...], sent: list[int], model_dir: Path) -> dict[int, tuple]:
+    """The boxes hclt gives on the frames the toolkit sent, in order (over TraX it sees
+    nothing of the frames skipped between them)."""
+    with TrackerHandle(TRACKER, model_dir=model_dir) as handle:
+        handle.init(read_frame(frames[0]), box)
+        return {i: handle.update(read_frame(frames[i])).box.as_tuple() for i in sent}
+
+
+@pytest.mark.slow
+def test_the_vot_toolkit_s_realtime_experiment_stores_hclt_s_boxes_and_repeats_them_for_skipped_frames(
+        tmp_path, data_root, model_dir):
+    python = vot_venv() / "bin" / "python"
+    workspace = _workspace(tmp_path / "workspace", data_root, model_dir, REALTIME_STACK, RT_FRAMES, RT_FPS)
+    done = subprocess.run([str(python), "-c", VOT_WITH_REALTIME_RUN, "evaluate", "--workspace", str(workspace),
+                           "hclt"], cwd=workspace, capture_output=True, text=True, timeout=600)
+    # the toolkit exits 0 after a tracker error too, saying so
+    assert done.returncode == 0 and "interrupted" not in done.stdout + done.stderr, done.stdout[-2000:] + done.stderr[-2000:]
+    stored = json.loads(subprocess.run([str(python), "-c", READ_TIMES, str(workspace)],
+                                       capture_output=True, text=True, check=True).stdout)
+    for name, source, layout in (("Crossing", data_root / "otb" / "Crossing", "otb"),
+                                 ("bag", data_root / "vot" / "bag", "vot")):
+        seq = load_sequence(source, dataset=layout)
+        regions, times = stored[name]
+        # the toolkit's time is 0 for a frame it answered itself, with the last answer
+        sent = [i for i in range(1, RT_FRAMES) if times[i] > 0]
+        skipped = [i for i in range(1, RT_FRAMES) if times[i] == 0]
+        assert sent[:3] == [1, 2, 3] and skipped, (name, sent)  # the grace, then late steps
+        expected = _sent_boxes(list(seq.frames[:RT_FRAMES]), seq.init_box.as_tuple(), sent, model_dir)
+        for i in sent:
+            assert regions[i] == pytest.approx(list(expected[i]), abs=1e-3), (name, i)  # hclt's box, stored
+        for i in skipped:
+            assert regions[i] == regions[i - 1], (name, i)  # the last answer, repeated
