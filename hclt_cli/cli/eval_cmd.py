@@ -156,8 +156,8 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         if setting is not None:
             extra["realtime"] = realtime_section(setting, reports, lt_reports, costs, seqs, dataset,
                                                  profile.name, calibration)
-        redetection = {name: redetection_report(o, lt_reports[name].overall.tau) for name, o in outcomes.items()}
         if longterm:
+            redetection = {name: redetection_report(o, lt_reports[name].overall.tau) for name, o in outcomes.items()}
             extra["longterm"] = {"conventions": {**LT_CONVENTIONS, **REDETECTION_CONVENTIONS},
                                  **{n: {**lt.as_dict(), "redetection": redetection[n].as_dict()}
                                     for n, lt in lt_reports.items()}}
