@@ -21,19 +21,23 @@ from tests.vot_toolkit import vot_venv
 
 TRACKER = "hclt:vittrack"
 FRAMES = 25
+INLINE = {"recovery.worker": "inline"}
+"""The recovery search on the tracking thread, in the server as in this process: on its
+worker thread, how far it gets by each frame depends on the machine's load, and so,
+once the target is lost, do the boxes."""
 
 
 def _expected(frames: list[Path], box: tuple[float, ...], model_dir: Path) -> list[tuple[float, ...]]:
     """The boxes the same tracker gives in this process."""
-    with TrackerHandle(TRACKER, model_dir=model_dir) as handle:
+    with TrackerHandle(TRACKER, model_dir=model_dir, params=INLINE) as handle:
         out = [handle.init(read_frame(frames[0]), box).box.as_tuple()]
         out += [handle.update(read_frame(f)).box.as_tuple() for f in frames[1:]]
     return out
 
 
 def _serve(model_dir: Path) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER,
-                             "--model-dir", str(model_dir)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER, "--param",
+                             "recovery.worker=inline", "--model-dir", str(model_dir)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, env={**os.environ, "TRAX": "1"}, bufsize=0)
 
 
@@ -168,7 +172,8 @@ def _workspace(root: Path, data_root: Path, model_dir: Path, stack: str = STACK,
     (root / "stack.yaml").write_text(stack)
     (root / "config.yaml").write_text("registry:\n- ./trackers.ini\nstack: ./stack.yaml\n")
     ini = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER, "--model-dir",
-                          str(model_dir), "--ini", "hclt"], capture_output=True, text=True, check=True)
+                          str(model_dir), "--param", "recovery.worker=inline", "--ini", "hclt"],
+                         capture_output=True, text=True, check=True)
     (root / "trackers.ini").write_text(ini.stdout)
     return root
 
@@ -256,7 +261,7 @@ on a busy one (a busier one only skips more)."""
 def _sent_boxes(frames: list[Path], box: tuple[float, ...], sent: list[int], model_dir: Path) -> dict[int, tuple]:
     """The boxes hclt gives on the frames the toolkit sent, in order (over TraX it sees
     nothing of the frames skipped between them)."""
-    with TrackerHandle(TRACKER, model_dir=model_dir) as handle:
+    with TrackerHandle(TRACKER, model_dir=model_dir, params=INLINE) as handle:
         handle.init(read_frame(frames[0]), box)
         return {i: handle.update(read_frame(frames[i])).box.as_tuple() for i in sent}
 
