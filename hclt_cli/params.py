@@ -639,12 +639,18 @@ def builtin_profiles() -> dict[str, Path]:
     return {Path(str(p)).stem: Path(str(p)) for p in folder.iterdir() if str(p).endswith(".toml")}
 
 
+DECODE_COST = "decode_per_megapixel"
+"""The ``[costs]`` entry for decoding an input frame, in ms per megapixel."""
+
+
 @dataclass(frozen=True)
 class Profile:
     """A device profile: a name, where it came from, the overrides it applies, and what
     each detector call costs on that device (``[costs]``: detector name → milliseconds
     per call, ``loop`` → milliseconds per step for the loop's own work), which the
-    modelled scheduling clock charges (:mod:`hclt_cli.loop.clock`)."""
+    modelled scheduling clock charges (:mod:`hclt_cli.loop.clock`), and
+    ``decode_per_megapixel`` → milliseconds per megapixel of input decoded, which
+    ``hclt eval --realtime`` charges."""
 
     name: str
     path: Path | None
@@ -701,11 +707,11 @@ def _costs(path: Path, table: Any) -> dict[str, float]:
         raise ConfigError(f"profile {path.name}: [costs] must be a table of detector = milliseconds")
     from hclt_cli.detectors.base import detector_specs
 
-    known = [*detector_specs(), "loop"]
+    known = [*detector_specs(), "loop", DECODE_COST]
     costs = {}
     for name, value in table.items():
         if name not in known:
-            raise ConfigError(f"profile {path.name}: [costs] {name}: not a detector nor loop; known: "
+            raise ConfigError(f"profile {path.name}: [costs] {name}: not a detector, loop nor {DECODE_COST}; known: "
                               f"{', '.join(known)}")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
             raise ConfigError(f"profile {path.name}: [costs] {name} = {value!r} is not a time in milliseconds")

@@ -29,12 +29,10 @@ from typing import Any
 from hclt_cli.detectors.base import detector_specs
 from hclt_cli.errors import ConfigError
 from hclt_cli.loop.clock import ModelledClock
+from hclt_cli.params import DECODE_COST
 from hclt_cli.sparse import INTERLEAVE_PREFIX, is_sparse, parse_sparse_name
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder
 from hclt_cli.tracking import TrackResult
-
-DECODE_COST = "decode_per_megapixel"
-"""The ``[costs]`` entry for decoding an input frame, in ms per megapixel."""
 
 CostTables = Sequence[tuple[str, dict[str, float]]]
 
