@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import trax
 import trax.client
@@ -37,8 +38,8 @@ def _expected(frames: list[Path], box: tuple[float, ...], model_dir: Path) -> li
 
 def _serve(model_dir: Path) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER, "--param",
-                             "recovery.worker=inline", "--model-dir", str(model_dir)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env={**os.environ, "TRAX": "1"}, bufsize=0)
+                             "recovery.worker=inline", "--model-dir", str(model_dir)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "TRAX": "1"}, bufsize=0)
 
 
 def test_the_trax_client_gets_the_boxes_and_confidences_hclt_tracks(data_root, model_dir):
@@ -152,6 +153,20 @@ json.dump(out, sys.stdout)
 """
 
 
+def _toolkit_box(box: tuple[float, ...], layout: str) -> tuple[float, ...]:
+    """The first box as the VOT toolkit holds it, and so sends it: its regions are
+    float32, a rectangle's ``x, y, w, h`` or (VOT's ``bag``) a polygon's corners, whose
+    bounds the server takes. Started from the float64 box instead, the same tracker's
+    boxes part by more than the comparison's 1e-3 px within 25 frames of ``bag``."""
+    def f32(v: float) -> float:
+        return float(np.float32(v))
+
+    x, y, w, h = box
+    if layout == "vot":
+        return f32(x), f32(y), f32(x + w) - f32(x), f32(y + h) - f32(y)
+    return f32(x), f32(y), f32(w), f32(h)
+
+
 def _workspace(root: Path, data_root: Path, model_dir: Path, stack: str = STACK, frames: int = FRAMES,
                fps: float = 30) -> Path:
     """Crossing (rectangles, under ``color/`` with a ``sequence`` file) and bag (polygons,
@@ -198,7 +213,7 @@ def test_the_vot_toolkit_tests_evaluates_and_analyses_hclt(tmp_path, data_root, 
     for name, source, layout in (("Crossing", data_root / "otb" / "Crossing", "otb"),
                                  ("bag", data_root / "vot" / "bag", "vot")):
         seq = load_sequence(source, dataset=layout)
-        expected = _expected(list(seq.frames[:FRAMES]), seq.init_box.as_tuple(), model_dir)[1:]
+        expected = _expected(list(seq.frames[:FRAMES]), _toolkit_box(seq.init_box.as_tuple(), layout), model_dir)[1:]
         for experiment in ("baseline", "longterm"):
             got = [value for box in stored[f"{experiment}/{name}"] for value in box]
             assert got == pytest.approx([v for box in expected for v in box], abs=1e-3)  # hclt's boxes, stored
@@ -274,7 +289,8 @@ def test_the_vot_toolkit_s_realtime_experiment_stores_hclt_s_boxes_and_repeats_t
     done = subprocess.run([str(python), "-c", VOT_WITH_REALTIME_RUN, "evaluate", "--workspace", str(workspace),
                            "hclt"], cwd=workspace, capture_output=True, text=True, timeout=600)
     # the toolkit exits 0 after a tracker error too, saying so
-    assert done.returncode == 0 and "interrupted" not in done.stdout + done.stderr, done.stdout[-2000:] + done.stderr[-2000:]
+    output = done.stdout + done.stderr
+    assert done.returncode == 0 and "interrupted" not in output, done.stdout[-2000:] + done.stderr[-2000:]
     stored = json.loads(subprocess.run([str(python), "-c", READ_TIMES, str(workspace)],
                                        capture_output=True, text=True, check=True).stdout)
     for name, source, layout in (("Crossing", data_root / "otb" / "Crossing", "otb"),
@@ -285,7 +301,8 @@ def test_the_vot_toolkit_s_realtime_experiment_stores_hclt_s_boxes_and_repeats_t
         sent = [i for i in range(1, RT_FRAMES) if times[i] > 0]
         skipped = [i for i in range(1, RT_FRAMES) if times[i] == 0]
         assert sent[:3] == [1, 2, 3] and skipped, (name, sent)  # the grace, then late steps
-        expected = _sent_boxes(list(seq.frames[:RT_FRAMES]), seq.init_box.as_tuple(), sent, model_dir)
+        expected = _sent_boxes(list(seq.frames[:RT_FRAMES]), _toolkit_box(seq.init_box.as_tuple(), layout), sent,
+                               model_dir)
         for i in sent:
             assert regions[i] == pytest.approx(list(expected[i]), abs=1e-3), (name, i)  # hclt's box, stored
         for i in skipped:
