@@ -478,7 +478,9 @@ class RuntimeParams(ParamGroup):
 
     backend: str = "onnxruntime"
     """Inference backend of the RD: ``onnxruntime`` everywhere; ``rknn`` on an RK3588
-    (needs ``rknn-toolkit-lite2`` and the ``.rknn`` files of ``hclt models export-rknn``)."""
+    (needs ``rknn-toolkit-lite2`` and the ``.rknn`` files of ``hclt models export-rknn``);
+    ``rknn-sim``: those ``.rknn`` builds in rknn-toolkit2's PC simulator, on any x86_64
+    or aarch64 Linux with the toolkit's environment (``HCLT_RKNN_TOOLKIT``)."""
     npu_core_template: str = _NPU_CORES.template
     """NPU core of the template backbone on ``rknn``: ``0``, ``1``, ``2``, ``0_1``,
     ``0_1_2``, ``all`` or ``auto`` (the driver picks an idle core). It runs once per

@@ -36,7 +36,7 @@ from hclt_cli.export.convert import (
     export_parts,
     parts_of,
 )
-from hclt_cli.export.toolkit import ExportError, rknn_toolkit_class
+from hclt_cli.export.toolkit import ExportError, start_toolkit
 from hclt_cli.modelstore.download import DownloadPolicy
 from hclt_cli.modelstore.pull import MIRROR_ENV, PullOutcome, pull_model
 from hclt_cli.modelstore.store import ModelStatus, ModelStore, NotDownloadableError
@@ -47,6 +47,10 @@ _STATE_STYLE = {
     "corrupt": "bold red",
     "not downloadable": "cyan",
 }
+
+BLAME_BELOW = 0.9999
+"""A layer whose own cosine is at least this loses nothing worth naming (fp16 layers
+measure 0.99999 and up)."""
 
 _ENV_HELP = """\b
 Environment:
@@ -252,11 +256,12 @@ def export_rknn(
     store = ModelStore.from_env(model_dir)
     store.manifest.get(name)
     split = parts_of(name)
-    rknn_class = rknn_toolkit_class()
     parts = split(store.files(name))
-    with tempfile.TemporaryDirectory(prefix="hclt-rknn-") as workdir:
-        results = export_parts(parts, rknn_class, options, Path(workdir))
+    with start_toolkit() as toolkit, tempfile.TemporaryDirectory(prefix="hclt-rknn-") as workdir:
+        results = export_parts(parts, toolkit.rknn_class(), options, Path(workdir), toolkit.version)
     Console(highlight=False).print(_export_table(results))
+    for line in _blame_lines(results):
+        click.echo(line)
     failed = [r for r in results if r.passed is False]
     if failed:
         worst = min((a for r in failed for a in r.check.agreements), key=lambda a: a.cosine_min)  # type: ignore[union-attr]
@@ -300,6 +305,20 @@ def _export_table(results: list[PartExport]) -> Table:
                 verdict if index == 0 else Text(""),
             )
     return table
+
+
+def _blame_lines(results: list[PartExport]) -> list[str]:
+    """Per checked build, the layer the toolkit's own analysis blames most, where one
+    loses anything measurable."""
+    lines = []
+    for result in results:
+        blamed = result.check.blamed if result.check else None
+        if blamed is not None and blamed.single_cosine < BLAME_BELOW:
+            lines.append(
+                f"{result.path.name}: the toolkit's analysis (worst sample) loses most at {blamed.layer} "
+                f"(that layer alone: cosine {blamed.single_cosine:.5f}; output {blamed.output_cosine:.5f})"
+            )
+    return lines
 
 
 def _check_caption(results: list[PartExport]) -> str:

@@ -41,12 +41,17 @@ def agreement(
     for ref, got in zip(reference, converted, strict=True):
         if ref.shape != got.shape:
             raise ValueError(f"output {output}: shape {got.shape}, expected {ref.shape}")
-        a, b = ref.astype(np.float64).ravel(), got.astype(np.float64).ravel()
-        norms = np.linalg.norm(a) * np.linalg.norm(b)
-        cosines.append(float(a @ b / norms) if norms > 0 else float(np.array_equal(a, b)))
-        diffs.append(float(np.abs(a - b).max()))
-        peaks.append(float(np.abs(a).max()))
+        cosines.append(cosine(ref, got))
+        diffs.append(float(np.abs(ref.astype(np.float64) - got).max()))
+        peaks.append(float(np.abs(ref).max()))
     return Agreement(output, min(cosines), max(diffs), max(peaks), len(reference))
+
+
+def cosine(reference: np.ndarray, converted: np.ndarray) -> float:
+    """Cosine similarity of two arrays of the same size (1 for two zero arrays)."""
+    a, b = reference.astype(np.float64).ravel(), converted.astype(np.float64).ravel()
+    norms = np.linalg.norm(a) * np.linalg.norm(b)
+    return float(a @ b / norms) if norms > 0 else float(np.array_equal(a, b))
 
 
 def passes(agreements: Sequence[Agreement], precision: str) -> bool:

@@ -1,21 +1,24 @@
 """Convert a detector's networks to ``.rknn`` for the RK3588 and check them.
 
-One ``RKNN`` toolkit object per part (:class:`~hclt_cli.runtime.backends.ModelPart`):
-``config`` → ``load_onnx`` → ``build`` → ``export_rknn``, then, when the toolkit's PC
-simulator starts, ``init_runtime`` → ``inference`` on sample crops, compared with
-onnxruntime on the very same ONNX (:mod:`~hclt_cli.export.compare`), and ``release``.
+One ``RKNN`` toolkit object per part (:class:`~hclt_cli.runtime.backends.ModelPart`),
+built by :func:`~hclt_cli.runtime.rknn_build.build` and exported, its build recipe
+written beside it (so the simulator backend can build the same model); then, when the
+toolkit's PC simulator starts, ``init_runtime`` → ``inference`` on sample crops,
+compared with onnxruntime on the very same ONNX (:mod:`~hclt_cli.export.compare`), the
+toolkit's own per-layer analysis of the worst sample (:mod:`~hclt_cli.export.analysis`),
+and ``release``.
 
 * Image parts are built with ``mean 0, std 1``: NanoTrack takes raw pixels, and the
   runtime feeds NHWC ``uint8`` (:mod:`hclt_cli.runtime.rknn`). The check feeds the
-  simulator through the same conversion, so it tests the runtime's convention too.
+  simulator through the same conversion, so it tests the runtime's convention too. The
+  toolkit's ``inference`` takes no ``data_type`` (the board's ``RKNNLite`` does): it
+  reads the arrays' own dtype.
 * The NPU compiler wants fixed shapes. The upstream backbone is fixed at 255; the
-  template part gets a copy fixed at 127, made with the ``onnx`` package in the work
-  folder (:func:`~hclt_cli.runtime.onnx.load_with_fixed_input`). The downloaded files
-  are never modified.
+  template part gets a copy fixed at 127 in the work folder. The downloaded files are
+  never modified.
 * ``int8`` applies to the search backbone only, calibrated on crops of the user's own
-  frames (:mod:`~hclt_cli.export.samples`), saved as ``.npy`` in the ONNX input layout
-  (NCHW float32, batch of 1), which the toolkit's dataset list accepts for ONNX models.
-  The check then uses other frames of the same folder.
+  frames (:mod:`~hclt_cli.export.samples`); the check then uses other frames of the same
+  folder.
 
 Each ``.rknn`` is written beside its final name and moved into place, so a failed build
 never leaves a half-written model the runtime could load.
@@ -25,31 +28,34 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import onnx
 
 from hclt_cli.detectors.base import ModelFiles
 from hclt_cli.detectors.nanotrack import crop_blob, model_parts
-from hclt_cli.errors import InputError, ModelError, OutputError
-from hclt_cli.export.compare import Agreement, agreement, passes
+from hclt_cli.errors import InputError, ModelError, OutputError, first_line
+from hclt_cli.export.analysis import Blame, blamed_layer
+from hclt_cli.export.compare import Agreement, agreement, cosine, passes
 from hclt_cli.export.samples import CropPair, crop_pairs, read_frames, synthetic_frames
 from hclt_cli.export.toolkit import ExportError
 from hclt_cli.runtime.backends import ModelPart, rknn_precision
 from hclt_cli.runtime.config import RuntimeConfig
-from hclt_cli.runtime.onnx import (
-    graph_tensors,
-    load_model,
-    load_with_dynamic_input,
-    load_with_fixed_input,
-    make_session,
-)
+from hclt_cli.runtime.onnx import graph_tensors, load_model, load_with_dynamic_input, make_session
 from hclt_cli.runtime.rknn import input_data_type, nhwc_inputs, rknn_file
+from hclt_cli.runtime.rknn_build import (
+    BuildError,
+    BuildRecipe,
+    build,
+    fixed_source,
+    save_calibration,
+    sha256_of,
+    write_dataset,
+    write_recipe,
+)
 
-TARGET_PLATFORM = "rk3588"
 QUANT_ALGORITHMS = ("normal", "mmse")
 
 RKNN_MODELS: dict[str, Callable[[ModelFiles], tuple[ModelPart, ...]]] = {
@@ -96,6 +102,8 @@ class Check:
     """Where the sample inputs came from, as the report says it."""
     agreements: tuple[Agreement, ...] = ()
     skipped: str | None = None
+    blamed: Blame | None = None
+    """The layer the toolkit's accuracy analysis blames, on the worst sample."""
 
 
 @dataclass(frozen=True)
@@ -126,12 +134,15 @@ def parts_of(name: str) -> Callable[[ModelFiles], tuple[ModelPart, ...]]:
 
 
 def export_parts(
-    parts: Sequence[ModelPart], rknn_class: Any, options: ExportOptions, workdir: Path
+    parts: Sequence[ModelPart], rknn_class: Any, options: ExportOptions, workdir: Path, toolkit_version: str
 ) -> list[PartExport]:
-    """Convert every part (in order), writing ``<model dir>/rknn/<stem>.<precision>.rknn``.
+    """Convert every part (in order), writing ``<model dir>/rknn/<stem>.<precision>.rknn``
+    and its build recipe.
 
-    ``rknn_class`` is ``rknn.api.RKNN`` (a stand-in with its methods in tests);
-    ``workdir`` holds the fixed-size ONNX copies and the calibration dataset.
+    ``rknn_class`` makes ``rknn.api.RKNN`` objects (in the toolkit's worker; a stand-in
+    with its methods in tests); ``workdir`` holds the fixed-size ONNX copies, the
+    calibration dataset and the toolkit's analyses; ``toolkit_version`` goes into the
+    recipes.
     """
     workdir.mkdir(parents=True, exist_ok=True)
     calib_frames, check_frames, samples_from = _frames(options)
@@ -140,11 +151,22 @@ def export_parts(
     results = []
     for part in parts:
         precision = rknn_precision(part.role, options.int8)
-        source = _fixed_source(part, workdir)
-        dataset = (
-            _write_dataset(part, crop_pairs(calib_frames, options.crops_per_frame, seed=5), workdir)
+        image_input = part.image.name if part.image else None
+        image_side = part.image.side if part.image else None
+        source = fixed_source(part.onnx, image_input, image_side, workdir)
+        calibration = (
+            [crop_blob(getattr(pair, part.role)) for pair in crop_pairs(calib_frames, options.crops_per_frame, seed=5)]
             if precision == "int8"
-            else None
+            else []
+        )
+        recipe = BuildRecipe(
+            source=part.onnx.name,
+            source_sha256=sha256_of(part.onnx),
+            image_input=image_input,
+            image_side=image_side,
+            quantize=precision == "int8",
+            quant_algorithm=options.quant_algorithm,
+            toolkit=toolkit_version,
         )
         out = rknn_file(part.onnx, part.rknn_stem, precision)
         check = _convert(
@@ -152,9 +174,9 @@ def export_parts(
             part,
             source,
             out,
-            precision,
-            dataset,
-            options,
+            recipe,
+            calibration,
+            workdir,
             samples.get(part.role),
             f"{len(check_pairs)} {samples_from}",
         )
@@ -195,84 +217,42 @@ def _sample_feeds(parts: Sequence[ModelPart], pairs: list[CropPair]) -> dict[str
     return feeds
 
 
-def _fixed_source(part: ModelPart, workdir: Path) -> Path:
-    """The ONNX to convert: the file itself when its image input already has the
-    part's size, else a copy fixed at that size in ``workdir``."""
-    if part.image is None:
-        return part.onnx
-    inputs, _ = graph_tensors(load_model(part.onnx))
-    shape = next(info.shape for info in inputs if info.name == part.image.name)
-    if tuple(shape[2:]) == (part.image.side, part.image.side):
-        return part.onnx
-    path = workdir / f"{part.rknn_stem}.onnx"
-    onnx.save(load_with_fixed_input(part.onnx, part.image.name, part.image.side), path)
-    return path
-
-
-def _write_dataset(part: ModelPart, pairs: list[CropPair], workdir: Path) -> Path:
-    """The toolkit's calibration list: one ``.npy`` path per line."""
-    folder = workdir / f"dataset_{part.rknn_stem}"
-    folder.mkdir()
-    lines = []
-    for index, pair in enumerate(pairs):
-        path = folder / f"{index:04d}.npy"
-        np.save(path, crop_blob(getattr(pair, part.role)))
-        lines.append(str(path))
-    listing = folder / "dataset.txt"
-    listing.write_text("\n".join(lines) + "\n")
-    return listing
-
-
 def _convert(
     rknn_class: Any,
     part: ModelPart,
     source: Path,
     out: Path,
-    precision: str,
-    dataset: Path | None,
-    options: ExportOptions,
+    recipe: BuildRecipe,
+    calibration: list[np.ndarray],
+    workdir: Path,
     samples: list[Feed] | None,
     samples_from: str,
 ) -> Check | None:
     rknn = rknn_class(verbose=False)
     try:
-        if part.image is not None:
-            rknn.config(
-                mean_values=[[0, 0, 0]],
-                std_values=[[1, 1, 1]],
-                quantized_algorithm=options.quant_algorithm,
-                target_platform=TARGET_PLATFORM,
-            )
-        else:
-            rknn.config(target_platform=TARGET_PLATFORM)
-        _step(out, "load_onnx", rknn.load_onnx(model=str(source)))
-        quantise = precision == "int8"
-        _step(
-            out,
-            "build",
-            rknn.build(do_quantization=quantise, dataset=str(dataset) if quantise else None),
-        )
+        dataset = write_dataset(calibration, workdir / f"dataset_{part.rknn_stem}") if recipe.quantize else None
+        try:
+            build(rknn, source, recipe, dataset)
+        except BuildError as err:
+            raise ExportError(f"cannot make {out.name}: {err}") from None
         _export(rknn, out)
+        if recipe.quantize:
+            recipe = replace(recipe, calibration=save_calibration(out, calibration))
+        write_recipe(out, recipe)
         if samples is None:
             return None
-        return _check(rknn, part, source, samples, samples_from)
+        return _check(rknn, part, source, samples, samples_from, workdir / f"analysis_{part.rknn_stem}")
     finally:
         rknn.release()
-
-
-def _step(out: Path, name: str, ret: int) -> None:
-    if ret != 0:
-        raise ExportError(
-            f"rknn-toolkit2 failed to make {out.name}: {name} returned {ret} "
-            "(its log above says why)"
-        )
 
 
 def _export(rknn: Any, out: Path) -> None:
     part_file = out.with_name(out.name + ".part")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        _step(out, "export_rknn", rknn.export_rknn(str(part_file)))
+        ret = rknn.export_rknn(str(part_file))
+        if ret != 0:
+            raise ExportError(f"rknn-toolkit2 failed to write {out.name}: export_rknn returned {ret}")
         os.replace(part_file, out)
     except OSError as err:
         raise OutputError(
@@ -282,13 +262,14 @@ def _export(rknn: Any, out: Path) -> None:
 
 
 def _check(
-    rknn: Any, part: ModelPart, source: Path, samples: list[Feed], samples_from: str
+    rknn: Any, part: ModelPart, source: Path, samples: list[Feed], samples_from: str, analysis: Path
 ) -> Check:
-    """Run ``samples`` through the simulator and through onnxruntime on ``source``."""
+    """Run ``samples`` through the simulator and through onnxruntime on ``source``, and
+    the toolkit's analysis on the sample whose first output agrees least."""
     try:
         ret = rknn.init_runtime()
     except Exception as err:  # noqa: BLE001 - the toolkit raises bare RuntimeErrors (no adb...)
-        return Check(samples_from, skipped=f"the simulator did not start ({err})")
+        return Check(samples_from, skipped=f"the simulator did not start ({first_line(err)})")
     if ret != 0:
         return Check(
             samples_from, skipped=f"the simulator did not start (init_runtime returned {ret})"
@@ -300,9 +281,7 @@ def _check(
     ref_outputs, got_outputs = [], []
     for feed in samples:
         ref_outputs.append(reference.run(None, feed))
-        got = rknn.inference(
-            inputs=nhwc_inputs(feed, inputs, data_type), data_type=data_type, data_format="nhwc"
-        )
+        got = rknn.inference(inputs=nhwc_inputs(feed, inputs, data_type), data_format="nhwc")
         if got is None or len(got) != len(outputs):
             raise ExportError(
                 f"the simulator gave no usable outputs for {source.name} ({part.role})"
@@ -315,4 +294,6 @@ def _check(
         )
     except ValueError as err:
         raise ExportError(f"{part.rknn_stem}: {err}") from None
-    return Check(samples_from, agreements)
+    worst = int(np.argmin([cosine(r[0], g[0]) for r, g in zip(ref_outputs, got_outputs, strict=True)]))
+    blamed = blamed_layer(rknn, samples[worst], [info.name for info in inputs], analysis)
+    return Check(samples_from, agreements, blamed=blamed)

@@ -10,7 +10,10 @@ decides what that means:
   the 127 template and the 255 search crop, as upstream does;
 * ``rknn``: every part is its own fixed-size ``.rknn`` (:func:`rknn_path`), pinned to
   the NPU core the profile gives its role. Names and shapes still come from the ONNX,
-  which the store has already verified, so the detector sees the same tensors.
+  which the store has already verified, so the detector sees the same tensors;
+* ``rknn-sim``: the same ``.rknn`` builds, through the same session, in the toolkit's
+  PC simulator (:mod:`~hclt_cli.runtime.simulator`), so the board's models can be
+  scored without a board.
 """
 
 from __future__ import annotations
@@ -77,12 +80,17 @@ def open_sessions(parts: Sequence[ModelPart], runtime: RuntimeConfig) -> dict[Ro
 
     Raises :class:`ConfigError` for an unknown backend or a missing
     ``rknn-toolkit-lite2``, :class:`ModelMissingError` for a ``.rknn`` not yet
-    converted, and the backends' own load errors.
+    converted (or its build recipe, for the simulator), and the backends' own load
+    errors.
     """
     if runtime.backend == "onnxruntime":
         return _onnxruntime_sessions(parts, runtime)
     if runtime.backend == "rknn":
-        return _rknn_sessions(parts, runtime)
+        return _rknn_sessions(parts, runtime, rknnlite_class())
+    if runtime.backend == "rknn-sim":
+        from hclt_cli.runtime.simulator import SimulatorLite
+
+        return _rknn_sessions(parts, runtime, SimulatorLite)
     raise ConfigError(f"backend {runtime.backend!r} is not one of {', '.join(BACKENDS)}")
 
 
@@ -99,8 +107,7 @@ def _onnxruntime_sessions(
     return sessions
 
 
-def _rknn_sessions(parts: Sequence[ModelPart], runtime: RuntimeConfig) -> dict[Role, Session]:
-    lite_class = rknnlite_class()
+def _rknn_sessions(parts: Sequence[ModelPart], runtime: RuntimeConfig, lite_class: object) -> dict[Role, Session]:
     sessions: dict[Role, Session] = {}
     try:
         for part in parts:

@@ -14,9 +14,10 @@ from typing import TYPE_CHECKING, Literal
 if TYPE_CHECKING:
     from hclt_cli.params import RuntimeParams
 
-BACKENDS = ("onnxruntime", "rknn")
-"""What ``RuntimeParams.backend`` may name: onnxruntime on every CPU, or the Rockchip NPU
-through ``rknn-toolkit-lite2``."""
+BACKENDS = ("onnxruntime", "rknn", "rknn-sim")
+"""What ``RuntimeParams.backend`` may name: onnxruntime on every CPU, the Rockchip NPU
+through ``rknn-toolkit-lite2``, or the same ``.rknn`` builds in ``rknn-toolkit2``'s PC
+simulator (no board needed; the toolkit's environment is)."""
 
 Role = Literal["template", "search", "head"]
 """The networks of a Siamese RD, by what they do: embed the template once, embed each
