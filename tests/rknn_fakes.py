@@ -1,9 +1,10 @@
 """Stand-ins for Rockchip's ``RKNNLite`` (board runtime) and ``RKNN`` (converter) that
 run onnxruntime underneath.
 
-Their methods have the documented signatures (rknn-toolkit-lite2 2.5.0
-``rknn_lite.py``, rk3588.md §2.1; rknn-toolkit2 API reference), with no ``**kwargs``, so
-a call hclt makes with a wrong keyword fails here as it would on a board. A fake
+Their methods have the signatures of rknn-toolkit-lite2 2.5.0 (``rknn_lite.py``) and of
+rknn-toolkit2 2.5.0's ``rknn/api/rknn.py`` as installed from PyPI (whose ``inference``
+has no ``data_type``: it reads the arrays' dtype), with no ``**kwargs``, so a call hclt
+makes with a wrong keyword fails here as it would with the real ones. A fake
 "compiled" model is simply the ONNX bytes the converter loaded: ``FakeRKNN.export_rknn``
 writes them and ``FakeRKNNLite.load_rknn`` reads them back, so a conversion followed by
 a board run executes the very graphs hclt produced (the fixed-127 copy included).
@@ -38,7 +39,7 @@ def _run_nhwc(
 ) -> list[np.ndarray]:
     if data_format != "nhwc":
         raise AssertionError(f"hclt must feed NHWC, got data_format={data_format!r}")
-    if data_type is None or any(x.dtype != np.dtype(data_type) for x in inputs):
+    if data_type not in ("uint8", "float32") or any(x.dtype != np.dtype(data_type) for x in inputs):
         raise AssertionError(f"data_type {data_type!r} does not match {[x.dtype for x in inputs]}")
     names = [arg.name for arg in session.get_inputs()]
     feeds = {
@@ -153,6 +154,14 @@ def write_builds(model_folder: Path) -> None:
 class FakeRKNN:
     """``rknn.api.RKNN``: the converter with its PC simulator."""
 
+    NPU_CORE_AUTO = 0x0
+    NPU_CORE_0 = 0x1
+    NPU_CORE_1 = 0x2
+    NPU_CORE_2 = 0x4
+    NPU_CORE_0_1 = 0x3
+    NPU_CORE_0_1_2 = 0x7
+    NPU_CORE_ALL = 0xFFFF
+
     build_ret = 0
     simulator_ret = 0
     output_noise = 0.0
@@ -164,6 +173,7 @@ class FakeRKNN:
         self.build_args: dict | None = None
         self.dataset: list[np.ndarray] = []
         self.exported: str | None = None
+        self.analysed: list[np.ndarray] | None = None
         self.inferences = 0
         self.released = 0
         self._session: ort.InferenceSession | None = None
@@ -173,13 +183,14 @@ class FakeRKNN:
         self,
         mean_values=None,
         std_values=None,
-        quant_img_RGB2BGR=False,
         quantized_dtype="w8a8",
         quantized_algorithm="normal",
         quantized_method="channel",
+        quantized_hybrid_level=0,
         target_platform=None,
+        quant_img_RGB2BGR=False,
+        float_dtype="float16",
         optimization_level=3,
-        dynamic_input=None,
     ):
         self.config_args = {
             "mean_values": mean_values,
@@ -194,38 +205,51 @@ class FakeRKNN:
         self.onnx = Path(model).read_bytes()
         return 0
 
-    def build(self, do_quantization=True, dataset=None, rknn_batch_size=None):
+    def build(self, do_quantization=True, dataset=None, rknn_batch_size=None, auto_hybrid=False):
         self.build_args = {"do_quantization": do_quantization, "dataset": dataset}
         if do_quantization:
             lines = Path(dataset).read_text().split()
             self.dataset = [np.load(line) for line in lines]
         return self.build_ret
 
-    def export_rknn(self, export_path, cpp_gen_cfg=False):
+    def export_rknn(self, export_path):
         Path(export_path).write_bytes(self.onnx)
         self.exported = export_path
+        return 0
+
+    def accuracy_analysis(self, inputs, output_dir="./snapshot", target=None, device_id=None):
+        """Writes ``error_analysis.txt`` in the toolkit's layout: one layer, whose
+        single-layer cosine falls with ``output_noise``."""
+        self.analysed = [np.load(path) for path in inputs]
+        single = 0.9995 - self.output_noise / 10
+        folder = Path(output_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "error_analysis.txt").write_text(
+            "layer_name    simulator_error\n"
+            "[Input] input                  1.00000 | 0.00000   1.00000 | 0.00000\n"
+            "[Conv] /fake/Conv_output_0     \n"
+            f"[Relu] /fake/Relu_output_0     {single:.5f} | 4.20000   {single:.5f} | 4.20000\n"
+        )
         return 0
 
     def init_runtime(
         self,
         target=None,
-        target_sub_class=None,
         device_id=None,
         perf_debug=False,
         eval_mem=False,
         async_mode=False,
-        core_mask=0,
+        core_mask=NPU_CORE_AUTO,
+        fallback_prior_device="cpu",
     ):
         if self.simulator_ret != 0:
             return self.simulator_ret
         self._session = _ort(self.onnx)
         return 0
 
-    def inference(
-        self, inputs, data_type=None, data_format=None, inputs_pass_through=None, get_frame_id=False
-    ):
+    def inference(self, inputs, data_format=None, inputs_pass_through=None, get_frame_id=False):
         self.inferences += 1
-        outputs = _run_nhwc(self._session, inputs, data_type, data_format)
+        outputs = _run_nhwc(self._session, inputs, inputs[0].dtype.name, data_format)
         if not self.output_noise:
             return outputs
         rng = np.random.default_rng(self.inferences)
@@ -256,5 +280,26 @@ def install_lite(monkeypatch: pytest.MonkeyPatch, cls: type) -> None:
     install(monkeypatch, "rknnlite", "RKNNLite", cls)
 
 
+class FakeToolkitProcess:
+    """:class:`~hclt_cli.runtime.toolkit_process.ToolkitProcess` with the fake toolkit
+    in this process instead of a worker."""
+
+    version = "2.5.0 (fake)"
+
+    def __init__(self, cls: type) -> None:
+        self._cls = cls
+
+    def rknn_class(self) -> type:
+        return self._cls
+
+    def __enter__(self) -> FakeToolkitProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+
 def install_toolkit(monkeypatch: pytest.MonkeyPatch, cls: type) -> None:
-    install(monkeypatch, "rknn", "RKNN", cls)
+    """``export-rknn`` and the simulator backend get ``cls`` as their toolkit."""
+    monkeypatch.setattr("hclt_cli.cli.models_cmd.start_toolkit", lambda: FakeToolkitProcess(cls))
+    monkeypatch.setattr("hclt_cli.runtime.simulator.shared_toolkit", lambda: FakeToolkitProcess(cls))

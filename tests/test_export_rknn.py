@@ -1,9 +1,10 @@
-"""``hclt models export-rknn``: the missing-toolkit message as a user sees it, and the
+"""``hclt models export-rknn``: the missing-toolkit messages as a user sees them, and the
 conversion and check flow against a fake ``rknn.api.RKNN`` (tests/rknn_fakes.py) whose
 "compiled" models are the ONNX graphs it was given, run by onnxruntime.
 
-rknn-toolkit2 is not installed here, so no test converts a real model or runs the real
-simulator; they pin what hclt asks the toolkit for and what it does with the answers.
+These pin what hclt asks the toolkit for and what it does with the answers, in
+milliseconds; tests/test_rknn_toolkit.py converts with the real toolkit and runs its
+simulator.
 """
 
 from __future__ import annotations
@@ -26,9 +27,13 @@ from hclt_cli.detectors.base import get_spec
 from hclt_cli.detectors.nanotrack import model_parts
 from hclt_cli.errors import InputError
 from hclt_cli.export.convert import ExportOptions, export_parts
-from hclt_cli.export.toolkit import ExportError, ToolkitMissingError, rknn_toolkit_class
+from hclt_cli.export.toolkit import ExportError, start_toolkit
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.runtime.rknn_build import read_recipe
+from hclt_cli.runtime.toolkit_process import ToolkitMissingError
+
+FAKE_VERSION = rknn_fakes.FakeToolkitProcess.version
 
 
 def sha256(path: Path) -> str:
@@ -72,16 +77,15 @@ def hclt_subprocess(*args: str, model_dir: Path) -> subprocess.CompletedProcess[
 def test_without_the_toolkit_the_command_says_how_to_get_it(models: Path):
     result = hclt_subprocess("export-rknn", "nanotrack_v2", model_dir=models)
     assert result.returncode == 2
+    assert result.returncode == 2
     assert result.stderr.startswith("hclt: error: ") and result.stderr.count("\n") == 1, (
         result.stderr
     )
     assert "Traceback" not in result.stderr and result.stdout == ""
     for fragment in (
-        "rknn-toolkit2",
-        "not installed",
-        "separate virtualenv",
-        "pip install rknn-toolkit2",
-        "3.12",
+        "rknn-toolkit2 is not installed here and HCLT_RKNN_TOOLKIT is not set",
+        "python -m hclt_cli.runtime.toolkit_env DIR",
+        "set HCLT_RKNN_TOOLKIT=DIR",
     ):
         assert fragment in result.stderr
     assert not (models / "nanotrack_v2" / "rknn").exists()
@@ -90,35 +94,51 @@ def test_without_the_toolkit_the_command_says_how_to_get_it(models: Path):
 def test_a_toolkit_that_cannot_import_torch_is_reported_as_such(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
-    package = tmp_path / "site" / "rknn"
-    package.mkdir(parents=True)
-    (package / "__init__.py").write_text("")
-    (package / "api.py").write_text(
-        "raise ModuleNotFoundError(\"No module named 'torch'\", name='torch')\n"
-    )
-    monkeypatch.syspath_prepend(str(tmp_path / "site"))
-    for name in ("rknn", "rknn.api"):
-        monkeypatch.delitem(sys.modules, name, raising=False)
-    try:
-        with pytest.raises(ToolkitMissingError) as err:
-            rknn_toolkit_class()
-    finally:
-        for name in ("rknn", "rknn.api"):
-            sys.modules.pop(name, None)
-    assert "installed but does not import (No module named 'torch')" in str(err.value)
-    assert "\n" not in str(err.value)
+    """The worker really starts (in an "environment" whose rknn.api fails to import torch,
+    as an install without torch does) and its import error becomes the one line."""
+    site = tmp_path / "site" / "rknn"
+    site.mkdir(parents=True)
+    (site / "__init__.py").write_text("")
+    (site / "api.py").write_text("raise ModuleNotFoundError(\"No module named 'torch'\", name='torch')\n")
+    venv = tmp_path / "toolkit-env"
+    (venv / "bin").mkdir(parents=True)
+    python = venv / "bin" / "python"
+    python.write_text(f"#!/bin/sh\nPYTHONPATH={site.parent} exec {sys.executable} \"$@\"\n")
+    python.chmod(0o755)
+    monkeypatch.setenv("HCLT_RKNN_TOOLKIT", str(venv))
+    with pytest.raises(ToolkitMissingError) as err:
+        start_toolkit()
+    message = str(err.value)
+    assert message.startswith(f"rknn-toolkit2 does not start with {python} (")
+    assert "ModuleNotFoundError: No module named 'torch'" in message and "\n" not in message
+
+
+def test_a_toolkit_path_that_is_not_an_environment_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setenv("HCLT_RKNN_TOOLKIT", str(tmp_path / "nowhere"))
+    with pytest.raises(ToolkitMissingError, match="is neither a virtualenv nor a Python"):
+        start_toolkit()
 
 
 def test_fp16_export_writes_three_builds_and_checks_them(files: dict[str, Path], tmp_path: Path):
     toolkit = rknn_fakes.toolkit_class()
     before = {role: sha256(path) for role, path in files.items()}
-    results = export_parts(model_parts(files), toolkit, ExportOptions(), tmp_path / "work")
+    results = export_parts(model_parts(files), toolkit, ExportOptions(), tmp_path / "work", FAKE_VERSION)
     rknn_dir = files["backbone"].parent / "rknn"
     assert sorted(p.name for p in rknn_dir.iterdir()) == [
         "backbone_127.fp16.rknn",
+        "backbone_127.fp16.rknn.json",
         "backbone_255.fp16.rknn",
+        "backbone_255.fp16.rknn.json",
         "head.fp16.rknn",
+        "head.fp16.rknn.json",
     ]  # and no .part left over
+    template_recipe = read_recipe(rknn_dir / "backbone_127.fp16.rknn")
+    assert (template_recipe.source, template_recipe.image_input, template_recipe.image_side) == (
+        "backbone.onnx", "input", 127)
+    assert template_recipe.source_sha256 == before["backbone"] and template_recipe.toolkit == FAKE_VERSION
+    assert not template_recipe.quantize and template_recipe.calibration is None
+    head_recipe = read_recipe(rknn_dir / "head.fp16.rknn")
+    assert (head_recipe.source, head_recipe.image_input, head_recipe.image_side) == ("head.onnx", None, None)
     assert [(r.part.role, r.precision, r.path.name) for r in results] == [
         ("template", "fp16", "backbone_127.fp16.rknn"),
         ("search", "fp16", "backbone_255.fp16.rknn"),
@@ -157,6 +177,10 @@ def test_fp16_export_writes_three_builds_and_checks_them(files: dict[str, Path],
             assert agreement.cosine_min > 0.999999 and agreement.max_abs_diff < 1e-3
     assert [a.output for a in results[2].check.agreements] == ["output1", "output2"]
     assert search.inferences == 8
+    # the toolkit's own analysis ran on one sample, fed in the ONNX layout
+    assert [a.shape for a in search.analysed] == [(1, 3, 255, 255)]
+    assert [a.shape for a in head.analysed] == [(1, 48, 8, 8), (1, 48, 16, 16)]
+    assert results[1].check.blamed.layer == "[Relu] /fake/Relu_output_0"
 
 
 def test_exported_builds_run_the_detector_like_onnxruntime(
@@ -164,7 +188,7 @@ def test_exported_builds_run_the_detector_like_onnxruntime(
 ):
     """Conversion → board runtime, end to end through the fakes."""
     export_parts(
-        model_parts(files), rknn_fakes.toolkit_class(), ExportOptions(check=False), tmp_path / "w"
+        model_parts(files), rknn_fakes.toolkit_class(), ExportOptions(check=False), tmp_path / "w", FAKE_VERSION
     )
     rknn_fakes.install_lite(monkeypatch, rknn_fakes.lite_class())
     frame = cv2.imread(str(frames_dir / "0001.jpg"))
@@ -187,7 +211,7 @@ def test_int8_quantises_only_the_search_backbone_on_crops_of_the_users_frames(
 ):
     toolkit = rknn_fakes.toolkit_class()
     options = ExportOptions(int8=True, calibration=frames_dir, quant_algorithm="normal")
-    results = export_parts(model_parts(files), toolkit, options, tmp_path / "work")
+    results = export_parts(model_parts(files), toolkit, options, tmp_path / "work", FAKE_VERSION)
     assert [r.path.name for r in results] == [
         "backbone_127.fp16.rknn",
         "backbone_255.int8.rknn",
@@ -210,6 +234,13 @@ def test_int8_quantises_only_the_search_backbone_on_crops_of_the_users_frames(
     assert len({blob.tobytes() for blob in search.dataset}) == 12
     assert results[1].check.samples == f"4 crops of frames in {frames_dir}"
     assert search.inferences == 4
+    # the crops it was calibrated on are kept beside the build, for the simulator
+    recipe = read_recipe(results[1].path)
+    assert recipe.quantize and recipe.quant_algorithm == "normal"
+    assert recipe.calibration == "backbone_255.int8.calibration.npz"
+    with np.load(results[1].path.with_name(recipe.calibration)) as stored:
+        kept = stored["samples"]
+    assert kept.dtype == np.uint8 and np.array_equal(kept.astype(np.float32), np.concatenate(search.dataset))
 
 
 def test_a_build_that_disagrees_fails_the_command(
@@ -227,6 +258,8 @@ def test_a_build_that_disagrees_fails_the_command(
         and err.count("\n") == 1
     )
     assert "FAILED" in out and "backbone_127.fp16.rknn" in out
+    blame = "backbone_255.fp16.rknn: the toolkit's analysis (worst sample) loses most at [Relu] /fake/Relu_output_0"
+    assert blame in out
 
 
 def test_without_a_simulator_the_builds_are_written_and_the_check_says_skipped(
@@ -251,10 +284,10 @@ def test_a_refused_build_is_one_line_and_leaves_no_file(files: dict[str, Path], 
             rknn_fakes.toolkit_class(build_ret=-1),
             ExportOptions(),
             tmp_path / "w",
+            FAKE_VERSION,
         )
     assert str(err.value) == (
-        "rknn-toolkit2 failed to make backbone_127.fp16.rknn: build returned -1 "
-        "(its log above says why)"
+        "cannot make backbone_127.fp16.rknn: rknn-toolkit2 cannot build backbone_127.onnx: build returned -1"
     )
     assert not list((files["backbone"].parent).rglob("*.rknn*"))
 
@@ -265,16 +298,21 @@ def test_option_errors(frames_dir: Path, tmp_path: Path):
     empty = tmp_path / "empty"
     empty.mkdir()
     with pytest.raises(InputError, match="no images"):
-        export_parts([], rknn_fakes.toolkit_class(), ExportOptions(calibration=empty), tmp_path)
+        export_parts([], rknn_fakes.toolkit_class(), ExportOptions(calibration=empty), tmp_path, FAKE_VERSION)
     with pytest.raises(InputError, match="is not a directory"):
         export_parts(
             [],
             rknn_fakes.toolkit_class(),
             ExportOptions(calibration=frames_dir / "0001.jpg"),
             tmp_path,
+            FAKE_VERSION,
         )
 
 
 def test_models_without_an_npu_path_are_refused_before_the_toolkit(models: Path):
     result = hclt_subprocess("export-rknn", "vittrack_2023", model_dir=models)
-    assert result.returncode == 2 and "vittrack_2023 has no NPU path yet" in result.stderr
+    assert result.returncode == 2 and result.stderr.count("\n") == 1
+    assert "not vittrack_2023: its network builds with rknn-toolkit2 2.5.0" in result.stderr
+    assert "its detector does not run on the NPU backends yet" in result.stderr
+    result = hclt_subprocess("export-rknn", "lightfc_w8a8", model_dir=models)
+    assert result.returncode == 2 and "E build: Missing quantization parameters" in result.stderr

@@ -52,6 +52,11 @@ def test_list_shows_every_real_model_verified(model_dir: Path, converted_cache: 
     for name in ("nanotrack_v1", "nanotrack_v3", "vittrack_2023", "fear_xs", "lighttrack_m"):
         assert name in result.stdout
     assert "Apache-2.0" in result.stdout and "MIT" in result.stdout
+    # which models convert for the RK3588, and for the others why not, in the toolkit's words
+    assert result.stdout.count("export-rknn") == 3
+    assert "lighttrack_m on the RK3588: rknn-toolkit2 2.5.0 aborts" in result.stdout
+    assert "Not Support Dtype: 2" in result.stdout
+    assert "lightfc_w8a8 on the RK3588: rknn-toolkit2 2.5.0 refuses its quantised (QDQ) graph" in result.stdout
 
 
 def test_verify_passes_on_the_real_models(model_dir: Path, converted_cache: Path) -> None:

@@ -34,6 +34,7 @@ from hclt_cli.export.convert import (
     ExportOptions,
     PartExport,
     export_parts,
+    npu_status,
     parts_of,
 )
 from hclt_cli.export.toolkit import ExportError, start_toolkit
@@ -80,7 +81,7 @@ def list_(model_dir: Path | None) -> None:
     store = ModelStore.from_env(model_dir)
     statuses = [store.status(name) for name in store.names]
     table = Table(caption=_roots_caption(store), caption_justify="left")
-    for column in ("name", "tracker", "licence", "files", "where found", "status"):
+    for column in ("name", "tracker", "licence", "files", "where found", "status", "rk3588"):
         table.add_column(column, overflow="fold")
     for status in statuses:
         entry = status.entry
@@ -91,11 +92,15 @@ def list_(model_dir: Path | None) -> None:
             Text("\n".join(f.name for f in entry.files)),
             _where(status),
             _state(status),
+            _npu(status),
         )
     Console(highlight=False).print(table)
     for status in statuses:
         if status.state == "not downloadable" and status.entry.source_note:
             click.echo(f"{status.entry.name}: {status.entry.source_note}")
+    for status in statuses:
+        if npu_status(status.entry.name) != "converts":
+            click.echo(f"{status.entry.name} on the RK3588: {npu_status(status.entry.name)}")
 
 
 @models.command()
@@ -345,6 +350,15 @@ def _where(status: ModelStatus) -> Text:
     if status.location is None:
         return Text("-", style="dim")
     return Text(f"{status.location.kind}: {status.location.folder}")
+
+
+def _npu(status: ModelStatus) -> Text:
+    """Whether export-rknn converts the model, and which builds its folder has."""
+    if npu_status(status.entry.name) != "converts":
+        return Text("no (below)", style="dim")
+    builds = sorted(p.name.removesuffix(".rknn") for p in (status.location.folder / "rknn").glob("*.rknn")) \
+        if status.location is not None else []
+    return Text("export-rknn" + "".join(f"\n{b}" for b in builds), style="green")
 
 
 def _state(status: ModelStatus) -> Text:

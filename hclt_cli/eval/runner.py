@@ -96,8 +96,8 @@ def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
     """What determines a tracker's output, as stored beside its results: its name, the
     package's source (:func:`source_fingerprint`), the library versions, the processor
     (:func:`cpu_identity`), the sha256 of the model files it loads, for a hybrid its
-    full parameters and scheduling clock, and in a real-time evaluation the setting and
-    every modelled cost its steps are charged."""
+    full parameters and scheduling clock, in a real-time evaluation the setting and every
+    modelled cost its steps are charged, and on an NPU backend the builds it runs."""
     from hclt_cli.trackers import HYBRID_PREFIX
 
     config: dict[str, Any] = {"tracker": name, "source": source_fingerprint(), "libraries": library_versions(),
@@ -108,7 +108,11 @@ def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
         config["clock"] = setup.builder.clock(params).describe()
     if setup.realtime is not None:
         config["realtime"] = {**setup.realtime.describe(), "costs": step_costs(name, setup.builder).describe()}
-    config["models"] = _model_digests(setup.builder.detectors_of(name), setup.builder)
+    detectors = setup.builder.detectors_of(name)
+    config["models"] = _model_digests(detectors, setup.builder)
+    if setup.runtime.backend != "onnxruntime":
+        config["runtime"] = {"backend": setup.runtime.backend, "rknn_int8_search": setup.runtime.rknn_int8_search,
+                             "builds": _build_digests(detectors, setup.builder)}
     return json.loads(json.dumps(config))
 
 
@@ -157,6 +161,23 @@ def cpu_identity() -> dict[str, str]:
                   if line.split(":", 1)[0].strip() in ("flags", "Features")), [])
     return {"machine": platform.machine(), "model": model or platform.processor() or "unknown",
             "isa": hashlib.sha256(" ".join(sorted(flags)).encode()).hexdigest()[:16]}
+
+
+def _build_digests(detectors: list[str], builder: TrackerBuilder) -> dict[str, str]:
+    """sha256 of the NPU build records (recipes, calibration crops) in the detectors'
+    ``rknn/`` folders: an RD alone on an NPU backend runs those builds, not its ONNX
+    alone, so a new conversion makes its results again."""
+    from hclt_cli.detectors.base import detector_specs
+
+    specs = detector_specs()
+    digests = {}
+    for name in detectors:
+        spec = specs.get(name)
+        if spec is not None and spec.model:
+            folder = builder.store().folder(spec.model) / "rknn"
+            for path in sorted(folder.glob("*.json")) + sorted(folder.glob("*.npz")):
+                digests[f"{name}/{path.name}"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return digests
 
 
 def _model_digests(detectors: list[str], builder: TrackerBuilder) -> dict[str, list[str]]:

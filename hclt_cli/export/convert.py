@@ -67,6 +67,21 @@ RKNN_MODELS: dict[str, Callable[[ModelFiles], tuple[ModelPart, ...]]] = {
 added here once its detector asks :func:`~hclt_cli.runtime.backends.open_sessions` for
 its sessions)."""
 
+NO_NPU_PATH = {
+    "lightfc_w8a8": "rknn-toolkit2 2.5.0 refuses its quantised (QDQ) graph: \"E build: Missing quantization "
+    "parameters for /backbone/features/features.1/conv/conv.1/Conv_output_0_quantized, leading to ambiguity\"",
+    "lighttrack_m": "rknn-toolkit2 2.5.0 aborts while building its backbones, whose input is uint8 NHWC: "
+    "\"E RKNN: Not Support Dtype: 2. please check precision!\" (its head builds)",
+    "lightfc_fp32": "its five networks build with rknn-toolkit2 2.5.0 (fp16; simulator cosine >= 0.999998 "
+    "against onnxruntime on random inputs), but its detector does not run on the NPU backends yet",
+    "vittrack_2023": "its network builds with rknn-toolkit2 2.5.0 (fp16; simulator cosine >= 0.999998 against "
+    "onnxruntime on random inputs), but its detector does not run on the NPU backends yet",
+    "fear_xs": "its two networks build with rknn-toolkit2 2.5.0 (fp16; simulator cosine >= 0.999999 against "
+    "onnxruntime on random inputs), but its detector does not run on the NPU backends yet",
+}
+"""Why each other model has no ``.rknn`` builds: the toolkit's own words where it refuses
+the model, as measured with the pinned toolkit."""
+
 Feed = dict[str, np.ndarray]
 
 
@@ -127,10 +142,15 @@ def parts_of(name: str) -> Callable[[ModelFiles], tuple[ModelPart, ...]]:
     """How manifest model ``name`` splits into parts; a model without an NPU path is a
     user error, raised before any file is read or any toolkit imported."""
     if name not in RKNN_MODELS:
-        raise ModelError(
-            f"export-rknn converts {', '.join(RKNN_MODELS)}; {name} has no NPU path yet"
-        )
+        raise ModelError(f"export-rknn converts {', '.join(RKNN_MODELS)}, not {name}: {npu_status(name)}")
     return RKNN_MODELS[name]
+
+
+def npu_status(name: str) -> str:
+    """``converts`` for a model ``export-rknn`` converts, else why it does not."""
+    if name in RKNN_MODELS:
+        return "converts"
+    return NO_NPU_PATH.get(name, "it has no NPU path")
 
 
 def export_parts(

@@ -23,7 +23,8 @@ the parent sends to a log file. Requests:
 * ``{"op": "version"}`` → ``{"value": "2.5.0"}``, the installed toolkit's version.
 
 A toolkit exception comes back as ``{"error": "Type: message"}``; the worker lives on.
-End of input ends the worker.
+End of input ends the worker. It ignores Ctrl-C, which the terminal sends to hclt and its
+worker alike: hclt decides how a run ends, and closing the pipe then ends the worker.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import signal
 import struct
 import sys
 from typing import IO, Any
@@ -161,6 +163,7 @@ class _Objects:
 
 
 def main() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     replies = os.fdopen(os.dup(1), "wb")
     requests = os.fdopen(os.dup(0), "rb")
     os.dup2(2, 1)
