@@ -12,6 +12,11 @@ one's range. A per-sequence difference smaller than the RD's own range is a draw
 property of the hybrid.
 
     python benchmarks/init_jitter.py [--rds vittrack,nanotrack-v2] [--jobs 2] [--json out.json]
+        [--sequences MotorRolling,yamaha] [--device rk3588 --param runtime.backend=rknn-sim]
+
+``--device`` and ``--param`` apply to both trackers as in ``hclt eval`` (the profile's
+runtime, with ``rknn`` run on onnxruntime off the board), so the RK3588's simulated
+builds can be jittered like the PC's models.
 
 Models and data come from ``HCLT_MODEL_DIR`` and ``HCLT_DATA_ROOT`` (the converted LightFC
 from the user cache, ``HCLT_CACHE_DIR``). 1 onnxruntime thread per job; the recovery
@@ -23,6 +28,7 @@ from __future__ import annotations
 import argparse
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +36,12 @@ from rich.console import Console
 from rich.progress import MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
+from hclt_cli.device.here import runtime_for_here
 from hclt_cli.eval.datasets import Sequence, discover, read_frame
 from hclt_cli.eval.metrics import sequence_metrics
 from hclt_cli.geometry import Box
 from hclt_cli.io.json_out import write_json
-from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.params import load_profile
 from hclt_cli.trackers import TrackerBuilder
 
 JITTERS = ((0.0, 0.0, 1.0), (0.5, 0.5, 1.0), (-0.5, 0.5, 1.0), (0.0, 0.0, 1.01), (0.0, 0.0, 0.99))
@@ -45,12 +52,14 @@ def jittered(box: Box, dx: float, dy: float, scale: float) -> Box:
     return Box.from_center(box.cx + dx, box.cy + dy, box.w * scale, box.h * scale)
 
 
-def run(job: tuple[str, Sequence]) -> tuple[str, str, list[float]]:
+def run(job: tuple[str, Sequence, str, tuple[tuple[str, str], ...]]) -> tuple[str, str, list[float]]:
     """AUCs of one tracker on one sequence, one per jitter."""
-    name, seq = job
-    runtime = RuntimeConfig(intra_op_threads=1, opencv_threads=1)
+    name, seq, device, overrides = job
+    settings = {"recovery.worker": "inline", **dict(overrides)}
+    runtime, _ = runtime_for_here(load_profile(device).params().with_values(settings))
+    runtime = replace(runtime, intra_op_threads=1, opencv_threads=1)
     runtime.apply_opencv()
-    builder = TrackerBuilder(Path(os.environ["HCLT_MODEL_DIR"]), "pc", (("recovery.worker", "inline"),))
+    builder = TrackerBuilder(Path(os.environ["HCLT_MODEL_DIR"]), device, tuple(settings.items()))
     frames = [read_frame(p) for p in seq.frames]
     aucs = []
     for dx, dy, scale in JITTERS:
@@ -69,10 +78,16 @@ def main() -> None:
     parser.add_argument("--rds", default="vittrack,nanotrack-v2,fear-xs")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--sequences", default=None, help="only these sequences (comma-separated)")
+    parser.add_argument("--device", default="pc")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     args = parser.parse_args()
     sequences = discover(Path(os.environ["HCLT_DATA_ROOT"]))
+    if args.sequences:
+        sequences = [s for s in sequences if s.name in args.sequences.split(",")]
+    overrides = tuple(tuple(p.split("=", 1)) for p in args.param)
     names = [n for rd in args.rds.split(",") for n in (rd, f"hclt:{rd}")]
-    jobs = [(name, seq) for name in names for seq in sequences]
+    jobs = [(name, seq, args.device, overrides) for name in names for seq in sequences]
     results = {}
     with ProcessPoolExecutor(args.jobs) as pool, Progress(*Progress.get_default_columns(), MofNCompleteColumn(),
                                                           TimeElapsedColumn()) as progress:

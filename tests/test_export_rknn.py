@@ -177,10 +177,9 @@ def test_fp16_export_writes_three_builds_and_checks_them(files: dict[str, Path],
             assert agreement.cosine_min > 0.999999 and agreement.max_abs_diff < 1e-3
     assert [a.output for a in results[2].check.agreements] == ["output1", "output2"]
     assert search.inferences == 8
-    # the toolkit's own analysis ran on one sample, fed in the ONNX layout
-    assert [a.shape for a in search.analysed] == [(1, 3, 255, 255)]
-    assert [a.shape for a in head.analysed] == [(1, 48, 8, 8), (1, 48, 16, 16)]
-    assert results[1].check.blamed.layer == "[Relu] /fake/Relu_output_0"
+    # builds that agree this well are not sent to the toolkit's (slow) analysis
+    assert all(t.analysed is None for t in toolkit.instances)
+    assert all(r.check.blamed is None for r in results)
 
 
 def test_exported_builds_run_the_detector_like_onnxruntime(
@@ -246,7 +245,8 @@ def test_int8_quantises_only_the_search_backbone_on_crops_of_the_users_frames(
 def test_a_build_that_disagrees_fails_the_command(
     models: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ):
-    rknn_fakes.install_toolkit(monkeypatch, rknn_fakes.toolkit_class(output_noise=0.5))
+    toolkit = rknn_fakes.toolkit_class(output_noise=0.5)
+    rknn_fakes.install_toolkit(monkeypatch, toolkit)
     monkeypatch.setenv("HCLT_MODEL_DIR", str(models))
     monkeypatch.setenv("COLUMNS", "250")
     with pytest.raises(SystemExit) as exit_:
@@ -260,6 +260,10 @@ def test_a_build_that_disagrees_fails_the_command(
     assert "FAILED" in out and "backbone_127.fp16.rknn" in out
     blame = "backbone_255.fp16.rknn: the toolkit's analysis (worst sample) loses most at [Relu] /fake/Relu_output_0"
     assert blame in out
+    # the analysis ran on one sample of each build, fed in the ONNX layout
+    template, search, head = toolkit.instances
+    assert [a.shape for a in search.analysed] == [(1, 3, 255, 255)]
+    assert [a.shape for a in head.analysed] == [(1, 48, 8, 8), (1, 48, 16, 16)]
 
 
 def test_without_a_simulator_the_builds_are_written_and_the_check_says_skipped(

@@ -119,3 +119,28 @@ def test_no_build_at_all_names_the_export_command(files, toolkit):
     with pytest.raises(ModelMissingError, match="export-rknn nanotrack_v2"):
         open_sessions(model_parts(files), SIM)
     assert toolkit.instances == []
+
+
+def test_stored_results_of_an_rd_alone_follow_its_backend_and_its_builds(files, tmp_path):
+    """An RD alone on onnxruntime and on the simulator (fp16 or int8) are three
+    configurations, and a new conversion makes the simulator's results again."""
+    from hclt_cli.eval.runner import EvalSetup, tracker_config
+    from hclt_cli.trackers import TrackerBuilder
+
+    export(files, tmp_path)
+    builder = TrackerBuilder(tmp_path)
+
+    def config(runtime: RuntimeConfig) -> dict:
+        return tracker_config("nanotrack-v2", EvalSetup("otb", tmp_path / "results", builder, runtime))
+
+    configs = [config(ORT), config(SIM), config(SIM_INT8)]
+    assert "runtime" not in configs[0]  # onnxruntime results made before NPU backends stay valid
+    assert configs[0] != configs[1] != configs[2] != configs[0]
+    assert sorted(configs[1]["runtime"]["builds"]) == [
+        "nanotrack-v2/backbone_127.fp16.rknn.json",
+        "nanotrack-v2/backbone_255.fp16.rknn.json",
+        "nanotrack-v2/head.fp16.rknn.json",
+    ]
+    recipe = recipe_path(files["head"].parent / "rknn" / "head.fp16.rknn")
+    recipe.write_text(recipe.read_text().replace('"toolkit": "2.5.0 (fake)"', '"toolkit": "2.5.1"'))
+    assert config(SIM) != configs[1]

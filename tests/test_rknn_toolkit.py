@@ -1,7 +1,8 @@
 """Rockchip's own rknn-toolkit2 (its environment made by tests/rknn_toolkit.py): it
 converts NanoTrack v2 as ``hclt models export-rknn`` asks, its simulator agrees with
-onnxruntime on every network, and a sequence tracked through the ``rknn-sim`` backend
-gives onnxruntime's boxes — alone and as the ``rk3588`` profile's hybrid.
+onnxruntime on every network, and NanoTrack v2 on the ``rknn-sim`` backend gives
+onnxruntime's boxes on every frame of a sequence (benchmarks/README.md scores whole
+tracking runs, alone and as hybrids).
 
 This is the one place the RKNN path meets Rockchip's software rather than stand-ins
 (tests/rknn_fakes.py); nothing here runs on a board.
@@ -12,12 +13,15 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import cv2
 import hclt_process
 import numpy as np
 import pytest
 from rknn_toolkit import rknn_venv
 
-from hclt_cli import Box, track
+from hclt_cli.detectors.base import get_spec
+from hclt_cli.geometry import Box
+from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.runtime.rknn_build import read_recipe
 
 SEQUENCE = "otb/Crossing"
@@ -51,18 +55,31 @@ def test_the_real_toolkit_converts_nanotrack_v2_and_its_simulator_agrees(convert
     assert out.count(" ok ") == 3 and "FAILED" not in out and "skipped" not in out, out
 
 
-@pytest.mark.parametrize("tracker", ["nanotrack-v2", "hclt:nanotrack-v2"])
-def test_a_sequence_through_the_simulator_gives_onnxruntimes_boxes(converted, data_root, monkeypatch, tracker):
+def test_a_sequence_through_the_simulator_gives_onnxruntimes_boxes(converted, data_root, monkeypatch):
+    """Every frame of Crossing, each detector searching around onnxruntime's previous box
+    (open loop: a closed loop turns a near-tie between two score cells, which fp16 may
+    break the other way, into another trajectory, and would compare trajectories)."""
     models, venv, _ = converted
     monkeypatch.setenv("HCLT_RKNN_TOOLKIT", str(venv))
     folder = data_root / SEQUENCE
-    first = Box(*map(float, (folder / "groundtruth_rect.txt").read_text().split("\n")[0].replace("\t", ",").split(",")))
-    runs = {}
-    for backend in ("onnxruntime", "rknn-sim"):
-        updates = track(folder / "img", first, tracker, device="rk3588", model_dir=models,
-                        params={"runtime.backend": backend})
-        runs[backend] = [u.box for u in updates]
-    reference, simulated = runs["onnxruntime"], runs["rknn-sim"]
-    assert len(reference) == len(simulated) == 120
-    ious = np.array([a.iou(b) for a, b in zip(reference, simulated, strict=True)])
-    assert ious.min() > 0.9 and ious.mean() > 0.98, (ious.min(), ious.mean())
+    lines = (folder / "groundtruth_rect.txt").read_text().split()
+    box = Box(*map(float, lines[0].replace("\t", ",").split(",")))
+    files = {"backbone": models / "nanotrack_v2" / "backbone.onnx", "head": models / "nanotrack_v2" / "head.onnx"}
+    spec = get_spec("nanotrack-v2")
+    reference, simulated = (spec.build(files, RuntimeConfig(backend=b, intra_op_threads=1))
+                            for b in ("onnxruntime", "rknn-sim"))
+    frames = [cv2.imread(str(p)) for p in sorted((folder / "img").glob("*.jpg"))]
+    reference.init(frames[0], box)
+    simulated.init(frames[0], box)
+    shifts, ious = [], []
+    for frame in frames[1:]:
+        a = reference.detect(frame, box.center, box.size)
+        b = simulated.detect(frame, box.center, box.size)
+        shifts.append(np.abs(np.subtract(a.box.as_tuple(), b.box.as_tuple())).max())
+        ious.append(a.box.iou(b.box))
+        box = a.box
+    assert len(shifts) == 119
+    # measured: median 0.016 px, worst 0.56 px; IoU median 0.999, worst 0.93 (a 19 px wide box)
+    assert np.median(shifts) < 0.05 and max(shifts) < 1.0, (np.median(shifts), max(shifts))
+    assert np.mean(ious) > 0.99 and min(ious) > 0.9, (np.mean(ious), min(ious))
+    assert max(shifts) > 0  # the simulator ran: fp16 is not onnxruntime's fp32 to the last bit

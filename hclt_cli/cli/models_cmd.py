@@ -49,10 +49,6 @@ _STATE_STYLE = {
     "not downloadable": "cyan",
 }
 
-BLAME_BELOW = 0.9999
-"""A layer whose own cosine is at least this loses nothing worth naming (fp16 layers
-measure 0.99999 and up)."""
-
 _ENV_HELP = """\b
 Environment:
   HCLT_MODEL_DIR     a model directory searched before the cache (= --model-dir)
@@ -313,12 +309,12 @@ def _export_table(results: list[PartExport]) -> Table:
 
 
 def _blame_lines(results: list[PartExport]) -> list[str]:
-    """Per checked build, the layer the toolkit's own analysis blames most, where one
-    loses anything measurable."""
+    """Per checked build that parts from onnxruntime, the layer the toolkit's own
+    analysis blames most."""
     lines = []
     for result in results:
         blamed = result.check.blamed if result.check else None
-        if blamed is not None and blamed.single_cosine < BLAME_BELOW:
+        if blamed is not None:
             lines.append(
                 f"{result.path.name}: the toolkit's analysis (worst sample) loses most at {blamed.layer} "
                 f"(that layer alone: cosine {blamed.single_cosine:.5f}; output {blamed.output_cosine:.5f})"

@@ -19,6 +19,11 @@ MIN_COSINE = {"fp16": 0.999, "int8": 0.95}
 so anything below 0.999 is a broken conversion; int8 below 0.95 moves the score peak
 often enough to cost accuracy (the ``normal`` quantiser on synthetic data gives 0.91)."""
 
+ANALYSE_BELOW = 0.9999
+"""A build whose worst cosine is below this parts from onnxruntime enough to ask the
+toolkit which layer is to blame (fp16 builds of NanoTrack measure 0.99997 and up, and
+the analysis costs seconds per network)."""
+
 
 @dataclass(frozen=True)
 class Agreement:

@@ -38,7 +38,7 @@ from hclt_cli.detectors.base import ModelFiles
 from hclt_cli.detectors.nanotrack import crop_blob, model_parts
 from hclt_cli.errors import InputError, ModelError, OutputError, first_line
 from hclt_cli.export.analysis import Blame, blamed_layer
-from hclt_cli.export.compare import Agreement, agreement, cosine, passes
+from hclt_cli.export.compare import ANALYSE_BELOW, Agreement, agreement, cosine, passes
 from hclt_cli.export.samples import CropPair, crop_pairs, read_frames, synthetic_frames
 from hclt_cli.export.toolkit import ExportError
 from hclt_cli.runtime.backends import ModelPart, rknn_precision
@@ -284,8 +284,9 @@ def _export(rknn: Any, out: Path) -> None:
 def _check(
     rknn: Any, part: ModelPart, source: Path, samples: list[Feed], samples_from: str, analysis: Path
 ) -> Check:
-    """Run ``samples`` through the simulator and through onnxruntime on ``source``, and
-    the toolkit's analysis on the sample whose first output agrees least."""
+    """Run ``samples`` through the simulator and through onnxruntime on ``source``, and,
+    where they part (:data:`~hclt_cli.export.compare.ANALYSE_BELOW`), the toolkit's
+    analysis on the sample whose first output agrees least."""
     try:
         ret = rknn.init_runtime()
     except Exception as err:  # noqa: BLE001 - the toolkit raises bare RuntimeErrors (no adb...)
@@ -314,6 +315,8 @@ def _check(
         )
     except ValueError as err:
         raise ExportError(f"{part.rknn_stem}: {err}") from None
+    if min(a.cosine_min for a in agreements) >= ANALYSE_BELOW:
+        return Check(samples_from, agreements)
     worst = int(np.argmin([cosine(r[0], g[0]) for r, g in zip(ref_outputs, got_outputs, strict=True)]))
     blamed = blamed_layer(rknn, samples[worst], [info.name for info in inputs], analysis)
     return Check(samples_from, agreements, blamed=blamed)
