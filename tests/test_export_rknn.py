@@ -320,3 +320,26 @@ def test_models_without_an_npu_path_are_refused_before_the_toolkit(models: Path)
     assert "its detector does not run on the NPU backends yet" in result.stderr
     result = hclt_subprocess("export-rknn", "lightfc_w8a8", model_dir=models)
     assert result.returncode == 2 and "E build: Missing quantization parameters" in result.stderr
+
+
+def test_the_toolkits_error_analysis_names_the_worst_single_layer():
+    """Rows as rknn-toolkit2 2.5.0 writes them: fused layers without numbers, colour
+    codes around the cosines it flags, entire then single cosine and distance."""
+    from hclt_cli.export.analysis import parse_error_analysis
+
+    text = (
+        "layer_name    simulator_error\n"
+        "                 entire              single\n"
+        "                 cos      euc        cos      euc\n"
+        "-----------------------------------------------------\n"
+        "[Input] input                                  1.00000 | 0.00000   1.00000 | 0.00000\n"
+        "[Conv] /features/features.0/features.0.0/Conv_output_0\n"
+        "[HardSwish] /features/features.0/hard_swish_output_0   0.99992 | 41.46248  0.99992 | 41.46248\n"
+        "[Mul] /features/features.5/conv/conv.5/Mul_output_0    0.98035 | 47.87376  \x1b[1;33m0.98231\x1b[0m | 32.5\n"
+        "[Add] output                                   0.95539 | 56.99765  0.99987 | 6.21501\n"
+    )
+    blamed = parse_error_analysis(text)
+    assert blamed is not None
+    assert blamed.layer == "[Mul] /features/features.5/conv/conv.5/Mul_output_0"
+    assert (blamed.single_cosine, blamed.output_cosine) == (0.98231, 0.95539)
+    assert parse_error_analysis("no rows here\n") is None

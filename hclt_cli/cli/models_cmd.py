@@ -49,6 +49,10 @@ _STATE_STYLE = {
     "not downloadable": "cyan",
 }
 
+SINGLE_LAYER_EXACT = 0.99999
+"""The toolkit's analysis prints cosines to five decimals: a layer at this or above
+loses nothing it can show."""
+
 _ENV_HELP = """\b
 Environment:
   HCLT_MODEL_DIR     a model directory searched before the cache (= --model-dir)
@@ -314,7 +318,14 @@ def _blame_lines(results: list[PartExport]) -> list[str]:
     lines = []
     for result in results:
         blamed = result.check.blamed if result.check else None
-        if blamed is not None:
+        if blamed is None:
+            continue
+        if blamed.single_cosine >= SINGLE_LAYER_EXACT:
+            lines.append(
+                f"{result.path.name}: the toolkit's analysis (worst sample) finds no layer that loses alone "
+                f"(each >= {SINGLE_LAYER_EXACT}); the error builds up to output cosine {blamed.output_cosine:.5f}"
+            )
+        else:
             lines.append(
                 f"{result.path.name}: the toolkit's analysis (worst sample) loses most at {blamed.layer} "
                 f"(that layer alone: cosine {blamed.single_cosine:.5f}; output {blamed.output_cosine:.5f})"
