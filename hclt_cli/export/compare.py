@@ -3,8 +3,8 @@
 Two numbers per output, over every sample: the **worst cosine similarity** (does the
 feature map point the same way — what the correlation head and the peak search care
 about) and the **largest absolute difference** next to the reference's largest absolute
-value (so 0.12 reads as small against 26.6). fp16 builds of NanoTrack measure cosine ≥
-0.99997 in the simulator (rk3588.md §1.3); int8 backbones 0.91–0.98.
+value (so 0.12 reads as small against 26.6). docs/rk3588.md has what the NanoTrack
+builds measure.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ often enough to cost accuracy (the ``normal`` quantiser on synthetic data gives 
 
 ANALYSE_BELOW = 0.9999
 """A build whose worst cosine is below this parts from onnxruntime enough to ask the
-toolkit which layer is to blame (fp16 builds of NanoTrack measure 0.99997 and up, and
-the analysis costs seconds per network)."""
+toolkit which layer is to blame; above it there is nothing to find, and the analysis
+costs seconds per network."""
 
 
 @dataclass(frozen=True)

@@ -91,8 +91,8 @@ class ExportOptions:
 
     ``calibration``: a folder of the user's frames; required for ``int8``, and when
     given also the source of the check crops. ``quant_algorithm``: the toolkit's
-    quantiser; ``mmse`` is slower to build but measured 0.97–0.98 cosine where
-    ``normal`` gave 0.91 (rk3588.md §1.3). ``frames``: most frames read from the folder.
+    quantiser (``mmse`` takes minutes to build where ``normal`` takes seconds).
+    ``frames``: most frames read from the folder.
     """
 
     int8: bool = False
