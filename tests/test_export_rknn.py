@@ -117,6 +117,11 @@ def test_a_toolkit_path_that_is_not_an_environment_is_refused(tmp_path: Path, mo
     monkeypatch.setenv("HCLT_RKNN_TOOLKIT", str(tmp_path / "nowhere"))
     with pytest.raises(ToolkitMissingError, match="is neither a virtualenv nor a Python"):
         start_toolkit()
+    not_a_program = tmp_path / "python"
+    not_a_program.write_text("")
+    monkeypatch.setenv("HCLT_RKNN_TOOLKIT", str(not_a_program))
+    with pytest.raises(ToolkitMissingError, match="cannot start .*python: Permission denied"):
+        start_toolkit()
 
 
 def test_fp16_export_writes_three_builds_and_checks_them(files: dict[str, Path], tmp_path: Path):

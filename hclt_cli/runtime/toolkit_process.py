@@ -80,14 +80,19 @@ class ToolkitProcess:
         # Run from a copy in the worker's own folder: a script's folder comes first on
         # its sys.path, and hclt_cli/runtime/onnx.py would shadow the onnx package there.
         script = shutil.copy(toolkit_worker.__file__, self._folder / "toolkit_worker.py")
-        self._process = subprocess.Popen(
-            [str(python), str(script)],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=self._log,
-            cwd=self._folder,
-            env=env,
-        )
+        try:
+            self._process = subprocess.Popen(
+                [str(python), str(script)],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=self._log,
+                cwd=self._folder,
+                env=env,
+            )
+        except OSError as err:
+            self._log.close()
+            shutil.rmtree(self._folder, ignore_errors=True)
+            raise ToolkitMissingError(f"cannot start {python}: {err.strerror or err}; {MAKE_HINT}") from None
         self._lock = threading.Lock()
         try:
             self.version = str(self.request({"op": "version"}))
