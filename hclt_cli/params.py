@@ -142,7 +142,7 @@ class HysteresisParams(ParamGroup):
             raise ConfigError(f"theta_bad ({self.theta_bad:g}) must not exceed theta_good ({self.theta_good:g})")
 
 
-SCHEDULES = ("speed", "economy")
+SCHEDULES = ("speed", "economy", "budget")
 CLOCKS = ("auto", "modelled", "measured")
 
 
@@ -167,18 +167,19 @@ class SwitchingParams(ParamGroup):
     frames (where ``Q_t < τ_low``) raised RD on 33 % to 42 % of the frames for
     ViTTrack on the project sequences (``benchmarks/hybrid_speedup.py``)."""
     rd_budget: float = bounded(0.0, low=0.0, high=100.0)
-    """The most RD calls per frame, every cause counted (the schedule, the gate, the FD's
+    """The most RD calls per frame, every cause counted — the schedule, the gate, the FD's
     doubts, the drift guard, the search while LOST, recovery candidates, sweep tiles,
-    hand-over proofs: :mod:`hclt_cli.loop.budget`), granted by priority — a loss first,
+    hand-over proofs (:mod:`hclt_cli.loop.budget`) — granted by priority: a loss first,
     then the gate and the FD's doubts, then the schedule. The one number that trades
-    accuracy for speed: lower is faster and, below what the sequence needs, less accurate
-    where the FD cannot follow alone. 0 sets no budget of its own (``f_target`` still
-    implies one)."""
-    rd_budget_window: int = bounded(30, low=1, high=100000)
-    """Frames of budget the loop may save for a burst: after a stretch the FD tracked
-    alone, a loss or a run of doubts may spend this many frames' worth of calls at once
-    (then the budget's own rate). Longer rides out longer hard stretches at full RD
-    rate; shorter keeps the RD calls closer to even."""
+    accuracy for speed: lower is faster and, where a sequence needs more RD than it
+    grants, less accurate there. 0 sets no budget of its own (``f_target`` still implies
+    one); the ``budget`` schedule needs one."""
+    rd_budget_window: int = bounded(300, low=1, high=100000)
+    """Frames of budget the loop may save for a burst: a stretch the FD tracks alone saves
+    calls (up to this many frames' worth), which a loss or a run of doubts later spends at
+    up to the RD's full rate; a new track starts with them saved. Over any ``n`` frames
+    the RD runs at most ``rd_budget · (n + rd_budget_window)`` times. Longer carries a
+    hard stretch further at full RD rate; shorter keeps the RD calls closer to even."""
     max_fd_run: int = bounded(10, low=0, high=10000)
     """Longest run of FD frames between two RD frames, whatever the timing says: the FD is
     re-anchored by the RD at least this often, since it has no scale update."""
@@ -196,8 +197,14 @@ class SwitchingParams(ParamGroup):
     mode: str = "hybrid"
     """``hybrid``; ``rd-only`` or ``fd-only`` for ablations (the closed loop stays on)."""
     schedule: str = "economy"
-    """How the hybrid spends the RD. ``speed`` (the paper): the RD on every frame it can
-    afford at ``f_target``, the FD only where the RD alone would be too slow.
+    """How the hybrid spends the RD. ``budget``: within ``rd_budget``, the RD where a frame
+    asks for it — the FD doubts its detection (``fd_fallback_score``), its box strays
+    (the drift guard), the target is lost — and otherwise on a fixed share of the frames
+    that re-anchors the FD (:data:`~hclt_cli.loop.switching.SCHEDULE_SHARE` of the
+    budget, at least every ``max_fd_run + 1`` frames); no quality gate, since the doubts
+    already call the RD on the frames the FD cannot follow. ``speed`` (the paper): the RD
+    on every frame it can afford at ``f_target``, the FD only where the RD alone would be
+    too slow.
     ``economy``: the FD wherever it can be trusted, the RD where it is needed — when the
     quality gate closes, when the FD doubts its own detection (``fd_fallback_score``),
     when its box strays (the drift guard), and at least every ``max_fd_run + 1``
@@ -237,6 +244,9 @@ class SwitchingParams(ParamGroup):
             raise ConfigError(f"clock {self.clock!r} is not one of {', '.join(CLOCKS)}")
         if self.tau_low > self.tau_high:
             raise ConfigError(f"tau_low ({self.tau_low:g}) must not exceed tau_high ({self.tau_high:g})")
+        if self.schedule == "budget" and self.rd_budget == 0 and self.mode == "hybrid" and self.rd_share == 0:
+            raise ConfigError("the budget schedule needs rd_budget > 0 (RD calls per frame); for none, "
+                              "set switching.schedule to economy or speed")
 
 
 @dataclass(frozen=True)

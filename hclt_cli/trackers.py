@@ -189,7 +189,7 @@ class TrackerBuilder:
         shared = RDBudget(None, params.switching.rd_budget_window)
         first = rd or self.rd(params, runtime)
         rds = [first, *(twin(first) for _ in range(targets - 1))]
-        trackers = [self.hybrid(params, runtime, rd=one, budget=TargetBudget(shared)) for one in rds]
+        trackers = [self.hybrid(params, runtime, rd=one, budget=TargetBudget(shared, len(rds))) for one in rds]
         return MultiTargetLoop(trackers, shared)
 
     def sparse(self, name: str, runtime: RuntimeConfig) -> Tracker:

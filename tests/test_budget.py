@@ -72,7 +72,7 @@ def test_the_switch_runs_the_fd_where_the_budget_refuses_the_rd():
     decisions = [sw.choose(0.1) for _ in range(12)]  # Q_t under τ_low: the gate wants every frame
     rd = [d for d in decisions if d.choice is Choice.RD]
     assert [d.reason for d in rd] == ["gate"] * len(rd)
-    assert {d.reason for d in decisions if d.choice is Choice.FD} == {"budget"}
+    assert {d.reason for d in decisions if d.choice is Choice.FD} == {"refused"}
     assert len(rd) == pytest.approx(0.25 * 12 + 1, abs=1)
 
 
@@ -144,7 +144,7 @@ def _yamaha_run(model_dir, data_root, **values):
 
 @pytest.mark.slow
 def test_every_rd_call_of_the_loop_its_recovery_and_its_sweep_is_counted_by_its_cause(model_dir, data_root):
-    records, made = _yamaha_run(model_dir, data_root, **{"switching.rd_budget": 0})
+    records, made = _yamaha_run(model_dir, data_root, **{"switching.rd_budget": 0, "switching.schedule": "economy"})
     seen: dict[Cause, int] = dict.fromkeys(Cause, 0)
     for rec, (rd_calls, fd_calls) in zip(records, made, strict=True):
         by_cause = {c: getattr(rec, col) for c, col in CAUSE_COLUMNS.items()}
@@ -165,7 +165,7 @@ def test_the_loop_never_spends_more_than_its_budget(model_dir, data_root):
     for n in (5, 30, 200):
         assert max(sum(calls[k:k + n]) for k in range(len(calls) - n + 1)) <= 0.2 * (n + 10) + 1e-9
     assert sum(r.rd_denied for r in records) > 0  # the budget did refuse calls here
-    assert {r.switch_reason for r in records if r.detector == "FD"} >= {"budget"}
+    assert {r.switch_reason for r in records if r.detector == "FD"} >= {"refused"}
 
 
 def test_a_stray_fd_box_is_replaced_by_the_rd_as_a_drift_call_or_guarded_when_refused():

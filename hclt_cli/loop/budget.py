@@ -82,7 +82,9 @@ class RDBudget:
         self._lock = threading.Lock()
 
     def reset(self) -> None:
-        """A new track (init): full credit, since a new track needs the RD most."""
+        """A new track (init): full credit, since a new track needs the RD most (its FD has
+        proven nothing yet, and a hard start — a small target, a distractor beside it —
+        cannot wait for credit to accrue)."""
         with self._lock:
             self.credit = self._depth()
             self._calls = Counter()
@@ -108,6 +110,11 @@ class RDBudget:
     @property
     def bounded(self) -> bool:
         return self.per_frame is not None
+
+    def schedule_rate(self) -> float | None:
+        """The rate one tracker's schedule may plan its own calls on: the budget's (None:
+        unbounded); a share of it where several trackers draw on one budget."""
+        return self.per_frame
 
     def allows(self, cause: Cause) -> bool:
         """Whether a call for ``cause`` would be granted now (nothing is spent)."""

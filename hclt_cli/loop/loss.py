@@ -36,6 +36,10 @@ class LossInfo:
     looks_like_target: Callable[[Frame, Box], bool] | None = None
     """The appearance proof a recovered place must pass besides the RD's confidence
     (:class:`~hclt_cli.loop.quality.AppearanceReference`), frozen at the loss."""
+    worth_a_call: Callable[[Frame, Box], bool] | None = None
+    """A looser form of the same proof that a candidate place must pass before the RD is
+    called on it: a cluster of corners whose box shares little of the target's colours
+    is background texture, and an RD call there is one less for the target."""
 
 
 class Recovery(Protocol):

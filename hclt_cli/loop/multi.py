@@ -49,8 +49,10 @@ class TargetBudget(RDBudget):
     group's to make, so this account's :meth:`next_frame` changes nothing and its
     :meth:`reset` clears only its counts."""
 
-    def __init__(self, shared: RDBudget) -> None:
+    def __init__(self, shared: RDBudget, targets: int = 1) -> None:
         self.shared = shared
+        self.targets = targets
+        """How many accounts share the bucket: each target's schedule plans on its share."""
         super().__init__(None, shared.window)
         self._own: Counter[Cause] = Counter()
         self._own_denied = 0
@@ -77,6 +79,10 @@ class TargetBudget(RDBudget):
     @property
     def bounded(self) -> bool:
         return self.shared.bounded
+
+    def schedule_rate(self) -> float | None:
+        rate = self.shared.per_frame
+        return None if rate is None else rate / self.targets
 
     def reset(self) -> None:
         with self._count_lock:

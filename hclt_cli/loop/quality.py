@@ -151,11 +151,12 @@ class AppearanceReference:
         """The reference ``H_k`` (0 before any confident frame: nothing to hold a place to)."""
         return statistics.median(self._values) if self._values else 0.0
 
-    def test(self, histogram: HistogramSimilarity) -> Callable[[np.ndarray, Box], bool]:
+    def test(self, histogram: HistogramSimilarity, ratio: float | None = None) -> Callable[[np.ndarray, Box], bool]:
         """A check of new places against the reference as it is now: true when the box's
-        ``H_k`` in that frame reaches ``ratio`` of it. The level is frozen in the check,
-        so a search thread can use it while the loop goes on."""
-        floor = self.ratio * self.level
+        ``H_k`` in that frame reaches ``ratio`` (default: the reference's own) of it. The
+        level is frozen in the check, so a search thread can use it while the loop goes
+        on."""
+        floor = (self.ratio if ratio is None else ratio) * self.level
 
         def looks_like_target(frame: np.ndarray, box: Box) -> bool:
             return histogram.similarity(frame, box) >= floor

@@ -95,7 +95,8 @@ class FrameRecord:
     ff_dx: float = px(0.0)
     ff_dy: float = px(0.0)
     held: bool = False
-    """An unproven jump: the last box was reported again (``hysteresis.prove_jumps``)."""
+    """The last box was reported again: an unproven jump (``hysteresis.prove_jumps``), or
+    an FD detection that doubted itself on a frame the budget gave no RD call."""
     drift_guard: bool = False
     """The FD centre was too far from the prediction and was replaced by it."""
     search_cx: float = px()

@@ -92,6 +92,8 @@ class SearchState:
     buffer: list[_Buffered] = field(default_factory=list)
     fan: Fan | None = None
     tried: int = 0
+    screened: int = 0
+    """Candidates the appearance screen passed over without an RD call."""
     last: Candidate | None = None
     best_q_cand: float = 0.0
 
@@ -119,25 +121,27 @@ class SearchState:
             self.buffer.pop(0)
 
     def evaluate_one(self, best_quality: float, budget: RDBudget) -> Box | None:
-        """Verify the next cluster of the oldest buffered frame, if ``budget`` grants the
-        RD call; a box in the newest buffered frame when a candidate is accepted."""
+        """Verify the next cluster of the oldest buffered frame that passes the appearance
+        screen (those that do not are passed over at the cost of a histogram), if
+        ``budget`` grants the RD call; a box in the newest buffered frame when a
+        candidate is accepted."""
         size = self.loss.box.size
         eps = math.sqrt(size[0] * size[1])
-        while len(self.buffer) >= self.params.min_buffered:
-            oldest = self.buffer[0]
-            if oldest.clusters is None:
-                oldest.clusters = self._candidates(oldest, eps)
-            if oldest.next_cluster < len(oldest.clusters):
+        screen = self.loss.worth_a_call
+        while True:
+            oldest = self._oldest_with_candidates(eps)
+            if oldest is None:
+                return None
+            assert oldest.clusters is not None
+            mean_x, mean_y = oldest.points[oldest.clusters[oldest.next_cluster]].mean(axis=0)
+            centroid = (float(mean_x), float(mean_y))
+            if screen is None or screen(oldest.image, Box.from_center(*centroid, *size)):
                 break
-            self.buffer.pop(0)  # used up: the next oldest frame is evaluated now
-        else:
-            return None
+            oldest.next_cluster += 1
+            self.screened += 1
         if not budget.grant(Cause.RECOVERY):
             return None
-        group = oldest.clusters[oldest.next_cluster]
         oldest.next_cluster += 1
-        mean_x, mean_y = oldest.points[group].mean(axis=0)
-        centroid = (float(mean_x), float(mean_y))
         det = self.rd.detect(oldest.image, centroid, size)
         q_cand = min(max(det.confidence / self.theta_p, 0.0), 1.0)
         self.tried += 1
@@ -151,6 +155,18 @@ class SearchState:
         carried = carry_along(det.box.center, links, radius=math.sqrt(size[0] * size[1]))
         return det.box.with_center(*carried)
 
+
+    def _oldest_with_candidates(self, eps: float) -> _Buffered | None:
+        """The oldest buffered frame with clusters left to verify (frames used up leave
+        the buffer); None until ``min_buffered`` frames are in."""
+        while len(self.buffer) >= self.params.min_buffered:
+            oldest = self.buffer[0]
+            if oldest.clusters is None:
+                oldest.clusters = self._candidates(oldest, eps)
+            if oldest.next_cluster < len(oldest.clusters):
+                return oldest
+            self.buffer.pop(0)  # used up: the next oldest frame is evaluated now
+        return None
 
     def _looks_right(self, frame: Frame, box: Box) -> bool:
         check = self.loss.looks_like_target

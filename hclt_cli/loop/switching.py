@@ -54,6 +54,13 @@ from hclt_cli.params import SwitchingParams
 PROBE_AFTER = 3
 """Economy: RD frames in a row after which a one-frame FD run is tried again."""
 
+SCHEDULE_SHARE = 0.4
+"""The budget schedule: the share of the budget's rate spent on re-anchoring the FD at
+fixed intervals (0.1 of the frames at ``rd_budget`` 0.25); the rest is left to the calls
+the frames ask for — the FD's doubts and a loss. Over five first boxes per sequence, a
+fixed sparse re-anchoring with the doubts answered was at least as accurate as the
+economy's learnt intervals at the same budget, and cheaper (``docs/design-choices.md``)."""
+
 
 class Choice(str, Enum):
     RD = "RD"
@@ -76,7 +83,8 @@ class Decision:
     reason: str
     """``schedule`` (speed rule), ``economy``, ``gate`` (quality gate forced RD), ``share``
     (fixed schedule), ``mode`` (rd-only / fd-only), ``cap`` (longest FD run reached),
-    ``budget`` (the RD was wanted, the budget refused it: the FD runs)."""
+    ``budget`` (the budget schedule), ``refused`` (the RD was wanted, the budget refused
+    it: the FD runs)."""
     interval: int
     """The current interleaving ``N``: one RD frame every ``N`` (the economy's ``N_econ``
     when that schedule runs)."""
@@ -110,6 +118,12 @@ class Switch:
         self.economy_interval = 1
         self._rd_run = 0
         self._vouched = True
+
+    @property
+    def gating(self) -> bool:
+        """The quality gate is on: not in a fixed share, which must hold its share, nor in
+        the budget schedule, whose doubts already call the RD where the FD fails."""
+        return self.params.rd_share == 0 and self.params.schedule != "budget"
 
     @property
     def economy(self) -> bool:
@@ -175,7 +189,7 @@ class Switch:
         credit), so the RD moves to where it was needed instead of adding to it."""
         if replaced:
             self.since_rd = 0
-            if self.params.rd_share > 0:
+            if self.params.rd_share > 0 or self.params.schedule == "budget":
                 self._share_credit -= 1.0
         self.economy_interval = max(1, self.economy_interval // 2)
 
@@ -192,20 +206,22 @@ class Switch:
         whether the target is LOST: the schedule's choice (:meth:`_want`), an RD frame
         only where the budget grants it. The first decision of a frame: the budget's
         credit for the frame accrues here."""
-        self.budget.next_frame(self.budget_rate())
-        decision = self._want(q_t)
+        rate = self.budget_rate()
+        self.budget.next_frame(rate)
+        decision = self._want(q_t, self.budget.schedule_rate())
         if decision.choice is Choice.RD:
             cause = Cause.LOST if lost else Cause.GATE if decision.reason == "gate" else Cause.SCHEDULE
             if not self.budget.grant(cause):
-                decision = Decision(Choice.FD, "budget", decision.interval)
+                decision = Decision(Choice.FD, "refused", decision.interval)
         self._advance(decision)
         return decision
 
-    def _want(self, q_t: float) -> Decision:
-        """What the schedule asks for on this frame, before the budget."""
+    def _want(self, q_t: float, rate: float | None) -> Decision:
+        """What the schedule asks for on this frame, before the budget (whose rate this
+        frame, as far as this schedule may plan on it, is ``rate``)."""
         p = self.params
         n = self.interval()
-        gated = p.rd_share == 0 and self.update_gate(q_t)
+        gated = self.gating and self.update_gate(q_t)
         if p.mode == "rd-only":
             decision = Decision(Choice.RD, "mode", n)
         elif p.mode == "fd-only":
@@ -214,10 +230,11 @@ class Switch:
             decision = Decision(Choice.RD, "gate", n)
         elif self.since_rd >= p.max_fd_run:
             decision = Decision(Choice.RD, "cap", n)
-        elif p.rd_share > 0:
-            self._share_credit += p.rd_share
+        elif p.rd_share > 0 or p.schedule == "budget":
+            share = p.rd_share if p.rd_share > 0 else SCHEDULE_SHARE * (rate if rate is not None else 1.0)
+            self._share_credit += share
             take = self._share_credit >= 1.0 - 1e-9
-            decision = Decision(Choice.RD if take else Choice.FD, "share", n)
+            decision = Decision(Choice.RD if take else Choice.FD, "share" if p.rd_share > 0 else "budget", n)
         elif self.economy:
             every = max(n, self.economy_interval)
             due = self.since_rd + 1 >= every or (self.since_rd == 0 and not self._vouched)
@@ -230,7 +247,7 @@ class Switch:
         """The schedule's state after this frame's decision."""
         if decision.choice is Choice.RD:
             self.since_rd = 0
-            if decision.reason == "share":
+            if decision.reason in ("share", "budget"):
                 self._share_credit -= 1.0
             if decision.reason == "economy" and self.economy_interval == 1:
                 self._rd_run += 1

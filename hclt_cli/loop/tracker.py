@@ -179,7 +179,7 @@ class HCLTracker:
         rec.t_feedforward_ms = _ms(t)
 
         t = time.perf_counter()
-        state, q_inst = self._score(work, box, det, c_det, flow, index, rec)
+        state, q_inst = self._score(work, box, det, c_det, flow, index, lost and choice is not Choice.RD, rec)
         rec.t_quality_ms = _ms(t)
 
         t = time.perf_counter()
@@ -237,10 +237,15 @@ class HCLTracker:
         return center, anchor
 
     def _score(self, work: np.ndarray, box: Box, det: Detection, c_det: float, flow: PointFlow | None, index: int,
-               rec: FrameRecord) -> tuple[TrackState, float]:
+               unchecked: bool, rec: FrameRecord) -> tuple[TrackState, float]:
         """The quality ``Q_t`` of ``box`` from the detector's confidence, the colour
         histogram and the feature points' retention, and the hysteresis state it leads to:
-        ``(state, q_inst)``."""
+        ``(state, q_inst)``. An ``unchecked`` frame — LOST, and no RD detection on it — is
+        scored but not counted by the hysteresis: the FD still holds the template of
+        before the loss, so its doubt says nothing about a target the RD has just found
+        again, and a good frame of it would confirm nothing either. Only RD frames bring a
+        lost target back (with none in between, as before, when the RD ran on every LOST
+        frame)."""
         if flow is not None:
             retention = self.points.settle(work, box, flow)
             self._ff_frame, self._retention = index, (retention.r_f, retention.delta_rf)
@@ -248,7 +253,8 @@ class HCLTracker:
         rec.r_f, delta_rf = self._retention
         h_k = self.histogram.similarity(work, box)
         terms = self.quality.step(c_det, h_k, delta_rf)
-        state = self.hysteresis.step(terms.q_inst, counting=not self.quality.warming_up)
+        counting = not self.quality.warming_up and not (unchecked and self.params.switching.mode == "hybrid")
+        state = self.hysteresis.step(terms.q_inst, counting=counting)
         rec.score, rec.raw_score, rec.h_k, rec.delta_rf = c_det, det.score, h_k, delta_rf
         rec.c_term, rec.h_term, rec.rf_term, rec.q_inst, rec.q_t = (
             terms.c_term, terms.h_term, terms.rf_term, terms.q_inst, terms.q_t)
@@ -271,11 +277,15 @@ class HCLTracker:
 
         An FD detection that doubts itself (confidence below ``fd_fallback_score``) or, in
         the economy schedule, strays from the prediction (the drift guard) is replaced by
-        an RD detection on the same frame, where the budget grants one; where it does not,
-        the FD's detection stands (a stray one is then caught by the drift guard, as in
-        the paper). On an economy RD frame the FD searches too, and whether its box agreed
-        with the RD's sets how long the next FD run may be (only after an FD run: there is
-        nothing to judge after an RD frame)."""
+        an RD detection on the same frame, where the budget grants one. Where it does
+        not, a stray box is caught by the drift guard, as in the paper, and a doubtful one
+        does not move the track: the last box is reported again (``rec.held``) with the
+        FD's low confidence, so the quality falls as it should, and the observer coasts.
+        Followed, a doubtful FD box on a frame the RD did not check was where budgeted
+        runs lost their targets: the FD settles on the background, confident again a frame
+        later, and the next RD search starts from there. On an economy RD frame the FD
+        searches too, and whether its box agreed with the RD's sets how long the next FD
+        run may be (only after an FD run: there is nothing to judge after an RD frame)."""
         sw = self.params.switching
         if choice is Choice.FD:
             self._fd_ready()
@@ -286,6 +296,10 @@ class HCLTracker:
             replaced = self.budget.grant(Cause.LOST if lost else Cause.DRIFT if stray else Cause.DOUBT)
             self.switch.fallback(replaced)
             if not replaced:
+                if not stray:
+                    assert self.box is not None
+                    rec.held = True
+                    return Choice.FD, Detection(self.box, det.score, det.confidence)
                 return Choice.FD, det
             rec.detector, rec.switch_reason = Choice.RD.value, "drift" if stray else "fallback"
             det = self.rd.detect(work, center, size, elapsed=self._rd_elapsed())
@@ -331,7 +345,7 @@ class HCLTracker:
         """Feedforward correction and drift guard, both on FD detections only; the guard
         measures the FD centre against ``anchor``, the observer's predicted centre."""
         box, c_det = det.box, det.confidence
-        if choice is not Choice.FD:
+        if choice is not Choice.FD or rec.held:
             return box, c_det
         ff = self.params.feedforward
         if flow is not None and flow.flow_center is not None:
@@ -351,7 +365,7 @@ class HCLTracker:
         if state is TrackState.NORMAL:
             if was_lost:
                 self._restart(work, box, q_inst)
-            elif self._holds(work, box, q_inst):
+            elif rec.held or self._holds(work, box, q_inst):
                 assert self.box is not None
                 if p.observer.use_feedback:
                     self.observer.coast()
@@ -360,7 +374,7 @@ class HCLTracker:
             else:
                 if p.observer.use_feedback:
                     self.observer.update(box, reliable=choice is Choice.RD)
-                self._retrain_fd(work, box, choice)
+                self._retrain_fd(work, box, choice, q_inst)
             if q_inst >= p.hysteresis.theta_bad:
                 self._last_good = (self.frame_index, box, self.observer.velocity)
             if q_inst >= p.hysteresis.theta_good:
@@ -379,14 +393,15 @@ class HCLTracker:
             since = self.frame_index - frame
             self.loss = LossInfo(frame, last, velocity, q_inst, since,
                                  self._init_size if p.sweep.use_sweep else None,
-                                 self.appearance.test(self.histogram))
+                                 self.appearance.test(self.histogram),
+                                 self.appearance.test(self.histogram, SCREEN_SHARE * self.appearance.ratio))
             if self.recovery is not None:
                 self.recovery.start(work, self.loss)
         assert self.loss is not None and self.box is not None
         if p.observer.use_feedback:
             self.observer.coast()
         out = box
-        if self._holds(work, box, q_inst):
+        if rec.held or self._holds(work, box, q_inst):
             out = self.box
             rec.held = self._doubt = True
         if self.recovery is not None:
@@ -461,12 +476,19 @@ class HCLTracker:
         self.points.reset(work, box)
         self._ff_frame, self._retention, self._ff_box = frame_index, (1.0, 0.0), box
 
-    def _retrain_fd(self, work: np.ndarray, box: Box, choice: Choice) -> None:
+    def _retrain_fd(self, work: np.ndarray, box: Box, choice: Choice, q_inst: float) -> None:
         """FD re-training from RD results. A full re-initialisation (rate 1) only matters
         for the last RD frame before the FD runs again, so it is deferred until then
         (:meth:`_fd_ready`): when the RD runs on every frame, the FD is not trained at
-        all. Blending rates must be applied on every RD frame."""
+        all. Blending rates must be applied on every RD frame. A bad RD frame
+        (``Q_inst < θ_bad``: the RD itself did not find the target) teaches the FD
+        nothing: trained there, the FD learns the background where the target was
+        hidden, finds it again with full confidence on every following frame, and no
+        doubt ever calls the RD back; untrained, it keeps the target's template and
+        doubts itself until the target is back."""
         sw = self.params.switching
+        if choice is Choice.RD and q_inst < self.params.hysteresis.theta_bad:
+            return
         if choice is Choice.RD:
             if sw.fd_retrain_rate >= 1.0:
                 self._fd_pending = (work, box)
@@ -507,6 +529,11 @@ class HCLTracker:
         size = (max(1, int(round(w * self.scale))), max(1, int(round(h * self.scale))))
         return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
 
+
+SCREEN_SHARE = 0.5
+"""The share of the hand-over's appearance proof a recovery candidate must show before
+the RD is called on it: a centroid's box is placed less exactly than the RD's, so the
+screen asks half as much of it as the proof asks of the RD's box."""
 
 SEED_CALLS = 3
 """Timed calls of each detector at init (after one untimed warm-up call)."""
