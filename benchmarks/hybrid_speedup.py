@@ -8,9 +8,10 @@ alternation, so machine load hits both alike. Reported per RD:
 
 - tracker FPS of each (frames / time inside the tracker call, init excluded), their ratio,
   the sequence-mean success AUC of each, and the hybrid's RD share;
-- the **ceiling**: the speed-up the hybrid would have at the RD share it ran with if the
-  loop cost nothing beyond its two detectors, ``t_RD / (s·t_RD + (1 − s)·t_FD)``, from the
-  RD alone's time and the FD's own detection time, both measured in this run;
+- the **ceiling**: the speed-up the hybrid would have with the detector calls it made if
+  the loop cost nothing beyond them, ``t_RD / (r·t_RD + f·t_FD)`` with ``r`` and ``f``
+  its RD and FD calls per frame (every cause: a LOST frame's recovery calls count), from
+  the RD alone's time and the FD's own detection time, both measured in this run;
 - the **loop's own work per FD frame**: the step less every detector call made in it
   (the FD's detection, and an RD detection where the FD was doubted), split by the
   record's stage brackets — predict, feature points (``feedforward``: LK and the FD
@@ -87,7 +88,7 @@ def measure(rd: str, overrides: dict[str, str], builder: TrackerBuilder, sequenc
     runtime.apply_opencv()
     params = load_profile("pc").params().with_values({"runtime.rd": rd, "recovery.worker": "inline", **overrides})
     alone_s = hybrid_s = fd_s = 0.0
-    frames = rd_frames = fd_frames = 0
+    frames = rd_frames = fd_frames = rd_calls = fd_calls = 0
     own: dict[str, list[float]] = {s: [] for s in (*STAGES, "FD re-training", "other", "total")}
     alone_metrics, hybrid_metrics = [], []
     for seq in sequences:
@@ -115,6 +116,8 @@ def measure(rd: str, overrides: dict[str, str], builder: TrackerBuilder, sequenc
             record = result.info["record"]
             calls = hybrid.rd.take() + hybrid.fd.take()
             rd_frames += record.detector == "RD"
+            rd_calls += record.rd_calls
+            fd_calls += record.fd_calls
             frames += 1
             if record.detector == "FD" and record.state == "NORMAL":
                 fd_frames += 1
@@ -125,11 +128,12 @@ def measure(rd: str, overrides: dict[str, str], builder: TrackerBuilder, sequenc
     auc_alone = overall_metrics(alone_metrics).sequence_mean.auc
     auc_hybrid = overall_metrics(hybrid_metrics).sequence_mean.auc
     t_rd, t_fd, share = alone_s / frames, fd_s / frames, rd_frames / frames
+    rd_per_frame, fd_per_frame = rd_calls / frames, fd_calls / frames
     return {
-        "rd": rd, "frames": frames, "rd_share": share,
+        "rd": rd, "frames": frames, "rd_share": share, "rd_calls": rd_per_frame, "fd_calls": fd_per_frame,
         "fps_alone": frames / alone_s, "fps_hybrid": frames / hybrid_s, "speedup": alone_s / hybrid_s,
         "fd_alone_ms": t_fd * 1000.0, "rd_alone_ms": t_rd * 1000.0,
-        "ceiling": t_rd / (share * t_rd + (1.0 - share) * t_fd),
+        "ceiling": t_rd / (rd_per_frame * t_rd + fd_per_frame * t_fd),
         "auc_alone": auc_alone, "auc_hybrid": auc_hybrid, "delta_auc": auc_hybrid - auc_alone,
         "fd_frames": fd_frames,
         "own_ms_per_fd_frame": {k: float(np.mean(v)) if v else float("nan") for k, v in own.items()},
@@ -145,7 +149,7 @@ def _split_own(record: Any, calls: list[tuple[str, float]], own: dict[str, list[
     retrain_ms = sum(s for m, s in calls if m == "update") * 1000.0
     total = record.t_step_ms - detect_ms
     brackets = [getattr(record, f"t_{stage}_ms") for stage in STAGES]
-    for stage, ms in zip(STAGES, brackets):
+    for stage, ms in zip(STAGES, brackets, strict=True):
         own[stage].append(ms)
     own["FD re-training"].append(retrain_ms)
     own["other"].append(total - retrain_ms - sum(brackets))
@@ -176,12 +180,13 @@ def main() -> None:
     table = Table(title=f"RD alone vs hclt:<rd> with {schedule}, side by side, {rows[0]['frames']} frames of "
                         f"{len(sequences)} sequences, 1 thread ({os.cpu_count()} cores, OpenCV {cv2.__version__})")
     for col in ("RD", "RD FPS", "hybrid FPS", "speed-up", "ceiling", "AUC RD", "AUC hybrid", "ΔAUC", "RD share",
-                "RD ms", "FD ms", "own ms / FD frame"):
+                "RD calls", "FD calls", "RD ms", "FD ms", "own ms / FD frame"):
         table.add_column(col, justify="left" if col == "RD" else "right")
     for r in rows:
         table.add_row(r["rd"], f"{r['fps_alone']:.0f}", f"{r['fps_hybrid']:.0f}", f"{r['speedup']:.2f}×",
                       f"{r['ceiling']:.2f}×", f"{r['auc_alone']:.3f}", f"{r['auc_hybrid']:.3f}",
-                      f"{r['delta_auc']:+.3f}", f"{r['rd_share']:.0%}", f"{r['rd_alone_ms']:.2f}",
+                      f"{r['delta_auc']:+.3f}", f"{r['rd_share']:.0%}", f"{r['rd_calls']:.3f}",
+                      f"{r['fd_calls']:.3f}", f"{r['rd_alone_ms']:.2f}",
                       f"{r['fd_alone_ms']:.2f}", f"{r['own_ms_per_fd_frame']['total']:.3f}")
     console.print(table)
     split = Table(title="The loop's own work per FD frame (ms): the step less its detector calls, by stage")

@@ -102,14 +102,30 @@ def test_sustained_bad_quality_enters_lost_and_coasts():
     assert rec.confidence == 0.0
 
 
-def test_recovers_to_normal_after_good_frames():
-    rd, fd = Scripted("rd", score=0.05), Scripted("fd", score=0.05)
-    t = _tracker(rd, fd, warmup_frames=0, n_bad=2, m_good=2, use_feedforward="off")
+def _lost(rd, fd, **values):
+    t = _tracker(rd, fd, warmup_frames=0, n_bad=2, m_good=2, use_feedforward="off", **values)
     t.init(_frame(), Box(100, 100, 20, 20))
     for _ in range(3):
         t.step(_frame())
     assert t.hysteresis.state.value == "LOST"
-    rd.score = 1.0
+    return t
+
+
+def test_a_proven_rd_detection_ends_the_loss_on_its_frame():
+    rd, fd = Scripted("rd", score=0.05), Scripted("fd", score=0.05)
+    t = _lost(rd, fd)
+    rd.score = 0.6  # c_term = clip(0.6/θ_p) = 1 ≥ accept_min
+    rec = t.step(_frame())
+    assert rec.state == "NORMAL" and rec.recovered and rec.detector == "RD"
+    assert fd.updates[-1][1] == 1.0  # FD re-initialised where tracking resumed
+
+
+def test_recovers_to_normal_after_good_frames():
+    """An RD detection good enough for the hysteresis but short of the proof
+    (``accept_min``) ends the loss after ``M_good`` frames, not at once."""
+    rd, fd = Scripted("rd", score=0.05), Scripted("fd", score=0.05)
+    t = _lost(rd, fd, accept_min=1.0)
+    rd.score = 0.55  # c_term ≈ 0.92: good, not proof
     records = [t.step(_frame()) for _ in range(2)]
     assert [r.state for r in records] == ["LOST", "NORMAL"]
     assert fd.updates[-1][1] == 1.0  # FD re-initialised where tracking resumed

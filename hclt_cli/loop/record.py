@@ -84,6 +84,10 @@ class FrameRecord:
     rf_term: float = math.nan
     q_inst: float = math.nan
     q_t: float = math.nan
+    rd_vouch: float = 1.0
+    """``clip(c_det/θ_p)`` of the last RD detection the track took (1 at init and after a
+    hand-back): how sure the RD last was of the track, which bounds the confidence
+    reported on the FD frames after it."""
     points: int = 0
     """``M``: feature points that survived LK and landed in the box."""
     points_avg: float = math.nan
@@ -121,7 +125,8 @@ class FrameRecord:
     recovery_active: bool = False
     """A recovery search is running (state LOST)."""
     recovered: bool = False
-    """This frame's box came from a recovery hand-back."""
+    """The loss ended on this frame with a proven re-detection: a recovery hand-back, or
+    the loop's own RD search passing the same proof."""
     fan_cx: float = px()
     """Apex of the recovery fan (the predicted position ``p_loss + v_loss·k``)."""
     fan_cy: float = px()
@@ -171,8 +176,11 @@ class FrameRecord:
 
     @property
     def confidence(self) -> float:
-        """Confidence for long-term evaluation: ``Q_t``, and 0 while LOST."""
-        return 0.0 if self.state == "LOST" else self.q_t
+        """Confidence for long-term evaluation: ``Q_t``, never above what the last RD
+        detection vouched for (``rd_vouch``: the FD's own confidence is its agreement
+        with a template the RD gave it, not evidence that the target is still there), and
+        0 while LOST."""
+        return 0.0 if self.state == "LOST" else min(self.q_t, self.rd_vouch)
 
     def scaled(self, factor: float) -> FrameRecord:
         """A copy with every positional field multiplied by ``factor``."""

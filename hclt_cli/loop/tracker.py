@@ -91,6 +91,8 @@ class HCLTracker:
         taken to have happened."""
         self._fd_calls = 0
         """FD detections made in the current step."""
+        self._rd_vouch = 1.0
+        """``clip(c_det/θ_p)`` of the last RD detection the track took (the record's ``rd_vouch``)."""
 
     # -- Tracker protocol ---------------------------------------------------------------
 
@@ -114,6 +116,7 @@ class HCLTracker:
         if self.sweep is not None:
             self.sweep.reset(box.size)
         self._seed_times(work, box)
+        self._rd_vouch = 1.0
         self._fd_pending = None
         self.box, self.frame_index, self.loss = box, frame_index, None
         self._rd_frame = frame_index
@@ -256,6 +259,9 @@ class HCLTracker:
         counting = not self.quality.warming_up and not (unchecked and self.params.switching.mode == "hybrid")
         state = self.hysteresis.step(terms.q_inst, counting=counting)
         rec.score, rec.raw_score, rec.h_k, rec.delta_rf = c_det, det.score, h_k, delta_rf
+        if rec.detector == Choice.RD.value and not rec.held:
+            self._rd_vouch = terms.c_term
+        rec.rd_vouch = self._rd_vouch
         rec.c_term, rec.h_term, rec.rf_term, rec.q_inst, rec.q_t = (
             terms.c_term, terms.h_term, terms.rf_term, terms.q_inst, terms.q_t)
         return state, terms.q_inst
@@ -404,6 +410,11 @@ class HCLTracker:
         if rec.held or self._holds(work, box, q_inst):
             out = self.box
             rec.held = self._doubt = True
+        elif was_lost and choice is Choice.RD and self._proves_return(work, box, rec):
+            self._restart(work, box, rec.c_term)
+            self.hysteresis.reset()
+            rec.recovered = True
+            return box
         if self.recovery is not None:
             rec.recovery_active = True
             rec.x, rec.y, rec.w, rec.h = out.as_tuple()
@@ -414,6 +425,17 @@ class HCLTracker:
                 rec.recovered = True
                 return found
         return out
+
+    def _proves_return(self, work: np.ndarray, box: Box, rec: FrameRecord) -> bool:
+        """Whether the loop's own RD search on a LOST frame found the target back as surely
+        as a recovery hand-back must (``Q_cand = clip(c_det/θ_p)`` at least
+        ``accept_min``, and the loss's appearance proof): the loss then ends on this
+        frame. The hysteresis would wait for ``M_good`` good frames, and with the RD on a
+        share of the frames only, that wait kept the track LOST over a visible target for
+        many frames; the proof asks as much of one frame as a hand-over does."""
+        assert self.loss is not None
+        check = self.loss.looks_like_target
+        return rec.c_term >= self.params.recovery.accept_min and (check is None or check(work, box))
 
     def _holds(self, work: np.ndarray, box: Box, q_inst: float) -> bool:
         """``hysteresis.prove_jumps``: whether this frame's detection must not move the track.
@@ -457,6 +479,7 @@ class HCLTracker:
         confirmed with ``quality``: FD re-initialised there, observer reset, points taken
         afresh, ``Q_t`` restarted from ``quality``."""
         self._fd_pending = None
+        self._rd_vouch = 1.0
         self.fd.update(work, box, rate=1.0)
         if self.sweep is not None:
             self.sweep.stop()
