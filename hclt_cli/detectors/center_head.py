@@ -12,12 +12,16 @@ the clip margin.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from hclt_cli.detectors.base import Frame
+from hclt_cli.detectors.confidence import ScoreScale, logit
+from hclt_cli.detectors.crops import ostrack_crop, ostrack_side
+from hclt_cli.detectors.siamese import Found, SiameseRD
 from hclt_cli.geometry import Box
 
 MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
@@ -93,3 +97,55 @@ def decode(score: np.ndarray, size: np.ndarray, offset: np.ndarray, window: np.n
     cy = (row + float(offset[1, row, col])) / cells * side + center[1] - side / 2
     return HeadPeak(float(cx), float(cy), float(size[0, row, col]) * side, float(size[1, row, col]) * side,
                     float(score[row, col]), float(windowed[row, col]), float(score.max()))
+
+
+class CentreHeadRD(SiameseRD[int]):
+    """An OSTrack-family RD: the template and search crops and the centre head's decoding.
+
+    A subclass embeds the template in :meth:`init` (from :meth:`_template_crop`) and runs
+    its networks in :meth:`_infer`, which returns the score, size and offset maps. The
+    geometry the search crop hands to the decoding is the crop's side in frame pixels.
+    """
+
+    TEMPLATE_FACTOR, TEMPLATE_SIZE = 2.0, 128
+    SEARCH_FACTOR, SEARCH_SIZE = 4.0, 256
+
+    def __init__(self, name: str, score_scale: ScoreScale, *, map_size: int, clip_margin: float) -> None:
+        super().__init__(name, score_scale)
+        self._window = centred_hann(map_size)
+        self._clip_margin = clip_margin
+
+    def _template_crop(self, frame: Frame, box: Box) -> np.ndarray:
+        """The normalised template crop: a ``2·sqrt(w·h)`` square around ``box``, resized to 128."""
+        side = ostrack_side(box.w, box.h, self.TEMPLATE_FACTOR)
+        return normalise(ostrack_crop(frame, box.center, side, self.TEMPLATE_SIZE))
+
+    def _search_crop(
+        self, frame: Frame, center: tuple[float, float], size: tuple[float, float], search_scale: float
+    ) -> tuple[np.ndarray, int]:
+        """A ``4·sqrt(w·h)·search_scale`` square around ``center``, resized to 256."""
+        side = ostrack_side(size[0], size[1], self.SEARCH_FACTOR * search_scale)
+        return normalise(ostrack_crop(frame, center, side, self.SEARCH_SIZE)), side
+
+    def _decode(
+        self,
+        maps: Sequence[np.ndarray],
+        geometry: int,
+        frame: Frame,
+        center: tuple[float, float],
+        size: tuple[float, float],
+        elapsed: int,
+    ) -> Found:
+        """The head's box, clipped to the frame. ``score`` is the raw score at the chosen
+        cell, ``penalized`` the windowed score that chose it, ``peak`` the map's raw
+        maximum (upstream's confidence); ``elapsed`` changes nothing, the size not being
+        smoothed."""
+        score_map, size_map, offset_map = maps
+        head = decode(score_map[0, 0], size_map[0], offset_map[0], self._window, center, geometry)
+        return Found(
+            box=clip_box(head.cx - head.w / 2, head.cy - head.h / 2, head.w, head.h, frame, self._clip_margin),
+            score=head.score,
+            penalized=head.windowed,
+            peak=head.peak,
+            evidence=logit(head.score),
+        )

@@ -14,20 +14,24 @@ are rounded to whole pixels.
 
 from __future__ import annotations
 
-import time
+from collections.abc import Sequence
 
 import numpy as np
 
-from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
+from hclt_cli.detectors.base import Frame, ModelFiles, register
 from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.detectors.crops import fear_context, fear_crop, mean_colour
 from hclt_cli.detectors.nanotrack import STRIDE, sigmoid
+from hclt_cli.detectors.siamese import Found, SiameseRD
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.runtime.onnx import make_session
 
 MIN_SIDE = 3
 """Upstream's ``clamp_bbox`` minimum side."""
+
+Context = tuple[int, int, int, int]
+"""A crop window ``(x0, y0, width, height)`` in frame pixels (:func:`fear_context`)."""
 
 
 def clamp_box(x: float, y: float, w: float, h: float, frame: Frame) -> tuple[int, int, int, int]:
@@ -52,9 +56,11 @@ SCORE_SCALE = ScoreScale(center=2.055, width=1.834)
 their sigmoid rounds to 1.0 on most frames in float32)."""
 
 
-class FEAR:
+class FEAR(SiameseRD[Context]):
     """The FEAR-XS RD. ``detect`` is upstream ``FEARTracker.update()`` with the previous
-    box passed in as ``center`` and ``size``."""
+    box passed in as ``center`` and ``size``; its arg-max is taken on the raw map, so
+    ``penalized_score`` equals ``score``. The released weights have no dynamic template
+    update ("NoEmbs"), so the template is the first frame's."""
 
     TEMPLATE_OFFSET = 0.2
     SEARCH_OFFSET = 2.0
@@ -62,10 +68,9 @@ class FEAR:
     SEARCH_SIZE = 256
 
     def __init__(self, name: str, files: ModelFiles, runtime: RuntimeConfig) -> None:
-        self.name = name
+        super().__init__(name, SCORE_SCALE)
         self._init_net = make_session(files["init"], runtime)
         self._track_net = make_session(files["track"], runtime)
-        self._template: np.ndarray | None = None
         self._fill = (0, 0, 0)
 
     def init(self, frame: Frame, box: Box) -> None:
@@ -78,55 +83,49 @@ class FEAR:
         crop = fear_crop(frame, context, self.TEMPLATE_SIZE, self._fill)
         self._template = self._init_net.run(["features"], {"image": _blob(crop)})[0]
 
-    def update(self, frame: Frame, box: Box) -> None:
-        """No-op: the released FEAR-XS has no dynamic template update ("NoEmbs")."""
-
-    def detect(
-        self,
-        frame: Frame,
-        center: tuple[float, float],
-        size: tuple[float, float],
-        *,
-        search_scale: float = 1.0,
-        elapsed: int = 1,
-    ) -> Detection:
-        """Search the box at ``center``/``size`` grown to ``5w × 5h`` (``× search_scale``).
-
-        ``penalized_score`` equals ``score``: the arg-max is taken on the raw map.
-        """
-        assert self._template is not None, "init() first"
-        t0 = time.perf_counter()
+    def _search_crop(
+        self, frame: Frame, center: tuple[float, float], size: tuple[float, float], search_scale: float
+    ) -> tuple[np.ndarray, Context]:
+        """The box at ``center``/``size`` grown to ``5w × 5h`` (``× search_scale``),
+        stretched to 256²; the geometry is that window in the frame."""
         w, h = size
         offset = ((1 + 2 * self.SEARCH_OFFSET) * search_scale - 1) / 2
         context = fear_context((center[0] - w / 2, center[1] - h / 2, w, h), offset)
-        crop = fear_crop(frame, context, self.SEARCH_SIZE, self._fill)
+        return fear_crop(frame, context, self.SEARCH_SIZE, self._fill), context
 
-        t1 = time.perf_counter()
-        ltrb, logits = self._track_net.run(
-            ["bbox", "cls"], {"image": _blob(crop), "template_features": self._template}
-        )
-        infer_s = time.perf_counter() - t1
+    def _infer(self, template: np.ndarray, search: np.ndarray) -> Sequence[np.ndarray]:
+        return self._track_net.run(["bbox", "cls"], {"image": _blob(search), "template_features": template})
 
+    def _decode(
+        self,
+        maps: Sequence[np.ndarray],
+        geometry: Context,
+        frame: Frame,
+        center: tuple[float, float],
+        size: tuple[float, float],
+        elapsed: int,
+    ) -> Found:
+        """The regression at the score's arg-max, stretched back by the window's aspect
+        and rounded to whole pixels, as upstream."""
+        ltrb, logits = maps
         score = sigmoid(logits[0, 0])
         row, col = np.unravel_index(int(np.argmax(score)), score.shape)
         cells = score.shape[0]
         gx = (col - cells // 2) * STRIDE + self.SEARCH_SIZE // 2
         gy = (row - cells // 2) * STRIDE + self.SEARCH_SIZE // 2
         left, top, right, bottom = ltrb[0, :, row, col]
-        sx, sy = context[2] / self.SEARCH_SIZE, context[3] / self.SEARCH_SIZE
-        x = round((gx - left) * sx + context[0])
-        y = round((gy - top) * sy + context[1])
+        sx, sy = geometry[2] / self.SEARCH_SIZE, geometry[3] / self.SEARCH_SIZE
+        x = round((gx - left) * sx + geometry[0])
+        y = round((gy - top) * sy + geometry[1])
         bw = max(MIN_SIDE, round((left + right) * sx))
         bh = max(MIN_SIDE, round((top + bottom) * sy))
         best = float(score[row, col])
-        evidence = float(logits[0, 0, row, col])
-        return Detection(
+        return Found(
             box=Box(*map(float, clamp_box(x, y, bw, bh, frame))),
             score=best,
-            confidence=SCORE_SCALE(evidence),
-            penalized_score=best,
-            time_s=time.perf_counter() - t0,
-            extras={"peak": best, "evidence": evidence, "crop_s": t1 - t0, "infer_s": infer_s},
+            penalized=best,
+            peak=best,
+            evidence=float(logits[0, 0, row, col]),
         )
 
 

@@ -18,14 +18,13 @@ Choices:
 
 from __future__ import annotations
 
-import time
+from collections.abc import Sequence
 
 import numpy as np
 
-from hclt_cli.detectors.base import Detection, Frame, ModelFiles, register
-from hclt_cli.detectors.center_head import centred_hann, clip_box, decode, normalise
-from hclt_cli.detectors.confidence import ScoreScale, logit
-from hclt_cli.detectors.crops import ostrack_crop, ostrack_side
+from hclt_cli.detectors.base import Frame, ModelFiles, register
+from hclt_cli.detectors.center_head import CentreHeadRD
+from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.runtime.onnx import make_session
@@ -37,66 +36,23 @@ CLIP_MARGIN = 10.0
 and no side drops below it."""
 
 
-class ViTTrack:
+class ViTTrack(CentreHeadRD):
     """The ViTTrack RD. ``detect`` is OSTrack's ``track()`` with the previous box given
-    as ``center`` and ``size``."""
-
-    TEMPLATE_FACTOR = 2.0
-    SEARCH_FACTOR = 4.0
-    TEMPLATE_SIZE = 128
-    SEARCH_SIZE = 256
+    as ``center`` and ``size``; its ``penalized_score`` is what OpenCV calls the tracking
+    score."""
 
     def __init__(self, name: str, files: ModelFiles, runtime: RuntimeConfig) -> None:
-        self.name = name
         self._net = make_session(files["vitTracker"], runtime)
-        self._window = centred_hann(int(self._net.get_outputs()[0].shape[-1]))
-        self._template: np.ndarray | None = None
+        map_size = int(self._net.get_outputs()[0].shape[-1])
+        super().__init__(name, SCORE_SCALE, map_size=map_size, clip_margin=CLIP_MARGIN)
 
     def init(self, frame: Frame, box: Box) -> None:
-        """Take the template: a ``2·sqrt(w·h)`` square around ``box``, resized to 128."""
-        side = ostrack_side(box.w, box.h, self.TEMPLATE_FACTOR)
-        self._template = normalise(ostrack_crop(frame, box.center, side, self.TEMPLATE_SIZE))
+        """Take the template: the normalised crop itself, which the one graph embeds on
+        every call."""
+        self._template = self._template_crop(frame, box)
 
-    def update(self, frame: Frame, box: Box) -> None:
-        """No-op: upstream takes the template once, from the first frame."""
-
-    def detect(
-        self,
-        frame: Frame,
-        center: tuple[float, float],
-        size: tuple[float, float],
-        *,
-        search_scale: float = 1.0,
-        elapsed: int = 1,
-    ) -> Detection:
-        """Search a ``4·sqrt(w·h)·search_scale`` square around ``center``.
-
-        ``score`` is the raw sigmoid score at the chosen cell, ``penalized_score`` the
-        windowed score that chose it (what OpenCV calls the tracking score), and
-        ``extras["peak"]`` the raw maximum of the map. ``elapsed`` changes nothing: the
-        box size is not smoothed.
-        """
-        assert self._template is not None, "init() first"
-        t0 = time.perf_counter()
-        side = ostrack_side(size[0], size[1], self.SEARCH_FACTOR * search_scale)
-        search = normalise(ostrack_crop(frame, center, side, self.SEARCH_SIZE))
-
-        t1 = time.perf_counter()
-        score_map, size_map, offset_map = self._net.run(
-            ["output1", "output2", "output3"], {"template": self._template, "search": search}
-        )
-        infer_s = time.perf_counter() - t1
-
-        head = decode(score_map[0, 0], size_map[0], offset_map[0], self._window, center, side)
-        evidence = logit(head.score)
-        return Detection(
-            box=clip_box(head.cx - head.w / 2, head.cy - head.h / 2, head.w, head.h, frame, CLIP_MARGIN),
-            score=head.score,
-            confidence=SCORE_SCALE(evidence),
-            penalized_score=head.windowed,
-            time_s=time.perf_counter() - t0,
-            extras={"peak": head.peak, "evidence": evidence, "crop_s": t1 - t0, "infer_s": infer_s},
-        )
+    def _infer(self, template: np.ndarray, search: np.ndarray) -> Sequence[np.ndarray]:
+        return self._net.run(["output1", "output2", "output3"], {"template": template, "search": search})
 
 
 @register("vittrack", kind="rd", model="vittrack_2023", summary="ViTTrack (OpenCV zoo, Sept 2023)")
