@@ -18,7 +18,7 @@ from hclt_cli.detectors.base import Detector, get_spec
 from hclt_cli.detectors.center_head import MEAN, STD, centred_hann, clip_box
 from hclt_cli.detectors.center_head import normalise as _normalise
 from hclt_cli.detectors.fear import clamp_box
-from hclt_cli.detectors.nanotrack import (
+from hclt_cli.detectors.ocean import (
     PenaltyParams,
     clip_state,
     decode_ltrb,

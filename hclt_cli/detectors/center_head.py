@@ -127,15 +127,8 @@ class CentreHeadRD(SiameseRD[int]):
         side = ostrack_side(size[0], size[1], self.SEARCH_FACTOR * search_scale)
         return normalise(ostrack_crop(frame, center, side, self.SEARCH_SIZE)), side
 
-    def _decode(
-        self,
-        maps: Sequence[np.ndarray],
-        geometry: int,
-        frame: Frame,
-        center: tuple[float, float],
-        size: tuple[float, float],
-        elapsed: int,
-    ) -> Found:
+    def _decode(self, maps: Sequence[np.ndarray], geometry: int, frame: Frame,
+                center: tuple[float, float], size: tuple[float, float], elapsed: int) -> Found:
         """The head's box, clipped to the frame. ``score`` is the raw score at the chosen
         cell, ``penalized`` the windowed score that chose it, ``peak`` the map's raw
         maximum (upstream's confidence); ``elapsed`` changes nothing, the size not being

@@ -21,7 +21,7 @@ import numpy as np
 from hclt_cli.detectors.base import Frame, ModelFiles, register
 from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.detectors.crops import fear_context, fear_crop, mean_colour
-from hclt_cli.detectors.nanotrack import STRIDE, sigmoid
+from hclt_cli.detectors.ocean import STRIDE, sigmoid
 from hclt_cli.detectors.siamese import Found, SiameseRD
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
@@ -96,15 +96,8 @@ class FEAR(SiameseRD[Context]):
     def _infer(self, template: np.ndarray, search: np.ndarray) -> Sequence[np.ndarray]:
         return self._track_net.run(["bbox", "cls"], {"image": _blob(search), "template_features": template})
 
-    def _decode(
-        self,
-        maps: Sequence[np.ndarray],
-        geometry: Context,
-        frame: Frame,
-        center: tuple[float, float],
-        size: tuple[float, float],
-        elapsed: int,
-    ) -> Found:
+    def _decode(self, maps: Sequence[np.ndarray], geometry: Context, frame: Frame,
+                center: tuple[float, float], size: tuple[float, float], elapsed: int) -> Found:
         """The regression at the score's arg-max, stretched back by the window's aspect
         and rounded to whole pixels, as upstream."""
         ltrb, logits = maps

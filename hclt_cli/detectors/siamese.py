@@ -108,13 +108,6 @@ class SiameseRD(ABC, Generic[Geometry]):
         """The maps the networks give for ``search`` against ``template``: ``infer_s``."""
 
     @abstractmethod
-    def _decode(
-        self,
-        maps: Sequence[np.ndarray],
-        geometry: Geometry,
-        frame: Frame,
-        center: tuple[float, float],
-        size: tuple[float, float],
-        elapsed: int,
-    ) -> Found:
+    def _decode(self, maps: Sequence[np.ndarray], geometry: Geometry, frame: Frame,
+                center: tuple[float, float], size: tuple[float, float], elapsed: int) -> Found:
         """The box in frame pixels that ``maps`` point to."""
