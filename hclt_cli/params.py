@@ -163,9 +163,8 @@ class SwitchingParams(ParamGroup):
     rd_share: float = bounded(0.0, low=0.0, high=1.0)
     """Fixed-schedule mode for ablations: when > 0, RD runs on this share of frames, spread
     evenly (0.3 = RD on 30 % of frames), instead of the speed-aware schedule. The quality
-    gate is off in this mode, so that the share holds: with it, the gate's extra RD
-    frames (where ``Q_t < τ_low``) raised RD on 33 % to 42 % of the frames for
-    ViTTrack on the project sequences (``benchmarks/hybrid_speedup.py``)."""
+    gate is off in this mode, so that the share holds: the gate's extra RD frames (where
+    ``Q_t < τ_low``) would raise the share above the one asked for."""
     rd_budget: float = bounded(0.0, low=0.0, high=100.0)
     """The most RD calls per frame, every cause counted — the schedule, the gate, the FD's
     doubts, the drift guard, the search while LOST, recovery candidates, sweep tiles,
@@ -214,7 +213,7 @@ class SwitchingParams(ParamGroup):
     both: the RD never runs more often than ``f_target`` allows, except where the gate
     or a doubt asks for it."""
     agree_iou: float = bounded(0.8, low=0.0, high=1.0, low_open=True)
-    """Economy: on each RD frame the FD also searches (it costs a tenth of the RD), and
+    """Economy: on each RD frame the FD also searches (it costs little next to the RD), and
     it *agrees* when its box overlaps the RD's by at least this IoU. Each agreement lets
     the next FD run last one frame longer, each disagreement halves it. Higher trusts the
     FD less: shorter FD runs, more RD frames."""
@@ -264,7 +263,7 @@ class FeedforwardParams(ParamGroup):
     (``rf_window``, ``rf_lookback``) are shortened by the interval to span about as many
     frames as before. 1 runs them on every frame. LK is the largest part of the loop's
     own work, and the correction it gives FD boxes did not change the accuracy on the
-    shared sequences (``docs/design-choices.md``)."""
+    benchmark sequences (``docs/design-choices.md``)."""
     m_max: int = bounded(30, low=1, high=10000)
     """M_max, most feature points kept on the target (strongest FAST responses)."""
     m_min: int = bounded(5, low=1, high=10000)
@@ -375,8 +374,8 @@ class RecoveryParams(ParamGroup):
     """A candidate must also reach this ``Q_cand`` (besides beating the best quality of
     the loss), so that weak distractors are not accepted early in a loss, when the best
     quality so far is still low (``Q_cand`` has no histogram or point factor, so it runs
-    higher than the ``Q_inst`` it is compared with). 0.8 is a raw peak of 0.48 at
-    ``θ_p = 0.6``: ViTTrack scores background near 0.3, its target near 0.7."""
+    higher than the ``Q_inst`` it is compared with). At ``θ_p = 0.6``, 0.8 asks for an RD
+    confidence of 0.48: a candidate about as likely right as wrong."""
     work_width: int = bounded(640, low=16, high=100000)
     """Frames are downscaled to at most this width for the search's corners and LK; the
     RD verifies candidates on the full frame."""
@@ -405,15 +404,14 @@ class SweepParams(ParamGroup):
     """Off, a target that left the search region is found again only by the distracted
     search, after LOST."""
     floor: float = bounded(0.5, low=0.0, high=1.0)
-    """Raw RD score a place must reach, in the wide tile search and again in the normal
-    search around it (ViTTrack scores background near 0.3). Lower re-finds more and
-    accepts more distractors; 0.45–0.6 scored within a few thousandths of each other
-    (``docs/recovery-bench.md``), so the choice is close."""
+    """RD confidence (:mod:`hclt_cli.detectors.confidence`) a place must reach, in the
+    wide tile search and again in the normal search around it: 0.5 is a place as likely
+    the target as not. Lower re-finds more and accepts more distractors; the values
+    around it scored close together (``docs/recovery-bench.md``)."""
     margin: float = bounded(0.1, low=0.0, high=1.0)
-    """How much the tile's score must beat the current box's raw score, so that the sweep
-    does not trade a target for a distractor that scores about the same. A precaution:
-    0 and 0.1 gave the same scores on the recovery bench and the 14 sequences, 0.2 a bench
-    F of 0.608 against 0.611."""
+    """How much the tile's confidence must beat the current box's, so that the sweep does
+    not trade a target for a distractor that scores about the same. A precaution: it
+    changed little either way on the recovery bench (``docs/recovery-bench.md``)."""
     search_scale: float = bounded(1.5, low=1.0, high=3.0)
     """Tile side in the RD's own search regions (``4·sqrt(w·h)`` each): the widest the
     Siamese RDs still localise well at, so the fewest tiles cover the image."""
@@ -437,13 +435,13 @@ class SamplerParams(ParamGroup):
     stream's scene shifts ``B_fft`` more than blur does, so a frame is judged against its
     own stream (:class:`~hclt_cli.io.sampler.BlurGate`). Lower drops more, sharp frames
     too; higher lets milder blur through (``tests/test_blur.py`` measures both on the
-    benchmark sequences). Must be above 1; 1.2 is the
-    middle of the range that dropped every blurred copy (``tests/test_blur.py``)."""
+    benchmark sequences; ``docs/design-choices.md``, Sampler). Must be above 1; 1.2 lies
+    in the middle of the range that dropped the blurred copies there."""
     blur_window: int = bounded(9, low=1, high=100000)
     """Kept frames whose ``B_fft`` make the reference median. Shorter follows a changing
     scene sooner (fewer sharp frames dropped when the view turns to sky or water) but
     lets a few frames of unusual content move the median; longer is steadier but lags a
-    drifting scene (15 drops 1.8 % of the sharp frames where 9 drops 0.9 %). It also
+    drifting scene, and drops more sharp frames as it does. It also
     bounds how long a lasting change is resisted: after this many frames dropped by the
     ratio in a row, the stream is taken to have changed (a new view, refocusing) and
     those frames become the reference, so a short window would adopt a long burst of
@@ -456,23 +454,20 @@ class SamplerParams(ParamGroup):
     blur_threshold: float = bounded(1.0, low=0.0, high=1.0, low_open=True)
     """Absolute ceiling: a frame whose ``B_fft`` exceeds this is dropped whatever the
     stream's median (a covered lens, a camera that shows a flat frame). 1.0, the
-    default, turns it off: ``B_fft`` of sharp frames ranges from 0.15 (a street) to 0.55
-    (sea and sky) between scenes, and blurred ones start at 0.28, so no one value suits
-    every camera; a deployment whose scene is known can set one. Lower drops more."""
+    default, turns it off: sharp frames of one scene score above blurred ones of another
+    (a view of sea and sky against a street), so no one value suits every camera; a
+    deployment whose scene is known can set one. Lower drops more."""
     blur_size: int = bounded(320, low=8, high=100000)
     """Longest side of the gray frame the blur FFT runs on: the frame is reduced by
     powers of two until it fits, so 1280×720 and 640×360 become 320×180. Smaller is
-    cheaper but blind to fine blur: at 160 the 720p sequences keep up to 35 % of their
-    σ = 3 blurred frames. 320 costs about 0.5 ms on a 720p frame, 6 % of an HCLT step
-    (``benchmarks/blur_cost.py``). Larger costs more and, as ``B_fft`` of sharp frames
-    then nears 1/``blur_ratio``, leaves the ratio less room (at 640 most blurred copies
-    of the ``yamaha`` sequence pass)."""
+    cheaper but blind to fine blur. Larger costs more (``benchmarks/blur_cost.py`` times
+    it next to an HCLT step) and, as ``B_fft`` of sharp frames then nears
+    1/``blur_ratio``, leaves the ratio less room, first in plain scenes."""
     blur_radius: float = bounded(0.2, low=0.0, high=1.0, low_open=True, high_open=True)
     """Radius of the low-frequency disc, as a fraction of the half-spectrum; energy
     outside it counts as detail. Larger counts only the finest detail and starts to miss
-    mild blur (at 0.25, 2 % of the blurred copies pass at ``blur_ratio`` 1.25, none at
-    0.2); smaller counts coarse structure, which varies with the scene, as detail (at
-    0.15, 1.7 % of the sharp frames are dropped instead of 0.9 %)."""
+    mild blur; smaller counts coarse structure, which varies with the scene, as detail,
+    and drops more sharp frames (``docs/design-choices.md``, Sampler)."""
     queue_size: int = bounded(2, low=1, high=10000)
     """Frames buffered between the sampler and the loop; the oldest is dropped (late)
     when full, so the loop always works on recent frames."""
@@ -502,7 +497,9 @@ class RuntimeParams(ParamGroup):
     """NPU core of the correlation head, which runs right after the search backbone."""
     rknn_int8_search: bool = False
     """Run the int8 search backbone (``export-rknn --int8``) instead of the fp16 one:
-    a few FPS more, at the price of occasional one-cell (≈8 px) peak shifts."""
+    the NPU's faster precision, at the price of features that agree less with the ONNX
+    graph's, which can move the score's peak by a cell (``benchmarks/README.md`` scores
+    both builds through the simulator)."""
     intra_op_threads: int = bounded(2, low=1, high=256)
     """onnxruntime intra-op threads of each RD session."""
     opencv_threads: int = bounded(0, low=0, high=256)

@@ -12,56 +12,42 @@ Hann-windowed, with the DC term left out. Blur is a low-pass filter, so it moves
 balance towards the disc and ``B_fft`` rises towards 1; a uniform frame (no detail at
 all) is 1 by definition.
 
-**How it is used.** The metric depends on the scene as much as on the blur: the sharp
-frames of the benchmark sequences range from a street's low score to sea and sky's high
-one, above the low end of their blurred copies, so no one threshold separates sharp from
-blurred across scenes (one per sequence nearly always would). Within a stream the
-scene changes slowly and blur is a jump, so the sampler judges each frame against the
-median of the stream's recent sharp frames
-(:class:`~hclt_cli.io.sampler.BlurGate`, ``blur_ratio`` 1.2): in 100-frame streams of
-each sequence, a sharp frame scores at most 1.01 to 1.24 times that median (1.31 and
-1.45 in DragonBaby and MotorRolling, whose recordings have real motion blur and a zoom),
-a Gaussian σ = 3 or 15-px motion-blurred copy at least 1.29 to 1.84 times
-(``tests/test_blur.py``, which prints the table).
-
-The choices below were measured that way, on 1 606 consecutive frames each also blurred
-four ways (σ = 3; a 15-px line at 0°, 45°, 90°):
+**How it is used.** The metric depends on the scene as much as on the blur: a sharp view
+of sea and sky scores above a blurred street, so no one threshold separates sharp from
+blurred across scenes (one per sequence nearly always would). Within a stream the scene
+changes slowly and blur is a jump, so the sampler judges each frame against the median of
+the stream's recent sharp frames (:class:`~hclt_cli.io.sampler.BlurGate`,
+``blur_ratio``). ``tests/test_blur.py`` holds the gate to that on real sequences with
+blurred copies mixed in (``-s`` prints the table); ``docs/design-choices.md`` (Sampler)
+has the measurements behind each choice below.
 
 * **Magnitude, not power.** Natural images have most of their power in the lowest few
   frequencies, so a power ratio sits near 1 for any frame and squeezes sharp and
-  blurred together (13 of 14 sequences separable by a per-sequence threshold with the
-  magnitude, 5 with the power, at the former 256 × 256 size).
+  blurred together.
 * **A Hann window before the FFT.** The FFT treats the frame as periodic, so the jump
   between its left and right (top and bottom) edges shows up as high-frequency energy
   that no blur removes; the window takes that step away.
 * **Downscale by powers of two, keeping the aspect ratio.** A factor-4 step takes the
   mean of the middle 2 × 2 pixels of each 4 × 4 block, a factor-2 step that of each
   2 × 2 block. The one pass over the full frame is most of the metric's cost, and the
-  factor-4 step reads only half its rows (0.5 ms on a 720p frame for the whole metric,
-  against 0.9 ms with full 4 × 4 averages). It also folds part of the finest detail
-  into the measured band instead of averaging it away (aliasing); blur removes that
-  detail first, so the folding does not make blurred frames look sharp: the blurred
-  copies were caught exactly as with full averages, also with Gaussian noise of σ = 2
-  and 5 grey levels added to every frame, and the 2 × 2 mean still halves the noise of
-  a single pixel. Keeping the aspect ratio keeps pixels square, so the disc is a disc
-  in the scene too. The reduced frame is cropped (centred, a few pixels at most) to
-  even sides whose only prime factors are 2, 3 and 5: a side of 302 = 2 · 151 makes the
-  FFT ten times slower.
+  factor-4 step reads only half its rows. It also folds part of the finest detail into
+  the measured band instead of averaging it away (aliasing); blur removes that detail
+  first, so the folding does not make blurred frames look sharp, and the 2 × 2 mean
+  still halves the noise of a single pixel. Keeping the aspect ratio keeps pixels
+  square, so the disc is a disc in the scene too. The reduced frame is cropped (centred,
+  a few pixels at most) to even sides whose only prime factors are 2, 3 and 5, the sizes
+  the FFT is fast at.
 * **Half the spectrum.** A real frame's spectrum is its own mirror image, so the FFT's
   packed output (half the bins) is read instead of the full complex one; it is cheaper
   to compute and to take magnitudes of, and gives the same value.
 * **``size`` 320.** It sets how fine a blur can still be seen: a 720p frame is reduced
-  4 times, to 320 × 180, where 3 px of blur is still 0.75 px. Reduced 8 times (``size``
-  160) the 720p sequences keep some of their blurred frames (35 % of them in
-  dtb70_Surfing06). Larger sizes cost more and, as sharp frames then score nearer 1,
-  leave the ratio less room (at 640 most of yamaha's blurred copies pass). At 320 the
-  metric costs 0.46–0.53 ms on a 720p frame, 5.5–6 % of an HCLT step (8.4–9 ms), and
-  0.35–0.37 ms on a 640 × 360 one, 4.2–4.4 % (``benchmarks/blur_cost.py`` on the
-  2-core development machine, idle).
-* **``radius`` 0.2** (of the half-spectrum) gave the widest range of ``blur_ratio`` that
-  drops every blurred copy: 0.15 drops more sharp frames at the same ratio (1.7 % of
-  them against 0.9 % at 1.2), 0.25 starts to miss blur at a lower ratio (2 % of the
-  blurred copies at 1.25, against none).
+  4 times, to 320 × 180, where 3 px of blur is still 0.75 px. A smaller size misses
+  fine blur; a larger one costs more and, as sharp frames then score nearer 1, leaves
+  the ratio less room.
+* **``radius`` 0.2** (of the half-spectrum) leaves the widest range of ``blur_ratio``
+  that drops every blurred copy: a smaller disc counts coarse structure, which varies
+  with the scene, as detail and drops more sharp frames; a larger one counts only the
+  finest detail and misses mild blur.
 * **Relative to the frame, not the pixel.** Blur is measured on the downscaled frame, so
   a blur of a few pixels on a 1280-px frame weighs less than the same blur on a 320-px
   frame: what harms tracking is blur relative to the target, and targets scale with the
@@ -70,11 +56,10 @@ four ways (σ = 3; a 15-px line at 0°, 45°, 90°):
 Limits: less detail reads as blur, so a plain object that fills much of the view (an
 occluder passing close to the camera, a zoom onto a plain surface) scores like a blurred
 frame and is dropped until the sampler adopts the new view. And noise reads as detail,
-as its spectrum is flat: with Gaussian noise of σ = 5 grey levels on every frame (a dim
-scene), 9 % of the blurred copies pass the ratio, nearly all in the plainest scene
-(yamaha, sea and sky), against none with σ = 2; and the 8-bit rounding of a heavily
-blurred frame that is not reduced (σ ≥ 4 on a 320-px frame) pulls its ``B_fft`` back
-down a little, though it stays far above any sharp frame's.
+as its spectrum is flat: in a dim, noisy scene some blurred frames pass the ratio, most
+of all where the scene itself is plain (sea and sky); and the 8-bit rounding of a
+heavily blurred frame that is not reduced pulls its ``B_fft`` back down a little, though
+it stays far above any sharp frame's.
 """
 
 from __future__ import annotations
