@@ -33,8 +33,8 @@ NOT_ESTIMATED = (
     "DDR contention between NPU, CPU and VPU",
     "thermal throttling",
 )
-"""What a host can neither measure nor estimate for an RK3588 (research note rk3588.md
-§3.2); a host report lists them as unavailable off-board."""
+"""What a host can neither measure nor estimate for an RK3588: nothing on a host stands in
+for them (``docs/rk3588.md``), so a host report lists them as unavailable off-board."""
 
 
 def profiles_table(profiles: list[Profile]) -> Table:

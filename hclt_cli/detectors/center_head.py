@@ -48,8 +48,8 @@ def clip_box(x: float, y: float, w: float, h: float, frame: Frame, margin: float
 
 def _blob_params() -> cv2.dnn.Image2BlobParams:
     """``(x/255 − mean)/std`` on RGB, written as OpenCV's ``(x − 255·mean)·1/(255·std)``
-    so one C++ pass does the channel swap, the normalisation and the NCHW layout (about
-    twenty times faster than the same in numpy)."""
+    so one C++ pass does the channel swap, the normalisation and the NCHW layout, much
+    faster than the same steps in numpy."""
     params = cv2.dnn.Image2BlobParams()
     params.mean = (*(255.0 * MEAN).tolist(), 0.0)
     params.scalefactor = (*(1.0 / (255.0 * STD)).tolist(), 0.0)

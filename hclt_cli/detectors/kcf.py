@@ -57,9 +57,9 @@ leaves almost nothing and the PSR exclusion window would cover the whole map."""
 @dataclass(frozen=True)
 class KCFParams:
     """Tunable values of the FD. The defaults are TPAMI's raw-pixel settings except
-    ``interp_factor`` (see there); they were checked on the project's 14 OTB/VOT
-    sequences, not fitted to them: every single change tried moved the success AUC by
-    less than the spread that one early failure on one sequence causes."""
+    ``interp_factor`` (see there); they were checked on the benchmark sequences, not
+    fitted to them: no single change tried moved the score by more than one early
+    failure on one sequence does (``docs/design-choices.md``, Porting the detectors)."""
 
     padding: float = 2.5
     """Side of the search/training patch as a multiple of the box side (TPAMI's

@@ -24,8 +24,8 @@ Coordinates: upstream starts from the pysot centre ``x + (w − 1)/2`` and keeps
 state in that convention; hclt centres are ``x + w/2``. :meth:`NanoTrack.detect`
 converts on entry (−0.5) and on exit (+0.5), so running it on its own previous box
 walks exactly the upstream state sequence. Upstream itself reports ``cx − w/2`` without
-the half pixel, so its output boxes sit 0.5 px up-left of ours (on the 14 benchmark
-sequences that shift moves the success AUC by 0.002).
+the half pixel, so its output boxes sit 0.5 px up-left of ours, which moves the scores
+very little (``docs/design-choices.md``, Porting the detectors).
 """
 
 from __future__ import annotations
@@ -105,7 +105,8 @@ class NanoTrack(SiameseRD[float]):
         square is still resized to 255, so the target appears ``search_scale`` times
         smaller than in the template, and predictions are mapped back with the same
         factor. The networks were trained at one scale: up to 1.5 they still localise
-        well, at 2 the boxes come out loose (IoU ≈ 0.6 on a still target), at 3 they fail.
+        well, beyond it the boxes come out loose and then lose the target
+        (``docs/design-choices.md``, Porting the detectors).
         """
         s_z = context_side(*size)
         s_x = s_z * (self.INSTANCE / self.EXEMPLAR) * search_scale

@@ -1,19 +1,21 @@
 """ViTTrack (OpenCV zoo ``vitTracker.onnx``, Sept 2023) on onnxruntime.
 
 An OSTrack-style one-stream transformer: template and search crop go through one graph
-on every call, and a centre head gives a score map, the box size and a sub-cell offset
-Post-processing is OSTrack's: a centred Hann window *multiplies* the
-score map, the arg-max cell gives the box, no shape penalty and no size smoothing.
+on every call, and a centre head gives a score map, the box size and a sub-cell offset.
+Post-processing is OSTrack's: a centred Hann window *multiplies* the score map, the
+arg-max cell gives the box, no shape penalty and no size smoothing.
 
 Choices:
 
-- **RGB** input with ImageNet mean/std, as the OSTrack harness feeds it (OpenCV's
-  TrackerVit feeds BGR; RGB measured better on the benchmark sequences).
-- **No lost gate.** OpenCV freezes its state when the windowed score is below 0.2;
-  that cost 0.08 AUC on the benchmark. Losing the target is the closed loop's decision,
-  which gets the score instead.
+- **RGB** input with ImageNet mean/std, as the OSTrack harness it was trained in feeds
+  it (OpenCV's TrackerVit feeds BGR, which scored worse).
+- **No lost gate.** OpenCV freezes its state when the windowed score is below 0.2,
+  which scored worse too. Losing the target is the closed loop's decision, which gets
+  the score instead.
 - Boxes are OSTrack's ``(x, y, w, h)`` with centre ``x + w/2``, which is hclt's
   convention: no conversion.
+
+``docs/design-choices.md`` (Porting the detectors) has what each choice was worth.
 """
 
 from __future__ import annotations

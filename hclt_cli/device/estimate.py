@@ -1,12 +1,12 @@
 """Estimates of RK3588 stage times from host measurements, each saying where it comes from.
 
-A host cannot measure an RK3588 (research note rk3588.md §3). What it can do honestly:
+A host cannot measure an RK3588 (``docs/rk3588.md``, What a host can say about the
+board). What it can do honestly:
 
 * **CPU stages**: multiply the host time by a host→board slowdown. Without a calibration
-  that factor is a band from a public benchmark — ncnn's RK3588 numbers against the same
-  ncnn graphs run on the development host: one A76 core 3.3–3.8× slower, one A55 core
-  11–13× slower. With a board's calibration file it is the measured ratio of the
-  reference kernel that stands for the stage.
+  that factor is a band from a public benchmark (:data:`NCNN_BAND`). With a board's
+  calibration file it is the measured ratio of the reference kernel that stands for the
+  stage.
 * **NPU stages**: never derived from a host time — onnxruntime on a Xeon says nothing
   about an NPU. They are ``unavailable off-board`` unless the calibration carries the
   board's own measured latency for that stage.
@@ -45,10 +45,10 @@ NCNN_BAND: dict[Cluster, Factor] = {
     "A76": Factor(3.3, 3.8, "estimated(factor 3.3–3.8×, ncnn RK3588 benchmark)"),
     "A55": Factor(11.0, 13.0, "estimated(factor 11–13×, ncnn RK3588 benchmark)"),
 }
-"""Per-core slowdown of an RK3588 core against the development host (rk3588.md §3.1:
-ncnn's published RK3588 timings of mobilenet_v2/v3, squeezenet, shufflenet_v2 over the
-same graphs run here single-threaded). Only as good as the transfer from ncnn kernels
-to OpenCV and onnxruntime ones, and only for a host like that one."""
+"""Per-core slowdown of an RK3588 core against the development host: ncnn's published
+RK3588 timings of its benchmark graphs over the same graphs run on that host
+single-threaded (``docs/rk3588.md`` has the timings). Only as good as the transfer from
+ncnn kernels to OpenCV and onnxruntime ones, and only for a host like that one."""
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ cut: the target vanishes in one place and comes back in another).
 
 The paint is ``cv2.inpaint`` (Telea) over the GT box grown by a margin. It treats the
 region as unknown and fills it from the colours around it, so nothing of the target
-survives, and the fill is smooth and continuous with its border: the FAST corners inside
-drop by ~99 % and there is no texture for the RD to match. A flat median fill would draw
+survives, and the fill is smooth and continuous with its border: almost no FAST corner
+inside is left and there is no texture for the RD to match. A flat median fill would draw
 a hard-edged, target-sized rectangle, and a patch from another frame shows seams wherever
 the camera moved (docs/recovery-bench.md compares them and lists what is left over).
 
