@@ -9,8 +9,9 @@ backbone as is, so ``cv2-nano`` takes the same upstream files as ``nanotrack-v2`
 Scores: TrackerNano and TrackerVit report ``getTrackingScore()``, which in both is the
 penalised/windowed score that chose the box (our RDs report the raw one as ``score``).
 TrackerMIL has no score, so it reports 1.0 while tracking. Whenever ``update()`` returns
-False (TrackerVit below its 0.2 threshold) the score is 0, the long-term "lost"
-convention of :class:`~hclt_cli.tracking.TrackResult`, and the box is OpenCV's last one.
+False (TrackerVit below its 0.2 threshold) the result is ``lost`` and its score 0, the
+long-term convention of :class:`~hclt_cli.tracking.TrackResult`, and the box is OpenCV's
+last one.
 
 Boxes: OpenCV trackers take and return integer ``Rect``\\s; the given float box is
 rounded on the way in and the returned one converted to a float :class:`Box`.
@@ -58,7 +59,7 @@ class OpenCVTracker:
             score = float(self._tracker.getTrackingScore())
         else:
             score = 1.0
-        return TrackResult(Box(*(float(v) for v in rect)), score, elapsed, {"ok": bool(ok)})
+        return TrackResult(Box(*(float(v) for v in rect)), score, elapsed, lost=not ok)
 
 
 def _check_inside(name: str, rect: tuple[int, ...], frame: Frame, min_side: int) -> None:

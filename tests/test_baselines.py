@@ -56,7 +56,7 @@ def test_baseline_tracks_a_few_frames(factory, scored: bool, model_dir: Path, fr
         result = tracker.track(frame)
         assert all(type(v) is float for v in result.box.as_tuple())
         assert result.time_s > 0
-        assert result.info["ok"]
+        assert not result.lost
         if scored:
             assert 0.0 < result.score <= 1.0
         else:

@@ -20,8 +20,8 @@ DECODE_720P = PC["decode_per_megapixel"] * 1280 * 720 / 1e6
 SHAPE_720P = (720, 1280, 3)
 
 
-def _result(**info) -> TrackResult:
-    return TrackResult(Box(0, 0, 1, 1), 1.0, 0.0, info)
+def _result(record: FrameRecord | None = None, **info) -> TrackResult:
+    return TrackResult(Box(0, 0, 1, 1), 1.0, 0.0, info, record=record)
 
 
 def test_a_detector_alone_costs_its_call_and_the_frame_s_decoding():

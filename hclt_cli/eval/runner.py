@@ -248,8 +248,8 @@ def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tu
             tracker_s[k] = result.time_s
             boxes.append(result.box)
             scores[k] = result.score
-            if records:
-                records.append(result.info["record"])
+            if result.record is not None:
+                records.append(result.record)
             if arrivals is not None and costs is not None:
                 timeline.append(_timing(arrivals, k, k, costs.step_seconds(result, frame.shape)))
         if k % PROGRESS_EVERY == 0:
@@ -281,8 +281,7 @@ def _track_frame(tracker: Tracker, frame: Frame, index: int) -> TrackResult:
     frames it did not take count as time passed (``Δt`` > 1)."""
     if not isinstance(tracker, HCLTracker):
         return tracker.track(frame)
-    record = tracker.step(frame, frame_index=index)
-    return TrackResult(record.box, record.confidence, record.t_step_ms / 1000.0, {"record": record})
+    return TrackResult.of_record(tracker.step(frame, frame_index=index))
 
 
 def _worker(job: Job, setup: EvalSetup, messages: Any) -> None:

@@ -66,8 +66,8 @@ class StepCosts:
 
     def _calls(self, result: TrackResult) -> tuple[int, int]:
         if self.kind == "hybrid":
-            record = result.info["record"]
-            return record.rd_calls, record.fd_calls
+            assert result.record is not None, "a hybrid answers with its record"
+            return result.record.rd_calls, result.record.fd_calls
         if self.kind in ("skip", "interleave"):
             if result.info["rd_frame"]:
                 return 1, 0
