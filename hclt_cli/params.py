@@ -17,10 +17,11 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from hclt_cli.errors import ConfigError
 from hclt_cli.runtime.config import BACKENDS, NPU_CORES, NpuCores
@@ -68,6 +69,9 @@ def check_ranges(group: Any) -> None:
 
 class ParamGroup:
     """Base of the parameter groups: their ranges are checked on construction."""
+
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
+    """Every group is a dataclass; declared so that type checkers let ``fields()`` read one."""
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -566,6 +570,48 @@ def qualified_name(key: str) -> str:
     """``group.name`` for a parameter given as ``name`` or ``group.name``; ConfigError if
     unknown or ambiguous."""
     return ".".join(_locate(key))
+
+
+ParamsLike = HCLTParams | ParamGroup | Mapping[str, Any]
+"""Parameters as the library takes them: a whole :class:`HCLTParams`, one group of it (a
+:class:`SwitchingParams`...), or a mapping of ``name`` or ``group.name`` to a value."""
+
+
+def param_values(params: ParamsLike | Sequence[ParamsLike] | None) -> dict[str, Any]:
+    """``params`` (one part or a list of them, later parts over earlier) as
+    ``{group.name: value}``, to apply over a device profile with
+    :meth:`HCLTParams.with_values`.
+
+    An object is taken whole, as it was made and checked: an :class:`HCLTParams` sets every
+    value, a group every value of its group, so that what runs is what the caller built
+    and no profile value slips in beside it. A mapping sets only the values it names, over
+    whatever it is applied to; its values may be typed or text, as on the command line.
+    Anything else is a :class:`ConfigError`."""
+    if params is None:
+        return {}
+    parts = params if isinstance(params, Sequence) and not isinstance(params, str) else [params]
+    values: dict[str, Any] = {}
+    for part in parts:
+        if isinstance(part, HCLTParams):
+            for group in fields(part):
+                values.update(_group_values(getattr(part, group.name)))
+        elif isinstance(part, ParamGroup):
+            values.update(_group_values(part))
+        elif isinstance(part, Mapping):
+            for key, value in part.items():
+                if not isinstance(key, str):
+                    raise ConfigError(f"a parameter name is text such as 'quality.beta', got {key!r}")
+                values[qualified_name(key)] = value
+        else:
+            raise ConfigError(f"params take HCLTParams, a parameter group such as SwitchingParams, a mapping of "
+                              f"name to value, or a list of these; got {type(part).__name__}")
+    return values
+
+
+def _group_values(group: ParamGroup) -> dict[str, Any]:
+    """Every value of ``group`` as ``{group.name: value}``."""
+    owner = next(name for name, cls in _groups().items() if isinstance(group, cls))
+    return {f"{owner}.{f.name}": getattr(group, f.name) for f in fields(group)}
 
 
 def _locate(key: str) -> tuple[str, str]:

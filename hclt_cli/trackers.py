@@ -99,14 +99,15 @@ class TrackerBuilder:
     ``model_dir`` overrides where models are looked for (``--model-dir``); None means
     ``HCLT_MODEL_DIR`` or the user cache (:class:`hclt_cli.modelstore.ModelStore`).
     ``profile`` and ``overrides`` configure ``hclt:<rd>`` trackers (device profile, then
-    ``--param`` values, then the name's own bracketed values). ``calibration`` is a
+    ``(name, value)`` overrides — ``--param`` text, or the library's typed values — then
+    the name's own bracketed values). ``calibration`` is a
     board's calibration file whose detector costs replace the profile's in the modelled
     scheduling clock.
     """
 
     model_dir: Path | None = None
     profile: str = "pc"
-    overrides: tuple[tuple[str, str], ...] = ()
+    overrides: tuple[tuple[str, Any], ...] = ()
     calibration: Path | None = None
 
     def store(self) -> Any:
