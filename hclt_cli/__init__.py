@@ -26,14 +26,14 @@ if TYPE_CHECKING:  # what a type checker sees; at run time the names load on fir
         HybridTracker,
         MultiTracker,
         TrackerHandle,
-        Update,
+        TrackResult,
         as_box,
         create_tracker,
         track,
         track_targets,
     )
 
-_API = ("Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackerHandle", "Update", "as_box", "create_tracker",
+_API = ("Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackResult", "TrackerHandle", "as_box", "create_tracker",
         "track", "track_targets")
 """The library API (:mod:`hclt_cli.api`), loaded on first use: ``import hclt_cli`` (and
 so the ``hclt`` command's start-up) must not pull in OpenCV and onnxruntime."""
@@ -47,5 +47,5 @@ def __getattr__(name: str) -> object:
     raise AttributeError(f"module 'hclt_cli' has no attribute {name!r}")
 
 
-__all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackerHandle", "Update", "__version__", "as_box",
+__all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackResult", "TrackerHandle", "__version__", "as_box",
            "create_tracker", "track", "track_targets"]

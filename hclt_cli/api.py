@@ -1,22 +1,26 @@
-"""hclt as a Python library: build a tracker by name, start it on a box, feed it frames.
+"""hclt as a Python library: build a tracker, start it on a box, feed it frames.
 
     from hclt_cli import HybridTracker
+    from hclt_cli.params import SwitchingParams
 
-    with HybridTracker(rd="vittrack") as tracker:
+    with HybridTracker(rd="vittrack", params=SwitchingParams(rd_budget=0.5)) as tracker:
         tracker.init(first_frame, (x, y, w, h))
         for frame in frames:
-            result = tracker.update(frame)   # result.box, result.score, result.lost
+            result = tracker.update(frame)   # result.box, result.score, result.lost, result.record
+        tracker.init(other_frame, other_box)  # a new target, on the networks already loaded
 
     from hclt_cli import track
 
-    for update in track("video.mp4", (x, y, w, h), out="runs/video"):  # source, loop and outputs
+    for result in track("video.mp4", (x, y, w, h), out="runs/video"):  # source, loop and outputs
         ...
 
-The names, parameters and device profiles are the command line's (``hclt eval --list``,
-``hclt params``): ``HybridTracker()`` is exactly what ``hclt track`` runs at the ``pc``
-profile. Nothing here prints, opens an output file or reads the terminal; bad names,
-boxes or values raise :class:`hclt_cli.errors.HcltError` subclasses whose message is
-one line.
+Trackers are named as on the command line (``hclt eval --list``); parameters are given as
+objects (an :class:`~hclt_cli.params.HCLTParams` or one of its groups, made and checked
+in Python) or by name as in ``hclt params``, over a device profile: ``HybridTracker()`` is
+exactly what ``hclt track`` runs at the ``pc`` profile. Every tracker answers with one
+type, :class:`~hclt_cli.tracking.TrackResult`. Nothing here prints, opens an output file
+or reads the terminal; bad names, boxes or values raise
+:class:`hclt_cli.errors.HcltError` subclasses whose message is one line.
 """
 
 from __future__ import annotations
@@ -26,7 +30,6 @@ import tempfile
 import threading
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import ExitStack, closing
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -38,11 +41,14 @@ from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.geometry import Box, box_from_values
 from hclt_cli.io.frames import check_boxes, check_init_box
+from hclt_cli.loop.multi import MultiTargetLoop
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
-from hclt_cli.params import HCLTParams, load_profile
+from hclt_cli.loop.tracker import HCLTracker
+from hclt_cli.params import HCLTParams, ParamsLike, load_profile, param_values
 from hclt_cli.pipeline import RunStats, track_frames
 from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder
+from hclt_cli.tracking import TrackResult
 
 BoxLike = Box | Sequence[float]
 """A :class:`Box` or any ``(x, y, w, h)`` sequence: top-left corner and size, pixels."""
@@ -69,38 +75,43 @@ def checked_frame(frame: Any) -> Frame:
     return frame
 
 
-@dataclass(frozen=True, slots=True)
-class Update:
-    """One frame's answer. ``score`` is the tracker's confidence (for the hybrid ``Q_t``,
-    0 while LOST); ``record`` is the hybrid's full per-frame record (None for a plain
-    detector), the same one its CSV and MCAP logs are written from."""
+Params = ParamsLike | Sequence[ParamsLike]
+"""What ``params=`` takes: one :data:`~hclt_cli.params.ParamsLike` part or a list of them,
+later parts over earlier (:func:`~hclt_cli.params.param_values`)."""
 
-    box: Box
-    score: float
-    lost: bool
-    record: FrameRecord | None = None
+
+def hybrid_name(rd: str | None, device: str, params: Params | None = None) -> str:
+    """``hclt:<rd>``; without ``rd``, the RD that ``params`` over the ``device`` profile name."""
+    if rd is not None:
+        return f"{HYBRID_PREFIX}{rd}"
+    return f"{HYBRID_PREFIX}{load_profile(device).params().with_values(param_values(params)).runtime.rd}"
 
 
 class TrackerHandle:
     """Any tracker hclt knows, by its command-line name: ``kcf``, ``lightfc``,
     ``vittrack``, ``cv2-nano``, ``hclt:vittrack[quality.beta=0.7]``...
 
-    ``params`` (names as in ``hclt params``) apply on top of the ``device`` profile: all
-    of them to a hybrid, the ``runtime`` ones (threads) to a plain tracker; an unknown
-    name is an error for both. Use it as a context manager, or call :meth:`close`: the
-    hybrid's recovery search runs on a worker thread.
+    ``params`` apply over the ``device`` profile — an object whole, a mapping value by
+    value (:func:`~hclt_cli.params.param_values`) — then a hybrid name's bracketed values
+    over them: all of them to a hybrid, the ``runtime`` ones (threads) to a plain
+    tracker; an unknown name is an error for both.
+
+    A handle follows one target at a time: :meth:`init` again, or :meth:`reset` and then
+    :meth:`init`, starts on another with the networks already loaded, since loading them
+    is what takes time. Use it as a context manager, or call :meth:`close`: the hybrid's
+    recovery search runs on a worker thread.
     """
 
-    def __init__(self, name: str, *, device: str = "pc", params: Mapping[str, Any] | None = None,
+    def __init__(self, name: str, *, device: str = "pc", params: Params | None = None,
                  model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
         if not isinstance(name, str) or not name.strip():
             raise ConfigError(f"a tracker name is text such as 'kcf' or 'hclt:vittrack', got {name!r}")
-        overrides = tuple((key, str(value)) for key, value in (params or {}).items())
-        builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides,
+        values = param_values(params)
+        builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(values.items()),
                                  Path(calibration) if calibration else None)
         self.params: HCLTParams | None = builder.hybrid_params(name) if name.startswith(HYBRID_PREFIX) else None
         """The hybrid's parameters (None for a plain tracker)."""
-        checked = self.params or load_profile(device).params().with_values(dict(overrides))
+        checked = self.params or load_profile(device).params().with_values(values)
         runtime, self.note = runtime_for_here(checked)
         """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
         runtime.apply_opencv()
@@ -108,31 +119,40 @@ class TrackerHandle:
         self.name = name
         self._started = False
 
-    def init(self, frame: Frame, box: BoxLike) -> Update:
-        """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it); the box must
-        lie mostly inside the frame, as for ``hclt track``."""
+    def init(self, frame: Frame, box: BoxLike) -> TrackResult:
+        """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it), forgetting any
+        earlier target; the box must lie mostly inside the frame, as for ``hclt track``.
+        The answer is the box as given."""
         start = as_box(box)
         image = checked_frame(frame)
         check_init_box(start, image)
+        self.reset()
         record = self._tracker.init(image, start)
         self._started = True
-        return Update(start, 1.0, False, record if isinstance(record, FrameRecord) else None)
+        return TrackResult(start, 1.0, record=record if isinstance(record, FrameRecord) else None)
 
-    def update(self, frame: Frame) -> Update:
+    def update(self, frame: Frame) -> TrackResult:
         """Track the next frame."""
         if not self._started:
             raise InputError(f"{self.name}: update() before init()")
-        result = self._tracker.track(checked_frame(frame))
-        record = result.info.get("record")
-        if isinstance(record, FrameRecord):
-            return Update(result.box, result.score, record.state == "LOST", record)
-        return Update(result.box, result.score, False)
+        image = checked_frame(frame)
+        if isinstance(self._tracker, HCLTracker):  # stepped, for the record itself
+            return TrackResult.of_record(self._tracker.step(image))
+        return self._tracker.track(image)
 
-    def close(self) -> None:
-        """Release the tracker's worker thread, if it has one (idempotent)."""
+    def reset(self) -> None:
+        """Forget the target: :meth:`update` waits for the next :meth:`init`, and the
+        hybrid's recovery worker stops (the next loss starts it again). The networks stay
+        loaded."""
         close = getattr(self._tracker, "close", None)
         if close is not None:
             close()
+        self._started = False
+
+    def close(self) -> None:
+        """:meth:`reset`, under the name ``with`` blocks and :func:`contextlib.closing`
+        call: the worker thread is all a tracker holds beyond memory (idempotent)."""
+        self.reset()
 
     def __enter__(self) -> TrackerHandle:
         return self
@@ -143,26 +163,27 @@ class TrackerHandle:
 
 
 class HybridTracker(TrackerHandle):
-    """The hybrid closed loop ``hclt:<rd>`` with the ``device`` profile's defaults;
-    ``rd=None`` takes the profile's RD (LightFC for ``pc``)."""
+    """The hybrid closed loop ``hclt:<rd>`` with the ``device`` profile's defaults under
+    ``params``; ``rd=None`` takes the RD they name (LightFC for ``pc``)."""
 
-    def __init__(self, rd: str | None = None, *, device: str = "pc", params: Mapping[str, Any] | None = None,
+    def __init__(self, rd: str | None = None, *, device: str = "pc", params: Params | None = None,
                  model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
-        name = f"{HYBRID_PREFIX}{rd or load_profile(device).params().runtime.rd}"
-        super().__init__(name, device=device, params=params, model_dir=model_dir, calibration=calibration)
+        super().__init__(hybrid_name(rd, device, params), device=device, params=params, model_dir=model_dir,
+                         calibration=calibration)
 
 
-def create_tracker(name: str, **options: Any) -> TrackerHandle:
+def create_tracker(name: str, *, device: str = "pc", params: Params | None = None,
+                   model_dir: Path | str | None = None, calibration: Path | str | None = None) -> TrackerHandle:
     """The tracker called ``name`` on the command line (see :class:`TrackerHandle`)."""
-    return TrackerHandle(name, **options)
+    return TrackerHandle(name, device=device, params=params, model_dir=model_dir, calibration=calibration)
 
 
 def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, device: str = "pc",
-          params: Mapping[str, Any] | None = None, model_dir: Path | str | None = None,
+          params: Params | None = None, model_dir: Path | str | None = None,
           out: Path | str | None = None, video: bool = True, mcap: bool = True, live: str | None = None,
-          realtime: bool = False, max_frames: int | None = None) -> Iterator[Update]:
-    """Track ``box`` through ``source`` as ``hclt track`` does, yielding one :class:`Update`
-    per frame (the first for the init frame).
+          realtime: bool = False, max_frames: int | None = None) -> Iterator[TrackResult]:
+    """Track ``box`` through ``source`` as ``hclt track`` does, yielding one
+    :class:`~hclt_cli.tracking.TrackResult` per frame (the first for the init frame).
 
     ``source`` is what ``hclt track`` takes: a video file, an image folder, a camera index,
     a stream URL. ``tracker`` is a command-line name (default: the ``device`` profile's
@@ -174,34 +195,36 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     loop early (``break``) closes the source and finishes every output.
     """
     start = as_box(box)
-    name = tracker or f"{HYBRID_PREFIX}{load_profile(device).params().runtime.rd}"
+    values = param_values(params)
+    name = tracker or hybrid_name(None, device, values)
     if not name.startswith(HYBRID_PREFIX):
         if out is not None or live is not None:
             raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
-        yield from _track_plain(source, start, name, device=device, params=params, model_dir=model_dir,
+        yield from _track_plain(source, start, name, device=device, params=values, model_dir=model_dir,
                                 realtime=realtime, max_frames=max_frames)
         return
-    for record in _track_hybrid(source, [start], name, device=device, params=params, model_dir=model_dir, out=out,
+    for record in _track_hybrid(source, [start], name, device=device, params=values, model_dir=model_dir, out=out,
                                 video=video, mcap=mcap, live=live, realtime=realtime, max_frames=max_frames):
         assert isinstance(record, FrameRecord)
         yield _update(record, start if record.detector == "init" else None)
 
 
 def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None = None, *, device: str = "pc",
-                  params: Mapping[str, Any] | None = None, model_dir: Path | str | None = None,
+                  params: Params | None = None, model_dir: Path | str | None = None,
                   out: Path | str | None = None, video: bool = True, mcap: bool = True, realtime: bool = False,
-                  max_frames: int | None = None) -> Iterator[list[Update]]:
+                  max_frames: int | None = None) -> Iterator[list[TrackResult]]:
     """Track several targets through ``source`` as ``hclt track --init B1 --init B2 ...``
     does (one hybrid per target on one RD budget, :class:`MultiTracker`), yielding each
-    frame's updates in the order of ``boxes`` (the first for the init frame). ``out``
+    frame's results in the order of ``boxes`` (the first for the init frame). ``out``
     writes what that command writes: the CSV with a ``target`` column, the video with each
     target in its colour, the MCAP log with one annotation per target. Otherwise as
     :func:`track`."""
     starts = [as_box(box) for box in boxes]
     if not starts:
         raise InputError("track_targets needs at least one box")
-    name = f"{HYBRID_PREFIX}{rd or load_profile(device).params().runtime.rd}"
-    for frame in _track_hybrid(source, starts, name, device=device, params=params, model_dir=model_dir, out=out,
+    values = param_values(params)
+    name = hybrid_name(rd, device, values)
+    for frame in _track_hybrid(source, starts, name, device=device, params=values, model_dir=model_dir, out=out,
                                video=video, mcap=mcap, live=None, realtime=realtime, max_frames=max_frames,
                                several=True):
         assert isinstance(frame, FrameTargets)
@@ -209,17 +232,17 @@ def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None =
         yield [_update(r, start if first else None) for r, start in zip(frame.records, starts, strict=True)]
 
 
-def _update(record: FrameRecord, start: Box | None = None) -> Update:
-    """The update of a hybrid's record; ``start`` for the init frame, whose answer is the
+def _update(record: FrameRecord, start: Box | None = None) -> TrackResult:
+    """The answer of a hybrid's record; ``start`` for the init frame, whose answer is the
     box as given."""
     if start is not None:
-        return Update(start, 1.0, False, record)
-    return Update(record.box, record.confidence, record.state == "LOST", record)
+        return TrackResult(start, 1.0, record=record)
+    return TrackResult.of_record(record)
 
 
 def _track_plain(source: str | Path, start: Box, name: str, *, device: str, params: Mapping[str, Any] | None,
-                 model_dir: Path | str | None, realtime: bool, max_frames: int | None) -> Iterator[Update]:
-    """A tracker that is not a hybrid through ``source``: its updates, no outputs."""
+                 model_dir: Path | str | None, realtime: bool, max_frames: int | None) -> Iterator[TrackResult]:
+    """A tracker that is not a hybrid through ``source``: its results, no outputs."""
     from hclt_cli.io.frames import open_input, start_frames
 
     _check_max_frames(max_frames)
@@ -305,16 +328,17 @@ class MultiTracker:
     allows for the whole frame), a LOST target's calls first.
 
     ``rd``, ``device``, ``params`` as for :class:`HybridTracker`. :meth:`init` takes one
-    box per target; :meth:`update` answers for every target, in that order. Use it as a
-    context manager, or call :meth:`close`: each target's recovery search has a worker
-    thread.
+    box per target; :meth:`update` answers for every target, in that order. As a
+    :class:`TrackerHandle`, :meth:`init` again (or :meth:`reset`, then :meth:`init`)
+    starts over on the networks already loaded. Use it as a context manager, or call
+    :meth:`close`: each target's recovery search has a worker thread.
     """
 
-    def __init__(self, rd: str | None = None, *, device: str = "pc", params: Mapping[str, Any] | None = None,
+    def __init__(self, rd: str | None = None, *, device: str = "pc", params: Params | None = None,
                  model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
-        name = f"{HYBRID_PREFIX}{rd or load_profile(device).params().runtime.rd}"
-        overrides = tuple((key, str(value)) for key, value in (params or {}).items())
-        self._builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides,
+        values = param_values(params)
+        name = hybrid_name(rd, device, values)
+        self._builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(values.items()),
                                        Path(calibration) if calibration else None)
         self.params: HCLTParams = self._builder.hybrid_params(name)
         """The parameters every target's hybrid runs with."""
@@ -322,10 +346,12 @@ class MultiTracker:
         """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
         self._runtime.apply_opencv()
         self._rd = self._builder.rd(self.params, self._runtime)
-        self._loop: Any = None
+        self._loop: MultiTargetLoop | None = None
+        """The targets' loops, kept for the next :meth:`init` with as many targets."""
+        self._started = False
         self.name = name
 
-    def init(self, frame: Frame, boxes: Sequence[BoxLike]) -> list[Update]:
+    def init(self, frame: Frame, boxes: Sequence[BoxLike]) -> list[TrackResult]:
         """Start on one box per target in ``frame`` (BGR ``uint8``); a new call starts
         over, with as many targets as boxes. Each box must lie mostly inside the frame, as
         for ``hclt track``."""
@@ -334,22 +360,29 @@ class MultiTracker:
             raise InputError(f"{self.name}: init() needs at least one box")
         image = checked_frame(frame)
         check_boxes(starts, image)
-        self.close()
-        self._loop = self._builder.multi(self.params, self._runtime, len(starts), rd=self._rd)
+        self.reset()
+        if self._loop is None or len(self._loop) != len(starts):
+            self._loop = self._builder.multi(self.params, self._runtime, len(starts), rd=self._rd)
         result = self._loop.init(image, starts)
+        self._started = True
         return [_update(r, start) for r, start in zip(result.records, starts, strict=True)]
 
-    def update(self, frame: Frame) -> list[Update]:
+    def update(self, frame: Frame) -> list[TrackResult]:
         """Track every target in the next frame."""
-        if self._loop is None:
+        if self._loop is None or not self._started:
             raise InputError(f"{self.name}: update() before init()")
         return [_update(r) for r in self._loop.step(checked_frame(frame)).records]
 
-    def close(self) -> None:
-        """Stop the targets' recovery workers (idempotent)."""
+    def reset(self) -> None:
+        """Forget the targets: :meth:`update` waits for the next :meth:`init`, and their
+        recovery workers stop. The RD's networks stay loaded."""
         if self._loop is not None:
             self._loop.close()
-            self._loop = None
+        self._started = False
+
+    def close(self) -> None:
+        """:meth:`reset`, under the name ``with`` blocks call (idempotent)."""
+        self.reset()
 
     def __enter__(self) -> MultiTracker:
         return self
@@ -364,5 +397,5 @@ def _write(sinks: Sequence[Any], frame: Frame, record: FrameRecord | FrameTarget
         sink.write(frame, record)
 
 
-__all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackerHandle", "Update", "as_box", "create_tracker",
-           "track", "track_targets"]
+__all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "Params", "ParamsLike", "TrackResult", "TrackerHandle",
+           "as_box", "create_tracker", "hybrid_name", "track", "track_targets"]

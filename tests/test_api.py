@@ -1,5 +1,6 @@
 """The library API as a user meets it: the README's example, tuple boxes, a ``with``
-block, every tracker name, and bad input as one-line errors."""
+block, every tracker name, parameters as objects or names, one answer type, a new start
+on the networks already loaded, and bad input as one-line errors."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import re
 import subprocess
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -15,6 +17,7 @@ import pytest
 
 import hclt_cli
 from hclt_cli.errors import ConfigError, InputError
+from hclt_cli.params import load_profile
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -64,6 +67,93 @@ def test_a_tracker_takes_a_tuple_or_a_box_and_closes_in_a_with_block(model_dir):
         kcf.init(frames[0], hclt_cli.Box(*start))
         plain = kcf.update(frames[1])
     assert plain.record is None and not plain.lost and 0.0 <= plain.score <= 1.0
+    assert all(type(r) is hclt_cli.TrackResult for r in (first, *updates, plain))  # one answer type
+
+
+@pytest.fixture
+def sessions_made(monkeypatch) -> list:
+    """Every onnxruntime session built from here on."""
+    import onnxruntime as ort
+
+    made = []
+
+    class Counted(ort.InferenceSession):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(ort, "InferenceSession", Counted)
+    return made
+
+
+def _sessions(detector) -> dict:
+    return {k: v for k, v in vars(detector).items() if hasattr(v, "run")}
+
+
+def test_reset_and_a_new_init_start_over_on_the_sessions_already_loaded(model_dir, sessions_made):
+    frames = first_frames(12)
+    start, other = (120.0, 80.0, 40.0, 60.0), (150.0, 140.0, 60.0, 50.0)
+    noise = np.random.default_rng(0)
+    with hclt_cli.HybridTracker(rd="vittrack", model_dir=model_dir) as fresh:
+        fresh.init(frames[0], other)
+        expected = [fresh.update(frame) for frame in frames[1:]]
+    with hclt_cli.HybridTracker(rd="vittrack", model_dir=model_dir) as tracker:
+        loaded, rd = list(sessions_made), tracker._tracker.rd
+        sessions = _sessions(rd)
+        assert loaded and sessions and set(map(id, sessions.values())) <= set(map(id, loaded))
+        tracker.init(frames[0], start)
+        for _ in range(100):  # noise instead of the scene: LOST, the recovery worker searching
+            result = tracker.update(noise.integers(0, 255, frames[0].shape, dtype=np.uint8))
+            assert result.lost is (result.record.state == "LOST")
+            if result.lost:
+                break
+        assert result.lost and result.score == 0.0
+        assert any(t.name == "hclt-recovery" for t in threading.enumerate())
+        tracker.reset()
+        assert not any(t.name == "hclt-recovery" for t in threading.enumerate())
+        with pytest.raises(InputError, match="update\\(\\) before init"):
+            tracker.update(frames[1])
+        again = tracker.init(frames[0], other)
+        assert again.box == hclt_cli.Box(*other) and not again.lost and again.record.frame == 0
+        answers = [tracker.update(frame) for frame in frames[1:]]
+        tracker.init(frames[0], start)  # init while tracking: no reset() needed
+        assert tracker.update(frames[1]).record.frame == 1
+        # no network loaded again, the same sessions in the same RD
+        assert sessions_made == loaded and tracker._tracker.rd is rd
+        assert all(getattr(rd, k) is v for k, v in sessions.items())
+    # started over: the answers of a tracker that never saw the first target
+    assert [a.box for a in answers] == [e.box for e in expected]
+    assert [a.record.q_t for a in answers] == [e.record.q_t for e in expected]
+
+
+def test_params_are_objects_or_names_over_the_profile(model_dir):
+    from hclt_cli.params import HCLTParams, QualityParams, RuntimeParams, SwitchingParams
+
+    switching = SwitchingParams(schedule="economy", f_target=60.0)
+    pc = load_profile("pc").params()
+    with hclt_cli.HybridTracker(params=[switching, {"quality.beta": 0.7}], model_dir=model_dir) as tracker:
+        assert tracker.name == "hclt:lightfc" and tracker.params is not None
+        assert tracker.params.switching == switching  # the object whole, not the profile's budget schedule
+        assert tracker.params.quality == replace(pc.quality, beta=0.7)  # a name changes one value
+        assert tracker.params.runtime == pc.runtime
+    whole = HCLTParams(quality=QualityParams(beta=0.7), runtime=RuntimeParams(rd="vittrack", intra_op_threads=1))
+    with hclt_cli.create_tracker("hclt:nanotrack-v2[beta=0.75]", params=whole, model_dir=model_dir) as named:
+        # the whole set, then the name's own values over it
+        assert named.params == replace(whole, quality=replace(whole.quality, beta=0.75),
+                                       runtime=replace(whole.runtime, rd="nanotrack-v2"))
+    with hclt_cli.HybridTracker(params=whole, model_dir=model_dir) as default_rd:
+        assert default_rd.name == "hclt:vittrack"  # the RD the params name, when rd= is not given
+    with pytest.raises(ConfigError, match="params take HCLTParams"):
+        hclt_cli.HybridTracker(params="quality.beta=0.7")
+    with pytest.raises(ConfigError, match="tau_low"):
+        SwitchingParams(tau_low=0.9, tau_high=0.5)  # checked when made, before any tracker
+    with pytest.raises(ConfigError, match="params take HCLTParams"):
+        next(hclt_cli.track("samples/synthetic/clip.mp4", start_of_clip(), params=3))
+
+
+def start_of_clip() -> tuple[float, ...]:
+    line = (REPO / "samples" / "synthetic" / "groundtruth_rect.txt").read_text().splitlines()[0]
+    return tuple(float(v) for v in line.split(","))
 
 
 def test_the_default_hybrid_is_the_pc_profiles(model_dir):
@@ -186,19 +276,30 @@ def test_the_readme_several_target_example_runs(model_dir):
     assert re.match(r"target 1: mean IoU 0\.\d\d over 159 frames", result.stdout), result.stdout
 
 
-def test_a_multi_tracker_answers_for_every_target_and_shares_one_rd(model_dir):
+def test_a_multi_tracker_answers_for_every_target_and_shares_one_rd(model_dir, sessions_made):
     frames = first_frames(12)
+    boxes = [(166, 153, 44, 32), hclt_cli.Box(20, 20, 40, 40)]
     with hclt_cli.MultiTracker(params={"switching.clock": "modelled"}, model_dir=model_dir) as group:
-        first = group.init(frames[0], [(166, 153, 44, 32), hclt_cli.Box(20, 20, 40, 40)])
+        loaded = list(sessions_made)
+        assert loaded
+        first = group.init(frames[0], boxes)
         assert [u.box.as_tuple() for u in first] == [(166, 153, 44, 32), (20, 20, 40, 40)]
+        answers = []
         for frame in frames[1:]:
             updates = group.update(frame)
-            assert len(updates) == 2 and all(u.record is not None for u in updates)
+            assert len(updates) == 2 and all(u.record is not None and u.lost is False for u in updates)
+            answers.append([u.box for u in updates])
         loop = group._loop
         assert loop.trackers[0].rd is not loop.trackers[1].rd
         assert loop.trackers[0].budget.shared is loop.trackers[1].budget.shared
+        group.reset()
+        with pytest.raises(InputError, match="before init"):
+            group.update(frames[1])
+        group.init(frames[0], boxes)  # as many targets: the same loops, started over
+        assert group._loop is loop and [[u.box for u in group.update(f)] for f in frames[1:]] == answers
         again = group.init(frames[0], [(166, 153, 44, 32)])  # starts over, with one target
         assert len(again) == 1 and len(group.update(frames[1])) == 1
+        assert group._loop.trackers[0].rd is loop.trackers[0].rd and sessions_made == loaded  # nothing loaded again
     with pytest.raises(InputError, match="at least one box"):
         group.init(frames[0], [])
     with pytest.raises(InputError, match="width and height"):

@@ -1,11 +1,21 @@
 """Parameters: Table 1 defaults, unique names, profiles and --param overrides."""
 
-from dataclasses import fields
+import re
+from dataclasses import fields, replace
 
 import pytest
 
 from hclt_cli.errors import ConfigError
-from hclt_cli.params import HCLTParams, builtin_profiles, describe, load_profile, parse_assignments
+from hclt_cli.params import (
+    HCLTParams,
+    QualityParams,
+    SwitchingParams,
+    builtin_profiles,
+    describe,
+    load_profile,
+    param_values,
+    parse_assignments,
+)
 
 
 def test_names_are_unique_across_groups():
@@ -151,3 +161,31 @@ def test_profile_files_that_cannot_be_read_are_named(tmp_path):
     latin.write_bytes('description = "caméra"\n'.encode("latin-1"))
     with pytest.raises(ConfigError, match="not UTF-8"):
         load_profile(str(latin))
+
+
+def test_the_library_s_params_are_objects_taken_whole_or_names_value_by_value():
+    pc = load_profile("pc").params()
+    switching = SwitchingParams(rd_budget=0.5)
+    own = pc.with_values(param_values(switching))
+    assert own.switching == switching and own.switching.schedule == "economy" != pc.switching.schedule
+    assert own.quality == pc.quality and own.runtime == pc.runtime
+    by_name = pc.with_values(param_values({"rd_budget": 0.5}))
+    assert by_name.switching == replace(pc.switching, rd_budget=0.5)
+    whole = HCLTParams(quality=QualityParams(beta=0.7))
+    assert pc.with_values(param_values(whole)) == whole
+    # a list: later parts over earlier, typed values kept as they are (a tuple, not its text)
+    values = param_values([whole, switching, {"beta": 0.5, "quality.hist_bins": (4, 4, 4)}])
+    assert values["quality.beta"] == 0.5 and values["quality.hist_bins"] == (4, 4, 4)
+    assert values["switching.rd_budget"] == 0.5 and param_values(None) == {}
+
+
+@pytest.mark.parametrize(("params", "message"), [
+    ("beta=0.7", "params take HCLTParams, a parameter group such as SwitchingParams, a mapping of name to value, "
+                 "or a list of these; got str"),
+    ([SwitchingParams(), 3], "got int"),
+    ({1: 0.5}, "a parameter name is text such as 'quality.beta', got 1"),
+    ({"no_such": 1}, "unknown parameter 'no_such'"),
+])
+def test_params_of_another_kind_are_one_line_errors(params, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        param_values(params)

@@ -17,7 +17,6 @@ here and there, and the boxes with it: compare scores, not boxes bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -26,9 +25,7 @@ import cv2
 import numpy as np
 from got10k.trackers import Tracker
 
-from hclt_cli.api import TrackerHandle
-from hclt_cli.params import load_profile
-from hclt_cli.trackers import HYBRID_PREFIX
+from hclt_cli.api import Params, TrackerHandle, hybrid_name
 
 
 class Got10kTracker(Tracker):  # got10k has no type information: Tracker is Any to mypy
@@ -40,9 +37,9 @@ class Got10kTracker(Tracker):  # got10k has no type information: Tracker is Any 
     a hybrid's recovery search runs on a worker thread.
     """
 
-    def __init__(self, tracker: str | None = None, *, device: str = "pc", params: Mapping[str, Any] | None = None,
+    def __init__(self, tracker: str | None = None, *, device: str = "pc", params: Params | None = None,
                  model_dir: Path | str | None = None) -> None:
-        spec = tracker or f"{HYBRID_PREFIX}{load_profile(device).params().runtime.rd}"
+        spec = tracker or hybrid_name(None, device, params)
         safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in spec).strip("_")
         super().__init__(name=safe, is_deterministic=True)
         self.tracker = spec
