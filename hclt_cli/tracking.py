@@ -28,10 +28,11 @@ class TrackResult:
 
     ``score`` is a confidence for long-term evaluation, 0 while the tracker says the
     target is lost; ``lost`` says so as a flag, so that no caller has to read it from a
-    score or a state name. ``time_s`` is the time of the tracker call. ``record`` is the
-    hybrid's full per-frame record (None for other trackers), the one its CSV and MCAP
-    logs are written from; ``info`` holds a plain tracker's own extras (whether a sparse
-    baseline's RD ran, ``rd_frame``; a detector's ``penalized_score``).
+    score or a state name. ``time_s`` is the time of the tracker call (0 in the answer to
+    ``init``, which is the box given). ``record`` is the hybrid's full per-frame record
+    (None for other trackers), the one its CSV and MCAP logs are written from; ``info``
+    holds a plain tracker's own extras (whether a sparse baseline's RD ran, ``rd_frame``;
+    a detector's ``penalized_score``).
     """
 
     box: Box
