@@ -4,11 +4,12 @@ Instantaneous quality, three factors multiplied so that any one of them can veto
 
     Q_inst = clip(c_det / θ_p, 0, 1) · (1 + H_k) / 2 · exp(λ · min(Δr_f, 0))
 
-``c_det`` is the detector's raw peak, ``H_k`` ∈ [0, 1] the Bhattacharyya similarity of the
+``c_det`` is the detector's calibrated confidence (:attr:`Detection.confidence`, one
+scale for every detector), ``H_k`` ∈ [0, 1] the Bhattacharyya similarity of the
 box's colour histogram to the initial template's, and ``Δr_f = r_f(k) − r_f(k − τ_r)`` the
 change in feature-point retention (only losses are penalised). Smoothed::
 
-    Q_t = β·Q_{t−1} + (1 − β)·Q_inst,   Q_0 = 1,   Q_t ≥ 0.9 during the first 20 frames
+    Q_t = β·Q_{t−1} + (1 − β)·Q_inst,   Q_0 = 1,   Q_t ≥ a floor during the warm-up frames
 
 and a state machine on ``Q_inst``: NORMAL → LOST after ``N_bad`` consecutive frames with
 ``Q_inst < θ_bad``; LOST → NORMAL after ``M_good`` consecutive frames with

@@ -19,7 +19,7 @@ target that was just lost is most likely close by, then round and round; a new t
 (a hand-over, the end of a loss) starts a new round.
 
 Acceptance, in two steps, both at the target size at init (the template's): the tile's
-best detection must reach ``floor`` and beat the current box's raw score by ``margin``;
+best detection's confidence must reach ``floor`` and beat the current box's by ``margin``;
 then the RD searches again at the normal scale, centred on that detection, and the result
 must still reach ``floor`` and lie elsewhere than the current box (IoU < 0.5). The second
 look is the RD's usual search, with the localisation the wide one lacks; the margin is a
@@ -71,7 +71,7 @@ def tile_centres(image_size: tuple[int, int], side: float, start: tuple[float, f
 
 @dataclass(frozen=True, slots=True)
 class SweepResult:
-    """One frame's sweep: the tile searched, its best raw score, and the box it moved
+    """One frame's sweep: the tile searched, its best confidence, and the box it moved
     the track to (None when it did not)."""
 
     center: tuple[float, float]
