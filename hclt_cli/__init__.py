@@ -8,11 +8,11 @@ the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` 
 
 import os
 
+from hclt_cli.version import __version__
+
 TYPE_CHECKING = False
 """``typing.TYPE_CHECKING`` without importing ``typing``: ``python -m hclt_cli`` runs this
 file before hclt's Ctrl-C handling is in place, so it must take no time worth landing in."""
-
-__version__ = "0.1.0"
 
 # onnxruntime writes a device id and a telemetry database under ~/.cache/Microsoft when
 # it is imported, unless told not to; hclt sends nothing anywhere and writes only what

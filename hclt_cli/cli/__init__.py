@@ -18,8 +18,8 @@ os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
 import click
 
-from hclt_cli import __version__
 from hclt_cli.errors import HcltError
+from hclt_cli.version import __version__
 
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "bench": ("bench_cmd", "bench", "Benchmarks that hclt generates from real sequences."),

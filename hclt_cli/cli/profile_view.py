@@ -18,7 +18,6 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from hclt_cli import __version__
 from hclt_cli.device.estimate import Estimate
 from hclt_cli.device.mode import ModeDecision
 from hclt_cli.device.probe import DeviceInfo
@@ -26,6 +25,7 @@ from hclt_cli.device.report import ProfileReport, StageRow, estimated_per_frame
 from hclt_cli.io.fps_report import RecordSummary
 from hclt_cli.params import HCLTParams, Profile, builtin_profiles
 from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.version import __version__
 
 NOT_ESTIMATED = (
     "camera/ISP capture latency",

@@ -17,9 +17,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from hclt_cli import __version__
 from hclt_cli.errors import InputError
 from hclt_cli.io.json_out import write_json
+from hclt_cli.version import __version__
 
 FORMAT = "hclt-calibration"
 VERSION = 2

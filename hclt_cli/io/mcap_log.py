@@ -47,7 +47,6 @@ import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import Writer
 
-from hclt_cli import __version__
 from hclt_cli.errors import OutputError
 from hclt_cli.io import foxglove
 from hclt_cli.io.draw import target_colour
@@ -58,6 +57,7 @@ from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams
+from hclt_cli.version import __version__
 
 IMAGE_TOPIC = "/camera/image"
 ANNOTATIONS_TOPIC = "/hclt/annotations"

@@ -21,10 +21,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from hclt_cli import __version__
 from hclt_cli.errors import ModelCorruptError, ModelError
 from hclt_cli.modelstore.manifest import ModelFile
 from hclt_cli.modelstore.verify import check_file
+from hclt_cli.version import __version__
 
 ProgressCallback = Callable[[int, int], None]
 """``(bytes on disk so far, total bytes)``, called as the download advances (and with a

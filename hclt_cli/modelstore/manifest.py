@@ -14,12 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import hclt_cli
 from hclt_cli.errors import ModelError
 
 SCHEMA = 1
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9_.-]+")
-_PACKAGE_DIR = Path(hclt_cli.__file__).resolve().parent
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]
+"""The installed ``hclt_cli`` folder (this module's grandparent): read as a path, not
+through the package root, which the bottom of the package does not import."""
 
 
 CONVERTERS = ("ncnn",)
