@@ -19,6 +19,7 @@ from typing import Literal
 from hclt_cli.errors import DatasetError
 from hclt_cli.eval.otb_quirks import OtbQuirk
 from hclt_cli.geometry import Box
+from hclt_cli.io.images import natural_key
 
 Layout = Literal["otb", "lasot", "got10k", "vot", "uav123", "tc128", "nfs", "trackingnet"]
 
@@ -74,11 +75,6 @@ class Benchmark:
     """Which of a UAV123 download's sets (``anno/<set>/``) the sequences come from."""
     nfs_fps: int = 30
     """Which of an NfS sequence's two frame rates (its ``30/`` or ``240/`` folder)."""
-
-
-def natural_key(name: str) -> tuple[str | int, ...]:
-    """Sort key that orders ``2.jpg`` before ``10.jpg`` and ignores case."""
-    return tuple(int(p) if p.isdigit() else p.casefold() for p in _DIGITS.split(name))
 
 
 def read_flags(path: Path, name: str, frames: int) -> list[float]:

@@ -38,9 +38,6 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
-import cv2
-import numpy as np
-
 from hclt_cli.errors import DatasetError, InputError
 from hclt_cli.eval.annotations import (
     Benchmark,
@@ -50,7 +47,6 @@ from hclt_cli.eval.annotations import (
     list_files,
     list_images,
     match_counts,
-    natural_key,
     read_boxes,
     read_flags,
     without,
@@ -61,6 +57,7 @@ from hclt_cli.eval.layouts.trackingnet import is_trackingnet, read_trackingnet
 from hclt_cli.eval.layouts.uav123 import is_uav123, read_uav123
 from hclt_cli.eval.otb_quirks import OtbQuirk, otb100_quirk
 from hclt_cli.geometry import Box
+from hclt_cli.io.images import natural_key, read_frame
 
 __all__ = ["BENCHMARKS", "Sequence", "discover", "load_sequence", "load_sequences", "natural_key",
            "read_frame", "read_ground_truth", "select_sequences"]
@@ -161,26 +158,6 @@ def read_ground_truth(path: Path) -> tuple[Box | None, ...]:
     """Every row of an OTB or VOT ground-truth file (``x,y,w,h`` or 8-value polygons →
     their axis-aligned box; None for absent rows), e.g. for ``hclt track --init-from``."""
     return read_boxes(path, path.name, polygons=True, benchmark=_benchmark("vot"))
-
-
-def read_frame(path: Path) -> np.ndarray:
-    """A frame as BGR uint8 ``H×W×3``, whatever the file stores.
-
-    Decoded with ``IMREAD_UNCHANGED`` so that a JPEG's EXIF orientation is *not* applied:
-    benchmarks annotate the pixels as stored. Grayscale (thermal IR) is replicated to three
-    channels, alpha is dropped, and 16-bit images are scaled by a fixed 255/65535: a
-    per-frame contrast stretch would make brightness jump between frames, which a tracker's
-    appearance model would take for change.
-    """
-    path = Path(path)
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as err:
-        raise DatasetError(f"cannot read frame {path}: {err.strerror or err}") from None
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise DatasetError(f"cannot decode frame {path} (not a JPEG/PNG image OpenCV can read)")
-    return _to_bgr8(image, path)
 
 
 def detect_layout(folder: Path) -> Layout | None:
@@ -363,18 +340,3 @@ def _vot_tags(folder: Path) -> tuple[str, ...]:
         if any(values):
             tags.append(path.stem)
     return tuple(sorted(tags))
-
-
-def _to_bgr8(image: np.ndarray, path: Path) -> np.ndarray:
-    if image.dtype == np.uint16:
-        image = cv2.convertScaleAbs(image, alpha=255.0 / 65535.0)
-    elif image.dtype != np.uint8:
-        raise DatasetError(f"frame {path}: unsupported pixel type {image.dtype}")
-    channels = 1 if image.ndim == 2 else image.shape[2]
-    if channels == 1:
-        return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-    if channels == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
-    if channels == 3:
-        return np.ascontiguousarray(image)
-    raise DatasetError(f"frame {path}: unsupported channel count {channels}")

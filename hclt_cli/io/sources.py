@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from hclt_cli.errors import DatasetError, InputError
-from hclt_cli.eval.datasets import _to_bgr8, natural_key, read_frame
+from hclt_cli.io.images import natural_key, read_frame, to_bgr8
 from hclt_cli.params import SamplerParams
 
 FOLDER_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp"})
@@ -147,7 +147,7 @@ class VideoFileSource(Source):
         if not ok or first is None:
             self._capture.release()
             raise InputError(f"{path} is not a video OpenCV can read (no frame decoded)")
-        self._first = _to_bgr8(first, path)
+        self._first = to_bgr8(first, path)
         reported = self._capture.get(cv2.CAP_PROP_FPS)
         self.fps = reported if 0 < reported < 1000 else None
         self._media_fps = self.fps or folder_fps
@@ -171,7 +171,7 @@ class VideoFileSource(Source):
                 yield SourceFrame(image, index, index / self._media_fps)
                 index += 1
                 ok, raw = self._capture.read()
-                image = _to_bgr8(raw, self.path) if ok and raw is not None else None
+                image = to_bgr8(raw, self.path) if ok and raw is not None else None
             self.end_reason = self._early_end(index) or END_OF_INPUT
         finally:
             self._capture.release()
@@ -383,7 +383,7 @@ class CaptureSource(LatestFrameSource):
         ok, image = capture.retrieve()
         if not ok or image is None:
             return None
-        return SourceFrame(_to_bgr8(image, Path(self.kind)), index, stamp)
+        return SourceFrame(to_bgr8(image, Path(self.kind)), index, stamp)
 
     def _produce(self) -> str:
         capture: cv2.VideoCapture | None = self._capture
