@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from hclt_cli.errors import ConfigError
-from hclt_cli.runtime.config import BACKENDS, NPU_CORES, NpuCores
+from hclt_cli.runtime.config import BACKENDS, NPU_CORES, NpuCores, RuntimeConfig
 
 _NPU_CORES = NpuCores()
 """The per-role NPU core defaults, whose one home is :class:`NpuCores`."""
@@ -525,6 +525,17 @@ class RuntimeParams(ParamGroup):
                 raise ConfigError(
                     f"npu_core_{role} {core!r} is not one of {', '.join(NPU_CORES)}"
                 )
+
+    def config(self) -> RuntimeConfig:
+        """The budget this ``[runtime]`` table asks for, as the sessions take it."""
+        return RuntimeConfig(
+            backend=self.backend,
+            intra_op_threads=self.intra_op_threads,
+            opencv_threads=self.opencv_threads,
+            npu_cores=NpuCores(template=self.npu_core_template, search=self.npu_core_search,
+                               head=self.npu_core_head),
+            rknn_int8_search=self.rknn_int8_search,
+        )
 
 
 @dataclass(frozen=True)

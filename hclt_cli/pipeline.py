@@ -13,65 +13,23 @@ import threading
 import time
 from collections.abc import Callable, Generator, Iterator
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import dataclass, field
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
+from hclt_cli.io.sink import Sink
+from hclt_cli.run_stats import RunStats
 from hclt_cli.timings import Timings
+from hclt_cli.tracking import Stepper
 
 R = TypeVar("R")
-"""What a stepper returns for a frame and its sinks take: a
-:class:`~hclt_cli.loop.record.FrameRecord`, or
-several targets' records together (:class:`~hclt_cli.loop.targets.FrameTargets`)."""
-R_in = TypeVar("R_in", contravariant=True)
-R_out = TypeVar("R_out", covariant=True)
-
-
-class Sink(Protocol[R_in]):
-    """Something that takes every processed frame and its record (video, CSV, MCAP)."""
-
-    name: str
-
-    def write(self, frame: np.ndarray, record: R_in) -> None: ...
-
-    def close(self) -> None: ...
+"""What the stepper returns for a frame and the sinks take (:mod:`hclt_cli.tracking`)."""
 
 
 class FrameLike(Protocol):
     image: np.ndarray
     index: int
     timestamp: float
-
-
-class Stepper(Protocol[R_out]):
-    def step(self, frame: np.ndarray, frame_index: int | None = None, timestamp: float = ...) -> R_out: ...
-
-
-@dataclass
-class RunStats:
-    """Per-frame timings of a run (milliseconds, in bounded memory: :class:`Timings`) and
-    how it ended; :meth:`keeping_every_value` for a measurement run that needs them all."""
-
-    capture_ms: Timings = field(default_factory=Timings)
-    """Time spent waiting for / decoding the next frame."""
-    track_ms: Timings = field(default_factory=Timings)
-    sink_ms: dict[str, Timings] = field(default_factory=dict)
-    frame_ms: Timings = field(default_factory=Timings)
-    """Whole frame: capture + track + every sink."""
-    wall_s: float = 0.0
-    cpu_s: float = 0.0
-    """Process CPU time (all threads) over the run."""
-    end_reason: str = ""
-
-    @classmethod
-    def keeping_every_value(cls) -> RunStats:
-        return cls(capture_ms=Timings(keep_all=True), track_ms=Timings(keep_all=True),
-                   frame_ms=Timings(keep_all=True))
-
-    @property
-    def frames(self) -> int:
-        return len(self.track_ms)
 
 
 def track_frames(frames: Iterator[FrameLike], tracker: Stepper[R], sinks: list[Sink[Any]], stats: RunStats, *,

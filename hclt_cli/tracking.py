@@ -1,5 +1,6 @@
-"""The contract every whole tracker meets (``init`` once, then ``track`` every frame),
-and the registry of trackers that are not a single detector (the OpenCV baselines).
+"""The contracts trackers meet — a whole tracker's (``init`` once, then ``track`` every
+frame) and a run's stepper's (``step`` with the frame's index and time) — and the
+registry of trackers that are not a single detector (the OpenCV baselines).
 
 A leaf module: the detector-backed trackers, the hybrid loop and the baselines all
 depend on it, and the builder in :mod:`hclt_cli.trackers` on them.
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from hclt_cli.detectors.base import Frame
 from hclt_cli.geometry import Box
@@ -34,6 +35,18 @@ class Tracker(Protocol):
         """Start on ``box``; may return the init frame's record (the hybrid does)."""
 
     def track(self, frame: Frame) -> TrackResult: ...
+
+
+R_out = TypeVar("R_out", covariant=True)
+"""What a stepper returns for a frame: a :class:`~hclt_cli.loop.record.FrameRecord`, or
+several targets' records together (:class:`~hclt_cli.loop.targets.FrameTargets`)."""
+
+
+class Stepper(Protocol[R_out]):
+    """What a run drives after the init frame: the hybrid loop, several targets' loops,
+    or ``hclt profile``'s timed wrapper around one."""
+
+    def step(self, frame: Frame, frame_index: int | None = None, timestamp: float = ...) -> R_out: ...
 
 
 TrackerFactory = Callable[[Any, RuntimeConfig], Tracker]

@@ -33,8 +33,7 @@ from hclt_cli.device.report import StageSamples, assemble_report
 from hclt_cli.io.fps_report import RecordSummary
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import load_profile
-from hclt_cli.pipeline import RunStats
-from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.run_stats import RunStats
 from hclt_cli.timings import Timings
 
 pytestmark = pytest.mark.slow
@@ -271,7 +270,7 @@ def test_a_board_report_records_the_boards_state_and_estimates_nothing():
     summary.detectors.update({"RD": 1, "FD": 1})
     prof = load_profile("rk3588")
     result = ProfileResult(
-        prof, prof.params(), RuntimeConfig.from_params(prof.params().runtime),
+        prof, prof.params(), prof.params().runtime.config(),
         ModeDecision("board", ("aarch64 rk3588 (Radxa ROCK 5B), NPU runtime initialised",)), "auto",
         device, (4, 5, 6, 7), 0.4, "camera 0", True, report, {}, summary, "--frames 2 reached",
         {"received": 40, "sampled": 30, "dropped_rate": 10, "dropped_blur": 2, "dropped_late": 1,

@@ -23,7 +23,6 @@ from hclt_cli.loop.recovery import DistractedSearch, SearchState, lk_chain
 from hclt_cli.loop.search_geometry import carry_along
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, RecoveryParams, load_profile
-from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 
 REPO = Path(__file__).resolve().parents[1]
@@ -508,7 +507,7 @@ def test_a_hidden_target_is_recovered_after_it_reappears_elsewhere(model_dir):
     first (tests/test_sweep.py), is off."""
     frames, truth = hidden_target_clip()
     params = load_profile("pc").params().with_values({"recovery.worker": "inline", "use_sweep": "off"})
-    tracker = TrackerBuilder(model_dir).hybrid(params, RuntimeConfig.from_params(params.runtime))
+    tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     try:
         tracker.init(frames[0], truth[0])
         records = [tracker.step(frames[k]) for k in range(1, FRAMES)]
@@ -545,7 +544,7 @@ def test_the_threaded_search_recovers_a_hidden_target_without_failures(model_dir
     frames, truth = hidden_target_clip()
     params = load_profile("pc").params().with_values({"use_sweep": "off"})
     assert params.recovery.worker == "thread"
-    tracker = TrackerBuilder(model_dir).hybrid(params, RuntimeConfig.from_params(params.runtime))
+    tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     try:
         tracker.init(frames[0], truth[0])
         records = []

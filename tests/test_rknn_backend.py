@@ -123,7 +123,7 @@ def test_a_missing_build_names_the_export_command(files, lite):
 
 def test_the_rk3588_profile_pins_each_network_to_its_own_core(files, lite):
     params = load_profile("rk3588").params()
-    runtime = RuntimeConfig.from_params(params.runtime)
+    runtime = params.runtime.config()
     assert runtime.backend == "rknn"
     sessions = open_sessions(model_parts(files), runtime)
     assert all(isinstance(s, RknnSession) for s in sessions.values())

@@ -19,7 +19,6 @@ from hclt_cli.loop.recovery import DistractedSearch
 from hclt_cli.loop.sweep import GlobalSweep, search_side, tile_centres
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, RecoveryParams, SweepParams, load_profile
-from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 from tests.test_recovery import FRAMES, HIDDEN, _table, hidden_target_clip
 
@@ -220,7 +219,7 @@ def test_the_sweep_alone_re_finds_a_target_that_reappeared_out_of_reach(model_di
     it, and it must, and stay on it."""
     frames, truth = hidden_target_clip()
     params = load_profile("pc").params().with_values({"use_recovery": "off"})
-    tracker = TrackerBuilder(model_dir).hybrid(params, RuntimeConfig.from_params(params.runtime))
+    tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     tracker.init(frames[0], truth[0])
     records = [tracker.step(frames[k]) for k in range(1, FRAMES)]
     table = _table(records, truth)
@@ -255,7 +254,7 @@ def test_the_recovery_p95_ratio_compares_lost_frames_with_confident_ones():
     """Sweep frames in NORMAL carry an extra RD call; counted as "normal" they would make
     the LOST frames look cheap, so the ratio's baseline leaves them out."""
     from hclt_cli.io.fps_report import CONFIDENT, RecordSummary, build_report
-    from hclt_cli.pipeline import RunStats
+    from hclt_cli.run_stats import RunStats
 
     summary, stats = RecordSummary(), RunStats()
     for k in range(40):

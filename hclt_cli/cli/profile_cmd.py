@@ -140,7 +140,7 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
                      if path is not None)], removed)
     builder = TrackerBuilder(model_dir)
     info = probe_device()
-    detected = detect_mode(info, rd_npu_check(prof.params(), builder))
+    detected = detect_mode(info, rd_npu_check(prof.params(), builder.store))
     decision = resolve_mode(cast(RequestedMode, requested_mode), detected)
     _check_calibration_flags(decision, save_calibration, calibration)
     board = load_calibration(calibration) if calibration else None
@@ -159,7 +159,7 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
         end_reason=run.end_reason, sampler=run.sampler, estimate_basis=basis,
         outputs=run.outputs, notes=notes)
     if save_calibration is not None:
-        kernels = run_reference_kernels(reference_backbone(builder))
+        kernels = run_reference_kernels(reference_backbone(builder.store()))
         write_calibration(Calibration(kernels, report.npu_medians(), run.device.as_dict(),
                                       prof.name, detector_ms=run.detector_ms), save_calibration)
     if json_path is not None:
@@ -220,7 +220,7 @@ def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: D
     """The loop of ``hclt track`` — source, sampler, tracker, video and CSV sinks — run
     under the stage clock after the init frame."""
     params = prof.params()
-    runtime = runtime_for_mode(RuntimeConfig.from_params(params.runtime), decision.mode)
+    runtime = runtime_for_mode(params.runtime.config(), decision.mode)
     runtime.apply_opencv()
     with ExitStack() as stack:
         src, params = open_input(stack, spec, params, set(prof.overrides), False)
@@ -285,7 +285,7 @@ def _estimator(decision: ModeDecision, prof: Profile, builder: TrackerBuilder,
     if decision.mode == "board":
         return None, None, ()
     if board is not None and path is not None:
-        host_kernels = run_reference_kernels(reference_backbone(builder))
+        host_kernels = run_reference_kernels(reference_backbone(builder.store()))
         notes: tuple[str, ...] = ()
         if board.profile != prof.name:
             notes = (f"note: the calibration's NPU latencies were measured with profile "

@@ -17,7 +17,7 @@ from hclt_cli.runtime.config import RuntimeConfig
 def runtime_for_here(params: HCLTParams) -> tuple[RuntimeConfig, str | None]:
     """(runtime, note): the profile's runtime, with ``rknn`` replaced by onnxruntime off an
     RK3588; ``note`` says when that happened."""
-    runtime = RuntimeConfig.from_params(params.runtime)
+    runtime = params.runtime.config()
     if runtime.backend != "rknn":
         return runtime, None
     device = probe_device()

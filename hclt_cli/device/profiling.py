@@ -1,7 +1,7 @@
 """The real loop, timed stage by stage, for ``hclt profile``.
 
 ``hclt track`` already times each frame's capture, tracker step and sinks
-(:class:`~hclt_cli.pipeline.RunStats`), and the step's six brackets
+(:class:`~hclt_cli.run_stats.RunStats`), and the step's six brackets
 (``FrameRecord.t_camera_ms`` … ``t_update_ms``). A profile needs a finer split — the
 RD's crop, network and post-processing apart, the FD apart from the observer, drawing
 apart from encoding — without a second, "profiling" version of the loop whose numbers
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -40,12 +40,11 @@ from hclt_cli.device.report import StageSamples
 from hclt_cli.errors import ConfigError, HcltError, ModelError
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.modelstore import ModelStore
 from hclt_cli.params import HCLTParams
-from hclt_cli.pipeline import RunStats
+from hclt_cli.run_stats import RunStats
 from hclt_cli.runtime.backends import rknn_path
-from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.runtime.rknn import RknnSession
-from hclt_cli.trackers import TrackerBuilder
 
 
 class Stage(NamedTuple):
@@ -158,7 +157,7 @@ class StepTimes:
 
 
 class StageClock:
-    """The tracker, as a :class:`~hclt_cli.pipeline.Stepper` for ``track_frames``, with its
+    """The tracker, as a :class:`~hclt_cli.tracking.Stepper` for ``track_frames``, with its
     detectors, feature points and recovery timed and grouped by step.
 
     Wrap after ``tracker.init``: the init frame (template embedding, the switch's seed
@@ -307,23 +306,24 @@ REFERENCE_BACKBONE = "nanotrack_v2"
 machine (the rk3588 profile's RD), whatever RD the profile runs."""
 
 
-def reference_backbone(builder: TrackerBuilder) -> Path | None:
+def reference_backbone(store: ModelStore) -> Path | None:
     """``backbone.onnx`` of :data:`REFERENCE_BACKBONE`, or None when the store lacks it
     (the CNN kernel is then left out, and its stages take the mean ratio)."""
     try:
-        return builder.store().files(REFERENCE_BACKBONE)["backbone"]
+        return store.files(REFERENCE_BACKBONE)["backbone"]
     except ModelError:
         return None
 
 
-def rd_npu_check(params: HCLTParams, builder: TrackerBuilder) -> NpuCheck:
+def rd_npu_check(params: HCLTParams, store: Callable[[], ModelStore]) -> NpuCheck:
     """The board test of :func:`~hclt_cli.device.mode.npu_runtime_check` with the
-    profile's own RD: its search backbone's ``.rknn`` on the profile's search core. Built
-    lazily: off an RK3588 it is never called, and nothing is looked up."""
+    profile's own RD: its search backbone's ``.rknn`` on the profile's search core, found
+    in ``store()``. Built lazily: off an RK3588 it is never called, and nothing is looked
+    up."""
 
     def check() -> str | None:
         try:
-            model = _search_rknn(params, builder)
+            model = _search_rknn(params, store())
         except HcltError as err:
             return str(err)
         return npu_runtime_check(model, params.runtime.npu_core_search)()
@@ -331,7 +331,7 @@ def rd_npu_check(params: HCLTParams, builder: TrackerBuilder) -> NpuCheck:
     return check
 
 
-def _search_rknn(params: HCLTParams, builder: TrackerBuilder) -> Path:
+def _search_rknn(params: HCLTParams, store: ModelStore) -> Path:
     from hclt_cli.export.convert import RKNN_MODELS  # imports onnx: only on a board
 
     spec = get_spec(params.runtime.rd)
@@ -339,8 +339,8 @@ def _search_rknn(params: HCLTParams, builder: TrackerBuilder) -> Path:
     if split is None:
         raise ConfigError(f"the RD {spec.name} has no NPU build (export-rknn converts "
                           f"{', '.join(RKNN_MODELS)})")
-    part = next(p for p in split(builder.store().files(spec.model or "")) if p.role == "search")
-    return rknn_path(part, RuntimeConfig.from_params(params.runtime))
+    part = next(p for p in split(store.files(spec.model or "")) if p.role == "search")
+    return rknn_path(part, params.runtime.config())
 
 
 def rknn_sdk_version(detector: object) -> str | None:

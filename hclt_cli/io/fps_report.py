@@ -21,7 +21,7 @@ from typing import Any
 from hclt_cli.geometry import Box
 from hclt_cli.loop.record import CALL_COLUMNS, FrameRecord
 from hclt_cli.loop.targets import FrameTargets
-from hclt_cli.pipeline import RunStats
+from hclt_cli.run_stats import RunStats
 from hclt_cli.timings import Timings
 
 CONFIDENT = "NORMAL without sweep"

@@ -15,10 +15,10 @@ from hclt_cli.io.csv_log import CsvRecordWriter, TargetsCsvWriter
 from hclt_cli.io.h264 import EncoderSettings
 from hclt_cli.io.mcap_images import McapImages
 from hclt_cli.io.path_guard import Named, same_file
+from hclt_cli.io.sink import Sink
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.video_sink import AnnotatedVideoSink, TargetsVideoSink
 from hclt_cli.params import HCLTParams
-from hclt_cli.pipeline import Sink
 
 
 def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, images: McapImages,

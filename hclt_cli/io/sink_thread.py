@@ -30,8 +30,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from hclt_cli.io.sink import Sink
 from hclt_cli.loop.record import FrameRecord
-from hclt_cli.pipeline import Sink
 from hclt_cli.timings import Timings
 
 FrameUse = Literal["none", "optional", "required"]

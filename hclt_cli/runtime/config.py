@@ -1,7 +1,8 @@
 """The one place where thread counts, the inference backend and NPU cores are decided.
 
 Every inference session and every OpenCV call takes its budget from a
-:class:`RuntimeConfig`, which a device profile fills in. On a 2-core host evaluating two
+:class:`RuntimeConfig`, which a device profile fills in
+(:meth:`hclt_cli.params.RuntimeParams.config`). On a 2-core host evaluating two
 sequences in parallel the right budget is 1 thread per worker, on an RK3588 it is the
 A76 cluster plus one NPU core per network; either way it is set here and nowhere else.
 """
@@ -9,10 +10,7 @@ A76 cluster plus one NPU core per network; either way it is set here and nowhere
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
-
-if TYPE_CHECKING:
-    from hclt_cli.params import RuntimeParams
+from typing import Literal
 
 BACKENDS = ("onnxruntime", "rknn", "rknn-sim")
 """What ``RuntimeParams.backend`` may name: onnxruntime on every CPU, the Rockchip NPU
@@ -66,21 +64,6 @@ class RuntimeConfig:
     opencv_threads: int = 0
     npu_cores: NpuCores = field(default_factory=NpuCores)
     rknn_int8_search: bool = False
-
-    @classmethod
-    def from_params(cls, runtime: RuntimeParams) -> RuntimeConfig:
-        """The budget a device profile's ``[runtime]`` table asks for."""
-        return cls(
-            backend=runtime.backend,
-            intra_op_threads=runtime.intra_op_threads,
-            opencv_threads=runtime.opencv_threads,
-            npu_cores=NpuCores(
-                template=runtime.npu_core_template,
-                search=runtime.npu_core_search,
-                head=runtime.npu_core_head,
-            ),
-            rknn_int8_search=runtime.rknn_int8_search,
-        )
 
     def apply_opencv(self) -> None:
         import cv2
