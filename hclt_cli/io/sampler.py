@@ -32,7 +32,9 @@ Why each piece is the way it is:
   more than on blur (:mod:`hclt_cli.io.blur`), and a stream's scene changes slowly
   while blur comes and goes from one frame to the next. Details at :class:`BlurGate`.
 * When the queue is full the *oldest* frame goes (``dropped_late``): the loop must work on
-  what the camera sees now, and ``Δf`` keeps such drops rare.
+  what the camera sees now, and ``Δf`` keeps such drops rare. Under a modelled clock
+  (:mod:`hclt_cli.io.clock`) the sampler waits for room instead, as nothing may then be
+  lost to the machine's speed.
 """
 
 from __future__ import annotations
@@ -143,7 +145,8 @@ class Sampler(Source):
     """Sample a live source at ``f_S = min(f_C, f_T + Δf)``, drop blurred frames, and
     hand the rest to the loop through a bounded queue. It is itself a :class:`Source`
     (kind, description and rates are the source's), so the loop reads either the same
-    way. ``last`` describes the frame :meth:`frames` yielded most recently.
+    way. ``last`` describes the frame :meth:`frames` yielded most recently. It keeps the
+    source's clock (:attr:`Source.clock`).
     """
 
     live = True
@@ -151,7 +154,7 @@ class Sampler(Source):
     def __init__(self, source: Source, params: SamplerParams = SamplerParams()) -> None:
         if not source.live:
             raise ValueError(f"{source.description} is not live; wrap it in RealtimeReplay")
-        super().__init__()
+        super().__init__(source.clock)
         self.source = source
         self.params = params
         self.kind = source.kind
@@ -229,6 +232,8 @@ class Sampler(Source):
             return
         info = SampleInfo(blur, reference, self._f_c, f_s)
         with self._ready:
+            if self.clock.modelled:
+                self._ready.wait_for(lambda: len(self._queue) < self.params.queue_size or self._stop.is_set())
             if len(self._queue) >= self.params.queue_size:
                 self._queue.popleft()
                 counters["dropped_late"] += 1
@@ -281,6 +286,7 @@ class Sampler(Source):
                     break
                 frame, self.last = self._queue.popleft()
                 self.counters["delivered"] += 1
+                self._ready.notify_all()  # a sampler waiting for room (modelled clock)
             yield frame
         self._thread.join(timeout=0 if self._stop.is_set() else None)
         if self._error is not None:

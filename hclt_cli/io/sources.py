@@ -9,9 +9,10 @@ one-line :class:`~hclt_cli.errors.InputError` before any tracking starts.
 * **Live input** (cameras, network streams, GStreamer pipelines) is read by a grabber
   thread that keeps only the newest frame. OpenCV's capture buffers a few frames inside
   the driver or demuxer; a consumer slower than the camera would otherwise be handed
-  ever older frames (the well-known camera lag, opencv/opencv #13145). Timestamps are
-  ``time.monotonic()`` at capture and indices count the frames the device delivered, so
-  a gap in the indices is a frame the grabber replaced before anyone took it.
+  ever older frames (the well-known camera lag). Timestamps are the source's clock
+  (:mod:`hclt_cli.io.clock`) at capture and indices count the frames the device
+  delivered, so a gap in the indices is a frame the grabber replaced before anyone took
+  it.
 * **A live source that stops delivering** is reopened ``reconnect_attempts`` times,
   ``reconnect_delay_s`` apart, and then ends with ``end_reason`` saying so; it never
   raises out of :meth:`Source.frames`, so a dead camera ends a run cleanly.
@@ -25,7 +26,6 @@ import os
 import re
 import sys
 import threading
-import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Generator, Iterator
@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from hclt_cli.errors import DatasetError, InputError
+from hclt_cli.io.clock import SYSTEM_CLOCK, Clock
 from hclt_cli.io.images import natural_key, read_frame, to_bgr8
 from hclt_cli.params import SamplerParams
 
@@ -58,7 +59,7 @@ class SourceFrame:
 
     ``image`` is BGR uint8 ``H×W×3``. ``index`` is the 0-based position in the source (for
     live input, the count of frames the device delivered before this one). ``timestamp``
-    is seconds: media time ``index / fps`` for files and folders, ``time.monotonic()`` at
+    is seconds: media time ``index / fps`` for files and folders, the source's clock at
     capture for live input.
     """
 
@@ -90,7 +91,9 @@ class Source(ABC):
     ``counters`` always has ``delivered`` (frames handed out by :meth:`frames`); live
     sources add ``grabbed`` (read from the device), ``overwritten`` (replaced by a newer
     frame before the consumer took them) and ``reconnects``. ``end_reason`` says why
-    :meth:`frames` stopped (``None`` while it runs).
+    :meth:`frames` stopped (``None`` while it runs). ``clock`` stamps a live source's
+    frames and times its waits (:mod:`hclt_cli.io.clock`); a file keeps media time, and
+    its clock is the one a real-time replay of it runs on.
     """
 
     kind: str
@@ -99,7 +102,8 @@ class Source(ABC):
     fps: float | None
     frame_count: int | None
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Clock = SYSTEM_CLOCK) -> None:
+        self.clock = clock
         self.counters: dict[str, int] = {"delivered": 0}
         self.end_reason: str | None = None
         self._stop = threading.Event()
@@ -139,8 +143,8 @@ class VideoFileSource(Source):
     kind = "video"
     live = False
 
-    def __init__(self, path: Path, folder_fps: float) -> None:
-        super().__init__()
+    def __init__(self, path: Path, folder_fps: float, clock: Clock = SYSTEM_CLOCK) -> None:
+        super().__init__(clock)
         self.path = path
         self._capture = cv2.VideoCapture(str(path))
         ok, first = self._capture.read() if self._capture.isOpened() else (False, None)
@@ -201,8 +205,8 @@ class FolderSource(Source):
     kind = "folder"
     live = False
 
-    def __init__(self, folder: Path, folder_fps: float) -> None:
-        super().__init__()
+    def __init__(self, folder: Path, folder_fps: float, clock: Clock = SYSTEM_CLOCK) -> None:
+        super().__init__(clock)
         self.folder = folder
         self.files = _folder_images(folder)
         self.fps = self._rate = folder_fps
@@ -267,13 +271,15 @@ class LatestFrameSource(Source):
     Subclasses implement :meth:`_produce`, which runs on the thread, calls
     :meth:`_publish` for each frame and returns the end reason. An exception raised there
     (a replayed folder with mixed sizes, or a bug) is re-raised by :meth:`frames`, so it
-    reaches the consumer instead of dying with the thread.
+    reaches the consumer instead of dying with the thread. Under a modelled clock the
+    producer waits for the slot to be taken instead of replacing its frame
+    (:mod:`hclt_cli.io.clock`).
     """
 
     live = True
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, clock: Clock = SYSTEM_CLOCK) -> None:
+        super().__init__(clock)
         self.counters.update(grabbed=0, overwritten=0, reconnects=0)
         self._slot: deque[SourceFrame] = deque(maxlen=1)
         self._ready = threading.Condition()
@@ -287,6 +293,8 @@ class LatestFrameSource(Source):
 
     def _publish(self, frame: SourceFrame) -> None:
         with self._ready:
+            if self.clock.modelled:
+                self._ready.wait_for(lambda: not self._slot or self._stop.is_set())
             self.counters["grabbed"] += 1
             if self._slot:
                 self.counters["overwritten"] += 1
@@ -315,6 +323,7 @@ class LatestFrameSource(Source):
                     break
                 frame = self._slot.popleft()
                 self.counters["delivered"] += 1
+                self._ready.notify_all()  # a producer waiting for the slot (modelled clock)
             yield frame
         if self._error is not None:
             raise self._error
@@ -348,9 +357,10 @@ class CaptureSource(LatestFrameSource):
         opener: Callable[[], cv2.VideoCapture],
         params: SamplerParams,
         lost: str,
+        clock: Clock = SYSTEM_CLOCK,
     ) -> None:
         self.kind = kind
-        super().__init__()
+        super().__init__(clock)
         self._opener = opener
         self._params = params
         self._lost = lost
@@ -379,7 +389,7 @@ class CaptureSource(LatestFrameSource):
         before it is decoded and converted."""
         if not capture.grab():
             return None
-        stamp = time.monotonic()
+        stamp = self.clock.now()
         ok, image = capture.retrieve()
         if not ok or image is None:
             return None
@@ -403,7 +413,7 @@ class CaptureSource(LatestFrameSource):
                 if failures >= attempts:
                     tried = f" after {attempts} reconnection attempts" if attempts else ""
                     return f"{self._lost}{tried}"
-                if self._stop.wait(self._params.reconnect_delay_s):
+                if self.clock.wait(self._stop, self._params.reconnect_delay_s):
                     break
                 failures += 1
                 self.counters["reconnects"] += 1
@@ -426,17 +436,17 @@ class CaptureSource(LatestFrameSource):
 class RealtimeReplay(LatestFrameSource):
     """A file or folder released at its own frame rate, as if it were a camera.
 
-    A thread hands each frame out at ``start + frame.timestamp`` (wall clock) into the
+    A thread hands each frame out at ``start + frame.timestamp`` on ``clock`` into the
     same newest-frame slot as a camera's grabber, so a consumer slower than the file's
     rate loses frames the way it would live. Frames keep their index in the file and get
     the release time as timestamp.
     """
 
-    def __init__(self, source: Source) -> None:
+    def __init__(self, source: Source, clock: Clock = SYSTEM_CLOCK) -> None:
         if source.live:
             raise ValueError(f"{source.description} is live already")
         self.kind = source.kind
-        super().__init__()
+        super().__init__(clock)
         self.inner = source
         self.fps = source.fps
         self.frame_count = source.frame_count
@@ -450,11 +460,10 @@ class RealtimeReplay(LatestFrameSource):
         try:
             for frame in frames:
                 if start is None:
-                    start, first = time.monotonic(), frame.timestamp
-                delay = start + (frame.timestamp - first) - time.monotonic()
-                if self._stop.wait(max(delay, 0.0)):
+                    start, first = self.clock.now(), frame.timestamp
+                if self.clock.wait(self._stop, start + (frame.timestamp - first) - self.clock.now()):
                     return "stopped"
-                self._publish(SourceFrame(frame.image, frame.index, time.monotonic()))
+                self._publish(SourceFrame(frame.image, frame.index, self.clock.now()))
         finally:
             frames.close()
         return self.inner.end_reason or "end of input"
@@ -469,38 +478,40 @@ class RealtimeReplay(LatestFrameSource):
 
 
 def open_source(
-    spec: str, *, params: SamplerParams = SamplerParams(), folder_fps: float = 30.0
+    spec: str, *, params: SamplerParams = SamplerParams(), folder_fps: float = 30.0,
+    clock: Clock = SYSTEM_CLOCK,
 ) -> Source:
     """The source a user's ``spec`` names, checked (first frame read) and ready to read.
 
     ``spec`` is, in the order tried: a GStreamer pipeline (contains ``!``), a stream URL
     (``rtsp://``, ``http(s)://``...), a camera index (``0``), a device path
     (``/dev/video0``), an image folder, a video file. ``params`` gives the reconnection
-    policy of live sources; ``folder_fps`` is the nominal rate of image folders (and of
-    videos whose rate OpenCV cannot tell), used for their timestamps.
+    policy of live sources and ``clock`` their time (:mod:`hclt_cli.io.clock`);
+    ``folder_fps`` is the nominal rate of image folders (and of videos whose rate OpenCV
+    cannot tell), used for their timestamps.
     """
     text = spec.strip()
     path = Path(text).expanduser()
     if "!" in text and not path.exists():
-        return _open_gstreamer(text, params)
+        return _open_gstreamer(text, params, clock)
     url = _URL.match(text)
     if url:
         scheme = url.group(1).lower()
         if scheme not in STREAM_SCHEMES:
             raise InputError(f"unsupported URL scheme {scheme}:// (use one of {', '.join(STREAM_SCHEMES)})")
-        return _open_stream(text, params)
+        return _open_stream(text, params, clock)
     if text.isdigit():
-        return _open_camera(int(text), f"camera {text}", params)
+        return _open_camera(int(text), f"camera {text}", params, clock)
     if text.startswith("/dev/"):
         if not path.exists():
             raise InputError(f"no camera at {text} (no such device)")
-        return _open_camera(text, f"camera {text}", params)
+        return _open_camera(text, f"camera {text}", params, clock)
     if not path.exists():
         raise InputError(f"{text}: no such file or directory")
     if path.is_dir():
-        return FolderSource(path, folder_fps)
+        return FolderSource(path, folder_fps, clock)
     _check_readable(path)
-    return VideoFileSource(path, folder_fps)
+    return VideoFileSource(path, folder_fps, clock)
 
 
 def files_read(spec: str) -> list[tuple[str, Path]]:
@@ -528,25 +539,25 @@ def _check_readable(path: Path) -> None:
         raise InputError(f"cannot read {path}: {(err.strerror or str(err)).lower()}") from None
 
 
-def _open_camera(device: int | str, label: str, params: SamplerParams) -> Source:
+def _open_camera(device: int | str, label: str, params: SamplerParams, clock: Clock) -> Source:
     """V4L2 on Linux, where it reads multi-planar devices (RK3588 ISP nodes) too;
     OpenCV's default backend elsewhere."""
     api = cv2.CAP_V4L2 if sys.platform.startswith("linux") else cv2.CAP_ANY
     return CaptureSource(
-        "camera", label, lambda: cv2.VideoCapture(device, api), params, "camera disconnected"
+        "camera", label, lambda: cv2.VideoCapture(device, api), params, "camera disconnected", clock
     )
 
 
-def _open_stream(url: str, params: SamplerParams) -> Source:
+def _open_stream(url: str, params: SamplerParams, clock: Clock) -> Source:
     timeout_ms = int(READ_TIMEOUT_S * 1000)
     options = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, timeout_ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, timeout_ms]
     return CaptureSource(
         "stream", f"stream {url}", lambda: cv2.VideoCapture(url, cv2.CAP_FFMPEG, options),
-        params, "stream ended",
+        params, "stream ended", clock,
     )
 
 
-def _open_gstreamer(pipeline: str, params: SamplerParams) -> Source:
+def _open_gstreamer(pipeline: str, params: SamplerParams, clock: Clock) -> Source:
     if not has_gstreamer():
         raise InputError(
             f"this OpenCV ({cv2.__version__}) is built without GStreamer, so pipelines cannot "
@@ -555,7 +566,7 @@ def _open_gstreamer(pipeline: str, params: SamplerParams) -> Source:
         )
     return CaptureSource(
         "gstreamer", "GStreamer pipeline",
-        lambda: cv2.VideoCapture(pipeline, cv2.CAP_GSTREAMER), params, "pipeline ended",
+        lambda: cv2.VideoCapture(pipeline, cv2.CAP_GSTREAMER), params, "pipeline ended", clock,
     )
 
 
