@@ -21,11 +21,7 @@ one line.
 
 from __future__ import annotations
 
-import itertools
-import tempfile
-import threading
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import ExitStack, closing
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -41,8 +37,9 @@ from hclt_cli.io.frames import check_boxes, check_init_box
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams, load_profile
-from hclt_cli.pipeline import RunStats, track_frames
+from hclt_cli.runner import Outputs, Run, RunPlan
 from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder
+from hclt_cli.tracking import TrackResult
 
 BoxLike = Box | Sequence[float]
 """A :class:`Box` or any ``(x, y, w, h)`` sequence: top-left corner and size, pixels."""
@@ -161,30 +158,32 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
           params: Mapping[str, Any] | None = None, model_dir: Path | str | None = None,
           out: Path | str | None = None, video: bool = True, mcap: bool = True, live: str | None = None,
           realtime: bool = False, max_frames: int | None = None) -> Iterator[Update]:
-    """Track ``box`` through ``source`` as ``hclt track`` does, yielding one :class:`Update`
-    per frame (the first for the init frame).
+    """Track ``box`` through ``source`` as ``hclt track`` does (the same run,
+    :mod:`hclt_cli.runner`), yielding one :class:`Update` per frame (the first for the
+    init frame).
 
     ``source`` is what ``hclt track`` takes: a video file, an image folder, a camera index,
     a stream URL. ``tracker`` is a command-line name (default: the ``device`` profile's
     hybrid); live input goes through the sampler, and for a hybrid turns on camera-motion
     compensation and the measured clock, as on the command line. With ``out`` (a folder;
-    hybrids only) the run writes ``track.csv`` and, unless switched off, ``track.mp4`` and
-    ``track.mcap`` there, each on its own thread, byte for byte what ``hclt track`` writes;
-    ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing is printed. Leaving the
-    loop early (``break``) closes the source and finishes every output.
+    hybrids only) the run writes ``track.csv``, ``report.json`` and, unless switched off,
+    ``track.mp4`` and ``track.mcap`` there, each on its own thread, byte for byte what
+    ``hclt track`` writes; ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing
+    is printed. Leaving the loop early (``break``) closes the source and finishes every
+    output.
     """
     start = as_box(box)
     name = tracker or f"{HYBRID_PREFIX}{load_profile(device).params().runtime.rd}"
-    if not name.startswith(HYBRID_PREFIX):
-        if out is not None or live is not None:
-            raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
-        yield from _track_plain(source, start, name, device=device, params=params, model_dir=model_dir,
-                                realtime=realtime, max_frames=max_frames)
-        return
-    for record in _track_hybrid(source, [start], name, device=device, params=params, model_dir=model_dir, out=out,
-                                video=video, mcap=mcap, live=live, realtime=realtime, max_frames=max_frames):
-        assert isinstance(record, FrameRecord)
-        yield _update(record, start if record.detector == "init" else None)
+    if not name.startswith(HYBRID_PREFIX) and (out is not None or live is not None):
+        raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
+    plan = _plan(source, [start], name, device=device, params=params, model_dir=model_dir, out=out, video=video,
+                 mcap=mcap, live=live, realtime=realtime, max_frames=max_frames, several=False)
+    for _, record in Run(plan):
+        if isinstance(record, TrackResult):  # a plain tracker's; its init answer is the box as given
+            yield Update(record.box, record.score, False)
+        else:
+            assert isinstance(record, FrameRecord)
+            yield _update(record, start if record.detector == "init" else None)
 
 
 def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None = None, *, device: str = "pc",
@@ -201,9 +200,9 @@ def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None =
     if not starts:
         raise InputError("track_targets needs at least one box")
     name = f"{HYBRID_PREFIX}{rd or load_profile(device).params().runtime.rd}"
-    for frame in _track_hybrid(source, starts, name, device=device, params=params, model_dir=model_dir, out=out,
-                               video=video, mcap=mcap, live=None, realtime=realtime, max_frames=max_frames,
-                               several=True):
+    plan = _plan(source, starts, name, device=device, params=params, model_dir=model_dir, out=out, video=video,
+                 mcap=mcap, live=None, realtime=realtime, max_frames=max_frames, several=True)
+    for _, frame in Run(plan):
         assert isinstance(frame, FrameTargets)
         first = frame.records[0].detector == "init"
         yield [_update(r, start if first else None) for r, start in zip(frame.records, starts, strict=True)]
@@ -217,85 +216,32 @@ def _update(record: FrameRecord, start: Box | None = None) -> Update:
     return Update(record.box, record.confidence, record.state == "LOST", record)
 
 
-def _track_plain(source: str | Path, start: Box, name: str, *, device: str, params: Mapping[str, Any] | None,
-                 model_dir: Path | str | None, realtime: bool, max_frames: int | None) -> Iterator[Update]:
-    """A tracker that is not a hybrid through ``source``: its updates, no outputs."""
-    from hclt_cli.io.frames import open_input, start_frames
-
-    _check_max_frames(max_frames)
-    profile = load_profile(device)
-    overrides = {key: str(value) for key, value in (params or {}).items()}
-    with ExitStack() as stack:
-        src, run_params = open_input(stack, str(source), profile.params(), set(overrides) | set(profile.overrides),
-                                     realtime)
-        handle = stack.enter_context(TrackerHandle(name, device=device, params=params, model_dir=model_dir))
-        frames, _, first = start_frames(stack, str(source), src, run_params, realtime, read_ahead=True)
-        check_init_box(start, first.image)
-        yield handle.init(first.image, start)
-        for item in itertools.islice(frames, max_frames - 1 if max_frames is not None else None):
-            yield handle.update(item.image)
-
-
-def _track_hybrid(source: str | Path, starts: list[Box], name: str, *, device: str,
-                  params: Mapping[str, Any] | None, model_dir: Path | str | None, out: Path | str | None,
-                  video: bool, mcap: bool, live: str | None, realtime: bool, max_frames: int | None,
-                  several: bool = False) -> Iterator[FrameRecord | FrameTargets]:
-    """The hybrid's records through ``source`` (several targets' together when
-    ``several``), the outputs written as ``hclt track`` writes them."""
+def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, params: Mapping[str, Any] | None,
+          model_dir: Path | str | None, out: Path | str | None, video: bool, mcap: bool, live: str | None,
+          realtime: bool, max_frames: int | None, several: bool) -> RunPlan:
+    """The run :func:`track` and :func:`track_targets` ask for, its outputs checked
+    against its inputs."""
     from hclt_cli.io.address import parse_address
-    from hclt_cli.io.frames import open_input, start_frames
-    from hclt_cli.io.mcap_images import parse_mcap_images
-    from hclt_cli.io.outputs import close_all, open_outputs, output_files
-    from hclt_cli.io.path_guard import refuse_collisions
-    from hclt_cli.io.sources import files_read
 
-    _check_max_frames(max_frames)
-    overrides = tuple((key, str(value)) for key, value in (params or {}).items())
-    builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, overrides)
-    profile = load_profile(device)
-    live_address = parse_address(live) if live is not None else None
-    if out is not None:
-        written, removed = output_files(Path(out), not video, Path(out) / "track.mcap" if mcap else None)
-        inputs = files_read(str(source)) + ([("the device profile", profile.path)] if profile.path else [])
-        refuse_collisions(inputs, written, removed)
-    with ExitStack() as stack:
-        run_params = builder.hybrid_params(name)
-        src, run_params = open_input(stack, str(source), run_params, set(dict(overrides)) | set(profile.overrides),
-                                     realtime)
-        # built before the source streams: a live source's frames keep coming while models load
-        runtime, _ = runtime_for_here(run_params)
-        runtime.apply_opencv()
-        loop: Any = (builder.multi(run_params, runtime, len(starts)) if several
-                     else builder.hybrid(run_params, runtime, name))
-        stack.callback(loop.close)
-        frames, sampler, first = start_frames(stack, str(source), src, run_params, realtime, read_ahead=True)
-        check_boxes(starts, first.image)
-        remaining = itertools.islice(frames, max_frames - 1 if max_frames is not None else None)
-        sinks = []
-        if out is not None or live_address is not None:
-            folder = Path(out) if out is not None else Path(stack.enter_context(tempfile.TemporaryDirectory()))
-            sinks = open_outputs(folder, src.fps, not video or out is None, folder / "track.mcap" if mcap and out
-                                 else None, parse_mcap_images(None), run_params, profile.name, src.description,
-                                 threads=True, drop_frames=src.live or realtime, live=live_address,
-                                 targets=len(starts) if several else 1)
-        try:
-            record = loop.init(first.image, starts if several else starts[0], first.index, first.timestamp)
-            _write(sinks, first.image, record)
-            yield record
-            with closing(track_frames(remaining, loop, sinks, RunStats(), stop=threading.Event())) as run:
-                for _, record in run:
-                    if sampler is not None and record.t_step_ms > 0:
-                        sampler.report_tracking_rate(1000.0 / record.t_step_ms)
-                    yield record
-        finally:
-            error = close_all(sinks)
-            if error is not None:
-                raise error
-
-
-def _check_max_frames(max_frames: int | None) -> None:
     if max_frames is not None and max_frames < 1:
         raise InputError(f"max_frames must be at least 1, got {max_frames}")
+    profile = load_profile(device)
+    overrides = {key: str(value) for key, value in (params or {}).items()}
+    builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(overrides.items()))
+    hybrid = name.startswith(HYBRID_PREFIX)
+    run_params = builder.hybrid_params(name) if hybrid else profile.params().with_values(overrides)
+    outputs = None
+    if out is not None or live is not None:
+        folder = Path(out) if out is not None else None
+        outputs = Outputs(folder, video=video and folder is not None,
+                          mcap=folder / "track.mcap" if mcap and folder is not None else None,
+                          live=parse_address(live) if live is not None else None, report=folder is not None)
+    plan = RunPlan(str(source), run_params, builder, profile.name, starts,
+                   explicit=frozenset(overrides) | frozenset(profile.overrides), tracker=name, several=several,
+                   outputs=outputs, realtime=realtime, limit=max_frames - 1 if max_frames is not None else None,
+                   limit_text=f"max_frames {max_frames}")
+    plan.refuse_collisions([("the device profile", profile.path)] if profile.path else [])
+    return plan
 
 
 class MultiTracker:
@@ -357,11 +303,6 @@ class MultiTracker:
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
                  traceback: TracebackType | None) -> None:
         self.close()
-
-
-def _write(sinks: Sequence[Any], frame: Frame, record: FrameRecord | FrameTargets) -> None:
-    for sink in sinks:
-        sink.write(frame, record)
 
 
 __all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "TrackerHandle", "Update", "as_box", "create_tracker",

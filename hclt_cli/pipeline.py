@@ -1,4 +1,4 @@
-"""The run loop of ``hclt track`` and ``hclt profile``: frames in, records out, sinks fed.
+"""The frame loop of a run (:mod:`hclt_cli.runner`): frames in, records out, sinks fed.
 
 It owns no files and prints nothing. It times each part of a frame's life — waiting for
 or decoding the frame, the tracker step, each sink — so that the FPS report and
@@ -13,11 +13,10 @@ import threading
 import time
 from collections.abc import Callable, Generator, Iterator
 from contextlib import AbstractContextManager, nullcontext
-from typing import Any, Protocol, TypeVar
-
-import numpy as np
+from typing import Any, TypeVar
 
 from hclt_cli.io.sink import Sink
+from hclt_cli.io.sources import SourceFrame
 from hclt_cli.run_stats import RunStats
 from hclt_cli.timings import Timings
 from hclt_cli.tracking import Stepper
@@ -26,16 +25,10 @@ R = TypeVar("R")
 """What the stepper returns for a frame and the sinks take (:mod:`hclt_cli.tracking`)."""
 
 
-class FrameLike(Protocol):
-    image: np.ndarray
-    index: int
-    timestamp: float
-
-
-def track_frames(frames: Iterator[FrameLike], tracker: Stepper[R], sinks: list[Sink[Any]], stats: RunStats, *,
+def track_frames(frames: Iterator[SourceFrame], tracker: Stepper[R], sinks: list[Sink[Any]], stats: RunStats, *,
                  stop: threading.Event,
                  whole: Callable[[], AbstractContextManager[object]] = nullcontext,
-                 ) -> Generator[tuple[FrameLike, R], None, None]:
+                 ) -> Generator[tuple[SourceFrame, R], None, None]:
     """Track every frame ``frames`` yields until it ends or ``stop`` is set, yielding each
     frame with its record once every sink has it, and filling the caller's ``stats`` as
     it goes (so they are there even when a sink raises).
@@ -44,7 +37,6 @@ def track_frames(frames: Iterator[FrameLike], tracker: Stepper[R], sinks: list[S
     the caller fills it from the source. Exceptions propagate; the caller closes the
     sinks in ``finally``. Each frame's writes run inside ``whole()``, which the caller can
     use to keep an abort from splitting them, so every sink ends on the same frame.
-    ``hclt track``, ``hclt profile`` and the library's ``track()`` all run this loop.
     """
     for sink in sinks:
         stats.sink_ms.setdefault(sink.name, Timings(keep_all=stats.track_ms.keep_all))

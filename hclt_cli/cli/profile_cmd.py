@@ -22,8 +22,7 @@ from __future__ import annotations
 
 import os
 import sys
-import tempfile
-from contextlib import ExitStack
+from contextlib import closing
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, cast
@@ -31,7 +30,6 @@ from typing import Any, cast
 import click
 from rich.console import Console
 
-# The run is wired exactly as ``hclt track`` wires it: its own helpers, not copies.
 from hclt_cli.cli import run_setup
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.profile_view import ProfileResult, profiles_table
@@ -64,15 +62,12 @@ from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
 from hclt_cli.io.fps_report import RecordSummary
-from hclt_cli.io.frames import check_init_box, open_input, start_frames
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.mcap_images import McapImages
-from hclt_cli.io.outputs import open_outputs, output_files
-from hclt_cli.io.path_guard import refuse_collisions
-from hclt_cli.io.sources import files_read
+from hclt_cli.io.sink import Sink
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.params import HCLTParams, Profile, builtin_profiles, load_profile
-from hclt_cli.pipeline import RunStats
+from hclt_cli.runner import Outputs, Run, RunHooks, RunPlan
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 
@@ -131,14 +126,17 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
                          "exclude each other")
     prof = load_profile(device)
     spec, box = _source_and_box(source, init_box, init_from)
-    written, removed = output_files(out_dir, False, None) if out_dir is not None else ([], [])
-    refuse_collisions(
-        [*files_read(spec), *((what, path) for what, path in (
-            ("the --device profile", prof.path), ("the --init-from file", init_from),
-            ("the --calibration file", calibration)) if path is not None)],
-        [*written, *((what, path) for what, path in (("--json", json_path), ("--save-calibration", save_calibration))
-                     if path is not None)], removed)
     builder = TrackerBuilder(model_dir)
+    # Decoding and sinks stay on the tracking thread (no read-ahead, no sink threads): the
+    # stage split adds up each frame's stages, which threads would overlap.
+    plan = RunPlan(spec, prof.params(), builder, prof.name, [box], explicit=frozenset(prof.overrides),
+                   outputs=Outputs(out_dir, mcap=None, images=McapImages("off"), threads=False), read_ahead=False,
+                   limit=max_frames, limit_text=f"--frames {max_frames}", every_value=True)
+    plan.refuse_collisions(
+        [(what, path) for what, path in (("the --device profile", prof.path), ("the --init-from file", init_from),
+                                         ("the --calibration file", calibration)) if path is not None],
+        [(what, path) for what, path in (("--json", json_path), ("--save-calibration", save_calibration))
+         if path is not None])
     info = probe_device()
     detected = detect_mode(info, rd_npu_check(prof.params(), builder.store))
     decision = resolve_mode(cast(RequestedMode, requested_mode), detected)
@@ -147,7 +145,8 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
     if decision.mode == "board" and (a76 := a76_cpus(info)):
         os.sched_setaffinity(0, a76)
 
-    run = _measure(prof, spec, box, decision, info, builder, max_frames, out_dir)
+    run = _measure(replace(plan, runtime=runtime_for_mode(prof.params().runtime.config(), decision.mode)),
+                   decision, info)
     estimator, basis, notes = _estimator(decision, prof, builder, board, calibration)
     report = assemble_report(run.split.stages, mode=decision.mode, frame_samples_s=run.frame_s,
                              estimator=estimator)
@@ -215,65 +214,73 @@ def _check_calibration_flags(decision: ModeDecision, save: Path | None, use: Pat
         raise InputError("--calibration is for host mode: on the board every stage is measured")
 
 
-def _measure(prof: Profile, spec: str, box: Box, decision: ModeDecision, info: DeviceInfo,
-             builder: TrackerBuilder, max_frames: int | None, out_dir: Path | None) -> MeasuredRun:
-    """The loop of ``hclt track`` — source, sampler, tracker, video and CSV sinks — run
-    under the stage clock after the init frame."""
-    params = prof.params()
-    runtime = runtime_for_mode(params.runtime.config(), decision.mode)
-    runtime.apply_opencv()
-    with ExitStack() as stack:
-        src, params = open_input(stack, spec, params, set(prof.overrides), False)
-        tracker = builder.hybrid(params, runtime)  # before the source streams, as hclt track does
-        stack.callback(tracker.close)
-        frames, sampler, first = start_frames(stack, spec, src, params, False)
-        check_init_box(box, first.image)
+def _measure(plan: RunPlan, decision: ModeDecision, info: DeviceInfo) -> MeasuredRun:
+    """The run of ``hclt track`` (:mod:`hclt_cli.runner`) — source, sampler, tracker, video
+    and CSV sinks — under the stage clock after the init frame."""
+    hooks = _ProfileHooks()
+    run = Run(plan, hooks)
+    stderr = Console(stderr=True)
+    with closing(iter(run)) as records:
+        next(records)  # the init frame, which the profile leaves out
+        assert run.source is not None and run.runtime is not None and run.stopper is not None
         if decision.mode == "board":
-            info = replace(info, rknn_sdk=rknn_sdk_version(tracker.rd))
-        out = out_dir or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))
-        # Decoding and sinks stay on the tracking thread (no read-ahead, no sink threads): the
-        # stage split adds up each frame's stages, which threads would overlap.
-        sinks = open_outputs(out, src.fps, False, None, McapImages("off"), params, prof.name, src.description)
-        for sink in sinks:
-            stack.callback(sink.close)
-        stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
-        init_record = tracker.init(first.image, box, first.index, first.timestamp)
-        for sink in sinks:
-            sink.write(first.image, init_record)
-
-        clock = StageClock(tracker)
-        draw = next(DrawClock(s) for s in sinks if isinstance(s, AnnotatedVideoSink))
-        timed: list[Any] = [draw if isinstance(s, AnnotatedVideoSink) else s for s in sinks]
-        limit = max_frames or (LIVE_FRAMES if src.live else None)
-        stats, summary = RunStats.keeping_every_value(), RecordSummary()  # the stage split needs every frame
-        stderr = Console(stderr=True)
-        stderr.print(f"profiling {prof.name} in {decision.mode} mode on {src.description}",
+            info = replace(info, rknn_sdk=rknn_sdk_version(run.tracker.rd))
+        stderr.print(f"profiling {plan.profile} in {decision.mode} mode on {run.source.description}",
                      style="dim", highlight=False)
-        run_setup.run(stderr, run_setup.limited(frames, limit), clock, timed, stats, summary, stopper, src,
-             sampler)
-        if stats.frames == 0:
-            raise InputError(f"{spec}: no frame after the first, nothing to profile")
-        split = stage_samples(stats, clock.steps, draw.draw_s,
-                              rd_where="npu" if params.runtime.backend == "rknn" else "cpu",
-                              camera_motion=params.observer.camera_motion)
-        return MeasuredRun(
-            params, runtime, info, src.description, src.live, split,
-            [ms / 1000.0 for ms in stats.frame_ms], summary,
-            sampler.report() if sampler is not None else None,
-            _end_reason(stats, stopper, src.end_reason, limit),
-            str(out) if out_dir else "video and CSV written to a temporary folder, then removed "
-            "(--out keeps them)",
-            stopper.cause,
-            detector_costs(clock.steps, params.runtime.rd, params.runtime.fd))
+        for _ in run_setup.progress(stderr, run, records):
+            pass
+    stats, clock, draw = run.stats, hooks.clock, hooks.draw
+    if stats.frames == 0:
+        raise InputError(f"{plan.source}: no frame after the first, nothing to profile")
+    assert clock is not None and draw is not None and isinstance(run.summary, RecordSummary)
+    split = stage_samples(stats, clock.steps, draw.draw_s,
+                          rd_where="npu" if run.params.runtime.backend == "rknn" else "cpu",
+                          camera_motion=run.params.observer.camera_motion)
+    return MeasuredRun(
+        run.params, run.runtime, info, run.source.description, run.source.live, split,
+        [ms / 1000.0 for ms in stats.frame_ms], run.summary,
+        run.sampler.report() if run.sampler is not None else None,
+        stats.end_reason,
+        _kept(plan),
+        run.stopper.cause,
+        detector_costs(clock.steps, run.params.runtime.rd, run.params.runtime.fd))
 
 
-def _end_reason(stats: RunStats, stopper: GracefulStop, source_reason: str | None,
-                limit: int | None) -> str:
-    if stats.end_reason == "stopped":
-        return f"stopped by {stopper.cause}" if stopper.cause else "stopped"
-    if limit is not None and stats.frames >= limit:
-        return f"--frames {limit} reached"
-    return source_reason or "end of input"
+def _kept(plan: RunPlan) -> str:
+    """Where the run's video and CSV are."""
+    folder = plan.outputs.folder if plan.outputs is not None else None
+    return str(folder) if folder else "video and CSV written to a temporary folder, then removed (--out keeps them)"
+
+
+class _ProfileHooks(RunHooks):
+    """What ``hclt profile`` adds to the run: Ctrl-C and SIGTERM, a frame limit on live
+    input, and clocks on the tracker's parts and on the video's drawing."""
+
+    def __init__(self) -> None:
+        self.clock: StageClock | None = None
+        self.draw: DrawClock | None = None
+
+    def opened(self, run: Run, note: str | None) -> None:
+        assert run.source is not None
+        if run.limit is None and run.source.live:  # a camera never ends
+            run.limit, run.limit_text = LIVE_FRAMES, f"--frames {LIVE_FRAMES}"
+
+    def stopper(self, run: Run) -> GracefulStop:
+        assert run.source is not None
+        return GracefulStop(on_stop=run.source.stop)
+
+    def sinks(self, run: Run, sinks: list[Sink[Any]]) -> list[Sink[Any]]:
+        self.draw = next(DrawClock(s) for s in sinks if isinstance(s, AnnotatedVideoSink))
+        return [self.draw if isinstance(s, AnnotatedVideoSink) else s for s in sinks]
+
+    def stepper(self, run: Run, tracker: Any) -> StageClock:
+        """The tracker under the stage clock from the first tracked frame on: the init
+        frame (template embedding, the switch's seed timings, its drawing) is not a
+        tracked frame and stays out of the profile."""
+        assert self.draw is not None
+        self.draw.draw_s.clear()
+        self.clock = StageClock(tracker)
+        return self.clock
 
 
 def _estimator(decision: ModeDecision, prof: Profile, builder: TrackerBuilder,

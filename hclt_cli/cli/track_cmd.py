@@ -1,10 +1,11 @@
 """``hclt track SOURCE``: run HCLT on a video, an image folder, a camera or a stream.
 
-Wiring only: the source (:mod:`hclt_cli.io.sources`, and the sampler for live input),
-the closed loop (:mod:`hclt_cli.loop.tracker`), the sinks (annotated video, CSV, MCAP)
-and the FPS report are built here and handed to :func:`hclt_cli.pipeline.track_frames`.
-Whatever ends the run — the end of the input, Ctrl-C, SIGTERM, a stream that died, an
-error — every sink is closed in ``finally`` and the report says why it ended.
+Parsing and presenting only: the options become a :class:`~hclt_cli.runner.RunPlan`,
+the run (:mod:`hclt_cli.runner`: source, sampler, closed loop, sinks, report) is the one
+the library's :func:`hclt_cli.api.track` runs too, and this command adds what a terminal
+needs — notes, a progress bar, the selection page, Ctrl-C and SIGTERM, a summary and an
+exit status. Whatever ends the run — the end of the input, Ctrl-C, SIGTERM, a stream
+that died, an error — every sink is closed and the report says why it ended.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import ExitStack
+from contextlib import ExitStack, closing
 from pathlib import Path
 from typing import Any
 
@@ -24,31 +25,27 @@ from rich.table import Table
 from hclt_cli.cli import run_setup
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
-from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import InputError, first_line
+from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.eval.realtime_report import live_score
 from hclt_cli.geometry import Box
 from hclt_cli.hosts import is_loopback
 from hclt_cli.io.address import parse_address
-from hclt_cli.io.fps_report import RecordSummary, TargetsSummary, build_report
-from hclt_cli.io.frames import check_boxes, open_input, start_frames
-from hclt_cli.io.json_out import write_json
+from hclt_cli.io.frames import check_boxes
 from hclt_cli.io.live_view import LiveView
 from hclt_cli.io.mcap_images import HELP as MCAP_IMAGES_HELP
 from hclt_cli.io.mcap_images import parse_mcap_images
-from hclt_cli.io.outputs import close_all, open_outputs, output_files
-from hclt_cli.io.path_guard import refuse_collisions
+from hclt_cli.io.sink import Sink
 from hclt_cli.io.sink_thread import SinkThread
-from hclt_cli.io.sources import END_OF_INPUT, ended_as_asked, files_read
-from hclt_cli.io.video_sink import VIDEO_CODECS, AnnotatedVideoSink
+from hclt_cli.io.sources import END_OF_INPUT, SourceFrame, ended_as_asked
+from hclt_cli.io.video_sink import VIDEO_CODECS
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
-from hclt_cli.params import HCLTParams, load_profile, parse_assignments
-from hclt_cli.pipeline import RunStats, Sink
-from hclt_cli.runtime.config import RuntimeConfig
+from hclt_cli.params import load_profile, parse_assignments
+from hclt_cli.runner import Outputs, Record, Run, RunHooks, RunPlan
 from hclt_cli.select.server import SelectionServer
 from hclt_cli.trackers import TrackerBuilder
+from hclt_cli.tracking import TrackResult
 
 EARLY_END_EXIT = 3
 """Exit status of a run whose input ended without being asked to (a stream that died, a
@@ -113,7 +110,6 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
     overrides = parse_assignments(params)
     overrides.update(_ablations(rd, fd, no_feedforward, no_feedback, rd_only, fd_only, rd_share))
     profile = load_profile(device)
-    hclt_params = profile.params().with_values(overrides)
     images = parse_mcap_images(mcap_images)
     if no_mcap and mcap_path is not None:
         raise InputError("--mcap and --no-mcap exclude each other")
@@ -121,106 +117,97 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
     if live is not None and len(boxes) > 1:
         raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
     out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
-    mcap = None if no_mcap else mcap_path or out / "track.mcap"
-    written, removed = output_files(out, no_video, mcap)
-    inputs = [*files_read(source), *((what, path) for what, path in (
+    plan = RunPlan(source, profile.params().with_values(overrides), TrackerBuilder(model_dir, device,
+                   calibration=calibration), profile.name, boxes,
+                   explicit=frozenset(overrides) | frozenset(profile.overrides),
+                   outputs=Outputs(out, video=not no_video, mcap=None if no_mcap else mcap_path or out / "track.mcap",
+                                   images=images, threads=not inline_io, video_codec=video_codec, live=live,
+                                   report=True),
+                   realtime=realtime, read_ahead=not inline_io, limit=max_frames - 1 if max_frames else None,
+                   limit_text=f"--max-frames {max_frames}")
+    plan.refuse_collisions([(what, path) for what, path in (
         ("the --device profile", profile.path), ("the --init-from file", init_from),
-        ("the --calibration file", calibration)) if path is not None)]
-    refuse_collisions(inputs, [*written, ("the report", out / "report.json")], removed)
+        ("the --calibration file", calibration)) if path is not None])
 
     with ExitStack() as stack:
-        explicit = set(overrides) | set(profile.overrides)
-        src, hclt_params = open_input(stack, source, hclt_params, explicit, realtime)
-        builder = TrackerBuilder(model_dir, device, calibration=calibration)
-        runtime = _runtime(hclt_params, console)
-        rd_detector = builder.rd(hclt_params, runtime)  # the models load while a live source starts (or a page waits)
-        frames, sampler, first = start_frames(stack, source, src, hclt_params, realtime, read_ahead=not inline_io)
-        page = None
-        if select is not None:
-            page = _serve_selection(console, stack, select, first, frames if src.live else None, live is not None)
-            selection = page.wait_for_selection()
-            first, boxes = selection.frame, list(selection.boxes)
-        check_boxes(boxes, first.image)
-        several = len(boxes) > 1
-        tracker = (builder.multi(hclt_params, runtime, len(boxes), rd=rd_detector) if several
-                   else builder.hybrid(hclt_params, runtime, rd=rd_detector))
-        stack.callback(tracker.close)
-        # Entered before the sinks so that it is still in force while they close.
-        stopper = stack.enter_context(GracefulStop(on_stop=src.stop))
-        if images.note and (mcap is not None or live is not None):
-            console.print(f"[yellow]note:[/] {images.note}", highlight=False)
-        sinks = open_outputs(out, src.fps, no_video, mcap, images, hclt_params, profile.name, src.description,
-                             threads=not inline_io, drop_frames=src.live or realtime, video_codec=video_codec,
-                             live=live, targets=len(boxes))
-        for sink in sinks:
-            stack.callback(sink.close)
-        stack.callback(stopper.hold)  # the sinks close unaborted even if init fails (the run's own finally holds too)
-
-        _announce_live(console, sinks, live)
-        summary: Any = TargetsSummary(len(boxes)) if several else RecordSummary()
-        stats = RunStats()
-        progress = _PageProgress(page) if page is not None else None
-        init_record = tracker.init(first.image, boxes if several else boxes[0], first.index, first.timestamp)
-        scored = realtime and init_from is not None  # --init-from gives one target
-        answered = [(init_record.frame, init_record.box, 1.0)] if scored else None
-        for sink in sinks:
-            sink.write(first.image, init_record)
-        if progress is not None:
-            progress(first.image, init_record)
-        remaining = run_setup.limited(frames, max_frames - 1 if max_frames else None)
-        targets = f", {len(boxes)} targets" if several else ""
-        console.print(f"[bold]hclt track[/] {src.description} → {out}/  "
-                      f"(profile {profile.name}, RD {hclt_params.runtime.rd}, FD {hclt_params.runtime.fd}{targets})")
+        hooks = _TrackHooks(console, stack, select, realtime and init_from is not None, init_from)
+        run = Run(plan, hooks)
+        records = stack.enter_context(closing(iter(run)))
+        hooks.frame(*next(records), init=True)
+        targets = f", {len(run.boxes)} targets" if run.several else ""
+        assert run.source is not None
+        console.print(f"[bold]hclt track[/] {run.source.description} → {out}/  "
+                      f"(profile {profile.name}, RD {run.params.runtime.rd}, FD {run.params.runtime.fd}{targets})")
         try:
-            run_setup.run(console, remaining, tracker, sinks, stats, summary, stopper, src, sampler, watch=progress,
-                          answered=answered)
-        except KeyboardInterrupt:
-            stats.end_reason = "interrupted (Ctrl-C pressed twice)"
-            raise
-        except Exception as err:
-            # The outputs are closed and kept, but must not pass for a finished run.
-            stats.end_reason = f"failed after {stats.frames + 1} frames: {first_line(err)}"
-            raise
+            for image, record in run_setup.progress(console, run, records):
+                hooks.frame(image, record)
         finally:
-            stopper.hold()
-            drain_start, drain_cpu = time.perf_counter(), time.process_time()
-            sink_error = close_all(sinks)  # before the report, which counts what they wrote
-            # what the sinks still had queued is part of the run's time
-            stats.wall_s += time.perf_counter() - drain_start
-            stats.cpu_s += time.process_time() - drain_cpu
-            failed = stats.end_reason.startswith(("failed", "interrupted"))  # and propagating
-            if sink_error is not None and not failed:
-                stats.end_reason = f"failed after {stats.frames + 1} frames: {first_line(sink_error)}"
-            if not stats.end_reason:
-                stats.end_reason = src.end_reason or (f"--max-frames {max_frames} reached" if max_frames
-                                                      else END_OF_INPUT)
-            elif stats.end_reason == "stopped":
-                stats.end_reason = f"stopped by {stopper.cause}" if stopper.cause else "stopped"
-            extra: dict[str, Any] = {"output": {s.name: str(getattr(s, "path", "")) for s in sinks},
-                                     "video_codec": next((_codec(s) for s in sinks if s.name == "video"), None),
-                                     "clock": tracker.clock.describe()}
-            if sampler is not None:
-                extra["sampler"] = sampler.report()
-            if answered is not None and init_from is not None:
-                extra["realtime_score"] = _live_score(answered, init_from, src, stats.end_reason)
-            threaded = {s.name: s.report() for s in sinks if isinstance(s, SinkThread)}
-            if threaded:
-                extra["sinks"] = threaded
-            if several:
-                extra.update(summary.report(boxes, stats.frames))
-            report = build_report(stats, summary.total if several else summary, source=src.description,
-                                  profile=profile.name, params=hclt_params.as_dict(), extra=extra, init_frames=1)
-            write_json(out / "report.json", report)
-            if progress is not None:
-                progress.finish(report)
-            if sink_error is not None and not failed:
-                raise sink_error
-    _print_summary(console, report, out)
-    if stopper.cause is not None:
-        raise click.exceptions.Exit(SIGNAL_EXIT.get(stopper.cause, 1))
-    if src.end_reason is not None and not ended_as_asked(src.end_reason):
-        console.print(f"hclt: warning: {src.end_reason}", style="yellow", highlight=False)
+            if hooks.page is not None and run.report is not None:
+                hooks.page.finish(run.report)
+    assert run.report is not None and run.stopper is not None and run.source is not None
+    _print_summary(console, run.report, out)
+    if run.stopper.cause is not None:
+        raise click.exceptions.Exit(SIGNAL_EXIT.get(run.stopper.cause, 1))
+    if run.source.end_reason is not None and not ended_as_asked(run.source.end_reason):
+        console.print(f"hclt: warning: {run.source.end_reason}", style="yellow", highlight=False)
         raise click.exceptions.Exit(EARLY_END_EXIT)
+
+
+class _TrackHooks(RunHooks):
+    """What ``hclt track`` adds to the run: notes on the terminal, the selection page and
+    its progress, Ctrl-C and SIGTERM, the live view's URL, a real-time replay's score."""
+
+    def __init__(self, console: Console, stack: ExitStack, select: tuple[str, int] | None, scored: bool,
+                 init_from: Path | None) -> None:
+        self.console = console
+        self.stack = stack
+        self.select = select
+        self.page: _PageProgress | None = None
+        self.answered: list[tuple[int, Box, float]] | None = [] if scored else None
+        """Every frame's ``(index, box, confidence)``, for scoring a real-time replay of a
+        ground truth (``--realtime`` with ``--init-from``, one target)."""
+        self.init_from = init_from
+
+    def frame(self, image: np.ndarray, record: Record, init: bool = False) -> None:
+        """A frame the run tracked: its answer kept for the score, the page told."""
+        assert not isinstance(record, TrackResult), "hclt track runs the hybrid"
+        if self.answered is not None:
+            assert isinstance(record, FrameRecord), "a scored run has one target"
+            self.answered.append((record.frame, record.box, 1.0 if init else record.confidence))
+        if self.page is not None:
+            self.page(image, record)
+
+    def opened(self, run: Run, note: str | None) -> None:
+        if note:
+            self.console.print(f"[yellow]note:[/] {note}")
+
+    def choose(self, run: Run, first: SourceFrame, frames: Iterator[SourceFrame]) -> tuple[SourceFrame, list[Box]]:
+        if self.select is None:
+            return super().choose(run, first, frames)
+        assert run.source is not None
+        outputs = run.plan.outputs
+        page = _serve_selection(self.console, self.stack, self.select, first, frames if run.source.live else None,
+                                outputs is not None and outputs.live is not None)
+        self.page = _PageProgress(page)
+        selection = page.wait_for_selection()
+        return selection.frame, list(selection.boxes)
+
+    def stopper(self, run: Run) -> GracefulStop:
+        assert run.source is not None
+        return GracefulStop(on_stop=run.source.stop)
+
+    def ready(self, run: Run) -> None:
+        outputs = run.plan.outputs
+        assert outputs is not None
+        if outputs.images.note and (outputs.mcap is not None or outputs.live is not None):
+            self.console.print(f"[yellow]note:[/] {outputs.images.note}", highlight=False)
+        _announce_live(self.console, run.sinks, outputs.live)
+
+    def report(self, run: Run) -> dict[str, Any]:
+        if self.answered is None or self.init_from is None:
+            return {}
+        assert run.source is not None
+        return {"realtime_score": _live_score(self.answered, self.init_from, run.source, run.stats.end_reason)}
 
 
 def _live_score(answered: list[tuple[int, Box, float]], init_from: Path, src: Any, end_reason: str) -> dict[str, Any]:
@@ -245,20 +232,6 @@ def _announce_live(console: Console, sinks: list[Sink], live: tuple[str, int] | 
     if not is_loopback(live[0]):
         console.print(f"hclt: warning: --live on {live[0]} serves the camera's images to anyone who can reach "
                       f"this port; use 127.0.0.1 unless that is meant", style="yellow", highlight=False)
-
-
-def _codec(sink: Sink) -> str:
-    inner = sink.sink if isinstance(sink, SinkThread) else sink
-    return inner.codec if isinstance(inner, AnnotatedVideoSink) else "?"
-
-
-
-def _runtime(params: HCLTParams, console: Console) -> RuntimeConfig:
-    runtime, note = runtime_for_here(params)
-    if note:
-        console.print(f"[yellow]note:[/] {note}")
-    runtime.apply_opencv()
-    return runtime
 
 
 def _serve_selection(console: Console, stack: ExitStack, address: tuple[str, int], first: Any,

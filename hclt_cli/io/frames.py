@@ -1,7 +1,7 @@
-"""Where a run's frames come from: the source opened from what the user typed, its first
-frame read, the sampler in front of live input, and a file decoded ahead on a thread.
-``hclt track``, ``hclt profile`` and the library's :func:`hclt_cli.api.track` open their
-input here, so they read it the same way."""
+"""How a run's frames start: the first frame read and checked against the targets'
+boxes, the sampler in front of live input, and a file decoded ahead on a thread. The run
+(:mod:`hclt_cli.runner`) starts its frames here, and the library's trackers check their
+boxes here too, so both refuse the same boxes."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 
 from hclt_cli.errors import InputError
 from hclt_cli.geometry import Box
-from hclt_cli.params import HCLTParams
+from hclt_cli.params import SamplerParams
 
 MIN_INSIDE = 0.5
 """Share of the init box that must lie inside the first frame."""
@@ -44,37 +44,12 @@ def check_boxes(boxes: Sequence[Box], image: Any) -> None:
             raise InputError(f"box {n}: {err}" if len(boxes) > 1 else str(err)) from None
 
 
-def open_input(stack: ExitStack, spec: str, params: HCLTParams, explicit: set[str],
-               realtime: bool) -> tuple[Any, HCLTParams]:
-    """Open ``spec`` without streaming from it yet: ``(source, params)``, the parameters
-    adjusted for live input.
-
-    Live input (or ``realtime``) turns camera-motion compensation on unless the profile
-    or ``--param`` set it (``explicit`` holds the names they set): a live camera moves, a
-    dataset's frames carry no camera motion the paper compensates. It also makes the
-    ``auto`` scheduling clock the measured one: live, the tracker must keep up with the
-    frames it really gets; a file tracked as fast as possible schedules on the modelled
-    clock, so that it gives the same boxes on every machine load.
-
-    A caller builds its tracker between this and :func:`start_frames`: a live source's
-    frames keep coming from its first one on, and loading the models takes about a
-    second, after which the target is no longer where the first frame's box says.
-    """
-    from hclt_cli.io.sources import open_source
-
-    src = stack.enter_context(open_source(spec, params=params.sampler))
-    if (src.live or realtime) and not explicit & {"camera_motion", "observer.camera_motion"}:
-        params = params.with_values({"observer.camera_motion": True})
-    if (src.live or realtime) and params.switching.clock == "auto":
-        params = params.with_values({"switching.clock": "measured"})
-    return src, params
-
-
-def start_frames(stack: ExitStack, spec: str, src: Any, params: HCLTParams, realtime: bool,
+def start_frames(stack: ExitStack, spec: str, src: Any, params: SamplerParams, realtime: bool,
                  read_ahead: bool = False) -> tuple[Iterator[Any], Any, Any]:
-    """Start streaming from ``src`` (from :func:`open_input`) and read its first frame:
-    ``(frames, sampler, first)``. ``read_ahead`` decodes a file or folder on a reader
-    thread (:mod:`hclt_cli.io.read_ahead`)."""
+    """Start streaming from ``src`` (:func:`~hclt_cli.io.sources.open_source`) and read its
+    first frame: ``(frames, sampler, first)``. Live input, or a file with ``realtime``,
+    goes through the sampler (None otherwise), on the source's clock; ``read_ahead``
+    decodes a file or folder on a reader thread (:mod:`hclt_cli.io.read_ahead`)."""
     stream, sampler = _frames(src, params, realtime, stack, read_ahead)
     first = next(stream, None)
     if first is None:
@@ -82,8 +57,8 @@ def start_frames(stack: ExitStack, spec: str, src: Any, params: HCLTParams, real
     return stream, sampler, first
 
 
-def _frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack,
-           read_ahead: bool = False) -> tuple[Iterator[Any], Any]:
+def _frames(src: Any, params: SamplerParams, realtime: bool, stack: ExitStack,
+            read_ahead: bool = False) -> tuple[Iterator[Any], Any]:
     """Every frame of a file or folder (decoded ahead on a thread when ``read_ahead``);
     live input (or ``--realtime``) through the sampler."""
     if not (src.live or realtime):
@@ -94,6 +69,6 @@ def _frames(src: Any, params: HCLTParams, realtime: bool, stack: ExitStack,
         return stack.enter_context(ReadAhead(src.frames())), None
     from hclt_cli.io.sampler import RealtimeReplay, Sampler
 
-    live = src if src.live else stack.enter_context(RealtimeReplay(src))
-    sampler = stack.enter_context(Sampler(live, params.sampler))
+    live = src if src.live else stack.enter_context(RealtimeReplay(src, src.clock))
+    sampler = stack.enter_context(Sampler(live, params))
     return sampler.frames(), sampler
