@@ -17,14 +17,21 @@ def jpegs_of(frames: list[np.ndarray], quality: int = 90) -> list[bytes]:
 
 
 class MjpegServer:
-    """Serves ``jpegs`` as one ``multipart/x-mixed-replace`` stream at ``fps``.
+    """Serves ``jpegs`` as one ``multipart/x-mixed-replace`` stream.
+
+    Without ``fps`` the frames go as fast as the connection takes them, waiting for the
+    reader, not on the wall clock: a test reads them on a clock of its own
+    (``io_clocks.CameraClock``), which gives the camera its rate, and loses none to the
+    machine's speed. With ``fps`` they are paced on the wall clock, for a test that needs a
+    camera that keeps running while something else happens (a person at the selection
+    page).
 
     The first connection ends after ``drop_after`` frames (a flaky camera); the next one
     carries on from there. After the last frame the server shuts itself down, so the
     client's reconnections are refused, as when a camera dies.
     """
 
-    def __init__(self, jpegs: list[bytes], fps: float, drop_after: int | None = None) -> None:
+    def __init__(self, jpegs: list[bytes], fps: float | None = None, drop_after: int | None = None) -> None:
         self.jpegs, self.fps, self.drop_after = jpegs, fps, drop_after
         self.connections = 0
         self.sent = 0
@@ -51,7 +58,8 @@ class MjpegServer:
                     while server.sent < len(server.jpegs):
                         if server.connections == 1 and server.sent == server.drop_after:
                             return
-                        time.sleep(max(0.0, start + (server.sent - first) / server.fps - time.monotonic()))
+                        if server.fps is not None:
+                            time.sleep(max(0.0, start + (server.sent - first) / server.fps - time.monotonic()))
                         jpeg = server.jpegs[server.sent]
                         self.wfile.write(
                             f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\n"

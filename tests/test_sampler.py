@@ -3,20 +3,21 @@ end-to-end on an MJPEG stream served over loopback HTTP as a stand-in camera.
 
 The stream tests go through OpenCV's FFMPEG backend exactly as ``hclt track
 http://…/stream.mjpg`` would: ``multipart/x-mixed-replace`` parts of JPEG frames made
-from the project's sample clip, some blurred on purpose.
+from the project's sample clip, some blurred on purpose. They read it on a camera clock
+of their own (``io_clocks``), so none sleeps and none depends on the machine's load.
 """
 
 from __future__ import annotations
 
 import socket
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from io_clocks import CameraClock
 from mjpeg_server import MjpegServer, jpegs_of
 
 from hclt_cli.errors import InputError
@@ -162,25 +163,12 @@ def test_blur_gate_judges_against_the_median_of_kept_frames():
     assert ceiling.reference == pytest.approx(0.45)  # 9 ratio drops in a row, 0.9 aside
 
 
-def _settled(sampler: Sampler, received: int, timeout: float = 5.0) -> bool:
-    """Whether the sampler thread has taken ``received`` frames and finished with each
-    (counted, measured, queued or dropped), within ``timeout`` seconds."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        c = sampler.counters
-        if c["received"] == received and c["sampled"] == c["delivered"] + c["dropped_blur"] + \
-                c["dropped_late"] + sampler.queued:
-            return True
-        time.sleep(0.002)
-    return False
-
-
 def test_a_full_queue_drops_the_oldest_frame():
     source = ScriptedLive(scripted(100))
     sampler = Sampler(source, SamplerParams(queue_size=2))
     frames = sampler.frames()
     first = next(frames)
-    assert _settled(sampler, 100)
+    assert source.exhausted.wait(5)  # the sampler has taken every frame
     rest = [f.index for f in frames]
     assert rest == [98, 99]
     assert sampler.counters["dropped_late"] == 100 - 1 - 2
@@ -194,7 +182,7 @@ def test_frames_lost_while_the_tracker_starts_do_not_count_against_keeping_up():
     sampler = Sampler(source, SamplerParams(queue_size=2))
     frames = sampler.frames()
     next(frames)
-    assert _settled(sampler, 100)
+    assert source.exhausted.wait(5)
     sampler.tracking_started()
     assert [f.index for f in frames] == [98, 99]
     report = sampler.report()
@@ -209,7 +197,7 @@ def test_frames_lost_while_the_tracker_starts_do_not_count_against_keeping_up():
     next(frames)
     sampler.tracking_started()
     release.set()
-    assert _settled(sampler, 100)
+    assert source.exhausted.wait(5)
     assert [f.index for f in frames] == [98, 99]
     report = sampler.report()
     assert report["lost_at_start"] == 0 and report["dropped_late"] == 97 and report["kept_up"] is False
@@ -265,16 +253,15 @@ def test_mjpeg_stream_is_sampled_blur_filtered_and_ends_cleanly(clip_frames):
     kept = [gate.admit(gate.measure(image)) for image in decoded]
     assert [i for i, k in enumerate(kept) if not k] == sorted(blurred)
 
-    server = MjpegServer(jpegs, fps=60.0)
-    source = open_source(server.url, params=params)
+    server = MjpegServer(jpegs)
+    source = open_source(server.url, params=params, clock=CameraClock(60.0))
     assert source.kind == "stream" and source.live
     delivered: list[tuple[int, float]] = []
     with Sampler(source, params) as sampler:
         for frame in sampler.frames():
             assert sampler.last is not None
             delivered.append((frame.index, sampler.last.blur, sampler.last.blur_reference))
-            time.sleep(1 / 15)  # a tracker running at 15 fps, below the camera's 60
-            sampler.report_tracking_rate(15.0)
+            sampler.report_tracking_rate(15.0)  # a tracker at 15 fps, below the camera's 60
         balanced(sampler)
         c = sampler.counters
         assert sampler.end_reason == "stream ended after 2 reconnection attempts"
@@ -284,7 +271,7 @@ def test_mjpeg_stream_is_sampled_blur_filtered_and_ends_cleanly(clip_frames):
         assert c["dropped_rate"] > 0  # f_S = 17 on a 60 fps camera
         assert c["dropped_blur"] > 0
         assert c["delivered"] == len(delivered) > 5
-        assert sampler.f_c == pytest.approx(60.0, rel=0.25)
+        assert sampler.f_c == pytest.approx(60.0)
         assert sampler.f_s == pytest.approx(17.0)
         report = sampler.report()
         assert report["reconnects"] == 2 and report["grabbed"] == len(jpegs)
@@ -298,14 +285,13 @@ def test_mjpeg_stream_is_sampled_blur_filtered_and_ends_cleanly(clip_frames):
 
 def test_a_stream_hands_on_frames_read_after_it_starts_not_the_one_read_when_it_opened(clip_frames):
     """Opening reads a frame to check the device; the caller then builds its tracker
-    (about a second) before it streams. The track must start on a frame of now."""
-    server = MjpegServer(jpegs_of(clip_frames[:40]), fps=60.0)
+    (about a second) before it streams. The track must start on a frame read since, not
+    on that one: it is counted as replaced."""
+    server = MjpegServer(jpegs_of(clip_frames[:40]))
     try:
-        with open_source(server.url, params=SamplerParams(reconnect_attempts=0)) as source:
-            time.sleep(0.3)  # the tracker being built
-            started = time.monotonic()
+        with open_source(server.url, params=SamplerParams(reconnect_attempts=0), clock=CameraClock(60.0)) as source:
             first = next(source.frames())
-            assert first.timestamp >= started
+            assert first.index >= 1 and first.timestamp > 0.0  # the opening frame's stamp: the clock's first
             assert source.counters["grabbed"] >= 2 and source.counters["overwritten"] >= 1
     finally:
         server.close()
@@ -313,9 +299,9 @@ def test_a_stream_hands_on_frames_read_after_it_starts_not_the_one_read_when_it_
 
 def test_a_dropped_connection_is_reopened_and_the_stream_carries_on(clip_frames):
     jpegs = jpegs_of(clip_frames[:40])
-    server = MjpegServer(jpegs, fps=80.0, drop_after=15)
+    server = MjpegServer(jpegs, drop_after=15)
     params = SamplerParams(reconnect_attempts=2, reconnect_delay_s=0.05)
-    with open_source(server.url, params=params) as source:
+    with open_source(server.url, params=params, clock=CameraClock(80.0)) as source:
         indices = [f.index for f in source.frames()]
     assert server.connections == 2
     assert source.counters["grabbed"] == 40

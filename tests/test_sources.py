@@ -1,18 +1,20 @@
 """Sources: video files, image folders, bad input, cameras that are not there, GStreamer
-where OpenCV lacks it, and real-time replay. Live streams over HTTP are in
-``test_sampler.py``."""
+where OpenCV lacks it, and real-time replay, on clocks of the tests' own (``io_clocks``)
+so that none sleeps. Live streams over HTTP are in ``test_sampler.py``."""
 
 from __future__ import annotations
 
-import time
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from io_clocks import RushedClock, VirtualClock
 
 from hclt_cli.errors import InputError
-from hclt_cli.io.sources import RealtimeReplay, SourceFrame, has_gstreamer, open_source
+from hclt_cli.io.sources import END_OF_INPUT, RealtimeReplay, Source, SourceFrame, has_gstreamer, open_source
 
 
 def write_images(folder: Path, names: list[str], size: tuple[int, int] = (48, 32)) -> None:
@@ -139,34 +141,57 @@ def test_gstreamer_pipeline_needs_an_opencv_built_with_it():
 
 def test_realtime_replay_paces_frames_at_the_file_rate(tmp_path: Path):
     write_images(tmp_path, [f"{i}.png" for i in range(12)])
-    with RealtimeReplay(open_source(str(tmp_path), folder_fps=40.0)) as source:
+    with RealtimeReplay(open_source(str(tmp_path), folder_fps=40.0), VirtualClock()) as source:
         assert source.live and source.kind == "folder"
         frames = list(source.frames())
     assert [f.index for f in frames] == list(range(12))
-    gaps = np.diff([f.timestamp for f in frames])
-    assert np.median(gaps) == pytest.approx(1 / 40, abs=0.006)
-    assert frames[-1].timestamp - frames[0].timestamp == pytest.approx(11 / 40, abs=0.03)
+    assert [f.timestamp for f in frames] == pytest.approx([i / 40 for i in range(12)])
     assert source.end_reason == "end of input"
 
 
-def test_realtime_replay_overwrites_frames_a_slow_consumer_misses(sample_dir: Path):
-    with RealtimeReplay(open_source(str(sample_dir / "synthetic" / "clip.mp4"))) as source:
-        indices = []
-        for frame in source.frames():
-            indices.append(frame.index)
-            time.sleep(0.1)  # 10 fps on a 30 fps file
-            if len(indices) == 5:
-                source.stop()
-    assert max(np.diff(indices)) >= 2  # gaps: the frames the grabber replaced
-    assert source.counters["overwritten"] > 0
-    assert source.end_reason == "stopped"
+class Recording(Source):
+    """A file of ``n`` frames at 30 fps that holds back all but its first until
+    ``release`` is set, and sets ``read`` once a reader has taken every frame."""
+
+    kind = "video"
+    live = False
+    description = "recording"
+    fps = 30.0
+
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.frame_count = n
+        self.release = threading.Event()
+        self.read = threading.Event()
+
+    def frames(self) -> Iterator[SourceFrame]:
+        for i in range(self.frame_count):
+            if i == 1:
+                assert self.release.wait(5)
+            yield SourceFrame(np.full((8, 8, 3), i, np.uint8), i, i / self.fps)
+        self.read.set()
+        self.end_reason = END_OF_INPUT
+
+
+def test_realtime_replay_overwrites_frames_a_slow_consumer_misses():
+    # The reader takes the first frame, then none until the replay has handed out all ten:
+    # of the nine after the first, the replay's one-frame slot keeps the newest.
+    recording = Recording(10)
+    with RealtimeReplay(recording, RushedClock()) as source:
+        frames = source.frames()
+        assert next(frames).index == 0
+        recording.release.set()
+        assert recording.read.wait(5)
+        assert [f.index for f in frames] == [9]
+    assert source.counters["overwritten"] == 8 and source.counters["grabbed"] == 10
+    assert source.end_reason == "end of input"
 
 
 def test_realtime_replay_hands_on_a_folder_error(tmp_path: Path):
     write_images(tmp_path, ["1.png", "2.png"])
     write_images(tmp_path / "x", ["3.png"], size=(10, 10))
     (tmp_path / "x" / "3.png").rename(tmp_path / "3.png")
-    with RealtimeReplay(open_source(str(tmp_path), folder_fps=200.0)) as source:
+    with RealtimeReplay(open_source(str(tmp_path)), VirtualClock()) as source:
         with pytest.raises(InputError, match="3.png is 10x10"):
             list(source.frames())
 
