@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -446,42 +447,99 @@ def test_without_pyav_the_log_falls_back_to_jpeg_and_says_so(tmp_path, sample_di
         "pip install 'hclt[h264]'"]
 
 
-def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, model_dir):
-    """A camera stand-in: the sample clip served as MJPEG over loopback HTTP at 60 FPS,
-    with a stretch blurred on purpose. hclt tracks it live through the sampler and ends
-    cleanly, with the reason, when the server stops."""
-    from mjpeg_server import MjpegServer, jpegs_of
+BLURRED = frozenset(range(30, 45, 3))
+"""The stand-in camera's frames blurred on purpose."""
+LIVE_PARAMS = {"reconnect_attempts": 1, "reconnect_delay_s": 0.2, "delta_f": 60.0}
+"""A dead stream gives up after one attempt; Δf as high as the camera's rate makes the
+sampler take every frame whatever the tracking rate, so which frames reach the blur rule
+does not depend on the machine's speed (the rate rule has its own tests, on scripted
+frames, in test_sampler.py)."""
+
+
+def camera_jpegs(sample_dir: Path) -> list[bytes]:
+    """The stand-in camera's frames: the sample clip's first 70, :data:`BLURRED` blurred."""
+    from mjpeg_server import jpegs_of
 
     capture = cv2.VideoCapture(str(sample_dir / "synthetic" / "clip.mp4"))
     frames = []
     while len(frames) < 70:
         ok, frame = capture.read()
         assert ok
-        frames.append(frame)
-    blurred = set(range(30, 45, 3))
-    frames = [cv2.GaussianBlur(f, (0, 0), 3) if i in blurred else f for i, f in enumerate(frames)]
-    server = MjpegServer(jpegs_of(frames), fps=60.0)
-    gt = (sample_dir / "synthetic" / "groundtruth_rect.txt").read_text().splitlines()[0]
-    out = tmp_path / "live"
+        frames.append(cv2.GaussianBlur(frame, (0, 0), 3) if len(frames) in BLURRED else frame)
+    return jpegs_of(frames)
+
+
+def live_run(jpegs: list[bytes], monkeypatch: pytest.MonkeyPatch, run: Callable[[str], object]) -> object:
+    """``run(url)`` on a fresh stand-in camera serving ``jpegs``, read on a clock that makes
+    it a camera at 60 FPS (``io_clocks.CameraClock``), however fast the frames come."""
+    from io_clocks import CameraClock
+    from mjpeg_server import MjpegServer
+
+    from hclt_cli import runner
+
+    monkeypatch.setattr(runner, "SYSTEM_CLOCK", CameraClock(60.0))
+    server = MjpegServer(jpegs)
     try:
-        result = hclt("track", server.url, "--init", gt, "--out", str(out), "--model-dir", str(model_dir),
-                      "--param", "reconnect_attempts=1", "--param", "reconnect_delay_s=0.2")
+        return run(server.url)
     finally:
         server.close()
-    assert result.returncode == 3, result.stderr  # complete outputs, but not the end asked for
-    assert "hclt: warning:" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_tracks_a_live_mjpeg_stream_and_ends_when_it_dies(tmp_path, sample_dir, model_dir, monkeypatch):
+    """A camera stand-in: the sample clip served as MJPEG over loopback HTTP, a stretch
+    blurred on purpose. hclt tracks it live through the sampler and ends cleanly, with
+    the reason, when the server stops."""
+    gt = (sample_dir / "synthetic" / "groundtruth_rect.txt").read_text().splitlines()[0]
+    out = tmp_path / "live"
+    args = [f"--param={name}={value}" for name, value in LIVE_PARAMS.items()]
+    status, stderr = live_run(camera_jpegs(sample_dir), monkeypatch, lambda url: hclt_here(
+        "track", url, "--init", gt, "--out", str(out), "--model-dir", str(model_dir), *args))
+    assert status == 3, stderr  # complete outputs, but not the end asked for
+    assert "hclt: warning:" in stderr and "Traceback" not in stderr
     report = load_strict(out / "report.json")
     counters = report["sampler"]
-    assert "stream" in report["end_reason"] or "reconnect" in report["end_reason"], report["end_reason"]
-    assert counters["received"] == counters["sampled"] + counters["dropped_rate"]
-    assert counters["dropped_blur"] >= 1
+    assert report["end_reason"] == "stream ended after 1 reconnection attempts"
+    # the frame read to open the stream is not tracked; every later one reaches the sampler
+    assert counters["grabbed"] == 70 and counters["received"] == 69 and counters["sampled"] == 69
+    assert counters["dropped_blur"] == len(BLURRED)
+    assert counters["f_c"] == pytest.approx(60.0)
     rows = csv_rows(out / "track.csv")
     # live, a video encoder that falls behind drops its frames, and says how many
     assert len(rows) == report["frames"] == video_frames(out / "track.mp4") + report["sinks"]["video"]["images_dropped"]
-    assert report["frames"] == counters["delivered"]  # every frame the sampler let through was tracked
+    assert report["frames"] == counters["delivered"] == 69 - len(BLURRED)  # every frame let through was tracked
     assert report["params"]["observer"]["camera_motion"] is True  # on by default for live input
     assert report["clock"] == {"kind": "measured"}  # live, the tracker must keep up with real frames
-    assert isinstance(counters["kept_up"], bool)
+    assert counters["lost_at_start"] is not None and counters["kept_up"] is True
+
+
+def test_the_library_tracks_a_live_camera_as_hclt_track_does(tmp_path, sample_dir, model_dir, monkeypatch):
+    """``hclt track`` and the library's ``track()`` run one runner: on the same stand-in
+    camera they report the same sampler counters (the library's sampler too is told when
+    tracking starts) and give the same boxes. The modelled scheduling clock makes the
+    boxes a function of the frames alone."""
+    from hclt_cli import track
+    from hclt_cli.loop.record import DECISION_COLUMNS
+
+    params = {**LIVE_PARAMS, "switching.clock": "modelled"}
+    jpegs = camera_jpegs(sample_dir)
+    gt = (sample_dir / "synthetic" / "groundtruth_rect.txt").read_text().splitlines()[0]
+    status, stderr = live_run(jpegs, monkeypatch, lambda url: hclt_here(
+        "track", url, "--init", gt, "--out", str(tmp_path / "cli"), "--model-dir", str(model_dir),
+        *(f"--param={name}={value}" for name, value in params.items())))
+    assert status == 3, stderr
+    box = [float(v) for v in gt.split(",")]
+    updates = live_run(jpegs, monkeypatch, lambda url: list(
+        track(url, box, model_dir=model_dir, params=params, out=tmp_path / "library")))
+    runs = {}
+    for how in ("cli", "library"):
+        report = load_strict(tmp_path / how / "report.json")
+        runs[how] = (report["end_reason"], report["sampler"],
+                     [{k: row[k] for k in DECISION_COLUMNS} for row in csv_rows(tmp_path / how / "track.csv")])
+    assert runs["library"] == runs["cli"]
+    sampler, rows = runs["cli"][1], runs["cli"][2]
+    assert sampler["lost_at_start"] == 1 and sampler["delivered"] == len(rows) == len(updates)
+    np.testing.assert_allclose([u.box.as_tuple() for u in updates], [[float(r[k]) for k in "xywh"] for r in rows],
+                               atol=1e-3)  # the CSV's precision
 
 
 @pytest.mark.parametrize("mcap_images", ["video", "jpeg"])
