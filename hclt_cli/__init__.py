@@ -2,8 +2,10 @@
 command line and a Python library (:mod:`hclt_cli.api`).
 
 Data flows one way: source -> sampler -> closed loop -> sinks. Detectors know nothing of
-the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` and
-:mod:`hclt_cli.api` wire them.
+the loop, the loop knows nothing of files or terminals, :mod:`hclt_cli.runner` wires one
+run of them, and :mod:`hclt_cli.cli` and :mod:`hclt_cli.api` parse what they are asked
+and present what it gives. The layers are stated in ``pyproject.toml``
+(``[tool.importlinter]``) and CI refuses an import that goes up them.
 """
 
 import os
