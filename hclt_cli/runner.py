@@ -14,6 +14,9 @@ later frame is tracked and written until the input ends, the plan's frame limit 
 reached or the run is stopped. Live input (or a real-time replay) goes through the
 sampler, which is told when tracking starts and fed the smoothed tracking rate.
 Whatever ends the run, every sink is closed and the end is recorded.
+
+The live input reads :data:`~hclt_cli.io.clock.SYSTEM_CLOCK` as this module names it; a
+test that must not depend on the machine's load puts a clock of its own in its place.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import numpy as np
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError, first_line
 from hclt_cli.geometry import Box
-from hclt_cli.io.clock import SYSTEM_CLOCK, Clock
+from hclt_cli.io.clock import SYSTEM_CLOCK
 from hclt_cli.io.fps_report import RecordSummary, TargetsSummary, build_report
 from hclt_cli.io.frames import check_boxes, start_frames
 from hclt_cli.io.json_out import write_json
@@ -122,8 +125,6 @@ class RunPlan:
     """How the end reason names :attr:`limit`: ``--max-frames 300``."""
     every_value: bool = False
     """Keep every frame's timings (:meth:`RunStats.keeping_every_value`), for a profile."""
-    clock: Clock | None = None
-    """The live input's clock (:mod:`hclt_cli.io.clock`); None: the machine's."""
 
     def refuse_collisions(self, read: Sequence[Named] = (), written: Sequence[Named] = ()) -> None:
         """An :class:`InputError` if an output would overwrite an input or two outputs are
@@ -271,7 +272,7 @@ class Run:
         plan, hooks = self.plan, self.hooks
         with ExitStack() as stack:
             src = self.source = stack.enter_context(
-                open_source(plan.source, params=plan.params.sampler, clock=plan.clock or SYSTEM_CLOCK))
+                open_source(plan.source, params=plan.params.sampler, clock=SYSTEM_CLOCK))
             live = src.live or plan.realtime
             self.params = live_params(plan.params, plan.explicit) if live else plan.params
             note = None
@@ -290,6 +291,8 @@ class Run:
             first, self.boxes = hooks.choose(self, first, frames)
             check_boxes(self.boxes, first.image)
             tracker = self.tracker = self._tracker(rd, plain)
+            if plain is None:
+                self.summary = TargetsSummary(len(self.boxes)) if self.several else RecordSummary()
             stack.callback(tracker.close)
             stopper = self.stopper = stack.enter_context(hooks.stopper(self))
             self.sinks = hooks.sinks(self, self._open_sinks(stack, src, live))
@@ -402,9 +405,7 @@ class Run:
         if plain is not None:
             return PlainStepper(plain)
         if self.several:
-            self.summary = TargetsSummary(len(self.boxes))
             return builder.multi(self.params, self.runtime, len(self.boxes), rd=rd)
-        self.summary = RecordSummary()
         return builder.hybrid(self.params, self.runtime, self.plan.tracker, rd=rd)
 
     def _open_sinks(self, stack: ExitStack, src: Source, live: bool) -> list[Sink[Any]]:
@@ -417,7 +418,7 @@ class Run:
         return open_outputs(folder, src.fps, not outputs.video, outputs.mcap, outputs.images, self.params,
                             self.plan.profile, src.description, threads=outputs.threads, drop_frames=live,
                             video_codec=outputs.video_codec, live=outputs.live,
-                            targets=len(self.boxes) if self.several else 1)
+                            several=self.several)
 
 
 class PlainStepper:
