@@ -224,3 +224,8 @@ def test_track_targets_writes_what_hclt_track_writes_for_several_targets(tmp_pat
         list(hclt_cli.track_targets(seq.path, [seq.init_box, (900, 10, 20, 20)], model_dir=model_dir,
                                     out=tmp_path / "bad"))
     assert not (tmp_path / "bad").exists()
+    # one box is still a several-target run: its outputs are those of several targets
+    assert len(list(hclt_cli.track_targets(seq.path, [seq.init_box], model_dir=model_dir, out=tmp_path / "one",
+                                           max_frames=3, video=False))) == 3
+    with (tmp_path / "one" / "track.csv").open(newline="") as f:
+        assert [row["target"] for row in csv.DictReader(f)] == ["1"] * 3

@@ -24,7 +24,7 @@ from hclt_cli.params import HCLTParams
 def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, images: McapImages,
                  params: HCLTParams, profile: str, source: str, *, threads: bool = False,
                  drop_frames: bool = False, video_codec: str = "auto",
-                 live: tuple[str, int] | None = None, targets: int = 1) -> list[Sink]:
+                 live: tuple[str, int] | None = None, several: bool = False) -> list[Sink]:
     """The run's outputs in ``out``, all opened or none: a sink that cannot be opened (a
     live port taken) removes the files the others had created, and ``out`` if it made it.
     The default video and MCAP files a previous
@@ -46,13 +46,12 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     second). x264's threads are sized to the cores the tracker leaves
     (:func:`~hclt_cli.io.h264.encoder_threads`), with ``zerolatency`` for live input.
 
-    ``targets`` above 1 opens the sinks of a multi-target run, which take
+    ``several`` opens the sinks of a multi-target run (one target or more), which take
     :class:`~hclt_cli.loop.targets.FrameTargets`: a ``target`` column in the CSV, each
     target in its colour in the video (and so in the H.264 stream the MCAP log carries),
     one annotation per target in the MCAP log. The live view follows one target."""
-    if targets > 1 and live is not None:
+    if several and live is not None:
         raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
-    several = targets > 1
     for _, path in output_files(out, no_video, mcap_path)[1]:
         path.unlink(missing_ok=True)
     new_folder = not out.exists()
