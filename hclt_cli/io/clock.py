@@ -32,8 +32,8 @@ class Clock(Protocol):
     """True when the time is not the machine's: nothing is lost to the machine's speed."""
 
     def now(self) -> float:
-        """The time now (any origin; only differences count). A live source reads it once
-        for each frame it grabs."""
+        """The time now (any origin; only differences count). A camera or stream source
+        reads it once for each frame it grabs, to stamp it."""
         ...
 
     def wait(self, stop: threading.Event, seconds: float) -> bool:
