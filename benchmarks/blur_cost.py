@@ -102,7 +102,7 @@ def main() -> None:
             start = time.perf_counter()
             result = trackers[label].track(frame)
             step[label].append(time.perf_counter() - start)
-            rd[label] += result.info["record"].detector == "RD"
+            rd[label] += result.record.detector == "RD"
 
     n = len(step[next(iter(streams))])
     print(f"sequence {sequence.name}: {n} frames, cv2 threads {cv2.getNumThreads()},"

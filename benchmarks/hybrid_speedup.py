@@ -113,7 +113,7 @@ def measure(rd: str, overrides: dict[str, str], builder: TrackerBuilder, sequenc
             alone_s += t1 - t0
             hybrid_s += t2 - t1
             fd_s += t3 - t2
-            record = result.info["record"]
+            record = result.record
             calls = hybrid.rd.take() + hybrid.fd.take()
             rd_frames += record.detector == "RD"
             rd_calls += record.rd_calls

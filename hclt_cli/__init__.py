@@ -2,17 +2,19 @@
 command line and a Python library (:mod:`hclt_cli.api`).
 
 Data flows one way: source -> sampler -> closed loop -> sinks. Detectors know nothing of
-the loop, the loop knows nothing of files or terminals, and :mod:`hclt_cli.cli` and
-:mod:`hclt_cli.api` wire them.
+the loop, the loop knows nothing of files or terminals, :mod:`hclt_cli.runner` wires one
+run of them, and :mod:`hclt_cli.cli` and :mod:`hclt_cli.api` parse what they are asked
+and present what it gives. The layers are stated in ``pyproject.toml``
+(``[tool.importlinter]``) and CI refuses an import that goes up them.
 """
 
 import os
 
+from hclt_cli.version import __version__
+
 TYPE_CHECKING = False
 """``typing.TYPE_CHECKING`` without importing ``typing``: ``python -m hclt_cli`` runs this
 file before hclt's Ctrl-C handling is in place, so it must take no time worth landing in."""
-
-__version__ = "0.1.0"
 
 # onnxruntime writes a device id and a telemetry database under ~/.cache/Microsoft when
 # it is imported, unless told not to; hclt sends nothing anywhere and writes only what

@@ -281,7 +281,7 @@ def _track_frame(tracker: Tracker, frame: Frame, index: int) -> TrackResult:
     frames it did not take count as time passed (``Δt`` > 1)."""
     if not isinstance(tracker, HCLTracker):
         return tracker.track(frame)
-    return TrackResult.of_record(tracker.step(frame, frame_index=index))
+    return tracker.step(frame, frame_index=index).result()
 
 
 def _worker(job: Job, setup: EvalSetup, messages: Any) -> None:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hclt_cli.geometry import Box
+from hclt_cli.loop.quality import TrackState
+from hclt_cli.tracking import TrackResult
 
 
 def px(default: float = math.nan) -> Any:
@@ -181,6 +183,12 @@ class FrameRecord:
         with a template the RD gave it, not evidence that the target is still there), and
         0 while LOST."""
         return 0.0 if self.state == "LOST" else min(self.q_t, self.rd_vouch)
+
+    def result(self) -> TrackResult[FrameRecord]:
+        """The answer this record gives, as every tracker answers: its box, its confidence,
+        LOST as ``lost``, itself as ``record``."""
+        return TrackResult(self.box, self.confidence, self.t_step_ms / 1000.0, record=self,
+                           lost=TrackState(self.state) is TrackState.LOST)
 
     def scaled(self, factor: float) -> FrameRecord:
         """A copy with every positional field multiplied by ``factor``."""

@@ -133,9 +133,10 @@ class HCLTracker:
         if self.recovery is not None:
             self.recovery.close()
 
-    def track(self, frame: Frame) -> TrackResult:
-        record = self.step(frame)
-        return TrackResult(record.box, record.confidence, record.t_step_ms / 1000.0, {"record": record})
+    def track(self, frame: Frame) -> TrackResult[FrameRecord]:
+        """The :class:`~hclt_cli.tracking.Tracker` protocol's step: :meth:`step`'s record as
+        an answer."""
+        return self.step(frame).result()
 
     # -- the loop ------------------------------------------------------------------------
 
