@@ -30,6 +30,7 @@ from hclt_cli.loop.loss import LossInfo, Recovery
 from hclt_cli.loop.observer import TrackingStateObserver
 from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hysteresis, QualityScore, TrackState
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.stage_times import StageTimer
 from hclt_cli.loop.sweep import GlobalSweep
 from hclt_cli.loop.switching import Choice, Switch
 from hclt_cli.params import HCLTParams
@@ -147,7 +148,7 @@ class HCLTracker:
         the observer's prediction, the switch and the chosen detector, the feature-point
         correction, the quality score and hysteresis, the state update, the sweep."""
         assert self.box is not None, "init() first"
-        t_start = time.perf_counter()
+        timer = StageTimer()
         index = self.frame_index + 1 if frame_index is None else frame_index
         dt = float(max(index - self.frame_index, 1))
         self.frame_index = index
@@ -156,48 +157,44 @@ class HCLTracker:
         lost = self.hysteresis.state is TrackState.LOST
         self._fd_calls = 0
 
-        t = time.perf_counter()
-        v_cam = self.camera.estimate(work, self.box, dt) if self.params.observer.camera_motion else None
-        rec.t_camera_ms = _ms(t)
+        with timer.stage("camera"):
+            v_cam = self.camera.estimate(work, self.box, dt) if self.params.observer.camera_motion else None
 
-        t = time.perf_counter()
-        center, anchor = self._predict(work, dt, v_cam, lost, rec)
-        rec.t_predict_ms = _ms(t)
+        with timer.stage("predict"):
+            center, anchor = self._predict(work, dt, v_cam, lost, rec)
 
         decision = self.switch.choose(self.quality.q_t, lost)
         rec.detector, rec.switch_reason, rec.interval = decision.choice.value, decision.reason, decision.interval
         size = self.box.size
         rec.search_cx, rec.search_cy, rec.search_w, rec.search_h = center[0], center[1], size[0], size[1]
 
-        t = time.perf_counter()
-        choice, det = self._detect(work, decision.choice, center, size, anchor, lost, rec)
-        rec.t_detect_ms = _ms(t)
+        with timer.stage("detect"):
+            choice, det = self._detect(work, decision.choice, center, size, anchor, lost, rec)
 
-        t = time.perf_counter()
-        flow = None
-        if self._feedforward_due(index):
-            since = self._ff_box or self.box
-            flow = self.points.follow(work, (center[0] - since.cx, center[1] - since.cy))
-        box, c_det = self._correct(det, choice, anchor, flow, rec)
-        rec.t_feedforward_ms = _ms(t)
+        with timer.stage("feedforward"):
+            flow = None
+            if self._feedforward_due(index):
+                since = self._ff_box or self.box
+                flow = self.points.follow(work, (center[0] - since.cx, center[1] - since.cy))
+            box, c_det = self._correct(det, choice, anchor, flow, rec)
 
-        t = time.perf_counter()
-        state, q_inst = self._score(work, box, det, c_det, flow, index, lost and choice is not Choice.RD, rec)
-        rec.t_quality_ms = _ms(t)
+        with timer.stage("quality"):
+            state, q_inst = self._score(work, box, det, c_det, flow, index, lost and choice is not Choice.RD, rec)
 
-        t = time.perf_counter()
-        out = self._settle_state(work, box, choice, lost, state, q_inst, rec)
-        rec.t_update_ms = _ms(t)
+        with timer.stage("update"):
+            out = self._settle_state(work, box, choice, lost, state, q_inst, rec)
 
-        t = time.perf_counter()
-        out = self._sweep_step(work, out, c_det, rec)
-        rec.t_sweep_ms = _ms(t)
+        with timer.stage("sweep"):
+            out = self._sweep_step(work, out, c_det, rec)
 
         self._commit(out, flow is not None, rec)
         self._count_calls(rec)
-        step_s = time.perf_counter() - t_start
+        step_s = timer.elapsed_s()
         self.switch.observe(rec.rd_calls, self.clock.step_seconds(rec.rd_calls, rec.fd_calls, step_s))
-        rec.t_step_ms = step_s * 1000.0
+        times = timer.times(step_s)
+        rec.t_camera_ms, rec.t_predict_ms, rec.t_detect_ms = times.camera, times.predict, times.detect
+        rec.t_feedforward_ms, rec.t_quality_ms, rec.t_update_ms = times.feedforward, times.quality, times.update
+        rec.t_sweep_ms, rec.t_step_ms = times.sweep, times.step
         return rec.scaled(1.0 / self.scale)
 
     def _count_calls(self, rec: FrameRecord) -> None:
@@ -569,7 +566,3 @@ def _scale_box(box: Box, s: float) -> Box:
 def _clamp_center(center: tuple[float, float], frame: np.ndarray) -> tuple[float, float]:
     h, w = frame.shape[:2]
     return min(max(center[0], 0.0), float(w)), min(max(center[1], 0.0), float(h))
-
-
-def _ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1000.0
