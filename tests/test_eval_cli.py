@@ -114,8 +114,8 @@ def test_a_change_to_the_loop_invalidates_stored_results(tmp_path, small_root, m
     copy = tmp_path / "hclt_cli"
     shutil.copytree(Path(hclt_cli.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
     before = package_fingerprint(copy, find_manifest())
-    tracker = copy / "loop" / "tracker.py"
-    tracker.write_text(tracker.read_text().replace("SEED_CALLS = 3", "SEED_CALLS = 4"))
+    warmup = copy / "loop" / "warmup.py"
+    warmup.write_text(warmup.read_text().replace("SEED_CALLS = 3", "SEED_CALLS = 4"))
     changed = package_fingerprint(copy, find_manifest())
     assert changed != before
 

@@ -15,9 +15,7 @@ prediction.
 from __future__ import annotations
 
 import math
-import time
 
-import cv2
 import numpy as np
 
 from hclt_cli.detectors.base import Detection, FastDetector, Frame, ReliableDetector
@@ -26,6 +24,7 @@ from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
 from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
+from hclt_cli.loop.input_scale import InputScale
 from hclt_cli.loop.loss import LossInfo, Recovery
 from hclt_cli.loop.observer import TrackingStateObserver
 from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hysteresis, QualityScore, TrackState
@@ -33,6 +32,7 @@ from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.stage_times import StageTimer
 from hclt_cli.loop.sweep import GlobalSweep
 from hclt_cli.loop.switching import Choice, Switch
+from hclt_cli.loop.warmup import warm_up
 from hclt_cli.params import HCLTParams
 from hclt_cli.tracking import TrackResult
 
@@ -70,7 +70,8 @@ class HCLTracker:
         run it on its worker."""
         self._init_size: tuple[float, float] = (0.0, 0.0)
         """The target size at init, which the sweep searches with."""
-        self.scale = params.runtime.input_scale
+        self.input = InputScale(params.runtime.input_scale)
+        """The loop works on frames resized by ``runtime.input_scale`` (:mod:`hclt_cli.loop.input_scale`)."""
         self.box: Box | None = None
         """Last reported box, in working (scaled) coordinates."""
         self.frame_index = 0
@@ -98,8 +99,8 @@ class HCLTracker:
     # -- Tracker protocol ---------------------------------------------------------------
 
     def init(self, frame: Frame, box: Box, frame_index: int = 0, timestamp: float = math.nan) -> FrameRecord:
-        work = self._work(frame)
-        box = _scale_box(box, self.scale)
+        work = self.input.frame(frame)
+        box = self.input.box(box)
         self.rd.init(work, box)
         self.fd.init(work, box)
         self.observer.reset(box)
@@ -116,7 +117,7 @@ class HCLTracker:
         self._init_size = box.size
         if self.sweep is not None:
             self.sweep.reset(box.size)
-        self._seed_times(work, box)
+        warm_up(self.rd, self.fd, work, box, self.clock, self.switch)
         self._rd_vouch = 1.0
         self._fd_pending = None
         self.box, self.frame_index, self.loss = box, frame_index, None
@@ -127,7 +128,7 @@ class HCLTracker:
         record = FrameRecord(frame_index, timestamp, box.x, box.y, box.w, box.h, q_t=self.quality.q_t,
                              score=1.0, raw_score=1.0, kf_cx=post.cx, kf_cy=post.cy, kf_d=post.d,
                              kf_vx=0.0, kf_vy=0.0, kf_vd=0.0)
-        return record.scaled(1.0 / self.scale)
+        return self.input.record(record)
 
     def close(self) -> None:
         """Stop the recovery worker, if any (idempotent)."""
@@ -152,7 +153,7 @@ class HCLTracker:
         index = self.frame_index + 1 if frame_index is None else frame_index
         dt = float(max(index - self.frame_index, 1))
         self.frame_index = index
-        work = self._work(frame)
+        work = self.input.frame(frame)
         rec = FrameRecord(index, timestamp)
         lost = self.hysteresis.state is TrackState.LOST
         self._fd_calls = 0
@@ -195,7 +196,7 @@ class HCLTracker:
         rec.t_camera_ms, rec.t_predict_ms, rec.t_detect_ms = times.camera, times.predict, times.detect
         rec.t_feedforward_ms, rec.t_quality_ms, rec.t_update_ms = times.feedforward, times.quality, times.update
         rec.t_sweep_ms, rec.t_step_ms = times.sweep, times.step
-        return rec.scaled(1.0 / self.scale)
+        return self.input.record(rec)
 
     def _count_calls(self, rec: FrameRecord) -> None:
         """The step's detector calls into the record: the RD's by cause, as the budget
@@ -526,42 +527,11 @@ class HCLTracker:
             self.fd.update(*self._fd_pending, rate=1.0)
             self._fd_pending = None
 
-    def _seed_times(self, work: np.ndarray, box: Box) -> None:
-        """Time RD and FD calls at the init box, so the first schedule is informed (and a
-        modelled clock without a cost for a detector can freeze one). The first call of
-        each pays for the inference session's warm-up and would make the RD look slower
-        than it is, so it is not timed; the median of the next three counts."""
-        for choice, detector in ((Choice.RD, self.rd), (Choice.FD, self.fd)):
-            detector.detect(work, box.center, box.size)
-            times = []
-            for _ in range(SEED_CALLS):
-                t = time.perf_counter()
-                detector.detect(work, box.center, box.size)
-                times.append(time.perf_counter() - t)
-                self.clock.seed(choice, times[-1])
-            rd_calls, fd_calls = (1, 0) if choice is Choice.RD else (0, 1)
-            self.switch.observe(rd_calls, self.clock.step_seconds(rd_calls, fd_calls, sorted(times)[len(times) // 2]))
-
-    def _work(self, frame: Frame) -> np.ndarray:
-        if self.scale == 1.0:
-            return frame
-        h, w = frame.shape[:2]
-        size = (max(1, int(round(w * self.scale))), max(1, int(round(h * self.scale))))
-        return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
-
 
 SCREEN_SHARE = 0.5
 """The share of the hand-over's appearance proof a recovery candidate must show before
 the RD is called on it: a centroid's box is placed less exactly than the RD's, so the
 screen asks half as much of it as the proof asks of the RD's box."""
-
-SEED_CALLS = 3
-"""Timed calls of each detector at init (after one untimed warm-up call)."""
-
-
-def _scale_box(box: Box, s: float) -> Box:
-    return box if s == 1.0 else Box(box.x * s, box.y * s, box.w * s, box.h * s)
-
 
 def _clamp_center(center: tuple[float, float], frame: np.ndarray) -> tuple[float, float]:
     h, w = frame.shape[:2]
