@@ -200,3 +200,9 @@ CALL_COLUMNS = ("rd_calls", "fd_calls", "rd_schedule", "rd_gate", "rd_doubt", "r
 DECISION_COLUMNS = tuple(c for c in COLUMNS if not (c.startswith("t_") and c.endswith("_ms")))
 """Every field but the wall-clock stage times: what the loop saw and decided, which is the
 same on every run of a modelled clock (an evaluation's stored records)."""
+RECOVERY_COLUMNS = ("fan_cx", "fan_cy", "fan_theta", "fan_half_angle", "fan_radius", "fan_whole_image",
+                    "candidates_tried", "cand_x", "cand_y", "q_cand", "best_q_cand", "recovery_failures",
+                    "sweep_active", "sweep_cx", "sweep_cy", "sweep_side", "sweep_score")
+"""The fields a recovery search fills on a LOST frame (:class:`~hclt_cli.loop.loss.Recovery`):
+its fan, its candidates, its failures, and the sweep's tile when the sweep runs on its
+worker."""

@@ -20,6 +20,17 @@ import numpy as np
 
 from hclt_cli.detectors.base import Detection, FastDetector, Frame, ReliableDetector
 from hclt_cli.geometry import Box
+from hclt_cli.loop.assembly import (
+    Calls,
+    Correction,
+    Detected,
+    Prediction,
+    Scored,
+    Settled,
+    Swept,
+    assemble,
+    init_record,
+)
 from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
@@ -31,7 +42,7 @@ from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hyst
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.stage_times import StageTimer
 from hclt_cli.loop.sweep import GlobalSweep
-from hclt_cli.loop.switching import Choice, Switch
+from hclt_cli.loop.switching import Choice, Decision, Switch
 from hclt_cli.loop.warmup import warm_up
 from hclt_cli.params import HCLTParams
 from hclt_cli.tracking import TrackResult
@@ -124,11 +135,7 @@ class HCLTracker:
         self._rd_frame = frame_index
         self._doubt = False
         self._last_good = (frame_index, box, (0.0, 0.0))
-        post = self.observer.posterior
-        record = FrameRecord(frame_index, timestamp, box.x, box.y, box.w, box.h, q_t=self.quality.q_t,
-                             score=1.0, raw_score=1.0, kf_cx=post.cx, kf_cy=post.cy, kf_d=post.d,
-                             kf_vx=0.0, kf_vy=0.0, kf_vd=0.0)
-        return self.input.record(record)
+        return self.input.record(init_record(frame_index, timestamp, box, self.quality.q_t, self.observer.posterior))
 
     def close(self) -> None:
         """Stop the recovery worker, if any (idempotent)."""
@@ -154,7 +161,6 @@ class HCLTracker:
         dt = float(max(index - self.frame_index, 1))
         self.frame_index = index
         work = self.input.frame(frame)
-        rec = FrameRecord(index, timestamp)
         lost = self.hysteresis.state is TrackState.LOST
         self._fd_calls = 0
 
@@ -162,58 +168,43 @@ class HCLTracker:
             v_cam = self.camera.estimate(work, self.box, dt) if self.params.observer.camera_motion else None
 
         with timer.stage("predict"):
-            center, anchor = self._predict(work, dt, v_cam, lost, rec)
+            prediction = self._predict(work, dt, v_cam, lost)
 
         decision = self.switch.choose(self.quality.q_t, lost)
-        rec.detector, rec.switch_reason, rec.interval = decision.choice.value, decision.reason, decision.interval
-        size = self.box.size
-        rec.search_cx, rec.search_cy, rec.search_w, rec.search_h = center[0], center[1], size[0], size[1]
 
         with timer.stage("detect"):
-            choice, det = self._detect(work, decision.choice, center, size, anchor, lost, rec)
+            detected = self._detect(work, decision, prediction, lost)
 
         with timer.stage("feedforward"):
             flow = None
             if self._feedforward_due(index):
                 since = self._ff_box or self.box
+                center = prediction.center
                 flow = self.points.follow(work, (center[0] - since.cx, center[1] - since.cy))
-            box, c_det = self._correct(det, choice, anchor, flow, rec)
+            correction = self._correct(detected, prediction.anchor, flow)
 
         with timer.stage("quality"):
-            state, q_inst = self._score(work, box, det, c_det, flow, index, lost and choice is not Choice.RD, rec)
+            scored = self._score(work, correction, detected, flow, index, lost and detected.choice is not Choice.RD)
 
         with timer.stage("update"):
-            out = self._settle_state(work, box, choice, lost, state, q_inst, rec)
+            settled = self._settle_state(work, correction, detected, lost, scored)
 
         with timer.stage("sweep"):
-            out = self._sweep_step(work, out, c_det, rec)
+            swept = self._sweep_step(work, settled, correction.c_det)
 
-        self._commit(out, flow is not None, rec)
-        self._count_calls(rec)
+        self.box = swept.box
+        if flow is not None:
+            self._ff_box = swept.box
+        calls = Calls.take(self.budget, self._fd_calls)
         step_s = timer.elapsed_s()
-        self.switch.observe(rec.rd_calls, self.clock.step_seconds(rec.rd_calls, rec.fd_calls, step_s))
-        times = timer.times(step_s)
-        rec.t_camera_ms, rec.t_predict_ms, rec.t_detect_ms = times.camera, times.predict, times.detect
-        rec.t_feedforward_ms, rec.t_quality_ms, rec.t_update_ms = times.feedforward, times.quality, times.update
-        rec.t_sweep_ms, rec.t_step_ms = times.sweep, times.step
-        return self.input.record(rec)
+        self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s))
+        record = assemble(index, timestamp, decision=decision, prediction=prediction, detected=detected,
+                          correction=correction, scored=scored, settled=settled, swept=swept, calls=calls,
+                          posterior=self.observer.posterior, state=self.hysteresis.state, times=timer.times(step_s))
+        return self.input.record(record)
 
-    def _count_calls(self, rec: FrameRecord) -> None:
-        """The step's detector calls into the record: the RD's by cause, as the budget
-        granted them, and the FD's."""
-        calls, rec.rd_denied = self.budget.take_counts()
-        rec.rd_schedule, rec.rd_gate = calls[Cause.SCHEDULE], calls[Cause.GATE]
-        rec.rd_doubt, rec.rd_drift = calls[Cause.DOUBT], calls[Cause.DRIFT]
-        rec.rd_lost, rec.rd_recovery = calls[Cause.LOST], calls[Cause.RECOVERY]
-        rec.rd_sweep, rec.rd_handover = calls[Cause.SWEEP], calls[Cause.HANDOVER]
-        rec.rd_calls, rec.fd_calls = sum(calls.values()), self._fd_calls
-        if self.budget.bounded:
-            rec.rd_credit = self.budget.credit
-
-    def _predict(self, work: np.ndarray, dt: float, v_cam: np.ndarray | None, lost: bool,
-                 rec: FrameRecord) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Where to search, and the prediction the FD's drift is judged against:
-        ``(center, anchor)``.
+    def _predict(self, work: np.ndarray, dt: float, v_cam: np.ndarray | None, lost: bool) -> Prediction:
+        """Where to search, and the prediction the FD's drift is judged against.
 
         The search starts where the camera moved the last box (measured on the
         background, so it carries none of the detector's own drift), and goes
@@ -224,66 +215,48 @@ class HCLTracker:
         base = self.box.center
         if v_cam is not None:
             base = (base[0] + float(v_cam[0]) * dt, base[1] + float(v_cam[1]) * dt)
-        if observer.use_feedback:
-            prior = self.observer.predict(dt, v_cam)
-            g = observer.velocity_gain
-            center = _clamp_center((base[0] + g * (prior.cx - base[0]), base[1] + g * (prior.cy - base[1])), work)
-            rec.pred_cx, rec.pred_cy, rec.pred_d = prior.cx, prior.cy, prior.d
-            rec.u_x, rec.u_y, rec.u_s = (float(v) for v in self.observer.u)
-        else:
+        if not observer.use_feedback:
             center = _clamp_center(base, work)
-        anchor = (rec.pred_cx, rec.pred_cy) if observer.use_feedback else center
-        if lost:
-            center = self.box.center
-        return center, anchor
+            return Prediction(self.box.center if lost else center, self.box.size, center)
+        prior = self.observer.predict(dt, v_cam)
+        g = observer.velocity_gain
+        center = _clamp_center((base[0] + g * (prior.cx - base[0]), base[1] + g * (prior.cy - base[1])), work)
+        u_x, u_y, u_s = (float(v) for v in self.observer.u)
+        return Prediction(self.box.center if lost else center, self.box.size, (prior.cx, prior.cy), prior,
+                          (u_x, u_y, u_s))
 
-    def _score(self, work: np.ndarray, box: Box, det: Detection, c_det: float, flow: PointFlow | None, index: int,
-               unchecked: bool, rec: FrameRecord) -> tuple[TrackState, float]:
-        """The quality ``Q_t`` of ``box`` from the detector's confidence, the colour
-        histogram and the feature points' retention, and the hysteresis state it leads to:
-        ``(state, q_inst)``. An ``unchecked`` frame — LOST, and no RD detection on it — is
-        scored but not counted by the hysteresis: the FD still holds the template of
-        before the loss, so its doubt says nothing about a target the RD has just found
-        again, and a good frame of it would confirm nothing either. Only RD frames bring a
-        lost target back (with none in between, as before, when the RD ran on every LOST
-        frame)."""
+    def _score(self, work: np.ndarray, correction: Correction, detected: Detected, flow: PointFlow | None,
+               index: int, unchecked: bool) -> Scored:
+        """The quality ``Q_t`` of the corrected box from the detector's confidence, the
+        colour histogram and the feature points' retention, and the hysteresis state it
+        leads to. An ``unchecked`` frame — LOST, and no RD detection on it — is scored but
+        not counted by the hysteresis: the FD still holds the template of before the loss,
+        so its doubt says nothing about a target the RD has just found again, and a good
+        frame of it would confirm nothing either. Only RD frames bring a lost target back
+        (with none in between, as before, when the RD ran on every LOST frame)."""
+        box = correction.box
+        retention = None
         if flow is not None:
             retention = self.points.settle(work, box, flow)
             self._ff_frame, self._retention = index, (retention.r_f, retention.delta_rf)
-            rec.points, rec.points_avg, rec.points_tracked = retention.m, retention.m_avg, flow.tracked
-        rec.r_f, delta_rf = self._retention
+        r_f, delta_rf = self._retention
         h_k = self.histogram.similarity(work, box)
-        terms = self.quality.step(c_det, h_k, delta_rf)
+        terms = self.quality.step(correction.c_det, h_k, delta_rf)
         counting = not self.quality.warming_up and not (unchecked and self.params.switching.mode == "hybrid")
         state = self.hysteresis.step(terms.q_inst, counting=counting)
-        rec.score, rec.raw_score, rec.h_k, rec.delta_rf = c_det, det.score, h_k, delta_rf
-        if rec.detector == Choice.RD.value and not rec.held:
+        if detected.choice is Choice.RD and not detected.held:
             self._rd_vouch = terms.c_term
-        rec.rd_vouch = self._rd_vouch
-        rec.c_term, rec.h_term, rec.rf_term, rec.q_inst, rec.q_t = (
-            terms.c_term, terms.h_term, terms.rf_term, terms.q_inst, terms.q_t)
-        return state, terms.q_inst
+        return Scored(state, terms, h_k, r_f, delta_rf, self._rd_vouch, retention,
+                      flow.tracked if flow is not None else 0)
 
-    def _commit(self, out: Box, followed_points: bool, rec: FrameRecord) -> None:
-        """Make ``out`` the track and write the frame's outcome into the record."""
-        self.box = out
-        if followed_points:
-            self._ff_box = out
-        rec.x, rec.y, rec.w, rec.h = out.as_tuple()
-        post = self.observer.posterior
-        rec.kf_cx, rec.kf_cy, rec.kf_d, rec.kf_vx, rec.kf_vy, rec.kf_vd = (
-            post.cx, post.cy, post.d, post.vcx, post.vcy, post.vd)
-        rec.state = self.hysteresis.state.value
-
-    def _detect(self, work: np.ndarray, choice: Choice, center: tuple[float, float], size: tuple[float, float],
-                anchor: tuple[float, float], lost: bool, rec: FrameRecord) -> tuple[Choice, Detection]:
-        """Run the chosen detector: ``(choice, detection)``.
+    def _detect(self, work: np.ndarray, decision: Decision, prediction: Prediction, lost: bool) -> Detected:
+        """Run the detector the switch chose.
 
         An FD detection that doubts itself (confidence below ``fd_fallback_score``) or, in
         the economy schedule, strays from the prediction (the drift guard) is replaced by
         an RD detection on the same frame, where the budget grants one. Where it does
         not, a stray box is caught by the drift guard, as in the paper, and a doubtful one
-        does not move the track: the last box is reported again (``rec.held``) with the
+        does not move the track: the last box is reported again (``held``) with the
         FD's low confidence, so the quality falls as it should, and the observer coasts.
         Followed, a doubtful FD box on a frame the RD did not check was where budgeted
         runs lost their targets: the FD settles on the background, confident again a frame
@@ -291,34 +264,34 @@ class HCLTracker:
         searches too, and whether its box agreed with the RD's sets how long the next FD
         run may be (only after an FD run: there is nothing to judge after an RD frame)."""
         sw = self.params.switching
-        if choice is Choice.FD:
+        center, size = prediction.center, prediction.size
+        if decision.choice is Choice.FD:
             self._fd_ready()
             det = self._fd_detect(work, center, size)
-            stray = self.switch.economy and self._strays(det.box, anchor)
+            stray = self.switch.economy and self._strays(det.box, prediction.anchor)
             if det.confidence >= sw.fd_fallback_score and not stray:
-                return Choice.FD, det
+                return Detected(Choice.FD, det, decision.reason)
             replaced = self.budget.grant(Cause.LOST if lost else Cause.DRIFT if stray else Cause.DOUBT)
             self.switch.fallback(replaced)
             if not replaced:
                 if not stray:
                     assert self.box is not None
-                    rec.held = True
-                    return Choice.FD, Detection(self.box, det.score, det.confidence)
-                return Choice.FD, det
-            rec.detector, rec.switch_reason = Choice.RD.value, "drift" if stray else "fallback"
+                    return Detected(Choice.FD, Detection(self.box, det.score, det.confidence), decision.reason,
+                                    held=True)
+                return Detected(Choice.FD, det, decision.reason)
             det = self.rd.detect(work, center, size, elapsed=self._rd_elapsed())
             self.switch.vouch(det.confidence >= sw.fd_fallback_score)
-            return Choice.RD, det
+            return Detected(Choice.RD, det, "drift" if stray else "fallback")
         elapsed = self._rd_elapsed()
         det = self.rd.detect(work, center, size, elapsed=elapsed)
         self.switch.vouch(det.confidence >= sw.fd_fallback_score)
         if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
-            return Choice.RD, det
+            return Detected(Choice.RD, det, decision.reason)
         self._fd_ready()
         check = self._fd_detect(work, center, size)
-        rec.fd_check_iou = check.box.iou(det.box)
-        self.switch.agreement(rec.fd_check_iou >= sw.agree_iou)
-        return Choice.RD, det
+        iou = check.box.iou(det.box)
+        self.switch.agreement(iou >= sw.agree_iou)
+        return Detected(Choice.RD, det, decision.reason, fd_check_iou=iou)
 
     def _fd_detect(self, work: np.ndarray, center: tuple[float, float], size: tuple[float, float]) -> Detection:
         """An FD detection, counted for the step's cost."""
@@ -344,37 +317,37 @@ class HCLTracker:
         ff = self.params.feedforward
         return ff.use_feedforward and index - self._ff_frame >= ff.interval
 
-    def _correct(self, det: Detection, choice: Choice, anchor: tuple[float, float], flow: PointFlow | None,
-                 rec: FrameRecord) -> tuple[Box, float]:
+    def _correct(self, detected: Detected, anchor: tuple[float, float], flow: PointFlow | None) -> Correction:
         """Feedforward correction and drift guard, both on FD detections only; the guard
         measures the FD centre against ``anchor``, the observer's predicted centre."""
-        box, c_det = det.box, det.confidence
-        if choice is not Choice.FD or rec.held:
-            return box, c_det
+        box, c_det = detected.detection.box, detected.detection.confidence
+        if detected.choice is not Choice.FD or detected.held:
+            return Correction(box, c_det)
         ff = self.params.feedforward
+        shift = None
         if flow is not None and flow.flow_center is not None:
             cx = (1 - ff.eta) * box.cx + ff.eta * flow.flow_center[0]
             cy = (1 - ff.eta) * box.cy + ff.eta * flow.flow_center[1]
-            rec.feedforward, rec.ff_dx, rec.ff_dy = True, cx - box.cx, cy - box.cy
+            shift = (cx - box.cx, cy - box.cy)
             box = box.with_center(cx, cy)
         if self._strays(box, anchor):
-            box, c_det = box.with_center(*anchor), self.params.drift_guard.c_det_override
-            rec.drift_guard = True
-        return box, c_det
+            return Correction(box.with_center(*anchor), self.params.drift_guard.c_det_override, shift, True)
+        return Correction(box, c_det, shift)
 
-    def _settle_state(self, work: np.ndarray, box: Box, choice: Choice, was_lost: bool, state: TrackState,
-                      q_inst: float, rec: FrameRecord) -> Box:
-        """Observer update or coast, FD re-training, recovery; returns the box to report."""
+    def _settle_state(self, work: np.ndarray, correction: Correction, detected: Detected, was_lost: bool,
+                      scored: Scored) -> Settled:
+        """Observer update or coast, FD re-training, recovery: the box to report."""
         p = self.params
-        if state is TrackState.NORMAL:
+        box, choice, q_inst = correction.box, detected.choice, scored.terms.q_inst
+        assert self.box is not None
+        if scored.state is TrackState.NORMAL:
             if was_lost:
                 self._restart(work, box, q_inst)
-            elif rec.held or self._holds(work, box, q_inst):
-                assert self.box is not None
+            elif detected.held or self._holds(work, box, q_inst):
                 if p.observer.use_feedback:
                     self.observer.coast()
-                rec.held = self._doubt = True
-                return self.box
+                self._doubt = True
+                return Settled(self.box, held=True)
             else:
                 if p.observer.use_feedback:
                     self.observer.update(box, reliable=choice is Choice.RD)
@@ -382,11 +355,11 @@ class HCLTracker:
             if q_inst >= p.hysteresis.theta_bad:
                 self._last_good = (self.frame_index, box, self.observer.velocity)
             if q_inst >= p.hysteresis.theta_good:
-                self.appearance.add(rec.h_k)
+                self.appearance.add(scored.h_k)
             if p.observer.output_filtered and p.observer.use_feedback:
                 post = self.observer.posterior
-                return box.with_center(post.cx, post.cy).with_diag(post.d)
-            return box
+                return Settled(box.with_center(post.cx, post.cy).with_diag(post.d))
+            return Settled(box)
 
         # LOST: the observer coasts and the recovery looks for the target. The box goes
         # where the RD's search went, as it would for the RD alone, unless that is an
@@ -401,30 +374,29 @@ class HCLTracker:
                                  self.appearance.test(self.histogram, SCREEN_SHARE * self.appearance.ratio))
             if self.recovery is not None:
                 self.recovery.start(work, self.loss)
-        assert self.loss is not None and self.box is not None
+        assert self.loss is not None
         if p.observer.use_feedback:
             self.observer.coast()
-        out = box
-        if rec.held or self._holds(work, box, q_inst):
-            out = self.box
-            rec.held = self._doubt = True
-        elif was_lost and choice is Choice.RD and self._proves_return(work, box, rec):
-            self._restart(work, box, rec.c_term)
+        out, held = box, False
+        if detected.held or self._holds(work, box, q_inst):
+            out, held = self.box, True
+            self._doubt = True
+        elif was_lost and choice is Choice.RD and self._proves_return(work, box, scored.terms.c_term):
+            self._restart(work, box, scored.terms.c_term)
             self.hysteresis.reset()
-            rec.recovered = True
-            return box
-        if self.recovery is not None:
-            rec.recovery_active = True
-            rec.x, rec.y, rec.w, rec.h = out.as_tuple()
-            found = self.recovery.step(work, rec, self.budget)
-            if found is not None:
-                self._restart(work, found, rec.q_cand)
-                self.hysteresis.reset()
-                rec.recovered = True
-                return found
-        return out
+            return Settled(box, recovered=True)
+        if self.recovery is None:
+            return Settled(out, held)
+        searched = FrameRecord(self.frame_index, x=out.x, y=out.y, w=out.w, h=out.h, score=correction.c_det,
+                               raw_score=detected.detection.score, q_inst=q_inst)
+        found = self.recovery.step(work, searched, self.budget)
+        if found is None:
+            return Settled(out, held, recovery=searched)
+        self._restart(work, found, searched.q_cand)
+        self.hysteresis.reset()
+        return Settled(found, held, recovered=True, recovery=searched)
 
-    def _proves_return(self, work: np.ndarray, box: Box, rec: FrameRecord) -> bool:
+    def _proves_return(self, work: np.ndarray, box: Box, c_term: float) -> bool:
         """Whether the loop's own RD search on a LOST frame found the target back as surely
         as a recovery hand-back must (``Q_cand = clip(c_det/θ_p)`` at least
         ``accept_min``, and the loss's appearance proof): the loss then ends on this
@@ -433,7 +405,7 @@ class HCLTracker:
         many frames; the proof asks as much of one frame as a hand-over does."""
         assert self.loss is not None
         check = self.loss.looks_like_target
-        return rec.c_term >= self.params.recovery.accept_min and (check is None or check(work, box))
+        return c_term >= self.params.recovery.accept_min and (check is None or check(work, box))
 
     def _holds(self, work: np.ndarray, box: Box, q_inst: float) -> bool:
         """``hysteresis.prove_jumps``: whether this frame's detection must not move the track.
@@ -451,26 +423,22 @@ class HCLTracker:
             return False
         return bad or not self.appearance.test(self.histogram)(work, box)
 
-    def _sweep_step(self, work: np.ndarray, box: Box, own_confidence: float, rec: FrameRecord) -> Box:
+    def _sweep_step(self, work: np.ndarray, settled: Settled, own_confidence: float) -> Swept:
         """The global sweep while LOST, when there is no distracted search to run it on its
         worker, unless the loss just ended; where it finds a clearly better place that
-        passes the appearance proof, tracking restarts there. Returns the box to report.
+        passes the appearance proof, tracking restarts there.
         While NORMAL it does not run: a hand-over from a doubtful but not lost track
         traded a partly right box for a look-alike more often than it found the target
         (``docs/design-choices.md``)."""
-        if self.sweep is None or rec.recovered or self.hysteresis.state is not TrackState.LOST:
-            return box
+        box = settled.box
+        if self.sweep is None or settled.recovered or self.hysteresis.state is not TrackState.LOST:
+            return Swept(box)
         result = self.sweep.step(work, box, own_confidence, self.appearance.test(self.histogram), self.budget)
-        if result is None:
-            return box
-        rec.sweep_active, (rec.sweep_cx, rec.sweep_cy) = True, result.center
-        rec.sweep_side, rec.sweep_score = result.side, result.score
-        if result.found is None:
-            return box
+        if result is None or result.found is None:
+            return Swept(box, result)
         self._restart(work, result.found, result.q_cand)
         self.hysteresis.reset()
-        rec.swept = True
-        return result.found
+        return Swept(result.found, result, swept=True)
 
     def _restart(self, work: np.ndarray, box: Box, quality: float) -> None:
         """Tracking resumes at ``box`` (state back to NORMAL or a recovery hand-back),
