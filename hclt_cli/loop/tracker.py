@@ -34,6 +34,7 @@ from hclt_cli.loop.assembly import (
 from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
+from hclt_cli.loop.fd_training import FDTraining
 from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
 from hclt_cli.loop.input_scale import InputScale
 from hclt_cli.loop.loss import LossInfo, Recovery
@@ -87,8 +88,8 @@ class HCLTracker:
         """Last reported box, in working (scaled) coordinates."""
         self.frame_index = 0
         self.loss: LossInfo | None = None
-        self._fd_pending: tuple[np.ndarray, Box] | None = None
-        """A deferred FD re-initialisation from the last RD frame (see _retrain_fd)."""
+        self.fd_training = FDTraining()
+        """When the FD learns from the track, and its calls (:mod:`hclt_cli.loop.fd_training`)."""
         self._ff_frame = 0
         """The last frame the feature points ran on."""
         self._retention = (1.0, 0.0)
@@ -102,8 +103,6 @@ class HCLTracker:
         self._last_good: tuple[int, Box, tuple[float, float]] | None = None
         """(frame, box, velocity) of the last frame that was not bad: where a loss is
         taken to have happened."""
-        self._fd_calls = 0
-        """FD detections made in the current step."""
         self._rd_vouch = 1.0
         """``clip(c_det/θ_p)`` of the last RD detection the track took (the record's ``rd_vouch``)."""
 
@@ -130,7 +129,7 @@ class HCLTracker:
             self.sweep.reset(box.size)
         warm_up(self.rd, self.fd, work, box, self.clock, self.switch)
         self._rd_vouch = 1.0
-        self._fd_pending = None
+        self.fd_training.reset()
         self.box, self.frame_index, self.loss = box, frame_index, None
         self._rd_frame = frame_index
         self._doubt = False
@@ -162,7 +161,6 @@ class HCLTracker:
         self.frame_index = index
         work = self.input.frame(frame)
         lost = self.hysteresis.state is TrackState.LOST
-        self._fd_calls = 0
 
         with timer.stage("camera"):
             v_cam = self.camera.estimate(work, self.box, dt) if self.params.observer.camera_motion else None
@@ -195,7 +193,7 @@ class HCLTracker:
         self.box = swept.box
         if flow is not None:
             self._ff_box = swept.box
-        calls = Calls.take(self.budget, self._fd_calls)
+        calls = Calls.take(self.budget, self.fd_training.take_calls())
         step_s = timer.elapsed_s()
         self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s))
         record = assemble(index, timestamp, decision=decision, prediction=prediction, detected=detected,
@@ -266,8 +264,7 @@ class HCLTracker:
         sw = self.params.switching
         center, size = prediction.center, prediction.size
         if decision.choice is Choice.FD:
-            self._fd_ready()
-            det = self._fd_detect(work, center, size)
+            det = self.fd_training.detect(self.fd, work, center, size)
             stray = self.switch.economy and self._strays(det.box, prediction.anchor)
             if det.confidence >= sw.fd_fallback_score and not stray:
                 return Detected(Choice.FD, det, decision.reason)
@@ -287,16 +284,10 @@ class HCLTracker:
         self.switch.vouch(det.confidence >= sw.fd_fallback_score)
         if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
             return Detected(Choice.RD, det, decision.reason)
-        self._fd_ready()
-        check = self._fd_detect(work, center, size)
+        check = self.fd_training.detect(self.fd, work, center, size)
         iou = check.box.iou(det.box)
         self.switch.agreement(iou >= sw.agree_iou)
         return Detected(Choice.RD, det, decision.reason, fd_check_iou=iou)
-
-    def _fd_detect(self, work: np.ndarray, center: tuple[float, float], size: tuple[float, float]) -> Detection:
-        """An FD detection, counted for the step's cost."""
-        self._fd_calls += 1
-        return self.fd.detect(work, center, size)
 
     def _rd_elapsed(self) -> int:
         """Frames since the RD last gave the track its size (its size smoothing catches up
@@ -351,7 +342,7 @@ class HCLTracker:
             else:
                 if p.observer.use_feedback:
                     self.observer.update(box, reliable=choice is Choice.RD)
-                self._retrain_fd(work, box, choice, q_inst)
+                self.fd_training.learn(self.fd, work, box, choice, q_inst, p.switching, p.hysteresis.theta_bad)
             if q_inst >= p.hysteresis.theta_bad:
                 self._last_good = (self.frame_index, box, self.observer.velocity)
             if q_inst >= p.hysteresis.theta_good:
@@ -444,9 +435,8 @@ class HCLTracker:
         """Tracking resumes at ``box`` (state back to NORMAL or a recovery hand-back),
         confirmed with ``quality``: FD re-initialised there, observer reset, points taken
         afresh, ``Q_t`` restarted from ``quality``."""
-        self._fd_pending = None
         self._rd_vouch = 1.0
-        self.fd.update(work, box, rate=1.0)
+        self.fd_training.restart(self.fd, work, box)
         if self.sweep is not None:
             self.sweep.stop()
         self.observer.reset(box)
@@ -465,41 +455,12 @@ class HCLTracker:
         self.points.reset(work, box)
         self._ff_frame, self._retention, self._ff_box = frame_index, (1.0, 0.0), box
 
-    def _retrain_fd(self, work: np.ndarray, box: Box, choice: Choice, q_inst: float) -> None:
-        """FD re-training from RD results. A full re-initialisation (rate 1) only matters
-        for the last RD frame before the FD runs again, so it is deferred until then
-        (:meth:`_fd_ready`): when the RD runs on every frame, the FD is not trained at
-        all. Blending rates must be applied on every RD frame. A bad RD frame
-        (``Q_inst < θ_bad``: the RD itself did not find the target) teaches the FD
-        nothing: trained there, the FD learns the background where the target was
-        hidden, finds it again with full confidence on every following frame, and no
-        doubt ever calls the RD back; untrained, it keeps the target's template and
-        doubts itself until the target is back."""
-        sw = self.params.switching
-        if choice is Choice.RD and q_inst < self.params.hysteresis.theta_bad:
-            return
-        if choice is Choice.RD:
-            if sw.fd_retrain_rate >= 1.0:
-                self._fd_pending = (work, box)
-            else:
-                self._fd_ready()
-                self.fd.update(work, box, rate=sw.fd_retrain_rate)
-        elif sw.fd_self_update_rate > 0:
-            self.fd.update(work, box, rate=sw.fd_self_update_rate)
-        elif sw.mode == "fd-only":
-            self.fd.update(work, box)
-
-    def _fd_ready(self) -> None:
-        """Apply a deferred re-initialisation before the FD is used (or blended)."""
-        if self._fd_pending is not None:
-            self.fd.update(*self._fd_pending, rate=1.0)
-            self._fd_pending = None
-
 
 SCREEN_SHARE = 0.5
 """The share of the hand-over's appearance proof a recovery candidate must show before
 the RD is called on it: a centroid's box is placed less exactly than the RD's, so the
 screen asks half as much of it as the proof asks of the RD's box."""
+
 
 def _clamp_center(center: tuple[float, float], frame: np.ndarray) -> tuple[float, float]:
     h, w = frame.shape[:2]
