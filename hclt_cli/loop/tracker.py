@@ -39,6 +39,7 @@ from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
 from hclt_cli.loop.input_scale import InputScale
 from hclt_cli.loop.loss import LossInfo, Recovery
 from hclt_cli.loop.observer import TrackingStateObserver
+from hclt_cli.loop.point_cadence import PointCadence
 from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hysteresis, QualityScore, TrackState
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.stage_times import StageTimer
@@ -90,12 +91,8 @@ class HCLTracker:
         self.loss: LossInfo | None = None
         self.fd_training = FDTraining()
         """When the FD learns from the track, and its calls (:mod:`hclt_cli.loop.fd_training`)."""
-        self._ff_frame = 0
-        """The last frame the feature points ran on."""
-        self._retention = (1.0, 0.0)
-        """(r_f, Δr_f) of that frame: they hold until the points run again."""
-        self._ff_box: Box | None = None
-        """The box reported on that frame: LK is seeded with the motion predicted since."""
+        self.cadence = PointCadence()
+        """When the points run, and what holds in between (:mod:`hclt_cli.loop.point_cadence`)."""
         self._doubt = False
         """The last frame was bad or held: a jump now must prove itself."""
         self._rd_frame = 0
@@ -116,7 +113,7 @@ class HCLTracker:
         self.observer.reset(box)
         self.histogram.set_template(work, box)
         self.appearance.reset()
-        self._reset_points(work, box, frame_index)
+        self.cadence.reset(self.points, work, box, frame_index)
         self.camera.reset()
         if self.params.observer.camera_motion:
             self.camera.estimate(work, box)
@@ -174,11 +171,7 @@ class HCLTracker:
             detected = self._detect(work, decision, prediction, lost)
 
         with timer.stage("feedforward"):
-            flow = None
-            if self._feedforward_due(index):
-                since = self._ff_box or self.box
-                center = prediction.center
-                flow = self.points.follow(work, (center[0] - since.cx, center[1] - since.cy))
+            flow = self.cadence.follow(self.points, work, index, prediction.center, self.params.feedforward)
             correction = self._correct(detected, prediction.anchor, flow)
 
         with timer.stage("quality"):
@@ -192,7 +185,7 @@ class HCLTracker:
 
         self.box = swept.box
         if flow is not None:
-            self._ff_box = swept.box
+            self.cadence.reported(swept.box)
         calls = Calls.take(self.budget, self.fd_training.take_calls())
         step_s = timer.elapsed_s()
         self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s))
@@ -233,11 +226,8 @@ class HCLTracker:
         frame of it would confirm nothing either. Only RD frames bring a lost target back
         (with none in between, as before, when the RD ran on every LOST frame)."""
         box = correction.box
-        retention = None
-        if flow is not None:
-            retention = self.points.settle(work, box, flow)
-            self._ff_frame, self._retention = index, (retention.r_f, retention.delta_rf)
-        r_f, delta_rf = self._retention
+        retention = self.cadence.settle(self.points, work, box, flow, index) if flow is not None else None
+        r_f, delta_rf = self.cadence.retention
         h_k = self.histogram.similarity(work, box)
         terms = self.quality.step(correction.c_det, h_k, delta_rf)
         counting = not self.quality.warming_up and not (unchecked and self.params.switching.mode == "hybrid")
@@ -301,12 +291,6 @@ class HCLTracker:
         the observer's prediction (never, without feedback)."""
         guard = self.params.drift_guard
         return self.params.observer.use_feedback and math.dist(box.center, anchor) > guard.gamma * box.diag
-
-    def _feedforward_due(self, index: int) -> bool:
-        """The feature points run once ``interval`` frames have passed since they last ran
-        (every frame at 1), on RD and FD frames alike."""
-        ff = self.params.feedforward
-        return ff.use_feedforward and index - self._ff_frame >= ff.interval
 
     def _correct(self, detected: Detected, anchor: tuple[float, float], flow: PointFlow | None) -> Correction:
         """Feedforward correction and drift guard, both on FD detections only; the guard
@@ -443,17 +427,12 @@ class HCLTracker:
         self._last_good = (self.frame_index, box, (0.0, 0.0))
         self._doubt = False
         self._rd_frame = self.frame_index
-        self._reset_points(work, box, self.frame_index)
+        self.cadence.reset(self.points, work, box, self.frame_index)
         self.quality.restart(quality)
         self.switch.reset()
         if self.recovery is not None:
             self.recovery.stop()
         self.loss = None
-
-    def _reset_points(self, work: np.ndarray, box: Box, frame_index: int) -> None:
-        """Fresh feature points on ``box``, with neutral retention terms until they run."""
-        self.points.reset(work, box)
-        self._ff_frame, self._retention, self._ff_box = frame_index, (1.0, 0.0), box
 
 
 SCREEN_SHARE = 0.5
