@@ -9,7 +9,8 @@ re-train the FD from RD boxes → emit a :class:`FrameRecord`.
 This module is the loop's decisions, in the order it takes them. Its bookkeeping is done
 by parts beside it, one job each: the working resolution (:mod:`~hclt_cli.loop.input_scale`),
 the stage times (:mod:`~hclt_cli.loop.stage_times`), the detectors' warm-up
-(:mod:`~hclt_cli.loop.warmup`), the FD's training (:mod:`~hclt_cli.loop.fd_training`),
+(:mod:`~hclt_cli.loop.warmup`), the detection stage and its answers to the FD's doubts
+(:mod:`~hclt_cli.loop.detection`), the FD's training (:mod:`~hclt_cli.loop.fd_training`),
 the feature points' cadence (:mod:`~hclt_cli.loop.point_cadence`), the jump proof
 (:mod:`~hclt_cli.loop.jump_proof`), the loss and its searches
 (:mod:`~hclt_cli.loop.reacquisition`) and the record, assembled once per frame from the
@@ -27,7 +28,7 @@ import math
 
 import numpy as np
 
-from hclt_cli.detectors.base import Detection, FastDetector, Frame, ReliableDetector
+from hclt_cli.detectors.base import FastDetector, Frame, ReliableDetector
 from hclt_cli.geometry import Box
 from hclt_cli.loop.assembly import (
     Calls,
@@ -40,9 +41,10 @@ from hclt_cli.loop.assembly import (
     assemble,
     init_record,
 )
-from hclt_cli.loop.budget import Cause, RDBudget
+from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
+from hclt_cli.loop.detection import DetectionStage, strays
 from hclt_cli.loop.fd_training import FDTraining
 from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
 from hclt_cli.loop.input_scale import InputScale
@@ -55,7 +57,7 @@ from hclt_cli.loop.reacquisition import Reacquisition
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.stage_times import StageTimer
 from hclt_cli.loop.sweep import GlobalSweep
-from hclt_cli.loop.switching import Choice, Decision, Switch
+from hclt_cli.loop.switching import Choice, Switch
 from hclt_cli.loop.warmup import warm_up
 from hclt_cli.params import HCLTParams
 from hclt_cli.tracking import TrackResult
@@ -93,11 +95,10 @@ class HCLTracker:
         self.reacquire = Reacquisition(sweep, self.appearance, self.histogram)
         self.input, self.cadence = InputScale(params.runtime.input_scale), PointCadence()
         self.fd_training, self.jumps = FDTraining(), JumpProof(self.appearance, self.histogram)
+        self.detection = DetectionStage(self.switch, self.budget, self.fd_training)
         self.box: Box | None = None
         """Last reported box, in working coordinates."""
         self.frame_index = 0
-        self._rd_frame = 0
-        """The last frame on which the RD gave the track its box."""
         self._rd_vouch = 1.0
         """``clip(c_det/θ_p)`` of the last RD detection the track took (the record's ``rd_vouch``)."""
 
@@ -121,8 +122,9 @@ class HCLTracker:
         self.reacquire.reset(frame_index, box)
         warm_up(self.rd, self.fd, work, box, self.clock, self.switch)
         self.fd_training.reset()
+        self.detection.reset(frame_index)
         self.jumps.reset()
-        self.box, self.frame_index, self._rd_frame, self._rd_vouch = box, frame_index, frame_index, 1.0
+        self.box, self.frame_index, self._rd_vouch = box, frame_index, 1.0
         return self.input.record(init_record(frame_index, timestamp, box, self.quality.q_t, self.observer.posterior))
 
     def close(self) -> None:
@@ -157,7 +159,8 @@ class HCLTracker:
             prediction = self._predict(work, last, dt, v_cam, lost)
         decision = self.switch.choose(self.quality.q_t, lost)
         with timer.stage("detect"):
-            detected = self._detect(work, last, decision, prediction, lost)
+            detected = self.detection.detect(self.rd, self.fd, work, index, decision, prediction, last, lost,
+                                             self.params)
         with timer.stage("feedforward"):
             flow = self.cadence.follow(self.points, work, index, prediction.center, self.params.feedforward)
             correction = _correct(detected, prediction.anchor, flow, self.params)
@@ -191,53 +194,6 @@ class HCLTracker:
             return Prediction(last.center if lost else center, last.size, center)
         u_x, u_y, u_s = (float(v) for v in self.observer.u)
         return Prediction(last.center if lost else center, last.size, (prior.cx, prior.cy), prior, (u_x, u_y, u_s))
-
-    def _detect(self, work: np.ndarray, last: Box, decision: Decision, prediction: Prediction, lost: bool) -> Detected:
-        """Run the detector the switch chose.
-
-        An FD detection that doubts itself (confidence below ``fd_fallback_score``) or, in
-        the economy schedule, strays from the prediction (the drift guard) is replaced by
-        an RD detection on the same frame, where the budget grants one. Where it does
-        not, a stray box is caught by the drift guard, as in the paper, and a doubtful one
-        does not move the track: the last box is reported again (``held``) with the
-        FD's low confidence, so the quality falls as it should, and the observer coasts.
-        Followed, a doubtful FD box on a frame the RD did not check was where budgeted
-        runs lost their targets: the FD settles on the background, confident again a frame
-        later, and the next RD search starts from there. On an economy RD frame the FD
-        searches too, and whether its box agreed with the RD's sets how long the next FD
-        run may be (only after an FD run: there is nothing to judge after an RD frame)."""
-        sw = self.params.switching
-        center, size = prediction.center, prediction.size
-        if decision.choice is Choice.FD:
-            det = self.fd_training.detect(self.fd, work, center, size)
-            stray = self.switch.economy and _strays(det.box, prediction.anchor, self.params)
-            if det.confidence >= sw.fd_fallback_score and not stray:
-                return Detected(Choice.FD, det, decision.reason)
-            replaced = self.budget.grant(Cause.LOST if lost else Cause.DRIFT if stray else Cause.DOUBT)
-            self.switch.fallback(replaced)
-            if not replaced:
-                if stray:
-                    return Detected(Choice.FD, det, decision.reason)
-                return Detected(Choice.FD, Detection(last, det.score, det.confidence), decision.reason, held=True)
-            det = self.rd.detect(work, center, size, elapsed=self._rd_elapsed())
-            self.switch.vouch(det.confidence >= sw.fd_fallback_score)
-            return Detected(Choice.RD, det, "drift" if stray else "fallback")
-        elapsed = self._rd_elapsed()
-        det = self.rd.detect(work, center, size, elapsed=elapsed)
-        self.switch.vouch(det.confidence >= sw.fd_fallback_score)
-        if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
-            return Detected(Choice.RD, det, decision.reason)
-        check = self.fd_training.detect(self.fd, work, center, size)
-        iou = check.box.iou(det.box)
-        self.switch.agreement(iou >= sw.agree_iou)
-        return Detected(Choice.RD, det, decision.reason, fd_check_iou=iou)
-
-    def _rd_elapsed(self) -> int:
-        """Frames since the RD last gave the track its size (its size smoothing catches up
-        on them); from now on, this frame."""
-        elapsed = max(self.frame_index - self._rd_frame, 1)
-        self._rd_frame = self.frame_index
-        return elapsed
 
     def _score(self, work: np.ndarray, correction: Correction, detected: Detected, flow: PointFlow | None,
                unchecked: bool) -> Scored:
@@ -344,7 +300,7 @@ class HCLTracker:
         self.reacquire.resume(self.recovery, self.frame_index, box)
         self.observer.reset(box)
         self.jumps.reset()
-        self._rd_frame = self.frame_index
+        self.detection.reset(self.frame_index)
         self.cadence.reset(self.points, work, box, self.frame_index)
         self.quality.restart(quality)
         self.switch.reset()
@@ -365,15 +321,9 @@ def _correct(detected: Detected, anchor: tuple[float, float], flow: PointFlow | 
         cy = (1 - ff.eta) * box.cy + ff.eta * flow.flow_center[1]
         shift = (cx - box.cx, cy - box.cy)
         box = box.with_center(cx, cy)
-    if _strays(box, anchor, params):
+    if strays(box, anchor, params):
         return Correction(box.with_center(*anchor), params.drift_guard.c_det_override, shift, True)
     return Correction(box, c_det, shift)
-
-
-def _strays(box: Box, anchor: tuple[float, float], params: HCLTParams) -> bool:
-    """The drift guard's test: ``box`` is more than ``γ`` diagonals from ``anchor``, the
-    observer's prediction (never, without feedback)."""
-    return params.observer.use_feedback and math.dist(box.center, anchor) > params.drift_guard.gamma * box.diag
 
 
 def _search_center(center: tuple[float, float], v_cam: np.ndarray | None, dt: float, prior: ObserverState | None,
