@@ -4,7 +4,9 @@ Each stage of a step returns a small frozen result — where it searched, which 
 answered, how the box was corrected, how it scored, how the state settled, what the sweep
 did, which calls were made — and :func:`assemble` turns them into the frame's
 :class:`~hclt_cli.loop.record.FrameRecord` at the end of the step. The stages decide and
-do not know the record's layout; every field of it is written here, in one place.
+do not know the record's layout; every field of it is written here, in one place — the
+recovery's own fields taken from the record it filled (its contract,
+:class:`~hclt_cli.loop.loss.Recovery`).
 """
 
 from __future__ import annotations
@@ -130,6 +132,13 @@ def init_record(frame: int, timestamp: float, box: Box, q_t: float, posterior: O
     """The record of the init frame: the given box, fully confident, the observer at rest."""
     return FrameRecord(frame, timestamp, box.x, box.y, box.w, box.h, q_t=q_t, score=1.0, raw_score=1.0,
                        kf_cx=posterior.cx, kf_cy=posterior.cy, kf_d=posterior.d, kf_vx=0.0, kf_vy=0.0, kf_vd=0.0)
+
+
+def so_far(frame: int, box: Box, correction: Correction, detected: Detected, q_inst: float) -> FrameRecord:
+    """The record a recovery search is handed on LOST frame ``frame``: the box to report
+    so far and the frame's confidences, for the search to fill with its own fields."""
+    return FrameRecord(frame, x=box.x, y=box.y, w=box.w, h=box.h, score=correction.c_det,
+                       raw_score=detected.detection.score, q_inst=q_inst)
 
 
 def assemble(frame: int, timestamp: float, *, decision: Decision, prediction: Prediction, detected: Detected,

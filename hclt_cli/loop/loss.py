@@ -49,10 +49,11 @@ class Recovery(Protocol):
 
     def step(self, frame: Frame, record: FrameRecord, budget: RDBudget) -> Box | None:
         """Called once per LOST frame, must return quickly; a recovered box in this
-        frame's coordinates, or None. The record holds the frame's box and raw score so
-        far. May fill the record's recovery fields; with a box, ``record.q_cand`` is its
-        quality, which ``Q_t`` restarts from. Every RD call the search makes is asked of
-        ``budget`` first."""
+        frame's coordinates, or None. ``record`` is this frame's so far: its index, its
+        box, ``score``, ``raw_score`` and ``q_inst``. The search may fill its fields of
+        :data:`~hclt_cli.loop.record.RECOVERY_COLUMNS`, which the loop takes into the
+        frame's record; with a box, ``record.q_cand`` is its quality, which ``Q_t``
+        restarts from. Every RD call the search makes is asked of ``budget`` first."""
 
     def stop(self) -> None: ...
 

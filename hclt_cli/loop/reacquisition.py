@@ -9,9 +9,9 @@ the loss is declared, from the colours the track had while it was good.
 While the target is LOST, the distracted search (a :class:`~hclt_cli.loop.loss.Recovery`,
 on its worker) looks for it, or without one the loop's own global sweep; where either
 finds it, tracking restarts there (the loop's decision, not theirs). The searches are
-started and stopped here; the loop steps them on each LOST frame. The recovery is passed to each call,
-not kept: the one to run is the loop's own, which a profiler may have wrapped since the
-loop was built.
+started and stopped here, and the loop steps them on each LOST frame. The recovery is
+passed to each call, not kept: the one to run is the loop's own, which a profiler may
+have wrapped since the loop was built.
 """
 
 from __future__ import annotations

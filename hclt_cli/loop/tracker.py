@@ -40,6 +40,7 @@ from hclt_cli.loop.assembly import (
     Swept,
     assemble,
     init_record,
+    so_far,
 )
 from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.camera_motion import CameraMotion
@@ -265,8 +266,7 @@ class HCLTracker:
         out = last if held else box
         if self.recovery is None:
             return Settled(out, held)
-        searched = FrameRecord(self.frame_index, x=out.x, y=out.y, w=out.w, h=out.h, score=correction.c_det,
-                               raw_score=detected.detection.score, q_inst=terms.q_inst)
+        searched = so_far(self.frame_index, out, correction, detected, terms.q_inst)
         found = self.recovery.step(work, searched, self.budget)
         if found is None:
             return Settled(out, held, recovery=searched)
