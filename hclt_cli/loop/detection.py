@@ -40,7 +40,7 @@ class DetectionStage:
         self._rd_frame = 0
 
     def reset(self, index: int) -> None:
-        """The track (re)starts in frame ``index`` on a box the RD's size starts from."""
+        """The track (re)starts in frame ``index``, whose box the RD's size smoothing starts from."""
         self._rd_frame = index
 
     def detect(self, rd: ReliableDetector, fd: FastDetector, frame: np.ndarray, index: int, decision: Decision,
