@@ -6,6 +6,16 @@ frames, correct the box by their flow and apply the drift guard → score the qu
 step the LOST/NORMAL state machine → update the observer (or coast, while LOST) and
 re-train the FD from RD boxes → emit a :class:`FrameRecord`.
 
+This module is the loop's decisions, in the order it takes them. Its bookkeeping is done
+by parts beside it, one job each: the working resolution (:mod:`~hclt_cli.loop.input_scale`),
+the stage times (:mod:`~hclt_cli.loop.stage_times`), the detectors' warm-up
+(:mod:`~hclt_cli.loop.warmup`), the detection stage and its answers to the FD's doubts
+(:mod:`~hclt_cli.loop.detection`), the FD's training (:mod:`~hclt_cli.loop.fd_training`),
+the feature points' cadence (:mod:`~hclt_cli.loop.point_cadence`), the jump proof
+(:mod:`~hclt_cli.loop.jump_proof`), the loss and its searches
+(:mod:`~hclt_cli.loop.reacquisition`) and the record, assembled once per frame from the
+stages' results (:mod:`~hclt_cli.loop.assembly`).
+
 The loop knows nothing of files, terminals or threads: frames come in, records go out.
 Recovery (the distracted search) plugs in through :class:`Recovery`; with none, a LOST
 target is re-acquired only when the detector finds it again around the coasting
@@ -15,23 +25,41 @@ prediction.
 from __future__ import annotations
 
 import math
-import time
 
-import cv2
 import numpy as np
 
-from hclt_cli.detectors.base import Detection, FastDetector, Frame, ReliableDetector
+from hclt_cli.detectors.base import FastDetector, Frame, ReliableDetector
 from hclt_cli.geometry import Box
-from hclt_cli.loop.budget import Cause, RDBudget
+from hclt_cli.loop.assembly import (
+    Calls,
+    Correction,
+    Detected,
+    Prediction,
+    Scored,
+    Settled,
+    Swept,
+    assemble,
+    init_record,
+    so_far,
+)
+from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.camera_motion import CameraMotion
 from hclt_cli.loop.clock import Clock, MeasuredClock
+from hclt_cli.loop.detection import DetectionStage, strays
+from hclt_cli.loop.fd_training import FDTraining
 from hclt_cli.loop.feedforward import FeaturePoints, PointFlow
-from hclt_cli.loop.loss import LossInfo, Recovery
-from hclt_cli.loop.observer import TrackingStateObserver
+from hclt_cli.loop.input_scale import InputScale
+from hclt_cli.loop.jump_proof import JumpProof
+from hclt_cli.loop.loss import Recovery
+from hclt_cli.loop.observer import ObserverState, TrackingStateObserver
+from hclt_cli.loop.point_cadence import PointCadence
 from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hysteresis, QualityScore, TrackState
+from hclt_cli.loop.reacquisition import Reacquisition
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.stage_times import StageTimer
 from hclt_cli.loop.sweep import GlobalSweep
 from hclt_cli.loop.switching import Choice, Switch
+from hclt_cli.loop.warmup import warm_up
 from hclt_cli.params import HCLTParams
 from hclt_cli.tracking import TrackResult
 
@@ -41,13 +69,13 @@ class HCLTracker:
 
     Also a :class:`hclt_cli.tracking.Tracker` (``init`` / ``track``), so ``hclt eval``
     scores it beside the plain detectors; ``track`` returns ``Q_t`` as the confidence,
-    0 while LOST.
+    0 while LOST. ``rd``, ``fd``, ``points`` and ``recovery`` are looked up on every call,
+    so that a profiler may wrap them after ``init``.
     """
 
     def __init__(self, rd: ReliableDetector, fd: FastDetector, params: HCLTParams, recovery: Recovery | None = None,
                  name: str | None = None, clock: Clock | None = None, budget: RDBudget | None = None) -> None:
-        self.rd, self.fd, self.params = rd, fd, params
-        self.recovery = recovery
+        self.rd, self.fd, self.params, self.recovery = rd, fd, params, recovery
         self.clock = clock or MeasuredClock()
         """What the switch is told each step cost (:mod:`hclt_cli.loop.clock`)."""
         self.name = name or f"hclt:{rd.name}"
@@ -63,48 +91,28 @@ class HCLTracker:
         self.appearance = AppearanceReference(params.quality.handover_similarity)
         self.points = FeaturePoints(params.feedforward, params.quality)
         self.camera = CameraMotion(params.observer.camera_max_points)
-        self.sweep = (GlobalSweep(rd, params.sweep, params.quality.theta_p)
-                      if params.sweep.use_sweep and recovery is None else None)
-        """The loop's own global sweep, while LOST, when there is no distracted search to
-        run it on its worker."""
-        self._init_size: tuple[float, float] = (0.0, 0.0)
-        """The target size at init, which the sweep searches with."""
-        self.scale = params.runtime.input_scale
+        sweep = (GlobalSweep(rd, params.sweep, params.quality.theta_p)
+                 if params.sweep.use_sweep and recovery is None else None)
+        self.reacquire = Reacquisition(sweep, self.appearance, self.histogram)
+        self.input, self.cadence = InputScale(params.runtime.input_scale), PointCadence()
+        self.fd_training, self.jumps = FDTraining(), JumpProof(self.appearance, self.histogram)
+        self.detection = DetectionStage(self.switch, self.budget, self.fd_training)
         self.box: Box | None = None
-        """Last reported box, in working (scaled) coordinates."""
+        """Last reported box, in working coordinates."""
         self.frame_index = 0
-        self.loss: LossInfo | None = None
-        self._fd_pending: tuple[np.ndarray, Box] | None = None
-        """A deferred FD re-initialisation from the last RD frame (see _retrain_fd)."""
-        self._ff_frame = 0
-        """The last frame the feature points ran on."""
-        self._retention = (1.0, 0.0)
-        """(r_f, Δr_f) of that frame: they hold until the points run again."""
-        self._ff_box: Box | None = None
-        """The box reported on that frame: LK is seeded with the motion predicted since."""
-        self._doubt = False
-        """The last frame was bad or held: a jump now must prove itself."""
-        self._rd_frame = 0
-        """The last frame on which the RD gave the track its box."""
-        self._last_good: tuple[int, Box, tuple[float, float]] | None = None
-        """(frame, box, velocity) of the last frame that was not bad: where a loss is
-        taken to have happened."""
-        self._fd_calls = 0
-        """FD detections made in the current step."""
         self._rd_vouch = 1.0
         """``clip(c_det/θ_p)`` of the last RD detection the track took (the record's ``rd_vouch``)."""
 
     # -- Tracker protocol ---------------------------------------------------------------
 
     def init(self, frame: Frame, box: Box, frame_index: int = 0, timestamp: float = math.nan) -> FrameRecord:
-        work = self._work(frame)
-        box = _scale_box(box, self.scale)
+        work, box = self.input.frame(frame), self.input.box(box)
         self.rd.init(work, box)
         self.fd.init(work, box)
         self.observer.reset(box)
         self.histogram.set_template(work, box)
         self.appearance.reset()
-        self._reset_points(work, box, frame_index)
+        self.cadence.reset(self.points, work, box, frame_index)
         self.camera.reset()
         if self.params.observer.camera_motion:
             self.camera.estimate(work, box)
@@ -112,21 +120,13 @@ class HCLTracker:
         self.hysteresis.reset()
         self.switch.reset()
         self.budget.reset()
-        self._init_size = box.size
-        if self.sweep is not None:
-            self.sweep.reset(box.size)
-        self._seed_times(work, box)
-        self._rd_vouch = 1.0
-        self._fd_pending = None
-        self.box, self.frame_index, self.loss = box, frame_index, None
-        self._rd_frame = frame_index
-        self._doubt = False
-        self._last_good = (frame_index, box, (0.0, 0.0))
-        post = self.observer.posterior
-        record = FrameRecord(frame_index, timestamp, box.x, box.y, box.w, box.h, q_t=self.quality.q_t,
-                             score=1.0, raw_score=1.0, kf_cx=post.cx, kf_cy=post.cy, kf_d=post.d,
-                             kf_vx=0.0, kf_vy=0.0, kf_vd=0.0)
-        return record.scaled(1.0 / self.scale)
+        self.reacquire.reset(frame_index, box)
+        warm_up(self.rd, self.fd, work, box, self.clock, self.switch)
+        self.fd_training.reset()
+        self.detection.reset(frame_index)
+        self.jumps.reset()
+        self.box, self.frame_index, self._rd_vouch = box, frame_index, 1.0
+        return self.input.record(init_record(frame_index, timestamp, box, self.quality.q_t, self.observer.posterior))
 
     def close(self) -> None:
         """Stop the recovery worker, if any (idempotent)."""
@@ -147,430 +147,199 @@ class HCLTracker:
         The stages run in the paper's order, each timed into the record: camera motion,
         the observer's prediction, the switch and the chosen detector, the feature-point
         correction, the quality score and hysteresis, the state update, the sweep."""
-        assert self.box is not None, "init() first"
-        t_start = time.perf_counter()
+        last = self.box
+        assert last is not None, "init() first"
+        timer = StageTimer()
         index = self.frame_index + 1 if frame_index is None else frame_index
         dt = float(max(index - self.frame_index, 1))
         self.frame_index = index
-        work = self._work(frame)
-        rec = FrameRecord(index, timestamp)
+        work = self.input.frame(frame)
         lost = self.hysteresis.state is TrackState.LOST
-        self._fd_calls = 0
-
-        t = time.perf_counter()
-        v_cam = self.camera.estimate(work, self.box, dt) if self.params.observer.camera_motion else None
-        rec.t_camera_ms = _ms(t)
-
-        t = time.perf_counter()
-        center, anchor = self._predict(work, dt, v_cam, lost, rec)
-        rec.t_predict_ms = _ms(t)
-
+        with timer.stage("camera"):
+            v_cam = self.camera.estimate(work, last, dt) if self.params.observer.camera_motion else None
+        with timer.stage("predict"):
+            prediction = self._predict(work, last, dt, v_cam, lost)
         decision = self.switch.choose(self.quality.q_t, lost)
-        rec.detector, rec.switch_reason, rec.interval = decision.choice.value, decision.reason, decision.interval
-        size = self.box.size
-        rec.search_cx, rec.search_cy, rec.search_w, rec.search_h = center[0], center[1], size[0], size[1]
-
-        t = time.perf_counter()
-        choice, det = self._detect(work, decision.choice, center, size, anchor, lost, rec)
-        rec.t_detect_ms = _ms(t)
-
-        t = time.perf_counter()
-        flow = None
-        if self._feedforward_due(index):
-            since = self._ff_box or self.box
-            flow = self.points.follow(work, (center[0] - since.cx, center[1] - since.cy))
-        box, c_det = self._correct(det, choice, anchor, flow, rec)
-        rec.t_feedforward_ms = _ms(t)
-
-        t = time.perf_counter()
-        state, q_inst = self._score(work, box, det, c_det, flow, index, lost and choice is not Choice.RD, rec)
-        rec.t_quality_ms = _ms(t)
-
-        t = time.perf_counter()
-        out = self._settle_state(work, box, choice, lost, state, q_inst, rec)
-        rec.t_update_ms = _ms(t)
-
-        t = time.perf_counter()
-        out = self._sweep_step(work, out, c_det, rec)
-        rec.t_sweep_ms = _ms(t)
-
-        self._commit(out, flow is not None, rec)
-        self._count_calls(rec)
-        step_s = time.perf_counter() - t_start
-        self.switch.observe(rec.rd_calls, self.clock.step_seconds(rec.rd_calls, rec.fd_calls, step_s))
-        rec.t_step_ms = step_s * 1000.0
-        return rec.scaled(1.0 / self.scale)
-
-    def _count_calls(self, rec: FrameRecord) -> None:
-        """The step's detector calls into the record: the RD's by cause, as the budget
-        granted them, and the FD's."""
-        calls, rec.rd_denied = self.budget.take_counts()
-        rec.rd_schedule, rec.rd_gate = calls[Cause.SCHEDULE], calls[Cause.GATE]
-        rec.rd_doubt, rec.rd_drift = calls[Cause.DOUBT], calls[Cause.DRIFT]
-        rec.rd_lost, rec.rd_recovery = calls[Cause.LOST], calls[Cause.RECOVERY]
-        rec.rd_sweep, rec.rd_handover = calls[Cause.SWEEP], calls[Cause.HANDOVER]
-        rec.rd_calls, rec.fd_calls = sum(calls.values()), self._fd_calls
-        if self.budget.bounded:
-            rec.rd_credit = self.budget.credit
-
-    def _predict(self, work: np.ndarray, dt: float, v_cam: np.ndarray | None, lost: bool,
-                 rec: FrameRecord) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Where to search, and the prediction the FD's drift is judged against:
-        ``(center, anchor)``.
-
-        The search starts where the camera moved the last box (measured on the
-        background, so it carries none of the detector's own drift), and goes
-        ``velocity_gain`` of the way on to the observer's prediction. While LOST the
-        observer only coasts: the search stays at the last box."""
-        assert self.box is not None
-        observer = self.params.observer
-        base = self.box.center
-        if v_cam is not None:
-            base = (base[0] + float(v_cam[0]) * dt, base[1] + float(v_cam[1]) * dt)
-        if observer.use_feedback:
-            prior = self.observer.predict(dt, v_cam)
-            g = observer.velocity_gain
-            center = _clamp_center((base[0] + g * (prior.cx - base[0]), base[1] + g * (prior.cy - base[1])), work)
-            rec.pred_cx, rec.pred_cy, rec.pred_d = prior.cx, prior.cy, prior.d
-            rec.u_x, rec.u_y, rec.u_s = (float(v) for v in self.observer.u)
-        else:
-            center = _clamp_center(base, work)
-        anchor = (rec.pred_cx, rec.pred_cy) if observer.use_feedback else center
-        if lost:
-            center = self.box.center
-        return center, anchor
-
-    def _score(self, work: np.ndarray, box: Box, det: Detection, c_det: float, flow: PointFlow | None, index: int,
-               unchecked: bool, rec: FrameRecord) -> tuple[TrackState, float]:
-        """The quality ``Q_t`` of ``box`` from the detector's confidence, the colour
-        histogram and the feature points' retention, and the hysteresis state it leads to:
-        ``(state, q_inst)``. An ``unchecked`` frame — LOST, and no RD detection on it — is
-        scored but not counted by the hysteresis: the FD still holds the template of
-        before the loss, so its doubt says nothing about a target the RD has just found
-        again, and a good frame of it would confirm nothing either. Only RD frames bring a
-        lost target back (with none in between, as before, when the RD ran on every LOST
-        frame)."""
+        with timer.stage("detect"):
+            detected = self.detection.detect(self.rd, self.fd, work, index, decision, prediction, last, lost,
+                                             self.params)
+        with timer.stage("feedforward"):
+            flow = self.cadence.follow(self.points, work, index, prediction.center, self.params.feedforward)
+            correction = _correct(detected, prediction.anchor, flow, self.params)
+        with timer.stage("quality"):
+            scored = self._score(work, correction, detected, flow, lost and detected.choice is not Choice.RD)
+        with timer.stage("update"):
+            settle = self._settle_lost if scored.state is TrackState.LOST else self._settle
+            settled = settle(work, last, correction, detected, lost, scored)
+        with timer.stage("sweep"):
+            swept = self._sweep_step(work, settled, correction.c_det)
+        self.box = swept.box
         if flow is not None:
-            retention = self.points.settle(work, box, flow)
-            self._ff_frame, self._retention = index, (retention.r_f, retention.delta_rf)
-            rec.points, rec.points_avg, rec.points_tracked = retention.m, retention.m_avg, flow.tracked
-        rec.r_f, delta_rf = self._retention
+            self.cadence.reported(swept.box)
+        calls = Calls.take(self.budget, self.fd_training.take_calls())
+        step_s = timer.elapsed_s()
+        self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s))
+        return self.input.record(assemble(
+            index, timestamp, decision=decision, prediction=prediction, detected=detected, correction=correction,
+            scored=scored, settled=settled, swept=swept, calls=calls, posterior=self.observer.posterior,
+            state=self.hysteresis.state, times=timer.times(step_s)))
+
+    def _predict(self, work: np.ndarray, last: Box, dt: float, v_cam: np.ndarray | None, lost: bool) -> Prediction:
+        """Where to search, and the prediction the FD's drift is judged against: the search
+        starts where the camera moved the last box and goes ``velocity_gain`` of the way
+        on to the observer's prediction. While LOST the observer only coasts: the search
+        stays at the last box."""
+        observer = self.params.observer
+        prior = self.observer.predict(dt, v_cam) if observer.use_feedback else None
+        center = _search_center(last.center, v_cam, dt, prior, observer.velocity_gain, work)
+        if prior is None:
+            return Prediction(last.center if lost else center, last.size, center)
+        u_x, u_y, u_s = (float(v) for v in self.observer.u)
+        return Prediction(last.center if lost else center, last.size, (prior.cx, prior.cy), prior, (u_x, u_y, u_s))
+
+    def _score(self, work: np.ndarray, correction: Correction, detected: Detected, flow: PointFlow | None,
+               unchecked: bool) -> Scored:
+        """The quality ``Q_t`` of the corrected box from the detector's confidence, the
+        colour histogram and the feature points' retention, and the hysteresis state it
+        leads to. An ``unchecked`` frame — LOST, and no RD detection on it — is scored but
+        not counted by the hysteresis: the FD still holds the template of before the loss,
+        so its doubt says nothing about a target the RD has just found again, and a good
+        frame of it would confirm nothing either. Only RD frames bring a lost target back
+        (with none in between, as before, when the RD ran on every LOST frame)."""
+        box = correction.box
+        retention = self.cadence.settle(self.points, work, box, flow, self.frame_index) if flow is not None else None
+        r_f, delta_rf = self.cadence.retention
         h_k = self.histogram.similarity(work, box)
-        terms = self.quality.step(c_det, h_k, delta_rf)
+        terms = self.quality.step(correction.c_det, h_k, delta_rf)
         counting = not self.quality.warming_up and not (unchecked and self.params.switching.mode == "hybrid")
         state = self.hysteresis.step(terms.q_inst, counting=counting)
-        rec.score, rec.raw_score, rec.h_k, rec.delta_rf = c_det, det.score, h_k, delta_rf
-        if rec.detector == Choice.RD.value and not rec.held:
+        if detected.choice is Choice.RD and not detected.held:
             self._rd_vouch = terms.c_term
-        rec.rd_vouch = self._rd_vouch
-        rec.c_term, rec.h_term, rec.rf_term, rec.q_inst, rec.q_t = (
-            terms.c_term, terms.h_term, terms.rf_term, terms.q_inst, terms.q_t)
-        return state, terms.q_inst
+        return Scored(state, terms, h_k, r_f, delta_rf, self._rd_vouch, retention,
+                      flow.tracked if flow is not None else 0)
 
-    def _commit(self, out: Box, followed_points: bool, rec: FrameRecord) -> None:
-        """Make ``out`` the track and write the frame's outcome into the record."""
-        self.box = out
-        if followed_points:
-            self._ff_box = out
-        rec.x, rec.y, rec.w, rec.h = out.as_tuple()
-        post = self.observer.posterior
-        rec.kf_cx, rec.kf_cy, rec.kf_d, rec.kf_vx, rec.kf_vy, rec.kf_vd = (
-            post.cx, post.cy, post.d, post.vcx, post.vcy, post.vd)
-        rec.state = self.hysteresis.state.value
+    def _settle(self, work: np.ndarray, last: Box, correction: Correction, detected: Detected, was_lost: bool,
+                scored: Scored) -> Settled:
+        """NORMAL: the observer takes the box and the FD learns from it — unless it is an
+        unproven jump, which is not followed (the last box is reported again and the
+        observer coasts); a good frame dates a later loss and adds to the appearance
+        reference."""
+        p, box, q_inst = self.params, correction.box, scored.terms.q_inst
+        if was_lost:
+            self._restart(work, box, q_inst)
+        elif detected.held or self.jumps.holds(work, box, last, q_inst, p.hysteresis):
+            if p.observer.use_feedback:
+                self.observer.coast()
+            self.jumps.held()
+            return Settled(last, held=True)
+        else:
+            if p.observer.use_feedback:
+                self.observer.update(box, reliable=detected.choice is Choice.RD)
+            self.fd_training.learn(self.fd, work, box, detected.choice, q_inst, p.switching, p.hysteresis.theta_bad)
+        if q_inst >= p.hysteresis.theta_bad:
+            self.reacquire.good(self.frame_index, box, self.observer.velocity)
+        if q_inst >= p.hysteresis.theta_good:
+            self.appearance.add(scored.h_k)
+        if p.observer.output_filtered and p.observer.use_feedback:
+            post = self.observer.posterior
+            return Settled(box.with_center(post.cx, post.cy).with_diag(post.d))
+        return Settled(box)
 
-    def _detect(self, work: np.ndarray, choice: Choice, center: tuple[float, float], size: tuple[float, float],
-                anchor: tuple[float, float], lost: bool, rec: FrameRecord) -> tuple[Choice, Detection]:
-        """Run the chosen detector: ``(choice, detection)``.
-
-        An FD detection that doubts itself (confidence below ``fd_fallback_score``) or, in
-        the economy schedule, strays from the prediction (the drift guard) is replaced by
-        an RD detection on the same frame, where the budget grants one. Where it does
-        not, a stray box is caught by the drift guard, as in the paper, and a doubtful one
-        does not move the track: the last box is reported again (``rec.held``) with the
-        FD's low confidence, so the quality falls as it should, and the observer coasts.
-        Followed, a doubtful FD box on a frame the RD did not check was where budgeted
-        runs lost their targets: the FD settles on the background, confident again a frame
-        later, and the next RD search starts from there. On an economy RD frame the FD
-        searches too, and whether its box agreed with the RD's sets how long the next FD
-        run may be (only after an FD run: there is nothing to judge after an RD frame)."""
-        sw = self.params.switching
-        if choice is Choice.FD:
-            self._fd_ready()
-            det = self._fd_detect(work, center, size)
-            stray = self.switch.economy and self._strays(det.box, anchor)
-            if det.confidence >= sw.fd_fallback_score and not stray:
-                return Choice.FD, det
-            replaced = self.budget.grant(Cause.LOST if lost else Cause.DRIFT if stray else Cause.DOUBT)
-            self.switch.fallback(replaced)
-            if not replaced:
-                if not stray:
-                    assert self.box is not None
-                    rec.held = True
-                    return Choice.FD, Detection(self.box, det.score, det.confidence)
-                return Choice.FD, det
-            rec.detector, rec.switch_reason = Choice.RD.value, "drift" if stray else "fallback"
-            det = self.rd.detect(work, center, size, elapsed=self._rd_elapsed())
-            self.switch.vouch(det.confidence >= sw.fd_fallback_score)
-            return Choice.RD, det
-        elapsed = self._rd_elapsed()
-        det = self.rd.detect(work, center, size, elapsed=elapsed)
-        self.switch.vouch(det.confidence >= sw.fd_fallback_score)
-        if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
-            return Choice.RD, det
-        self._fd_ready()
-        check = self._fd_detect(work, center, size)
-        rec.fd_check_iou = check.box.iou(det.box)
-        self.switch.agreement(rec.fd_check_iou >= sw.agree_iou)
-        return Choice.RD, det
-
-    def _fd_detect(self, work: np.ndarray, center: tuple[float, float], size: tuple[float, float]) -> Detection:
-        """An FD detection, counted for the step's cost."""
-        self._fd_calls += 1
-        return self.fd.detect(work, center, size)
-
-    def _rd_elapsed(self) -> int:
-        """Frames since the RD last gave the track its size (its size smoothing catches up
-        on them); from now on, this frame."""
-        elapsed = max(self.frame_index - self._rd_frame, 1)
-        self._rd_frame = self.frame_index
-        return elapsed
-
-    def _strays(self, box: Box, anchor: tuple[float, float]) -> bool:
-        """The drift guard's test: ``box`` is more than ``γ`` diagonals from ``anchor``,
-        the observer's prediction (never, without feedback)."""
-        guard = self.params.drift_guard
-        return self.params.observer.use_feedback and math.dist(box.center, anchor) > guard.gamma * box.diag
-
-    def _feedforward_due(self, index: int) -> bool:
-        """The feature points run once ``interval`` frames have passed since they last ran
-        (every frame at 1), on RD and FD frames alike."""
-        ff = self.params.feedforward
-        return ff.use_feedforward and index - self._ff_frame >= ff.interval
-
-    def _correct(self, det: Detection, choice: Choice, anchor: tuple[float, float], flow: PointFlow | None,
-                 rec: FrameRecord) -> tuple[Box, float]:
-        """Feedforward correction and drift guard, both on FD detections only; the guard
-        measures the FD centre against ``anchor``, the observer's predicted centre."""
-        box, c_det = det.box, det.confidence
-        if choice is not Choice.FD or rec.held:
-            return box, c_det
-        ff = self.params.feedforward
-        if flow is not None and flow.flow_center is not None:
-            cx = (1 - ff.eta) * box.cx + ff.eta * flow.flow_center[0]
-            cy = (1 - ff.eta) * box.cy + ff.eta * flow.flow_center[1]
-            rec.feedforward, rec.ff_dx, rec.ff_dy = True, cx - box.cx, cy - box.cy
-            box = box.with_center(cx, cy)
-        if self._strays(box, anchor):
-            box, c_det = box.with_center(*anchor), self.params.drift_guard.c_det_override
-            rec.drift_guard = True
-        return box, c_det
-
-    def _settle_state(self, work: np.ndarray, box: Box, choice: Choice, was_lost: bool, state: TrackState,
-                      q_inst: float, rec: FrameRecord) -> Box:
-        """Observer update or coast, FD re-training, recovery; returns the box to report."""
-        p = self.params
-        if state is TrackState.NORMAL:
-            if was_lost:
-                self._restart(work, box, q_inst)
-            elif rec.held or self._holds(work, box, q_inst):
-                assert self.box is not None
-                if p.observer.use_feedback:
-                    self.observer.coast()
-                rec.held = self._doubt = True
-                return self.box
-            else:
-                if p.observer.use_feedback:
-                    self.observer.update(box, reliable=choice is Choice.RD)
-                self._retrain_fd(work, box, choice, q_inst)
-            if q_inst >= p.hysteresis.theta_bad:
-                self._last_good = (self.frame_index, box, self.observer.velocity)
-            if q_inst >= p.hysteresis.theta_good:
-                self.appearance.add(rec.h_k)
-            if p.observer.output_filtered and p.observer.use_feedback:
-                post = self.observer.posterior
-                return box.with_center(post.cx, post.cy).with_diag(post.d)
-            return box
-
-        # LOST: the observer coasts and the recovery looks for the target. The box goes
-        # where the RD's search went, as it would for the RD alone, unless that is an
-        # unproven jump (_holds); the confidence is 0 either way.
+    def _settle_lost(self, work: np.ndarray, last: Box, correction: Correction, detected: Detected, was_lost: bool,
+                     scored: Scored) -> Settled:
+        """LOST: the observer coasts and the recovery looks for the target. The box goes
+        where the RD's search went, as it would for the RD alone, unless that is an
+        unproven jump; the confidence is 0 either way. An RD detection that proves the
+        return ends the loss on its frame, as a recovery's hand-back does."""
+        p, box, terms = self.params, correction.box, scored.terms
         if not was_lost:
-            assert self._last_good is not None
-            frame, last, velocity = self._last_good
-            since = self.frame_index - frame
-            self.loss = LossInfo(frame, last, velocity, q_inst, since,
-                                 self._init_size if p.sweep.use_sweep else None,
-                                 self.appearance.test(self.histogram),
-                                 self.appearance.test(self.histogram, SCREEN_SHARE * self.appearance.ratio))
-            if self.recovery is not None:
-                self.recovery.start(work, self.loss)
-        assert self.loss is not None and self.box is not None
+            self.reacquire.declare(self.recovery, work, self.frame_index, terms.q_inst, p.sweep.use_sweep)
         if p.observer.use_feedback:
             self.observer.coast()
-        out = box
-        if rec.held or self._holds(work, box, q_inst):
-            out = self.box
-            rec.held = self._doubt = True
-        elif was_lost and choice is Choice.RD and self._proves_return(work, box, rec):
-            self._restart(work, box, rec.c_term)
+        held = detected.held or self.jumps.holds(work, box, last, terms.q_inst, p.hysteresis)
+        if held:
+            self.jumps.held()
+        elif (was_lost and detected.choice is Choice.RD
+              and self.reacquire.proves_return(work, box, terms.c_term, p.recovery.accept_min)):
+            self._restart(work, box, terms.c_term)
             self.hysteresis.reset()
-            rec.recovered = True
-            return box
-        if self.recovery is not None:
-            rec.recovery_active = True
-            rec.x, rec.y, rec.w, rec.h = out.as_tuple()
-            found = self.recovery.step(work, rec, self.budget)
-            if found is not None:
-                self._restart(work, found, rec.q_cand)
-                self.hysteresis.reset()
-                rec.recovered = True
-                return found
-        return out
+            return Settled(box, recovered=True)
+        out = last if held else box
+        if self.recovery is None:
+            return Settled(out, held)
+        searched = so_far(self.frame_index, out, correction, detected, terms.q_inst)
+        found = self.recovery.step(work, searched, self.budget)
+        if found is None:
+            return Settled(out, held, recovery=searched)
+        self._restart(work, found, searched.q_cand)
+        self.hysteresis.reset()
+        return Settled(found, held, recovered=True, recovery=searched)
 
-    def _proves_return(self, work: np.ndarray, box: Box, rec: FrameRecord) -> bool:
-        """Whether the loop's own RD search on a LOST frame found the target back as surely
-        as a recovery hand-back must (``Q_cand = clip(c_det/θ_p)`` at least
-        ``accept_min``, and the loss's appearance proof): the loss then ends on this
-        frame. The hysteresis would wait for ``M_good`` good frames, and with the RD on a
-        share of the frames only, that wait kept the track LOST over a visible target for
-        many frames; the proof asks as much of one frame as a hand-over does."""
-        assert self.loss is not None
-        check = self.loss.looks_like_target
-        return rec.c_term >= self.params.recovery.accept_min and (check is None or check(work, box))
-
-    def _holds(self, work: np.ndarray, box: Box, q_inst: float) -> bool:
-        """``hysteresis.prove_jumps``: whether this frame's detection must not move the track.
-        After a bad or held frame, a detection that jumps more than a diagonal from the
-        last box is not followed when it is bad too (a guess elsewhere) or fails the
-        appearance proof (a look-alike the RD found while the target was away). Anything
-        else is followed, as the RD alone would follow it."""
-        p = self.params
-        bad = q_inst < p.hysteresis.theta_bad
-        doubt, self._doubt = self._doubt, bad
-        if not p.hysteresis.prove_jumps:
-            return False
-        assert self.box is not None
-        if not doubt or math.dist(box.center, self.box.center) <= self.box.diag:
-            return False
-        return bad or not self.appearance.test(self.histogram)(work, box)
-
-    def _sweep_step(self, work: np.ndarray, box: Box, own_confidence: float, rec: FrameRecord) -> Box:
+    def _sweep_step(self, work: np.ndarray, settled: Settled, own_confidence: float) -> Swept:
         """The global sweep while LOST, when there is no distracted search to run it on its
         worker, unless the loss just ended; where it finds a clearly better place that
-        passes the appearance proof, tracking restarts there. Returns the box to report.
+        passes the appearance proof, tracking restarts there.
         While NORMAL it does not run: a hand-over from a doubtful but not lost track
         traded a partly right box for a look-alike more often than it found the target
         (``docs/design-choices.md``)."""
-        if self.sweep is None or rec.recovered or self.hysteresis.state is not TrackState.LOST:
-            return box
-        result = self.sweep.step(work, box, own_confidence, self.appearance.test(self.histogram), self.budget)
-        if result is None:
-            return box
-        rec.sweep_active, (rec.sweep_cx, rec.sweep_cy) = True, result.center
-        rec.sweep_side, rec.sweep_score = result.side, result.score
-        if result.found is None:
-            return box
+        box = settled.box
+        if settled.recovered or self.hysteresis.state is not TrackState.LOST:
+            return Swept(box)
+        result = self.reacquire.sweep_step(work, box, own_confidence, self.budget)
+        if result is None or result.found is None:
+            return Swept(box, result)
         self._restart(work, result.found, result.q_cand)
         self.hysteresis.reset()
-        rec.swept = True
-        return result.found
+        return Swept(result.found, result, swept=True)
 
     def _restart(self, work: np.ndarray, box: Box, quality: float) -> None:
         """Tracking resumes at ``box`` (state back to NORMAL or a recovery hand-back),
         confirmed with ``quality``: FD re-initialised there, observer reset, points taken
         afresh, ``Q_t`` restarted from ``quality``."""
-        self._fd_pending = None
         self._rd_vouch = 1.0
-        self.fd.update(work, box, rate=1.0)
-        if self.sweep is not None:
-            self.sweep.stop()
+        self.fd_training.restart(self.fd, work, box)
+        self.reacquire.resume(self.recovery, self.frame_index, box)
         self.observer.reset(box)
-        self._last_good = (self.frame_index, box, (0.0, 0.0))
-        self._doubt = False
-        self._rd_frame = self.frame_index
-        self._reset_points(work, box, self.frame_index)
+        self.jumps.reset()
+        self.detection.reset(self.frame_index)
+        self.cadence.reset(self.points, work, box, self.frame_index)
         self.quality.restart(quality)
         self.switch.reset()
-        if self.recovery is not None:
-            self.recovery.stop()
-        self.loss = None
-
-    def _reset_points(self, work: np.ndarray, box: Box, frame_index: int) -> None:
-        """Fresh feature points on ``box``, with neutral retention terms until they run."""
-        self.points.reset(work, box)
-        self._ff_frame, self._retention, self._ff_box = frame_index, (1.0, 0.0), box
-
-    def _retrain_fd(self, work: np.ndarray, box: Box, choice: Choice, q_inst: float) -> None:
-        """FD re-training from RD results. A full re-initialisation (rate 1) only matters
-        for the last RD frame before the FD runs again, so it is deferred until then
-        (:meth:`_fd_ready`): when the RD runs on every frame, the FD is not trained at
-        all. Blending rates must be applied on every RD frame. A bad RD frame
-        (``Q_inst < θ_bad``: the RD itself did not find the target) teaches the FD
-        nothing: trained there, the FD learns the background where the target was
-        hidden, finds it again with full confidence on every following frame, and no
-        doubt ever calls the RD back; untrained, it keeps the target's template and
-        doubts itself until the target is back."""
-        sw = self.params.switching
-        if choice is Choice.RD and q_inst < self.params.hysteresis.theta_bad:
-            return
-        if choice is Choice.RD:
-            if sw.fd_retrain_rate >= 1.0:
-                self._fd_pending = (work, box)
-            else:
-                self._fd_ready()
-                self.fd.update(work, box, rate=sw.fd_retrain_rate)
-        elif sw.fd_self_update_rate > 0:
-            self.fd.update(work, box, rate=sw.fd_self_update_rate)
-        elif sw.mode == "fd-only":
-            self.fd.update(work, box)
-
-    def _fd_ready(self) -> None:
-        """Apply a deferred re-initialisation before the FD is used (or blended)."""
-        if self._fd_pending is not None:
-            self.fd.update(*self._fd_pending, rate=1.0)
-            self._fd_pending = None
-
-    def _seed_times(self, work: np.ndarray, box: Box) -> None:
-        """Time RD and FD calls at the init box, so the first schedule is informed (and a
-        modelled clock without a cost for a detector can freeze one). The first call of
-        each pays for the inference session's warm-up and would make the RD look slower
-        than it is, so it is not timed; the median of the next three counts."""
-        for choice, detector in ((Choice.RD, self.rd), (Choice.FD, self.fd)):
-            detector.detect(work, box.center, box.size)
-            times = []
-            for _ in range(SEED_CALLS):
-                t = time.perf_counter()
-                detector.detect(work, box.center, box.size)
-                times.append(time.perf_counter() - t)
-                self.clock.seed(choice, times[-1])
-            rd_calls, fd_calls = (1, 0) if choice is Choice.RD else (0, 1)
-            self.switch.observe(rd_calls, self.clock.step_seconds(rd_calls, fd_calls, sorted(times)[len(times) // 2]))
-
-    def _work(self, frame: Frame) -> np.ndarray:
-        if self.scale == 1.0:
-            return frame
-        h, w = frame.shape[:2]
-        size = (max(1, int(round(w * self.scale))), max(1, int(round(h * self.scale))))
-        return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
 
 
-SCREEN_SHARE = 0.5
-"""The share of the hand-over's appearance proof a recovery candidate must show before
-the RD is called on it: a centroid's box is placed less exactly than the RD's, so the
-screen asks half as much of it as the proof asks of the RD's box."""
+def _correct(detected: Detected, anchor: tuple[float, float], flow: PointFlow | None, params: HCLTParams) -> Correction:
+    """Feedforward correction and drift guard, both on FD detections only: the box moves
+    ``η`` of the way to where the point flow says the target went, and a box that still
+    strays from ``anchor``, the observer's predicted centre, is put there with the guard's
+    low confidence."""
+    box, c_det = detected.detection.box, detected.detection.confidence
+    if detected.choice is not Choice.FD or detected.held:
+        return Correction(box, c_det)
+    ff = params.feedforward
+    shift = None
+    if flow is not None and flow.flow_center is not None:
+        cx = (1 - ff.eta) * box.cx + ff.eta * flow.flow_center[0]
+        cy = (1 - ff.eta) * box.cy + ff.eta * flow.flow_center[1]
+        shift = (cx - box.cx, cy - box.cy)
+        box = box.with_center(cx, cy)
+    if strays(box, anchor, params):
+        return Correction(box.with_center(*anchor), params.drift_guard.c_det_override, shift, True)
+    return Correction(box, c_det, shift)
 
-SEED_CALLS = 3
-"""Timed calls of each detector at init (after one untimed warm-up call)."""
 
-
-def _scale_box(box: Box, s: float) -> Box:
-    return box if s == 1.0 else Box(box.x * s, box.y * s, box.w * s, box.h * s)
+def _search_center(center: tuple[float, float], v_cam: np.ndarray | None, dt: float, prior: ObserverState | None,
+                   gain: float, frame: np.ndarray) -> tuple[float, float]:
+    """Where the camera moved ``center`` (measured on the background, so it carries none
+    of the detector's own drift), then ``gain`` of the way on to the observer's predicted
+    centre, ``prior``; inside the frame."""
+    base = center
+    if v_cam is not None:
+        base = (base[0] + float(v_cam[0]) * dt, base[1] + float(v_cam[1]) * dt)
+    if prior is not None:
+        base = (base[0] + gain * (prior.cx - base[0]), base[1] + gain * (prior.cy - base[1]))
+    return _clamp_center(base, frame)
 
 
 def _clamp_center(center: tuple[float, float], frame: np.ndarray) -> tuple[float, float]:
     h, w = frame.shape[:2]
     return min(max(center[0], 0.0), float(w)), min(max(center[1], 0.0), float(h))
-
-
-def _ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1000.0
