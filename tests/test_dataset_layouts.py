@@ -5,11 +5,10 @@ evaluated by ``hclt eval``."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from hclt_process import hclt_here
 
 from hclt_cli.errors import DatasetError
 from hclt_cli.eval.datasets import discover, load_sequence
@@ -87,9 +86,8 @@ def test_layouts_mix_below_one_root(tmp_path, data_root):
 @pytest.mark.slow
 def test_hclt_eval_scores_a_lasot_root_with_its_absent_frames(tmp_path, data_root, model_dir):
     lasot_sequence(tmp_path / "data", data_root, occluded={12, 13, 14}, out_of_view=set())
-    result = subprocess.run([sys.executable, "-m", "hclt_cli", "eval", "--root", str(tmp_path / "data"),
-                             "--dataset", "LaSOT", "--trackers", "kcf", "--results", str(tmp_path / "results"),
-                             "--longterm", "--model-dir", str(model_dir)], capture_output=True, text=True, timeout=300)
+    result = hclt_here("eval", "--root", str(tmp_path / "data"), "--dataset", "LaSOT", "--trackers", "kcf",
+                       "--results", str(tmp_path / "results"), "--longterm", "--model-dir", str(model_dir))
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "results" / "lasot" / "report.json").read_text())
     scored = report["trackers"]["kcf"]["sequences"]

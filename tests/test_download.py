@@ -308,7 +308,7 @@ def test_hand_converted_model_cannot_be_pulled(store: ModelStore) -> None:
 
 
 def hclt(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    return hclt_process.hclt(*args, env=env, clean=True, timeout=60)
+    return hclt_process.hclt_here(*args, env=env, clean=True)
 
 
 def test_cli_pull_downloads_and_verifies(

@@ -20,7 +20,8 @@ pytestmark = pytest.mark.slow
 
 
 def hclt(*args: str) -> subprocess.CompletedProcess[str]:
-    return hclt_process.hclt(*args, timeout=600)
+    """In this process: nothing here but the SIGTERM test needs a process of its own."""
+    return hclt_process.hclt_here(*args)
 
 
 @pytest.fixture()

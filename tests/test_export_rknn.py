@@ -71,7 +71,7 @@ def frames_dir(data_root: Path, tmp_path: Path) -> Path:
 
 def hclt_subprocess(*args: str, model_dir: Path) -> subprocess.CompletedProcess[str]:
     env = {"HCLT_MODEL_DIR": str(model_dir), "HCLT_CACHE_DIR": str(model_dir / ".cache")}
-    return hclt_process.hclt("models", *args, env=env, clean=True, timeout=60)
+    return hclt_process.hclt_here("models", *args, env=env, clean=True)
 
 
 def test_without_the_toolkit_the_command_says_how_to_get_it(models: Path):

@@ -1,6 +1,7 @@
 """``hclt models list / verify / path`` end to end, on the real manifest and the real
-weights in ``HCLT_MODEL_DIR`` (../shared/models), run as a user runs them: a subprocess,
-so that exit codes and "one line on stderr, no traceback" are what is tested."""
+weights in ``HCLT_MODEL_DIR`` (../shared/models), through the console script's own edge
+in this process (``hclt_process.hclt_here``), so that exit codes and "one line on stderr,
+no traceback" are what is tested; nothing here needs a process of its own."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ def hclt(*args: str, model_dir: Path | None, cache_dir: Path) -> subprocess.Comp
     env = {"HCLT_CACHE_DIR": str(cache_dir), "COLUMNS": "200"}
     if model_dir is not None:
         env["HCLT_MODEL_DIR"] = str(model_dir)
-    return hclt_process.hclt("models", *args, env=env, clean=True, timeout=60)
+    return hclt_process.hclt_here("models", *args, env=env, clean=True)
 
 
 def assert_one_line_error(result: subprocess.CompletedProcess[str], *fragments: str) -> None:

@@ -5,15 +5,13 @@ converted model from a mirror."""
 from __future__ import annotations
 
 import hashlib
-import os
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
 import pytest
+from hclt_process import hclt_here
 
 from hclt_cli.export.ncnn import ConversionError, TensorIO, convert, convert_files
 from hclt_cli.modelstore import ModelStore
@@ -148,10 +146,8 @@ def test_pull_downloads_the_sources_and_converts_them(model_dir, tmp_path):
 def test_a_corrupt_source_fails_the_pull_in_one_line_with_nothing_converted(model_dir, tmp_path):
     with FileServer() as server:
         _mirror(server, model_dir, corrupt="ncnn/lightfc_score.ncnn.bin")
-        env = {k: v for k, v in os.environ.items() if not k.startswith("HCLT_")}
-        env.update(HCLT_CACHE_DIR=str(tmp_path / "cache"), HCLT_MODEL_MIRROR=server.url)
-        result = subprocess.run([sys.executable, "-m", "hclt_cli", "models", "pull", "lightfc_fp32"],
-                                env=env, capture_output=True, text=True, timeout=120)
+        result = hclt_here("models", "pull", "lightfc_fp32", clean=True,
+                           env={"HCLT_CACHE_DIR": str(tmp_path / "cache"), "HCLT_MODEL_MIRROR": server.url})
     assert result.returncode != 0 and "Traceback" not in result.stderr
     assert result.stderr.startswith("hclt: error: ") and result.stderr.count("\n") == 1, result.stderr
     assert "lightfc_score.ncnn.bin" in result.stderr

@@ -46,7 +46,7 @@ COMMON = {"capture", "observer", "RD crop", RD_INFERENCE, "RD post-processing", 
 
 
 def hclt(*args: str) -> subprocess.CompletedProcess[str]:
-    return hclt_process.hclt(*args)
+    return hclt_process.hclt_here(*args)
 
 
 def profile_run(tmp_path: Path, model_dir: Path, *args: str) -> tuple[dict, str]:

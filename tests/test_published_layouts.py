@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from hclt_process import hclt_here
 
 from hclt_cli.errors import DatasetError
 from hclt_cli.eval.datasets import discover, load_sequence
@@ -147,10 +146,8 @@ def test_trackingnet_train_splits_are_read_and_test_is_refused(tmp_path, data_ro
 @pytest.mark.slow
 def test_hclt_eval_scores_the_uav123_pieces(tmp_path, data_root, model_dir):
     uav123_download(tmp_path / "data", data_root)
-    result = subprocess.run([sys.executable, "-m", "hclt_cli", "eval", "--root", str(tmp_path / "data"),
-                             "--dataset", "UAV123", "--trackers", "kcf", "--results", str(tmp_path / "results"),
-                             "--no-plots", "--model-dir", str(model_dir)], capture_output=True, text=True,
-                            timeout=300)
+    result = hclt_here("eval", "--root", str(tmp_path / "data"), "--dataset", "UAV123", "--trackers", "kcf",
+                       "--results", str(tmp_path / "results"), "--no-plots", "--model-dir", str(model_dir))
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "results" / "uav123" / "report.json").read_text())
     scored = report["trackers"]["kcf"]["sequences"]

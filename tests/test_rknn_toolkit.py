@@ -37,7 +37,7 @@ def converted(model_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> tupl
         shutil.copyfile(model_dir / "nanotrack_v2" / name, models / "nanotrack_v2" / name)
     env = {"HCLT_MODEL_DIR": str(models), "HCLT_CACHE_DIR": str(models / ".cache"),
            "HCLT_RKNN_TOOLKIT": str(venv), "COLUMNS": "200"}
-    result = hclt_process.hclt("models", "export-rknn", "nanotrack_v2", env=env, clean=True, timeout=300)
+    result = hclt_process.hclt_here("models", "export-rknn", "nanotrack_v2", env=env, clean=True)
     assert result.returncode == 0, result.stderr
     return models, venv, result.stdout
 

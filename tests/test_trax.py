@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import trax
 import trax.client
+from hclt_process import hclt_here
 
 from hclt_cli.api import TrackerHandle
 from hclt_cli.eval.datasets import load_sequence, read_frame
@@ -64,17 +65,14 @@ def test_the_trax_client_gets_the_boxes_and_confidences_hclt_tracks(data_root, m
         assert 0.0 <= float(properties["confidence"]) <= 1.0
 
 
-def test_without_a_trax_client_it_says_how_it_is_started(model_dir):
-    done = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--model-dir", str(model_dir)],
-                          capture_output=True, text=True, env={k: v for k, v in os.environ.items() if k != "TRAX"},
-                          timeout=60)
+def test_without_a_trax_client_it_says_how_it_is_started(model_dir, monkeypatch):
+    monkeypatch.delenv("TRAX", raising=False)
+    done = hclt_here("trax", "--model-dir", str(model_dir))
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "hclt trax --ini" in done.stderr
 
 
 def test_an_unknown_tracker_is_one_line_before_the_handshake(model_dir):
-    done = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", "nosuch", "--model-dir",
-                           str(model_dir)], capture_output=True, text=True, env={**os.environ, "TRAX": "1"},
-                          timeout=60)
+    done = hclt_here("trax", "--tracker", "nosuch", "--model-dir", str(model_dir), env={"TRAX": "1"})
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "unknown tracker 'nosuch'" in done.stderr
     assert "@@TRAX" not in done.stdout
 
@@ -186,9 +184,9 @@ def _workspace(root: Path, data_root: Path, model_dir: Path, stack: str = STACK,
     (root / "sequences" / "list.txt").write_text("\n".join(names) + "\n")
     (root / "stack.yaml").write_text(stack)
     (root / "config.yaml").write_text("registry:\n- ./trackers.ini\nstack: ./stack.yaml\n")
-    ini = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER, "--model-dir",
-                          str(model_dir), "--param", "recovery.worker=inline", "--ini", "hclt"],
-                         capture_output=True, text=True, check=True)
+    ini = hclt_here("trax", "--tracker", TRACKER, "--model-dir", str(model_dir), "--param", "recovery.worker=inline",
+                    "--ini", "hclt")
+    assert ini.returncode == 0 and ini.stderr == "", ini.stderr
     (root / "trackers.ini").write_text(ini.stdout)
     return root
 
