@@ -32,6 +32,10 @@ def hclt(*args: str, env: dict[str, str] | None = None, **kw) -> subprocess.Comp
     return hclt_process.hclt(*args, env=env, **kw)
 
 
+here = hclt_process.hclt_here
+"""``hclt ARGS`` in this process (``hclt_process``): for every run whose exit is not a signal's."""
+
+
 def hclt_here(*args: str) -> tuple[int, str]:
     """(exit status, stderr) of ``hclt ARGS`` run in this process, through the same entry
     point: for input refused before tracking starts, where a process per case would
@@ -68,7 +72,7 @@ def mean_iou(rows: list[dict[str, str]], gt: tuple[Box | None, ...]) -> float:
 def test_tracks_an_otb_folder_with_every_output(tmp_path, data_root, model_dir):
     seq = load_sequence(data_root / "otb" / "Crossing")
     out = tmp_path / "run"
-    result = hclt("track", str(seq.path), "--init-from", str(seq.path / "groundtruth_rect.txt"),
+    result = here("track", str(seq.path), "--init-from", str(seq.path / "groundtruth_rect.txt"),
                   "--out", str(out), "--model-dir", str(model_dir))
     assert result.returncode == 0, result.stderr
     rows = csv_rows(out / "track.csv")
@@ -120,7 +124,7 @@ def test_outputs_written_on_threads_are_those_written_inline(tmp_path, data_root
     runs = {}
     for mode in ("threads", "inline"):
         out = tmp_path / mode
-        result = hclt("track", str(seq.path), "--init-from", str(seq.path / "groundtruth_rect.txt"),
+        result = here("track", str(seq.path), "--init-from", str(seq.path / "groundtruth_rect.txt"),
                       "--out", str(out), "--model-dir", str(model_dir), *(["--inline-io"] if mode == "inline" else []))
         assert result.returncode == 0, result.stderr
         runs[mode] = _outputs(out)
@@ -145,7 +149,7 @@ def test_tracks_an_mp4_made_from_a_sequence(tmp_path, data_root, model_dir):
     writer.release()
     box = seq.init_box
     out = tmp_path / "run"
-    result = hclt("track", str(clip), "--init", f"{box.x},{box.y},{box.w},{box.h}", "--out", str(out),
+    result = here("track", str(clip), "--init", f"{box.x},{box.y},{box.w},{box.h}", "--out", str(out),
                   "--model-dir", str(model_dir), "--rd-share", "0.33", "--no-mcap")
     assert result.returncode == 0, result.stderr
     assert not (out / "track.mcap").exists()
@@ -164,7 +168,7 @@ def test_a_realtime_run_from_a_ground_truth_is_scored_with_its_missed_frames(tmp
     from hclt_cli.eval.metrics import sequence_metrics
 
     out, gt_file = tmp_path / "run", sample_dir / "synthetic" / "groundtruth_rect.txt"
-    result = hclt("track", str(sample_dir / "synthetic" / "clip.mp4"), "--init-from", str(gt_file), "--realtime",
+    result = here("track", str(sample_dir / "synthetic" / "clip.mp4"), "--init-from", str(gt_file), "--realtime",
                   "--out", str(out), "--model-dir", str(model_dir), "--no-video", "--no-mcap", "--max-frames", "45")
     assert result.returncode == 0, result.stderr
     rows = csv_rows(out / "track.csv")
@@ -235,7 +239,7 @@ def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_ro
         (folder / f"{index:04d}.jpg").write_bytes(frame.read_bytes())
     (folder / "0007.jpg").write_bytes(b"\xff\xd8 not really a jpeg")
     out = tmp_path / "run"
-    result = hclt("track", str(folder), "--init", ",".join(f"{v:g}" for v in seq.init_box.as_tuple()), "--out", str(out),
+    result = here("track", str(folder), "--init", ",".join(f"{v:g}" for v in seq.init_box.as_tuple()), "--out", str(out),
                   "--model-dir", str(model_dir))
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and lines[-1].startswith("hclt: error:"), result.stderr
@@ -306,9 +310,11 @@ def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_r
                              "--mcap-images", "5", "--model-dir", str(model_dir)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     csv_path = out / "track.csv"
+    seen = 0  # rows written before the first Ctrl-C
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        if csv_path.exists() and len(csv_path.read_text().splitlines()) > 60:
+        seen = len(csv_path.read_text().splitlines()) - 1 if csv_path.exists() else 0
+        if seen >= 60:
             break
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
@@ -322,7 +328,7 @@ def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_r
     rows = csv_rows(csv_path)
     expected = {"stopped by SIGINT"} | ({"interrupted (Ctrl-C pressed twice)"} if second_after_s else set())
     assert report["end_reason"] in expected
-    assert 60 < len(rows) < len(seq.frames)
+    assert 60 <= seen <= len(rows) < len(seq.frames)  # nothing written is lost; the run did not finish
     assert len(rows) == report["frames"] == video_frames(out / "track.mp4")
     with mcap_path.open("rb") as f:
         reader = make_reader(f, validate_crcs=True)
@@ -342,7 +348,7 @@ def test_a_full_disk_is_one_line_and_the_run_is_labelled_failed(full, tmp_path, 
     out.mkdir()
     (out / full).symlink_to("/dev/full")
     clip = sample_dir / "synthetic"
-    result = hclt("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"),
+    result = here("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"),
                   "--out", str(out), "--model-dir", str(model_dir))
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
@@ -409,7 +415,7 @@ def test_mcap_images_as_jpeg_every_nth_or_none(choice, jpegs, tmp_path, sample_d
     N-th of them, ``off`` none; annotations and state are logged for every frame."""
     clip = sample_dir / "synthetic"
     out = tmp_path / "run"
-    result = hclt("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"), "--out",
+    result = here("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"), "--out",
                   str(out), "--model-dir", str(model_dir), "--max-frames", "12", "--mcap-images", choice)
     assert result.returncode == 0, result.stderr
     with (out / "track.mcap").open("rb") as f:
@@ -495,7 +501,7 @@ def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(mcap_
     assert start is not None
     other = Box(20, 120, 40, 40)
     out = tmp_path / "run"
-    result = hclt("track", str(seq.frames[0].parent), "--init", ",".join(f"{v:g}" for v in start.as_tuple()),
+    result = here("track", str(seq.frames[0].parent), "--init", ",".join(f"{v:g}" for v in start.as_tuple()),
                   "--init", "20,120,40,40", "--max-frames", "20", "--out", str(out), "--model-dir", str(model_dir),
                   "--mcap-images", mcap_images)
     assert result.returncode == 0, result.stderr
