@@ -19,10 +19,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hclt_process import hclt_here
+from short_sequences import cut_root
 
 pytestmark = pytest.mark.slow
 
 SEQUENCES = "uav123_wakeboard7,uav123_person9,dtb70_Surfing06,Crossing"
+FRAMES = 40
+"""Of each sequence: what is tested is how jobs, trials and signals are handled, not the
+sequences (uav123_person9's first 40 frames keep its absence, frames 17-28)."""
 TRACKERS = "kcf,hclt:vittrack"
 TRIALS = 40
 """Points of the stopped search's grid: far more than finish before the signal (a trial
@@ -49,8 +54,14 @@ def ray_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str,
         cluster.wait(timeout=120)
 
 
-def _eval(results: Path, data_root: Path, model_dir: Path, env: dict[str, str], *extra: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
+@pytest.fixture(scope="module")
+def short_root(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> Path:
+    """The four sequences, their first :data:`FRAMES` frames each (links to the shared ones)."""
+    return cut_root(data_root, SEQUENCES.split(","), tmp_path_factory.mktemp("short"), FRAMES)
+
+
+def _eval(results: Path, root: Path, model_dir: Path, env: dict[str, str], *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "hclt_cli", "eval", "--root", str(root), "--sequences",
                              SEQUENCES, "--trackers", TRACKERS, "--results", str(results), "--model-dir",
                              str(model_dir), "--no-plots", *extra], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -62,10 +73,10 @@ def _result_files(results: Path) -> dict[str, bytes]:
             if p.is_file() and not p.name.endswith("_time.txt") and p.name != "report.json"}
 
 
-def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_cluster, tmp_path, data_root, model_dir):
+def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_cluster, tmp_path, short_root, model_dir):
     address, env, _ = ray_cluster
     out = tmp_path / "tune"
-    done = subprocess.run([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
+    done = subprocess.run([sys.executable, "-m", "hclt_cli", "tune", "--root", str(short_root), "--sequences",
                            "uav123_wakeboard7", "--rd", "vittrack", "--grid", "switching.agree_iou=0.7,0.8,0.9",
                            "--grid", "max_fd_run=2,5,10", "--address", address, "--out", str(out), "--model-dir",
                            str(model_dir)], env=env, capture_output=True, text=True, timeout=600)
@@ -76,10 +87,9 @@ def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_clus
     assert len((out / "trials.csv").read_text().splitlines()) == 1 + 9
     assert (out / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     best = max(trials["trials"], key=lambda t: t["auc"])
-    again = subprocess.run([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
-                            "uav123_wakeboard7", "--trackers", "hclt:vittrack", "--device",
-                            str(out / "best.toml"), "--results", str(tmp_path / "eval"), "--no-plots",
-                            "--model-dir", str(model_dir)], env=env, capture_output=True, text=True, timeout=600)
+    again = hclt_here("eval", "--root", str(short_root), "--sequences", "uav123_wakeboard7", "--trackers",
+                      "hclt:vittrack", "--device", str(out / "best.toml"), "--results", str(tmp_path / "eval"),
+                      "--no-plots", "--model-dir", str(model_dir))
     assert again.returncode == 0, again.stderr
     report = json.loads((tmp_path / "eval" / "otb" / "report.json").read_text())
     assert report["trackers"]["hclt:vittrack"]["sequence_mean"]["auc"] == pytest.approx(best["auc"], abs=1e-9)
@@ -132,7 +142,7 @@ def _first_trial_done(out: Path, proc: subprocess.Popen[str]) -> None:
     pytest.fail(f"no trial finished (exit status {proc.poll()})")
 
 
-def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_path, data_root, model_dir):
+def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_path, short_root, model_dir):
     """Once a trial is done: exit 130, every finished trial written (the unfinished ones
     raised KeyError), no traceback. SIGTERM takes the same way out (exit 143); its
     native stack dump is the local instance's test below."""
@@ -140,7 +150,7 @@ def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_p
     out = tmp_path / "tune"
     grid = ",".join(f"{0.50 + 0.01 * i:.2f}" for i in range(TRIALS))
     with (tmp_path / "stderr").open("w") as stderr_file:
-        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
+        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "tune", "--root", str(short_root), "--sequences",
                                  "uav123_wakeboard7", "--rd", "nanotrack-v2", "--grid", f"switching.agree_iou={grid}",
                                  "--address", address, "--out", str(out), "--model-dir", str(model_dir)], env=env,
                                 stdout=subprocess.PIPE, stderr=stderr_file, text=True)
@@ -160,14 +170,14 @@ def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_p
     assert (out / "best.toml").is_file()
 
 
-def test_a_local_ray_instance_stays_on_loopback_and_sigterm_ends_the_evaluation(tmp_path, data_root, model_dir):
+def test_a_local_ray_instance_stays_on_loopback_and_sigterm_ends_the_evaluation(tmp_path, short_root, model_dir):
     """Ray's node and every socket it listens on are on 127.0.0.1; SIGTERM then ends the
     evaluation with 143 and one line, without Ray's SIGTERM exit (15) or its native stack
     dump, and what it kept is whole."""
     results = tmp_path / "results"
     env = {**os.environ, "HOME": str(tmp_path), "RAY_USAGE_STATS_ENABLED": "0"}
     with (tmp_path / "stderr").open("w") as stderr_file:
-        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
+        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "eval", "--root", str(short_root), "--sequences",
                                  SEQUENCES, "--trackers", TRACKERS, "--results", str(results), "--model-dir",
                                  str(model_dir), "--no-plots", "--engine", "ray", "--jobs", "1"], env=env,
                                 stdout=subprocess.PIPE, stderr=stderr_file, text=True)
@@ -188,18 +198,18 @@ def test_a_local_ray_instance_stays_on_loopback_and_sigterm_ends_the_evaluation(
 
 
 def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(
-        ray_cluster, tmp_path, data_root, model_dir):
+        ray_cluster, tmp_path, short_root, model_dir):
     address, env, raylet = ray_cluster
-    local = _eval(tmp_path / "local", data_root, model_dir, env, "--jobs", "1")
-    _, stderr = local.communicate(timeout=600)
-    assert local.returncode == 0, stderr
+    local = hclt_here("eval", "--root", str(short_root), "--sequences", SEQUENCES, "--trackers", TRACKERS,
+                      "--results", str(tmp_path / "local"), "--model-dir", str(model_dir), "--no-plots", "--jobs", "1")
+    assert local.returncode == 0, local.stderr
     expected = _result_files(tmp_path / "local")
     # boxes per pair, records per hybrid sequence, a config and an (empty) lock per tracker
     assert len(expected) == 2 * 4 + 4 + 2 * 2
 
     # The worker node is killed once the first result is in, with both nodes still busy:
     # its job is retried on the head, and nothing it had done is lost or counted twice.
-    cut = _eval(tmp_path / "cut", data_root, model_dir, env, "--engine", "ray", "--address", address)
+    cut = _eval(tmp_path / "cut", short_root, model_dir, env, "--engine", "ray", "--address", address)
     deadline = time.monotonic() + 300
     while not any((tmp_path / "cut").rglob("*.txt")) and time.monotonic() < deadline and cut.poll() is None:
         time.sleep(0.1)
