@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from hclt_process import hclt_here
+from short_sequences import cut_root
 
 from hclt_cli.eval.datasets import load_sequence
 
@@ -25,12 +27,14 @@ TRACKERS = [
 ]
 
 
-def _eval(results: Path, data_root: Path, model_dir: Path, *, sequences: str = "Crossing,book",
-          trackers: list[str] = TRACKERS, env: dict[str, str] | None = None) -> None:
-    args = [sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences", sequences,
-            "--trackers", ",".join(trackers), "--results", str(results), "--model-dir", str(model_dir),
-            "--no-plots", "--jobs", "2"]
-    done = subprocess.run(args, capture_output=True, text=True, env=env or dict(os.environ), timeout=600)
+FRAMES = 60
+"""Of Crossing and book: enough for the speed rule to schedule FD frames on book."""
+
+
+def _eval(results: Path, root: Path, model_dir: Path) -> None:
+    """``hclt eval --jobs 2`` (two worker processes, as a user's evaluation on two cores)."""
+    done = hclt_here("eval", "--root", str(root), "--trackers", ",".join(TRACKERS), "--results", str(results),
+                     "--model-dir", str(model_dir), "--no-plots", "--jobs", "2")
     assert done.returncode == 0, done.stderr
 
 
@@ -55,10 +59,11 @@ def _burn() -> subprocess.Popen[bytes]:
 
 def test_an_evaluation_on_a_busy_machine_gives_the_same_files(tmp_path, data_root, model_dir):
     idle, busy = tmp_path / "idle", tmp_path / "busy"
-    _eval(idle, data_root, model_dir)
+    root = cut_root(data_root, ["Crossing", "book"], tmp_path / "data", FRAMES)
+    _eval(idle, root, model_dir)
     burner = _burn()
     try:
-        _eval(busy, data_root, model_dir)
+        _eval(busy, root, model_dir)
     finally:
         burner.kill()
         burner.wait()
