@@ -14,6 +14,7 @@ from pathlib import Path
 
 import hclt_process
 import pytest
+from short_sequences import cut_root
 from strict_json import load_strict
 
 pytestmark = pytest.mark.slow
@@ -140,11 +141,14 @@ def test_a_change_to_the_loop_invalidates_stored_results(tmp_path, small_root, m
 
 
 def test_sigterm_keeps_the_finished_sequences_and_the_rerun_does_the_rest(tmp_path, data_root, model_dir):
+    """Five sequences of 60 frames: each job lasts several polling intervals, so the
+    signal sent once the first result is in lands before the last one is done."""
+    root = cut_root(data_root, ["Crossing", "Girl", "Biker", "bag", "book"], tmp_path / "data", 60)
     results = tmp_path / "results"
-    args = [sys.executable, "-m", "hclt_cli", "eval", "--root", str(data_root), "--sequences",
-            "Crossing,Girl,Biker,bag,book", "--trackers", "vittrack", "--results", str(results),
+    args = ["eval", "--root", str(root), "--trackers", "vittrack", "--results", str(results),
             "--model-dir", str(model_dir), "--no-plots", "--jobs", "1"]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ))
     tracker_dir = results / "otb" / "vittrack"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(tracker_dir.glob("*_time.txt")):
@@ -156,6 +160,6 @@ def test_sigterm_keeps_the_finished_sequences_and_the_rerun_does_the_rest(tmp_pa
     assert "Traceback" not in stderr
     kept = sorted(p.name.removesuffix("_time.txt") for p in tracker_dir.glob("*_time.txt"))
     assert 1 <= len(kept) < 5, kept  # some finished, not all
-    again = subprocess.run(args, capture_output=True, text=True, env=dict(os.environ), timeout=600)
+    again = hclt(*args)  # no signal: in this process
     assert again.returncode == 0, again.stderr
     assert f"{len(kept)} runs cached, {5 - len(kept)} to run" in again.stdout + again.stderr
