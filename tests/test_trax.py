@@ -123,18 +123,20 @@ def test_a_client_gone_mid_session_is_one_line_and_a_clean_exit(data_root):
 
 STACK = """title: hclt in the VOT toolkit
 experiments:
-  baseline:
-    type: unsupervised
-    repetitions: 1
-  longterm:
+  unsupervised:
     type: unsupervised
     repetitions: 1
     analyses:
+      - type: average_accuracy
+        name: average_accuracy
       - type: average_tpr
         name: average_tpr
       - type: pr_curve
       - type: f_curve
 """
+"""One run of each sequence (the toolkit starts a server per run) that both a short-term
+analysis (VOT's unsupervised average accuracy) and the long-term ones, which read the
+confidence, analyse."""
 
 READ_RESULTS = """
 import json, sys
@@ -205,19 +207,20 @@ def test_the_vot_toolkit_tests_evaluates_and_analyses_hclt(tmp_path, data_root, 
     run("evaluate", "--workspace", str(workspace), "hclt")
     run("analysis", "--workspace", str(workspace), "--format", "json", "--name", "hclt", "hclt")
     report = json.loads((workspace / "analysis" / "hclt.json").read_text())
-    assert "hclt" in json.dumps(report)
+    accuracy, (precision_recall_f,), *_ = report["results"]["unsupervised"]["results"]
+    assert 0 < accuracy[0][0] <= 1  # the short-term analysis: the boxes' mean overlap
+    assert len(precision_recall_f) == 3 and all(0 <= v <= 1 for v in precision_recall_f)  # the long-term one's
     stored = json.loads(subprocess.run([str(vot.parent / "python"), "-c", READ_RESULTS, str(workspace)],
                                        capture_output=True, text=True, check=True).stdout)
     for name, source, layout in (("Crossing", data_root / "otb" / "Crossing", "otb"),
                                  ("bag", data_root / "vot" / "bag", "vot")):
         seq = load_sequence(source, dataset=layout)
         expected = _expected(list(seq.frames[:FRAMES]), _toolkit_box(seq.init_box.as_tuple(), layout), model_dir)[1:]
-        for experiment in ("baseline", "longterm"):
-            got = [value for box in stored[f"{experiment}/{name}"] for value in box]
-            assert got == pytest.approx([v for box in expected for v in box], abs=1e-3)  # hclt's boxes, stored
-            folder = workspace / "results" / "hclt" / experiment / name
-            confidence = (folder / f"{name}_001_confidence.value").read_text().split()
-            assert len(confidence) == FRAMES and all(0.0 <= float(c) <= 1.0 for c in confidence)
+        got = [value for box in stored[f"unsupervised/{name}"] for value in box]
+        assert got == pytest.approx([v for box in expected for v in box], abs=1e-3)  # hclt's boxes, stored
+        folder = workspace / "results" / "hclt" / "unsupervised" / name
+        confidence = (folder / f"{name}_001_confidence.value").read_text().split()
+        assert len(confidence) == FRAMES and all(0.0 <= float(c) <= 1.0 for c in confidence)
 
 
 REALTIME_STACK = """title: hclt in the VOT toolkit's real-time experiment
