@@ -65,6 +65,37 @@ def test_the_trax_client_gets_the_boxes_and_confidences_hclt_tracks(data_root, m
         assert 0.0 <= float(properties["confidence"]) <= 1.0
 
 
+def test_the_served_tracker_gives_the_same_boxes_however_long_its_steps_take(data_root, model_dir, monkeypatch):
+    """The VOT toolkit compares the boxes it stores, so ``hclt trax`` schedules on the
+    modelled clock: with every step timed as if the machine were many times slower, the
+    boxes are the same to the last bit. On the measured clock (its opt-in) they are not,
+    which shows that the slowdown reaches the schedule."""
+    import time
+
+    from hclt_cli.cli.trax_cmd import open_tracker
+
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    frames = [read_frame(f) for f in seq.frames[:FRAMES]]
+
+    def boxes(clock: str) -> list[tuple[float, ...]]:
+        params = {"recovery.worker": "inline", "switching.clock": clock}
+        with open_tracker(TRACKER, "pc", params, model_dir) as handle:
+            out = [handle.init(frames[0], seq.init_box.as_tuple()).box.as_tuple()]
+            return out + [handle.update(frame).box.as_tuple() for frame in frames[1:]]
+
+    idle = {clock: boxes(clock) for clock in ("auto", "measured")}
+    now = [0.0]
+
+    def slow_clock() -> float:  # 20 ms between any two readings: every stage takes that long
+        now[0] += 0.020
+        return now[0]
+
+    monkeypatch.setattr(time, "perf_counter", slow_clock)
+    busy = {clock: boxes(clock) for clock in ("auto", "measured")}
+    assert busy["auto"] == idle["auto"]
+    assert busy["measured"] != idle["measured"]
+
+
 def test_without_a_trax_client_it_says_how_it_is_started(model_dir, monkeypatch):
     monkeypatch.delenv("TRAX", raising=False)
     done = hclt_here("trax", "--model-dir", str(model_dir))

@@ -1,6 +1,11 @@
 """``hclt trax``: serve one hclt tracker over the TraX protocol, as the VOT toolkit
 starts it (:mod:`hclt_cli.integrations.trax_server`); ``--ini`` prints the
-``trackers.ini`` entry that does so."""
+``trackers.ini`` entry that does so.
+
+A hybrid served here schedules on the modelled clock (the device profile's ``[costs]``),
+as in ``hclt eval``: the VOT toolkit compares trackers by the boxes it stores, and those
+must be the same on a busy and an idle machine. ``--param switching.clock=measured``
+schedules on the wall clock instead."""
 
 from __future__ import annotations
 
@@ -42,9 +47,15 @@ def trax(tracker: str | None, device: str, params: tuple[str, ...], model_dir: P
         raise InputError("hclt trax speaks TraX on stdin/stdout to the client that started it (the VOT "
                          "toolkit); `hclt trax --ini LABEL` prints the trackers.ini entry for it")
     try:
-        serve(lambda: TrackerHandle(name, device=device, params=overrides, model_dir=model_dir), name)
+        serve(lambda: open_tracker(name, device, overrides, model_dir), name)
     except Refused:
         raise click.exceptions.Exit(2) from None  # the client has the reason; stderr is its log stream
+
+
+def open_tracker(name: str, device: str, overrides: dict[str, str], model_dir: Path | None) -> TrackerHandle:
+    """The tracker a TraX session gets: the library's, whose ``auto`` clock is the modelled
+    one (see the module docstring)."""
+    return TrackerHandle(name, device=device, params=overrides, model_dir=model_dir)
 
 
 def ini_entry(label: str, tracker: str, device: str, params: tuple[str, ...], model_dir: Path | None) -> str:
