@@ -120,7 +120,6 @@ def test_hclt_track_serves_every_frame_live_and_a_stalled_viewer_does_not_hold_i
                                                                                      model_dir):
     seq = load_sequence(data_root / "vot" / "yamaha", dataset="vot")
     out = tmp_path / "run"
-    started = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(seq.path), "--init-from",
                              str(seq.path / "groundtruth.txt"), "--out", str(out), "--model-dir", str(model_dir),
                              "--live", "127.0.0.1:0", "--no-video", "--max-frames", "300", "--rd", "vittrack"],
@@ -138,11 +137,15 @@ def test_hclt_track_serves_every_frame_live_and_a_stalled_viewer_does_not_hold_i
     drain.start()
     stalled = Viewer(url, (IMAGE_TOPIC, STATE_TOPIC))  # subscribes, then never reads
     viewer = Viewer(url, (STATE_TOPIC, IMAGE_TOPIC, ANNOTATIONS_TOPIC))
-    viewer.read_until_closed()
-    assert proc.wait(timeout=120) == 0, "".join(stderr_rest)
-    # the stalled viewer did not hold the end up either (it did for 45 s when the server's
-    # stop waited for it)
-    assert time.monotonic() - started < 30
+    viewer.read_until_closed()  # until the run's end closes the live view
+    # The stalled viewer does not hold the exit up: when the server's stop waited for it,
+    # the exit came 45 s after the close; the stop gives it one second now. A timeout on
+    # the wait, not a bound on how fast the run went, which the machine's load decides.
+    try:
+        assert proc.wait(timeout=30) == 0, "".join(stderr_rest)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail("hclt track did not exit within 30 s of closing its live view")
     viewer.close()
     stalled.close()
     rows = (out / "track.csv").read_text().splitlines()[1:]
