@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import cv2
 import numpy as np
@@ -198,9 +199,14 @@ def test_tracks_a_slowly_moving_target_over_50_frames() -> None:
 
 
 def test_detection_records_its_time() -> None:
+    """The time of the call itself: more than nothing, no more than the call took as
+    timed around it (a fixed bound would depend on the machine and its load)."""
     gray = texture(19)
-    det = trained(gray).detect(to_frame(gray), BOX.center, BOX.size)
-    assert 0.0 < det.time_s < 0.1
+    kcf, frame = trained(gray), to_frame(gray)
+    t0 = time.perf_counter()
+    det = kcf.detect(frame, BOX.center, BOX.size)
+    around = time.perf_counter() - t0
+    assert 0.0 < det.time_s <= around
 
 
 def test_bad_boxes_and_rates_are_refused() -> None:

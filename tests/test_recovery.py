@@ -299,23 +299,31 @@ def _thread_search(rd, **values):
 
 
 def test_step_does_not_wait_for_a_slow_rd():
+    """The worker's RD call is held until the test lets it go: every step returns while it
+    is still inside that call. (A step that waited for the RD would hang until the gate's
+    own ten-second limit, and the RD would have returned by then.)"""
     scene = Scene(shift=(0, 0), frames=1)
     frame = scene.frames[0]
-    rd = TargetRD(lambda f: None, delay=0.05)  # 50 ms per call, never finds anything
+    gate = threading.Event()
+    rd = TargetRD(lambda f: None, gate=gate)  # never finds anything
     search = _thread_search(rd)
     try:
         search.start(frame, _loss())
-        times, while_busy = [], 0
-        for i in range(25):
-            while_busy += rd.busy
-            t = time.perf_counter()
-            assert search.step(frame, FrameRecord(i + 1), UNBOUNDED) is None
-            times.append(time.perf_counter() - t)
-            time.sleep(0.01)
-        assert while_busy >= 3, "the RD was never busy during a step: the test proves nothing"
-        assert len(rd.calls) >= 2 and set(rd.threads) == {"hclt-recovery"}
-        assert max(times) < 0.02, f"slowest step {max(times) * 1000:.1f} ms with a 50 ms RD"
+        i = 0
+        while not rd.entered.is_set() and i < 500:  # the worker takes a frame and calls the RD
+            i += 1
+            assert search.step(frame, FrameRecord(i), UNBOUNDED) is None
+            rd.entered.wait(0.01)
+        assert rd.entered.is_set(), "the worker never called the RD: the test proves nothing"
+        for _ in range(25):
+            i += 1
+            assert search.step(frame, FrameRecord(i), UNBOUNDED) is None
+        assert rd.busy and rd.returned == 0  # all 25 steps went by inside one RD call
+        gate.set()
+        assert _wait(lambda: rd.returned >= 1)
+        assert set(rd.threads) == {"hclt-recovery"}
     finally:
+        gate.set()
         search.close()
 
 
@@ -418,6 +426,9 @@ def test_the_fan_counts_every_frame_since_the_loss_even_when_the_worker_skips_fr
     gate = threading.Event()
     rd = TargetRD(lambda f: None, gate=gate)
     search = _thread_search(rd)
+    searched: list[int] = []  # k of each frame the worker finished searching
+    search_one = search._search
+    search._search = lambda work: (search_one(work), searched.append(work.k))
     p_loss, v = (160.0, 130.0), (2.0, 0.0)
     try:
         search.start(frame, _loss(center=p_loss, velocity=v))
@@ -425,13 +436,12 @@ def test_the_fan_counts_every_frame_since_the_loss_even_when_the_worker_skips_fr
         while not rd.entered.is_set() and n < 500:
             n += 1
             search.step(frame, FrameRecord(n), UNBOUNDED)
-            time.sleep(0.005)
+            rd.entered.wait(0.005)
         for _ in range(10):  # the worker is held inside a verification: these are skipped
             n += 1
             search.step(frame, FrameRecord(n), UNBOUNDED)
         gate.set()
-        assert _wait(lambda: search._inbox.empty() and not rd.busy)
-        time.sleep(0.05)
+        assert _wait(lambda: searched[-1:] == [n]), searched  # the last frame handed over, searched
         rec = FrameRecord(n + 1)
         search.step(frame, rec, UNBOUNDED)
         assert rec.fan_cx >= p_loss[0] + v[0] * n - 1e-6, (
@@ -539,9 +549,12 @@ def test_a_hidden_target_is_recovered_after_it_reappears_elsewhere(model_dir):
 
 @pytest.mark.slow
 def test_the_threaded_search_recovers_a_hidden_target_without_failures(model_dir):
-    """The same clip with the search on its worker thread, fed at a camera's pace (the
-    sweep off again): the worker's verifications must work (no failure counted) and hand
-    the target back."""
+    """The same clip with the search on its worker thread (the sweep off again): the
+    worker's verifications must work (no failure counted) and hand the target back. The
+    loop goes on while the worker searches, but hands over the next frame only once the
+    worker has taken the last one: paced by a clock instead, a busy machine made the
+    worker skip frames, and whether it found the target before the clip ended depended
+    on how many."""
     frames, truth = hidden_target_clip()
     params = load_profile("pc").params().with_values({"use_sweep": "off"})
     assert params.recovery.worker == "thread"
@@ -551,7 +564,7 @@ def test_the_threaded_search_recovers_a_hidden_target_without_failures(model_dir
         records = []
         for k in range(1, FRAMES):
             records.append(tracker.step(frames[k]))
-            time.sleep(1 / 60)  # a 60 FPS camera leaves the worker the rest of each frame
+            assert _wait(tracker.recovery._inbox.empty, timeout=60)  # taken, not necessarily searched
     finally:
         tracker.close()
     table = _table(records, truth)
