@@ -39,30 +39,23 @@ def data_root() -> Path:
 
 
 @pytest.fixture(scope="session")
-def converted_cache(model_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def converted_cache(model_dir: Path, _converted_models_in_the_default_cache: Path | None) -> Path:
     """A model cache holding the models hclt converts itself (LightFC fp32), made once
     per session by ``hclt models pull``'s code from the sources in ``HCLT_MODEL_DIR``,
-    as a user's first pull makes them."""
-    from hclt_cli.modelstore import ModelStore
-    from hclt_cli.modelstore.pull import pull_model
-
-    cache = tmp_path_factory.mktemp("converted-cache")
-    store = ModelStore(model_dir=model_dir, cache_dir=cache)
-    for name, entry in store.manifest.models.items():
-        if entry.convert is not None:
-            pull_model(store, name)
-    return cache
+    as a user's first pull makes them: the session's default cache, which no test writes to."""
+    assert _converted_models_in_the_default_cache is not None
+    return _converted_models_in_the_default_cache
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _converted_models_in_the_default_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+def _converted_models_in_the_default_cache(tmp_path_factory: pytest.TempPathFactory) -> Path | None:
     """Point ``HCLT_CACHE_DIR`` at a session cache holding the converted models, so that
     every command a test runs (in process or as a subprocess) finds them as a user who
     ran ``hclt models pull`` does. Without ``HCLT_MODEL_DIR`` there is nothing to convert
     from; the tests that need models then fail through :func:`model_dir`."""
     value = os.environ.get("HCLT_MODEL_DIR")
     if not value or not Path(value).is_dir():
-        return
+        return None
     from hclt_cli.modelstore import ModelStore
     from hclt_cli.modelstore.pull import pull_model
 
@@ -72,6 +65,7 @@ def _converted_models_in_the_default_cache(tmp_path_factory: pytest.TempPathFact
         if entry.convert is not None:
             pull_model(store, name)
     os.environ["HCLT_CACHE_DIR"] = str(cache)
+    return cache
 
 
 @pytest.fixture(scope="session")

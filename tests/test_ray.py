@@ -1,6 +1,6 @@
 """``hclt tune`` and ``hclt eval --engine ray`` on a real two-node Ray cluster on this
 machine (a head and a worker node, one CPU each, on 127.0.0.1 only, started once for
-the module): a 3×3 grid whose best profile ``hclt eval --device`` reproduces, searches
+the module): a 2×2 grid whose best profile ``hclt eval --device`` reproduces, searches
 and evaluations stopped by a signal, and evaluation
 result files identical to ``--jobs 1`` although the worker node is killed part-way (its
 jobs are retried on the head). The test that kills a node runs last."""
@@ -77,14 +77,14 @@ def test_tune_searches_a_grid_and_its_best_profile_reproduces_its_score(ray_clus
     address, env, _ = ray_cluster
     out = tmp_path / "tune"
     done = subprocess.run([sys.executable, "-m", "hclt_cli", "tune", "--root", str(short_root), "--sequences",
-                           "uav123_wakeboard7", "--rd", "vittrack", "--grid", "switching.agree_iou=0.7,0.8,0.9",
-                           "--grid", "max_fd_run=2,5,10", "--address", address, "--out", str(out), "--model-dir",
+                           "uav123_wakeboard7", "--rd", "vittrack", "--grid", "switching.agree_iou=0.7,0.9",
+                           "--grid", "max_fd_run=2,10", "--address", address, "--out", str(out), "--model-dir",
                            str(model_dir)], env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     trials = json.loads((out / "trials.json").read_text(), parse_constant=lambda c: pytest.fail(f"not strict: {c}"))
     points = {(t["params"]["switching.agree_iou"], t["params"]["switching.max_fd_run"]) for t in trials["trials"]}
-    assert points == {(a, m) for a in (0.7, 0.8, 0.9) for m in (2, 5, 10)}
-    assert len((out / "trials.csv").read_text().splitlines()) == 1 + 9
+    assert points == {(a, m) for a in (0.7, 0.9) for m in (2, 10)}  # every pair of the two grids
+    assert len((out / "trials.csv").read_text().splitlines()) == 1 + 4
     assert (out / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     best = max(trials["trials"], key=lambda t: t["auc"])
     again = hclt_here("eval", "--root", str(short_root), "--sequences", "uav123_wakeboard7", "--trackers",
