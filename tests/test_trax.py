@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import trax
 import trax.client
+from hclt_process import hclt_here
 
 from hclt_cli.api import TrackerHandle
 from hclt_cli.eval.datasets import load_sequence, read_frame
@@ -64,17 +65,45 @@ def test_the_trax_client_gets_the_boxes_and_confidences_hclt_tracks(data_root, m
         assert 0.0 <= float(properties["confidence"]) <= 1.0
 
 
-def test_without_a_trax_client_it_says_how_it_is_started(model_dir):
-    done = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--model-dir", str(model_dir)],
-                          capture_output=True, text=True, env={k: v for k, v in os.environ.items() if k != "TRAX"},
-                          timeout=60)
+def test_the_served_tracker_gives_the_same_boxes_however_long_its_steps_take(data_root, model_dir, monkeypatch):
+    """The VOT toolkit compares the boxes it stores, so ``hclt trax`` schedules on the
+    modelled clock: with every step timed as if the machine were many times slower, the
+    boxes are the same to the last bit. On the measured clock (its opt-in) they are not,
+    which shows that the slowdown reaches the schedule."""
+    import time
+
+    from hclt_cli.cli.trax_cmd import open_tracker
+
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    frames = [read_frame(f) for f in seq.frames[:FRAMES]]
+
+    def boxes(clock: str) -> list[tuple[float, ...]]:
+        params = {"recovery.worker": "inline", "switching.clock": clock}
+        with open_tracker(TRACKER, "pc", params, model_dir) as handle:
+            out = [handle.init(frames[0], seq.init_box.as_tuple()).box.as_tuple()]
+            return out + [handle.update(frame).box.as_tuple() for frame in frames[1:]]
+
+    idle = {clock: boxes(clock) for clock in ("auto", "measured")}
+    now = [0.0]
+
+    def slow_clock() -> float:  # 20 ms between any two readings: every stage takes that long
+        now[0] += 0.020
+        return now[0]
+
+    monkeypatch.setattr(time, "perf_counter", slow_clock)
+    busy = {clock: boxes(clock) for clock in ("auto", "measured")}
+    assert busy["auto"] == idle["auto"]
+    assert busy["measured"] != idle["measured"]
+
+
+def test_without_a_trax_client_it_says_how_it_is_started(model_dir, monkeypatch):
+    monkeypatch.delenv("TRAX", raising=False)
+    done = hclt_here("trax", "--model-dir", str(model_dir))
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "hclt trax --ini" in done.stderr
 
 
 def test_an_unknown_tracker_is_one_line_before_the_handshake(model_dir):
-    done = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", "nosuch", "--model-dir",
-                           str(model_dir)], capture_output=True, text=True, env={**os.environ, "TRAX": "1"},
-                          timeout=60)
+    done = hclt_here("trax", "--tracker", "nosuch", "--model-dir", str(model_dir), env={"TRAX": "1"})
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "unknown tracker 'nosuch'" in done.stderr
     assert "@@TRAX" not in done.stdout
 
@@ -125,18 +154,20 @@ def test_a_client_gone_mid_session_is_one_line_and_a_clean_exit(data_root):
 
 STACK = """title: hclt in the VOT toolkit
 experiments:
-  baseline:
-    type: unsupervised
-    repetitions: 1
-  longterm:
+  unsupervised:
     type: unsupervised
     repetitions: 1
     analyses:
+      - type: average_accuracy
+        name: average_accuracy
       - type: average_tpr
         name: average_tpr
       - type: pr_curve
       - type: f_curve
 """
+"""One run of each sequence (the toolkit starts a server per run) that both a short-term
+analysis (VOT's unsupervised average accuracy) and the long-term ones, which read the
+confidence, analyse."""
 
 READ_RESULTS = """
 import json, sys
@@ -186,9 +217,9 @@ def _workspace(root: Path, data_root: Path, model_dir: Path, stack: str = STACK,
     (root / "sequences" / "list.txt").write_text("\n".join(names) + "\n")
     (root / "stack.yaml").write_text(stack)
     (root / "config.yaml").write_text("registry:\n- ./trackers.ini\nstack: ./stack.yaml\n")
-    ini = subprocess.run([sys.executable, "-m", "hclt_cli", "trax", "--tracker", TRACKER, "--model-dir",
-                          str(model_dir), "--param", "recovery.worker=inline", "--ini", "hclt"],
-                         capture_output=True, text=True, check=True)
+    ini = hclt_here("trax", "--tracker", TRACKER, "--model-dir", str(model_dir), "--param", "recovery.worker=inline",
+                    "--ini", "hclt")
+    assert ini.returncode == 0 and ini.stderr == "", ini.stderr
     (root / "trackers.ini").write_text(ini.stdout)
     return root
 
@@ -207,19 +238,20 @@ def test_the_vot_toolkit_tests_evaluates_and_analyses_hclt(tmp_path, data_root, 
     run("evaluate", "--workspace", str(workspace), "hclt")
     run("analysis", "--workspace", str(workspace), "--format", "json", "--name", "hclt", "hclt")
     report = json.loads((workspace / "analysis" / "hclt.json").read_text())
-    assert "hclt" in json.dumps(report)
+    accuracy, (precision_recall_f,), *_ = report["results"]["unsupervised"]["results"]
+    assert 0 < accuracy[0][0] <= 1  # the short-term analysis: the boxes' mean overlap
+    assert len(precision_recall_f) == 3 and all(0 <= v <= 1 for v in precision_recall_f)  # the long-term one's
     stored = json.loads(subprocess.run([str(vot.parent / "python"), "-c", READ_RESULTS, str(workspace)],
                                        capture_output=True, text=True, check=True).stdout)
     for name, source, layout in (("Crossing", data_root / "otb" / "Crossing", "otb"),
                                  ("bag", data_root / "vot" / "bag", "vot")):
         seq = load_sequence(source, dataset=layout)
         expected = _expected(list(seq.frames[:FRAMES]), _toolkit_box(seq.init_box.as_tuple(), layout), model_dir)[1:]
-        for experiment in ("baseline", "longterm"):
-            got = [value for box in stored[f"{experiment}/{name}"] for value in box]
-            assert got == pytest.approx([v for box in expected for v in box], abs=1e-3)  # hclt's boxes, stored
-            folder = workspace / "results" / "hclt" / experiment / name
-            confidence = (folder / f"{name}_001_confidence.value").read_text().split()
-            assert len(confidence) == FRAMES and all(0.0 <= float(c) <= 1.0 for c in confidence)
+        got = [value for box in stored[f"unsupervised/{name}"] for value in box]
+        assert got == pytest.approx([v for box in expected for v in box], abs=1e-3)  # hclt's boxes, stored
+        folder = workspace / "results" / "hclt" / "unsupervised" / name
+        confidence = (folder / f"{name}_001_confidence.value").read_text().split()
+        assert len(confidence) == FRAMES and all(0.0 <= float(c) <= 1.0 for c in confidence)
 
 
 REALTIME_STACK = """title: hclt in the VOT toolkit's real-time experiment
