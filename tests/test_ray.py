@@ -142,15 +142,17 @@ def _first_trial_done(out: Path, proc: subprocess.Popen[str]) -> None:
     pytest.fail(f"no trial finished (exit status {proc.poll()})")
 
 
-def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_path, short_root, model_dir):
+def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_path, data_root, model_dir):
     """Once a trial is done: exit 130, every finished trial written (the unfinished ones
     raised KeyError), no traceback. SIGTERM takes the same way out (exit 143); its
-    native stack dump is the local instance's test below."""
+    native stack dump is the local instance's test below. The whole sequence, not the
+    short copy: on the copy a trial took well under a second, and on a busy host all of
+    them finished before the signal landed."""
     address, env, _ = ray_cluster
     out = tmp_path / "tune"
     grid = ",".join(f"{0.50 + 0.01 * i:.2f}" for i in range(TRIALS))
     with (tmp_path / "stderr").open("w") as stderr_file:
-        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "tune", "--root", str(short_root), "--sequences",
+        proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "tune", "--root", str(data_root), "--sequences",
                                  "uav123_wakeboard7", "--rd", "nanotrack-v2", "--grid", f"switching.agree_iou={grid}",
                                  "--address", address, "--out", str(out), "--model-dir", str(model_dir)], env=env,
                                 stdout=subprocess.PIPE, stderr=stderr_file, text=True)
