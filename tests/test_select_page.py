@@ -86,6 +86,19 @@ def _drag(driver, canvas, start: tuple[float, float], end: tuple[float, float]) 
     actions.perform()
 
 
+def _open(driver, url: str):
+    """Load the page and wait until its canvas holds the first frame (320 px wide):
+    ``(wait, canvas)``."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    driver.get(url)
+    wait = WebDriverWait(driver, 60)
+    canvas = driver.find_element(By.ID, "frame")
+    wait.until(lambda d: d.execute_script("return arguments[0].width", canvas) == 320)
+    return wait, canvas
+
+
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
     """One headless Chromium for this module's tests (starting one takes seconds)."""
@@ -98,16 +111,12 @@ def test_two_boxes_drawn_in_the_browser_start_a_two_target_run_whose_end_the_pag
                                                                                          model_dir, browser):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as ready
-    from selenium.webdriver.support.ui import WebDriverWait
 
     out = tmp_path / "run"
     hclt = Hclt(str(sample_dir / "synthetic" / "clip.mp4"), "--out", str(out), "--max-frames", "15", "--no-video")
     driver = browser
     try:
-        driver.get(hclt.wait_for_url())
-        wait = WebDriverWait(driver, 60)
-        canvas = driver.find_element(By.ID, "frame")
-        wait.until(lambda d: d.execute_script("return arguments[0].width", canvas) == 320)
+        wait, canvas = _open(driver, hclt.wait_for_url())
         assert driver.execute_script("return arguments[0].getBoundingClientRect().width", canvas) == 320
         _drag(driver, canvas, (166, 153), (210, 185))  # the sample's target, as its ground truth has it
         _drag(driver, canvas, (40, 40), (90, 100))
@@ -135,16 +144,13 @@ def test_two_boxes_drawn_in_the_browser_start_a_two_target_run_whose_end_the_pag
 def test_bad_selections_are_refused_with_one_message_and_a_closed_page_ends_the_command(tmp_path, sample_dir,
                                                                                         model_dir, browser):
     from selenium.webdriver.common.by import By
-    from selenium.webdriver.support.ui import WebDriverWait
 
     out = tmp_path / "run"
     hclt = Hclt(str(sample_dir / "synthetic" / "clip.mp4"), "--out", str(out))
     driver = browser
     try:
         url = hclt.wait_for_url()
-        driver.get(url)
-        canvas = driver.find_element(By.ID, "frame")
-        WebDriverWait(driver, 60).until(lambda d: d.execute_script("return arguments[0].width", canvas) == 320)
+        _, canvas = _open(driver, url)
         assert driver.find_element(By.ID, "newer").get_attribute("hidden") is not None  # a file: no newer frame
         for boxes, message in (([], "draw at least one box"),
                                ([[10, 10, 0, 20]], "has no area"),
@@ -173,7 +179,6 @@ def test_for_a_camera_the_page_takes_a_newer_frame_and_the_run_starts_on_it(tmp_
     import cv2
     from mjpeg_server import MjpegServer, jpegs_of
     from selenium.webdriver.common.by import By
-    from selenium.webdriver.support.ui import WebDriverWait
 
     capture = cv2.VideoCapture(str(sample_dir / "synthetic" / "clip.mp4"))
     frames = []
@@ -186,10 +191,7 @@ def test_for_a_camera_the_page_takes_a_newer_frame_and_the_run_starts_on_it(tmp_
     hclt = Hclt(server.url, "--out", str(out), "--max-frames", "5", "--no-video", "--no-mcap")
     driver = browser
     try:
-        driver.get(hclt.wait_for_url())
-        wait = WebDriverWait(driver, 60)
-        canvas = driver.find_element(By.ID, "frame")
-        wait.until(lambda d: d.execute_script("return arguments[0].width", canvas) == 320)
+        wait, canvas = _open(driver, hclt.wait_for_url())
         newer = driver.find_element(By.ID, "newer")
         assert newer.is_displayed()
         before = driver.execute_script("return version")
