@@ -49,7 +49,7 @@ def detect_times(builder: TrackerBuilder, name: str, sequences: list, frames: in
 
 def loop_times(builder: TrackerBuilder, rd: str, sequences: list, frames: int, runtime: RuntimeConfig) -> list[float]:
     """Wall seconds per hybrid step outside the detector calls (the step less its detect brackets)."""
-    params = load_profile("pc").params().with_values({"runtime.rd": rd, "recovery.worker": "inline"})
+    params = load_profile("pc").params({"runtime.rd": rd, "recovery.worker": "inline"})
     times = []
     for seq in sequences:
         images = [read_frame(p) for p in seq.frames[:frames]]

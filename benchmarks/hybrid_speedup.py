@@ -86,7 +86,7 @@ class Timed:
 def measure(rd: str, overrides: dict[str, str], builder: TrackerBuilder, sequences: list) -> dict:
     runtime = RuntimeConfig(intra_op_threads=1, opencv_threads=1)
     runtime.apply_opencv()
-    params = load_profile("pc").params().with_values({"runtime.rd": rd, "recovery.worker": "inline", **overrides})
+    params = load_profile("pc").params({"runtime.rd": rd, "recovery.worker": "inline", **overrides})
     alone_s = hybrid_s = fd_s = 0.0
     frames = rd_frames = fd_frames = rd_calls = fd_calls = 0
     own: dict[str, list[float]] = {s: [] for s in (*STAGES, "FD re-training", "other", "total")}

@@ -56,7 +56,7 @@ def run(job: tuple[str, Sequence, str, tuple[tuple[str, str], ...]]) -> tuple[st
     """AUCs of one tracker on one sequence, one per jitter."""
     name, seq, device, overrides = job
     settings = {"recovery.worker": "inline", **dict(overrides)}
-    runtime, _ = runtime_for_here(load_profile(device).params().with_values(settings))
+    runtime, _ = runtime_for_here(load_profile(device).params(settings))
     runtime = replace(runtime, intra_op_threads=1, opencv_threads=1)
     runtime.apply_opencv()
     builder = TrackerBuilder(Path(os.environ["HCLT_MODEL_DIR"]), device, tuple(settings.items()))

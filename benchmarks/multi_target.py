@@ -141,7 +141,7 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
                                                  for b in starts))
 
     builder = TrackerBuilder()
-    base = load_profile("pc").params().with_values({"switching.clock": "modelled"})
+    base = load_profile("pc").params({"switching.clock": "modelled"})
     single_auc: list[float] = []
     single_s: list[list[float]] = [[], []]
     result: dict[str, Any] = {"pair": list(names), "frames": n, "settings": {}}

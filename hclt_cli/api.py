@@ -80,7 +80,7 @@ def hybrid_name(rd: str | None, device: str, params: Params | None = None) -> st
     """``hclt:<rd>``; without ``rd``, the RD that ``params`` over the ``device`` profile name."""
     if rd is not None:
         return f"{HYBRID_PREFIX}{rd}"
-    return f"{HYBRID_PREFIX}{load_profile(device).params().with_values(param_values(params)).runtime.rd}"
+    return f"{HYBRID_PREFIX}{load_profile(device).params(param_values(params)).runtime.rd}"
 
 
 class TrackerHandle:
@@ -107,7 +107,7 @@ class TrackerHandle:
                                  Path(calibration) if calibration else None)
         self.params: HCLTParams | None = builder.hybrid_params(name) if name.startswith(HYBRID_PREFIX) else None
         """The hybrid's parameters (None for a plain tracker)."""
-        checked = self.params or load_profile(device).params().with_values(values)
+        checked = self.params or load_profile(device).params(values)
         runtime, self.note = runtime_for_here(checked)
         """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
         runtime.apply_opencv()
@@ -250,7 +250,7 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
     overrides = {key: str(value) for key, value in (params or {}).items()}
     builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(overrides.items()))
     hybrid = name.startswith(HYBRID_PREFIX)
-    run_params = builder.hybrid_params(name) if hybrid else profile.params().with_values(overrides)
+    run_params = builder.hybrid_params(name) if hybrid else profile.params(overrides)
     outputs = None
     if out is not None or live is not None:
         folder = Path(out) if out is not None else None

@@ -723,9 +723,21 @@ class Profile:
     description: str
     overrides: dict[str, Any]
     costs: dict[str, float] = field(default_factory=dict)
+    per_rd: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Values for one RD only (``[rd.<name>.<group>]`` tables): where that RD's own
+    measurements put its best value elsewhere than the profile's (the RD budget of an RD
+    whose calls cost little next to the loop's own work, say)."""
 
-    def params(self, base: HCLTParams | None = None) -> HCLTParams:
-        return (base or HCLTParams()).with_values(self.overrides)
+    def params(self, values: Mapping[str, Any] | None = None, base: HCLTParams | None = None) -> HCLTParams:
+        """The profile's values over ``base`` (default: the built-in defaults), then
+        ``values`` over them. The RD the result runs — the profile's, or one ``values``
+        choose — brings its own ``[rd.<name>]`` values in between, so a caller's value
+        always wins and choosing an RD brings the profile's values for it."""
+        own = (base or HCLTParams()).with_values(self.overrides)
+        given = dict(values or {})
+        chosen = own.with_values(given)
+        for_rd = self.per_rd.get(chosen.runtime.rd)
+        return own.with_values({**for_rd, **given}) if for_rd else chosen
 
 
 def load_profile(name_or_path: str) -> Profile:
@@ -752,6 +764,7 @@ def load_profile(name_or_path: str) -> Profile:
     if not isinstance(description, str):
         raise ConfigError(f"profile {path.name}: description must be text, got {description!r}")
     costs = _costs(path, data.pop("costs", {}))
+    per_rd = _per_rd(path, data.pop("rd", {}))
     groups = _groups()
     overrides: dict[str, Any] = {}
     for group, values in data.items():
@@ -762,9 +775,36 @@ def load_profile(name_or_path: str) -> Profile:
                               f"got {group} = {values!r}")
         for name, value in values.items():
             overrides[f"{group}.{name}"] = value
-    profile = Profile(path.stem if path not in known.values() else name_or_path, path, description, overrides, costs)
+    profile = Profile(path.stem if path not in known.values() else name_or_path, path, description, overrides, costs,
+                      per_rd)
     profile.params()  # validate names and values now, with the profile named in the error
+    for rd in per_rd:
+        profile.params({"runtime.rd": rd})
     return profile
+
+
+def _per_rd(path: Path, table: Any) -> dict[str, dict[str, Any]]:
+    """The ``[rd.<name>.<group>]`` tables of a profile: ``{rd: {group.name: value}}``."""
+    from hclt_cli.detectors.base import detector_specs
+
+    rds = [name for name, spec in detector_specs().items() if spec.kind == "rd"]
+    groups = _groups()
+    if not isinstance(table, dict):
+        raise ConfigError(f"profile {path.name}: rd must be tables [rd.<name>.<group>] of name = value")
+    per_rd: dict[str, dict[str, Any]] = {}
+    for rd, sections in table.items():
+        if rd not in rds:
+            raise ConfigError(f"profile {path.name}: [rd.{rd}]: not a reliable detector; known: {', '.join(rds)}")
+        if not isinstance(sections, dict) or not all(isinstance(v, dict) for v in sections.values()):
+            raise ConfigError(f"profile {path.name}: [rd.{rd}] must hold tables [rd.{rd}.<group>] of name = value")
+        values: dict[str, Any] = {}
+        for group, entries in sections.items():
+            if group not in groups or group == "runtime":
+                raise ConfigError(f"profile {path.name}: [rd.{rd}.{group}]: not a parameter group an RD may set; "
+                                  f"groups: {', '.join(g for g in groups if g != 'runtime')}")
+            values.update({f"{group}.{name}": value for name, value in entries.items()})
+        per_rd[str(rd)] = values
+    return per_rd
 
 
 def _costs(path: Path, table: Any) -> dict[str, float]:

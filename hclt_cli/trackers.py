@@ -128,8 +128,7 @@ class TrackerBuilder:
         from hclt_cli.params import load_profile
 
         rd, from_name = parse_hybrid_name(name)
-        params = load_profile(self.profile).params().with_values(dict(self.overrides)).with_values(from_name)
-        return params.with_values({"runtime.rd": rd})
+        return load_profile(self.profile).params({**dict(self.overrides), **from_name, "runtime.rd": rd})
 
     def clock(self, params: Any) -> Any:
         """The scheduling clock ``params`` ask for: the wall clock for ``measured``, else

@@ -123,7 +123,7 @@ def _yamaha_run(model_dir, data_root, **values):
     from hclt_cli.trackers import TrackerBuilder
 
     seq = load_sequence(data_root / "vot" / "yamaha", dataset="vot")
-    params = load_profile("pc").params().with_values({"runtime.rd": "vittrack", "recovery.worker": "inline",
+    params = load_profile("pc").params({"runtime.rd": "vittrack", "recovery.worker": "inline",
                                                       **values})
     builder = TrackerBuilder(model_dir)
     tracker = builder.hybrid(params, RuntimeConfig(intra_op_threads=1, opencv_threads=1))

@@ -35,7 +35,7 @@ def _builder(model_dir: Path) -> TrackerBuilder:
 
 
 def _params(**values: object):
-    return load_profile("pc").params().with_values({"switching.clock": "modelled", **values})
+    return load_profile("pc").params({"switching.clock": "modelled", **values})
 
 
 def _plain(record) -> dict:
@@ -86,7 +86,7 @@ def test_targets_share_the_rd_sessions_but_not_their_templates(model_dir, data_r
 
 
 def test_shared_rate_is_the_lone_rate_for_one_target_and_a_whole_frame_for_several():
-    params = load_profile("pc").params().with_values({"switching.schedule": "economy", "switching.rd_budget": 0})
+    params = load_profile("pc").params({"switching.schedule": "economy", "switching.rd_budget": 0})
     lone = builder_switch(params)
     lone.t_rd, lone.t_fd = 0.050, 0.002
     assert shared_rate(params.switching, [(lone.t_rd, lone.t_fd)]) == lone.budget_rate()

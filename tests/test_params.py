@@ -82,6 +82,56 @@ def test_user_profile_file(tmp_path):
     assert p.switching.f_target == 60.0 and p.quality.beta == 0.5
 
 
+PER_RD = """
+[runtime]
+rd = "lightfc"
+[switching]
+schedule = "budget"
+rd_budget = 0.25
+[rd.nanotrack-v3.switching]
+rd_budget = 0.4
+"""
+
+
+def test_a_profile_s_values_for_one_rd_come_with_that_rd_and_under_the_caller_s(tmp_path):
+    path = tmp_path / "per_rd.toml"
+    path.write_text(PER_RD)
+    prof = load_profile(str(path))
+    assert prof.params().switching.rd_budget == 0.25
+    assert prof.params({"runtime.rd": "vittrack"}).switching.rd_budget == 0.25
+    assert prof.params({"runtime.rd": "nanotrack-v3"}).switching.rd_budget == 0.4
+    # the caller's value wins, by its dotted or its short name
+    assert prof.params({"runtime.rd": "nanotrack-v3", "switching.rd_budget": 0.3}).switching.rd_budget == 0.3
+    assert prof.params({"rd": "nanotrack-v3", "rd_budget": "0.2"}).switching.rd_budget == 0.2
+
+
+def test_a_hybrid_by_name_gets_its_rd_s_profile_values(tmp_path):
+    from hclt_cli.trackers import TrackerBuilder
+
+    path = tmp_path / "per_rd.toml"
+    path.write_text(PER_RD)
+    builder = TrackerBuilder(None, str(path))
+    assert builder.hybrid_params("hclt:nanotrack-v3").switching.rd_budget == 0.4
+    assert builder.hybrid_params("hclt:vittrack").switching.rd_budget == 0.25
+    assert builder.hybrid_params("hclt:nanotrack-v3[switching.rd_budget=0.2]").switching.rd_budget == 0.2
+    assert TrackerBuilder(None, str(path), (("rd_budget", "0.3"),)).hybrid_params(
+        "hclt:nanotrack-v3").switching.rd_budget == 0.3
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[rd.kcf.switching]\nrd_budget = 0.4\n", r"\[rd.kcf\]: not a reliable detector"),
+    ("[rd.nosuch.switching]\nrd_budget = 0.4\n", r"\[rd.nosuch\]: not a reliable detector"),
+    ("[rd.vittrack.runtime]\nintra_op_threads = 2\n", r"\[rd.vittrack.runtime\]: not a parameter group"),
+    ("[rd.vittrack]\nrd_budget = 0.4\n", r"\[rd.vittrack\] must hold tables"),
+    ("[rd.vittrack.switching]\nrd_budget = -1\n", "rd_budget"),
+])
+def test_bad_per_rd_tables_are_named(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_profile(str(path))
+
+
 def test_bad_profiles(tmp_path):
     with pytest.raises(ConfigError, match="unknown profile"):
         load_profile("nosuch")

@@ -516,7 +516,7 @@ def test_a_hidden_target_is_recovered_after_it_reappears_elsewhere(model_dir):
     """The distracted search on its own: the global sweep, which would find the target
     first (tests/test_sweep.py), is off."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params().with_values({"recovery.worker": "inline", "use_sweep": "off"})
+    params = load_profile("pc").params({"recovery.worker": "inline", "use_sweep": "off"})
     tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     try:
         tracker.init(frames[0], truth[0])
@@ -555,7 +555,7 @@ def test_the_threaded_search_recovers_a_hidden_target_without_failures(model_dir
     worker skip frames, and whether it found the target before the clip ended depended
     on how many."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params().with_values({"use_sweep": "off"})
+    params = load_profile("pc").params({"use_sweep": "off"})
     assert params.recovery.worker == "thread"
     tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     try:

@@ -218,7 +218,7 @@ def test_the_sweep_alone_re_finds_a_target_that_reappeared_out_of_reach(model_di
     the coasting search window), with the distracted search off: only the sweep can find
     it, and it must, and stay on it."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params().with_values({"use_recovery": "off"})
+    params = load_profile("pc").params({"use_recovery": "off"})
     tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     tracker.init(frames[0], truth[0])
     records = [tracker.step(frames[k]) for k in range(1, FRAMES)]

@@ -125,7 +125,7 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     if not any(k in overrides for k in ("worker", "recovery.worker")):
         overrides["recovery.worker"] = "inline"
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()), calibration)
-    runtime, note = runtime_for_here(profile.params().with_values(overrides))
+    runtime, note = runtime_for_here(profile.params(overrides))
     if note:
         console.print(f"[yellow]note:[/] {note}")
     # before the models load: a tracker --realtime cannot score is refused at once

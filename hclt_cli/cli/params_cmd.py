@@ -25,4 +25,8 @@ def params(device: str) -> None:
         value = values[group][name]
         shown = f"[bold]{value}[/]" if value != default else str(value)
         table.add_row(f"{group}.{name}", str(default), shown, allowed, doc)
-    Console(width=None if sys.stdout.isatty() else 200).print(table)
+    console = Console(width=None if sys.stdout.isatty() else 200)
+    console.print(table)
+    for rd, own in profile.per_rd.items():
+        shown = ", ".join(f"{name} = {value}" for name, value in own.items())
+        console.print(f"with --rd {rd}, profile {profile.name} sets {shown}")

@@ -117,7 +117,7 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
     if live is not None and len(boxes) > 1:
         raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
     out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
-    plan = RunPlan(source, profile.params().with_values(overrides), TrackerBuilder(model_dir, device,
+    plan = RunPlan(source, profile.params(overrides), TrackerBuilder(model_dir, device,
                    calibration=calibration), profile.name, boxes,
                    explicit=frozenset(overrides) | frozenset(profile.overrides),
                    outputs=Outputs(out, video=not no_video, mcap=None if no_mcap else mcap_path or out / "track.mcap",

@@ -67,7 +67,7 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     space = space.qualified()
     profile = load_profile(device)
     overrides = {**parse_assignments(params), "recovery.worker": "inline"}
-    base = profile.params().with_values(overrides)
+    base = profile.params(overrides)
     space.check(base)
     if search == "optuna" and not space.ranges and not space.grid:
         raise ConfigError("--search optuna needs something to search")
