@@ -194,6 +194,13 @@ class SwitchingParams(ParamGroup):
     weak correlation peak already says the FD is unsure). In the economy schedule an FD
     run also starts only after an RD detection at least this confident. Raises the RD
     share on hard frames only; 0 turns it off."""
+    fd_takeover_score: float = bounded(0.0, low=0.0, high=1.0)
+    """Budget schedule: the FD takes over from an RD detection only at least this
+    confident; after a less confident one the RD runs again on the next frame (paid as a
+    doubt), as the economy schedule does below ``fd_fallback_score``. Where an RD is
+    often unsure on frames an occluder or a look-alike crosses, this keeps the FD from
+    following what the RD was unsure of; where an RD is unsure of boxes that are right,
+    it spends calls for nothing. 0: off."""
     time_ema: float = bounded(0.9, low=0.0, high=1.0, high_open=True)
     """EMA factor of the per-detector step times ``t_RD``, ``t_FD`` (paper leaves it open;
     0.9 follows a 10-frame window, enough to ride out a single slow frame)."""

@@ -76,6 +76,27 @@ def test_the_switch_runs_the_fd_where_the_budget_refuses_the_rd():
     assert len(rd) == pytest.approx(0.25 * 12 + 1, abs=1)
 
 
+def _after_an_rd_frame(takeover: float, confidence: float) -> Switch:
+    """A budget-schedule switch whose last frame was an RD frame of ``confidence``."""
+    sw = Switch(SwitchingParams(schedule="budget", rd_budget=0.25, fd_takeover_score=takeover))
+    while sw.choose(1.0).choice is not Choice.RD:
+        pass
+    sw.vouch(confidence)
+    sw.budget.take_counts()
+    return sw
+
+
+def test_the_fd_takes_over_only_from_an_rd_detection_as_confident_as_asked():
+    unsure = _after_an_rd_frame(takeover=0.8, confidence=0.5)
+    again = unsure.choose(1.0)
+    assert (again.choice, again.reason) == (Choice.RD, "confirm")
+    assert unsure.budget.take_counts()[0] == {Cause.DOUBT: 1}  # paid as a doubt, not as the schedule
+    unsure.vouch(0.9)
+    assert unsure.choose(1.0).choice is Choice.FD
+    assert _after_an_rd_frame(takeover=0.8, confidence=0.85).choose(1.0).choice is Choice.FD
+    assert _after_an_rd_frame(takeover=0.0, confidence=0.1).choose(1.0).choice is Choice.FD  # off
+
+
 def test_f_target_implies_a_budget_from_the_step_times():
     sw = Switch(SwitchingParams(f_target=50.0))  # τ = 20 ms
     sw.observe(1, 0.050)

@@ -61,11 +61,11 @@ class DetectionStage:
                     return Detected(Choice.FD, det, decision.reason)
                 return Detected(Choice.FD, Detection(last, det.score, det.confidence), decision.reason, held=True)
             det = rd.detect(frame, center, size, elapsed=self._rd_elapsed(index))
-            self.switch.vouch(det.confidence >= sw.fd_fallback_score)
+            self.switch.vouch(det.confidence)
             return Detected(Choice.RD, det, "drift" if stray else "fallback")
         elapsed = self._rd_elapsed(index)
         det = rd.detect(frame, center, size, elapsed=elapsed)
-        self.switch.vouch(det.confidence >= sw.fd_fallback_score)
+        self.switch.vouch(det.confidence)
         if not self.switch.economy or elapsed == 1 or lost or self.switch.gated:
             return Detected(Choice.RD, det, decision.reason)
         check = self.fd_training.detect(fd, frame, center, size)

@@ -83,7 +83,8 @@ class Decision:
     reason: str
     """``schedule`` (speed rule), ``economy``, ``gate`` (quality gate forced RD), ``share``
     (fixed schedule), ``mode`` (rd-only / fd-only), ``cap`` (longest FD run reached),
-    ``budget`` (the budget schedule), ``refused`` (the RD was wanted, the budget refused
+    ``budget`` (the budget schedule), ``confirm`` (the budget schedule: the last RD
+    detection was too unsure for the FD to take over from it), ``refused`` (the RD was wanted, the budget refused
     it: the FD runs)."""
     interval: int
     """The current interleaving ``N``: one RD frame every ``N`` (the economy's ``N_econ``
@@ -106,8 +107,8 @@ class Switch:
         """``N_econ``: one RD frame every this many frames (economy schedule)."""
         self._rd_run = 0
         """RD frames in a row at ``N_econ`` = 1, towards the next probe."""
-        self._vouched = True
-        """The last RD detection was confident enough for the FD to take over from it."""
+        self._rd_confidence = 1.0
+        """The last RD detection's confidence: the FD takes over only from a confident one."""
 
     def reset(self) -> None:
         """A new track (init, or a recovery hand-back): the FD has to earn its runs again.
@@ -117,7 +118,7 @@ class Switch:
         self._share_credit = 0.0
         self.economy_interval = 1
         self._rd_run = 0
-        self._vouched = True
+        self._rd_confidence = 1.0
 
     @property
     def gating(self) -> bool:
@@ -177,10 +178,12 @@ class Switch:
         rates = [r for r in (p.rd_budget or None, self.implied_budget()) if r is not None]
         return min(rates) if rates else None
 
-    def vouch(self, confident: bool) -> None:
-        """After an RD frame: whether its detection was confident. The economy schedule
-        lets the FD take over on the next frame only from a confident one."""
-        self._vouched = confident
+    def vouch(self, confidence: float) -> None:
+        """After an RD frame: its detection's confidence. The FD takes over on the next
+        frame only from a detection at least ``fd_fallback_score`` confident in the
+        economy schedule, at least ``fd_takeover_score`` in the budget schedule; below,
+        the RD runs again."""
+        self._rd_confidence = confidence
 
     def fallback(self, replaced: bool) -> None:
         """The FD's detection on this frame was uncertain (or strayed): the economy's next
@@ -210,7 +213,8 @@ class Switch:
         self.budget.next_frame(rate)
         decision = self._want(q_t, self.budget.schedule_rate())
         if decision.choice is Choice.RD:
-            cause = Cause.LOST if lost else Cause.GATE if decision.reason == "gate" else Cause.SCHEDULE
+            cause = (Cause.LOST if lost else Cause.GATE if decision.reason == "gate"
+                     else Cause.DOUBT if decision.reason == "confirm" else Cause.SCHEDULE)
             if not self.budget.grant(cause):
                 decision = Decision(Choice.FD, "refused", decision.interval)
         self._advance(decision)
@@ -230,6 +234,8 @@ class Switch:
             decision = Decision(Choice.RD, "gate", n)
         elif self.since_rd >= p.max_fd_run:
             decision = Decision(Choice.RD, "cap", n)
+        elif p.schedule == "budget" and self.since_rd == 0 and self._rd_confidence < p.fd_takeover_score:
+            decision = Decision(Choice.RD, "confirm", n)
         elif p.rd_share > 0 or p.schedule == "budget":
             share = p.rd_share if p.rd_share > 0 else SCHEDULE_SHARE * (rate if rate is not None else 1.0)
             self._share_credit += share
@@ -237,7 +243,7 @@ class Switch:
             decision = Decision(Choice.RD if take else Choice.FD, "share" if p.rd_share > 0 else "budget", n)
         elif self.economy:
             every = max(n, self.economy_interval)
-            due = self.since_rd + 1 >= every or (self.since_rd == 0 and not self._vouched)
+            due = self.since_rd + 1 >= every or (self.since_rd == 0 and self._rd_confidence < p.fd_fallback_score)
             decision = Decision(Choice.RD if due else Choice.FD, "economy", every)
         else:
             decision = Decision(Choice.RD if self.since_rd + 1 >= n else Choice.FD, "schedule", n)
