@@ -98,7 +98,7 @@ def main() -> None:
             frame = decode(frames[k])
             for size in sizes:
                 blur.setdefault((size, label), []).append(
-                    timed(lambda: blur_metric(frame, size, default.blur_radius)))
+                    timed(lambda frame=frame, size=size: blur_metric(frame, size, default.blur_radius)))
             start = time.perf_counter()
             result = trackers[label].track(frame)
             step[label].append(time.perf_counter() - start)

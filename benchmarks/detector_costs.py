@@ -30,7 +30,9 @@ from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 
 
-def detect_times(builder: TrackerBuilder, name: str, sequences: list, frames: int, runtime: RuntimeConfig) -> list[float]:
+def detect_times(
+    builder: TrackerBuilder, name: str, sequences: list, frames: int, runtime: RuntimeConfig
+) -> list[float]:
     """Wall seconds of every ``detect`` of ``name`` tracking alone (search at its last box)."""
     times = []
     for seq in sequences:
@@ -74,7 +76,7 @@ def main() -> None:
     print(f"# median ms per call, {len(sequences)} sequences x {args.frames} frames, "
           f"1 thread, {os.cpu_count()} cores")
     print("[costs]")
-    for name, spec in detector_specs().items():
+    for name in detector_specs():
         times = detect_times(builder, name, sequences, args.frames, runtime)
         print(f"{name!r} = {np.median(times) * 1000.0:.3f}".replace("'", '"'))
     loop = loop_times(builder, args.rd, sequences, args.frames, runtime)

@@ -45,8 +45,10 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+# Before numpy and OpenCV load (see above). Spelled out rather than looped: ruff's E402
+# accepts an os.environ call between imports, not a loop around one.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import datetime
@@ -245,7 +247,7 @@ def run_pair(
     """Both sides of ``pair`` over ``frames``, interleaved frame by frame."""
     sides = (pair.hclt(), pair.opencv())
     runs = (SideRun(), SideRun())
-    for side, run in zip(sides, runs):
+    for side, run in zip(sides, runs, strict=True):
         side.init(frames[0], seq.init_box)
         run.boxes.append(seq.init_box)
         run.ok.append(True)
@@ -296,8 +298,8 @@ def scores(
     runs: list[SideRun], seqs: list[Sequence], *, failures_as_no_box: bool = False
 ) -> dict[str, Any]:
     per_seq = []
-    for run, seq in zip(runs, seqs):
-        preds = [b if (ok or not failures_as_no_box) else None for b, ok in zip(run.boxes, run.ok)]
+    for run, seq in zip(runs, seqs, strict=True):
+        preds = [b if (ok or not failures_as_no_box) else None for b, ok in zip(run.boxes, run.ok, strict=True)]
         per_seq.append(sequence_metrics(seq.name, preds, seq.gt))
     overall = overall_metrics(per_seq)
     return {
@@ -530,7 +532,7 @@ def side_report(side_label: str, runs: list[SideRun], seqs: list[Sequence]) -> d
                 **timing(r.wall, r.cpu),
                 "failed_updates": int(sum(not ok for ok in r.ok[1:])),
             }
-            for r, seq in zip(runs, seqs)
+            for r, seq in zip(runs, seqs, strict=True)
         },
         "frames": {
             seq.name: {
@@ -539,7 +541,7 @@ def side_report(side_label: str, runs: list[SideRun], seqs: list[Sequence]) -> d
                 "boxes": [[round(v, 2) for v in b.as_tuple()] for b in r.boxes],
                 "ok": r.ok,
             }
-            for r, seq in zip(runs, seqs)
+            for r, seq in zip(runs, seqs, strict=True)
         },
     }
 

@@ -99,7 +99,8 @@ def main() -> None:
     console = Console(width=170)
     summary = {}
     for rd in args.rds.split(","):
-        table = Table(title=f"{rd} alone vs hclt:{rd}, AUC over {len(JITTERS)} first boxes (ground truth, ±0.5 px, ×1.01, ×0.99)")
+        table = Table(title=f"{rd} alone vs hclt:{rd}, AUC over {len(JITTERS)} first boxes"
+                            " (ground truth, ±0.5 px, ×1.01, ×0.99)")
         for col in ("sequence", "RD mean", "RD range", "hybrid mean", "hybrid range", "Δ of means", "Δ at GT box"):
             table.add_column(col, justify="left" if col == "sequence" else "right")
         deltas, gt_deltas = [], []

@@ -51,7 +51,7 @@ def rd_samples(builder: TrackerBuilder, name: str, seq: Sequence, runtime: Runti
     frames = [read_frame(p) for p in seq.frames]
     rd.init(frames[0], seq.init_box)
     box, out = seq.init_box, []
-    for frame, truth in zip(frames[1:], seq.gt[1:]):
+    for frame, truth in zip(frames[1:], seq.gt[1:], strict=True):
         det = rd.detect(frame, box.center, box.size)
         box = det.box
         out.append((det.extras["evidence"], truth is not None and box.iou(truth) > RD_RIGHT_IOU))

@@ -32,8 +32,8 @@ class Viewer:
             if message["op"] == "advertise":
                 channels.update({c["topic"]: c["id"] for c in message["channels"]})
         self.topic_of = {i: topic for i, topic in enumerate(topics)}
-        self.ws.send(json.dumps({"op": "subscribe",
-                                 "subscriptions": [{"id": i, "channelId": channels[t]} for i, t in self.topic_of.items()]}))
+        subscriptions = [{"id": i, "channelId": channels[t]} for i, t in self.topic_of.items()]
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subscriptions}))
         self.received: list[tuple[str, int, bytes]] = []
 
     def read_until_closed(self, timeout_s: float = 120) -> None:

@@ -9,8 +9,8 @@ the ``index.csv`` of ``HCLT_DATA_ROOT`` through :class:`~hclt_cli.io.sampler.Blu
 
 "Sharp" means as recorded: a few of the recorded frames carry real motion blur, a zoom
 that defocuses the view or spray that hides detail (MotorRolling, DragonBaby,
-dtb70_Surfing06), and the gate drops some of those too. They count as false drops here, which is why the per-sequence bound on
-sharp frames dropped is looser than the overall one.
+dtb70_Surfing06), and the gate drops some of those too. They count as false drops here,
+which is why the per-sequence bound on sharp frames dropped is looser than the overall one.
 """
 
 from __future__ import annotations
@@ -147,7 +147,8 @@ def streams(data_root: Path) -> dict[str, list[Row]]:
     sequences: list[Sequence] = discover(data_root / "otb", "otb") + discover(data_root / "vot", "vot")
     with (data_root / "index.csv").open(newline="") as fh:
         listed = sorted(row["name"] for row in csv.DictReader(fh))
-    assert sorted(s.name for s in sequences) == listed, f"the sequences below {data_root} are not those of its index.csv"
+    assert sorted(s.name for s in sequences) == listed, (
+        f"the sequences below {data_root} are not those of its index.csv")
     out = {}
     for seq in sequences:
         gate = BlurGate(SamplerParams())

@@ -169,9 +169,8 @@ def test_the_loop_never_spends_more_than_its_budget(model_dir, data_root):
 
 
 def test_a_stray_fd_box_is_replaced_by_the_rd_as_a_drift_call_or_guarded_when_refused():
-    from tests.test_loop import Scripted, _frame, _tracker
-
     from hclt_cli.geometry import Box
+    from tests.test_loop import Scripted, _frame, _tracker
 
     rd, fd = Scripted("rd"), Scripted("fd", offset=(200.0, 0.0), score=0.99)
     t = _tracker(rd, fd, use_feedforward="off", warmup_frames=0)

@@ -235,9 +235,10 @@ def test_economy_rd_frames_after_an_fd_run_check_the_fd_and_catch_up_the_rd_size
     records = [t.step(_frame()) for _ in range(12)]
     detectors = "".join(r.detector[0] for r in records)
     assert detectors.startswith("RRRF"), detectors  # three RD frames, then a probe of the FD
-    after_fd = [r for prev, r in zip(records, records[1:]) if prev.detector == "FD" and r.detector == "RD"]
+    after_fd = [r for prev, r in zip(records, records[1:], strict=False)
+                if prev.detector == "FD" and r.detector == "RD"]
     assert after_fd and all(0.0 < r.fd_check_iou < 1.0 for r in after_fd)  # the FD ran there too
-    assert all(math.isnan(r.fd_check_iou) for prev, r in zip(records, records[1:])
+    assert all(math.isnan(r.fd_check_iou) for prev, r in zip(records, records[1:], strict=False)
                if prev.detector == "RD" and r.detector == "RD")
     # the RD is told how many frames its size is old: 1 after an RD frame, k + 1 after k FD frames
     runs = [len(run) for run in detectors.split("R") if run]

@@ -293,7 +293,7 @@ def test_chunks_are_closed_by_log_time_not_made_small(tmp_path: Path):
     spans = [(c.message_start_time, c.message_end_time) for c in summary.chunk_indexes]
     assert len(spans) == 6
     assert all(end - start <= CHUNK_SECONDS * 1e9 for start, end in spans)
-    assert all(later[0] > earlier[1] for earlier, later in zip(spans, spans[1:]))
+    assert all(later[0] > earlier[1] for earlier, later in zip(spans, spans[1:], strict=False))
 
 
 # -- the H.264 stream as foxglove.CompressedVideo -------------------------------------------

@@ -46,8 +46,8 @@ def test_every_lightfc_graph_computes_what_the_reference_conversion_computes(ste
     for side in ((128, 256) if stem == "lightfc_search" else (None,)):
         shapes = [tuple(side if isinstance(d, str) else d for d in spec.shape) for spec in ins]
         feeds = [rng.standard_normal(shape).astype(np.float32) for shape in shapes]
-        got = ours.run(None, {spec.name: x for spec, x in zip(ins, feeds)})[0]
-        want = reference.run(None, {i.name: x for i, x in zip(reference.get_inputs(), feeds)})[0]
+        got = ours.run(None, {spec.name: x for spec, x in zip(ins, feeds, strict=True)})[0]
+        want = reference.run(None, {i.name: x for i, x in zip(reference.get_inputs(), feeds, strict=False)})[0]
         assert got.shape == want.shape
         np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
 
@@ -95,7 +95,8 @@ def test_a_hand_written_graph_computes_relu_conv_then_average():
     [
         (PARAM.replace("7767517", "7767518"), _bin(), "not an ncnn .param file"),
         (PARAM.replace("3 3", "4 3"), _bin(), "header says 4 layers, the file has 3"),
-        (PARAM.replace("Pooling          gap ", "Softmax          gap "), _bin(), "layer type Softmax is not supported"),
+        (PARAM.replace("Pooling          gap ", "Softmax          gap "), _bin(),
+         "layer type Softmax is not supported"),
         (PARAM.replace("9=1", "9=2"), _bin(), "activation type 2 is not supported"),
         (PARAM.replace("0=1 4=1", "0=0 4=1"), _bin(), "parameter 0=0 is not supported"),
         (PARAM.replace("Input            in0      0 1 in0", "Input in0 0 1"), _bin(), "line 3 is not an ncnn layer"),

@@ -10,7 +10,7 @@ from hclt_cli.params import ObserverParams
 
 
 def _set_velocity(obs: TrackingStateObserver, *v: float) -> None:
-    for axis, value in zip(obs.axes, v):
+    for axis, value in zip(obs.axes, v, strict=False):  # v may set only the first axes
         axis.v = value
 
 

@@ -37,15 +37,21 @@ def xywh(rows: list[list[float]]) -> str:
     return "".join(",".join(f"{v:g}" for v in r) + "\n" for r in rows)
 
 
-CONFIG_SEQS = r"""function seqs=configSeqs
+# The published file's long lines, each split in two here (implicit concatenation, same text).
+CONFIG_SEQS = (
+    r"""function seqs=configSeqs
 
-seqUAV20L = {struct('name','crossing','path','D:\data_seq\UAV123\crossing\','startFrame',1,'endFrame',30,'nz',6,'ext','jpg','init_rect', [0,0,0,0])};
+seqUAV20L = {struct('name','crossing','path','D:\data_seq\UAV123\crossing\','startFrame',1,'endFrame',30,"""
+    r"""'nz',6,'ext','jpg','init_rect', [0,0,0,0])};
 
-seqUAV123={struct('name','crossing_1','path','D:\data_seq\UAV123\crossing\','startFrame',1,'endFrame',12,'nz',6,'ext','jpg','init_rect', [0,0,0,0]),...
-    struct('name','crossing_2','path','D:\data_seq\UAV123\crossing\','startFrame',16,'endFrame',30,'nz',6,'ext','jpg','init_rect', [0,0,0,0])};
+seqUAV123={struct('name','crossing_1','path','D:\data_seq\UAV123\crossing\','startFrame',1,'endFrame',12,"""
+    r"""'nz',6,'ext','jpg','init_rect', [0,0,0,0]),...
+    struct('name','crossing_2','path','D:\data_seq\UAV123\crossing\','startFrame',16,'endFrame',30,"""
+    r"""'nz',6,'ext','jpg','init_rect', [0,0,0,0])};
 
 seqs = seqUAV123;
 """
+)
 
 
 def uav123_download(root: Path, data_root: Path, config: bool = True) -> Path:

@@ -12,10 +12,8 @@ import sys
 import threading
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import pytest
-
 from browser import chromium
 
 URL = re.compile(r"select the target\(s\): (http://\S+)")

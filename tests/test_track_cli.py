@@ -66,7 +66,7 @@ def csv_rows(path: Path) -> list[dict[str, str]]:
 
 def mean_iou(rows: list[dict[str, str]], gt: tuple[Box | None, ...]) -> float:
     ious = [Box(float(r["x"]), float(r["y"]), float(r["w"]), float(r["h"])).iou(g)
-            for r, g in zip(rows, gt) if g is not None]
+            for r, g in zip(rows, gt, strict=True) if g is not None]
     return float(np.mean(ious))
 
 
@@ -240,8 +240,8 @@ def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_ro
         (folder / f"{index:04d}.jpg").write_bytes(frame.read_bytes())
     (folder / "0007.jpg").write_bytes(b"\xff\xd8 not really a jpeg")
     out = tmp_path / "run"
-    result = here("track", str(folder), "--init", ",".join(f"{v:g}" for v in seq.init_box.as_tuple()), "--out", str(out),
-                  "--model-dir", str(model_dir))
+    init = ",".join(f"{v:g}" for v in seq.init_box.as_tuple())
+    result = here("track", str(folder), "--init", init, "--out", str(out), "--model-dir", str(model_dir))
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and lines[-1].startswith("hclt: error:"), result.stderr
     assert "Traceback" not in result.stderr
