@@ -15,6 +15,7 @@ from collections.abc import Callable, Generator, Iterator
 from contextlib import AbstractContextManager, nullcontext
 from typing import Any, TypeVar
 
+from hclt_cli.io import stage_trace
 from hclt_cli.io.sink import Sink
 from hclt_cli.io.sources import SourceFrame
 from hclt_cli.run_stats import RunStats
@@ -40,16 +41,21 @@ def track_frames(frames: Iterator[SourceFrame], tracker: Stepper[R], sinks: list
     """
     for sink in sinks:
         stats.sink_ms.setdefault(sink.name, Timings(keep_all=stats.track_ms.keep_all))
+    clock = stage_trace.stage("track loop")
+    stage_trace.loop_started()
     start, cpu_start = time.perf_counter(), time.process_time()
     try:
         while not stop.is_set():
+            clock.enter("in")
             t0 = time.perf_counter()
             item = next(frames, None)
             t1 = time.perf_counter()
             if item is None:
                 break
+            clock.enter("work")
             record = tracker.step(item.image, item.index, item.timestamp)
             t2 = time.perf_counter()
+            clock.enter("out")
             t_prev = t2
             with whole():
                 for sink in sinks:
@@ -64,5 +70,6 @@ def track_frames(frames: Iterator[SourceFrame], tracker: Stepper[R], sinks: list
         if stop.is_set():
             stats.end_reason = "stopped"
     finally:
+        clock.finish()
         stats.wall_s = time.perf_counter() - start
         stats.cpu_s = time.process_time() - cpu_start

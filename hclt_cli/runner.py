@@ -36,6 +36,7 @@ import numpy as np
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import InputError, first_line
 from hclt_cli.geometry import Box
+from hclt_cli.io import stage_trace
 from hclt_cli.io.clock import SYSTEM_CLOCK
 from hclt_cli.io.fps_report import RecordSummary, TargetsSummary, build_report
 from hclt_cli.io.frames import check_boxes, start_frames
@@ -269,6 +270,7 @@ class Run:
         if self._started:
             raise RuntimeError("a run runs once")
         self._started = True
+        stage_trace.reset()
         plan, hooks = self.plan, self.hooks
         with ExitStack() as stack:
             src = self.source = stack.enter_context(
@@ -391,6 +393,9 @@ class Run:
         threaded = {s.name: s.report() for s in self.sinks if isinstance(s, SinkThread)}
         if threaded:
             extra["sinks"] = threaded
+        trace = stage_trace.report()
+        if trace is not None:
+            extra["trace"] = trace
         summary = self.summary
         if isinstance(summary, TargetsSummary):
             extra.update(summary.report(self.boxes, self.stats.frames))

@@ -18,6 +18,8 @@ import threading
 from collections.abc import Iterator
 from typing import Generic, TypeVar
 
+from hclt_cli.io import stage_trace
+
 T = TypeVar("T")
 
 DEFAULT_DEPTH = 4
@@ -47,21 +49,27 @@ class ReadAhead(Generic[T]):
         self._queue: queue.Queue[T | _End] = queue.Queue(maxsize=depth)
         self._closing = threading.Event()
         self._done = False
+        self._clock = stage_trace.stage("read-ahead")
         self._thread = threading.Thread(target=self._read, name="hclt-read-ahead", daemon=True)
         self._thread.start()
 
     def _read(self) -> None:
         end = _End()
+        clock = self._clock
+        clock.enter("work")  # decoding: the for loop's next()
         try:
             for item in self._items:
+                clock.enter("out")
                 if not self._offer(item):
                     return
+                clock.enter("work")
         except BaseException as err:  # handed to the consumer, who decides what it means
             end = _End(err)
         finally:
             close = getattr(self._items, "close", None)
             if close is not None:
                 close()  # a generator's finally (releasing its file) runs here, on this thread
+            clock.finish()
         self._offer(end)
 
     def _offer(self, item: T | _End) -> bool:

@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from hclt_cli.io import stage_trace
 from hclt_cli.io.sink import Sink
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.timings import Timings
@@ -74,6 +75,7 @@ class SinkThread:
         self._error: BaseException | None = None
         self._error_raised = False
         self._closed = False
+        self._clock = stage_trace.stage(f"{self.name} sink")
         self._thread = threading.Thread(target=self._work, name=f"hclt-{self.name}-sink", daemon=True)
         self._thread.start()
 
@@ -81,18 +83,27 @@ class SinkThread:
         self._raise_error()
         if self.frame_use == "none":
             frame = None
-        elif not self._slots.acquire(blocking=not self.drop_frames):
-            self.images_dropped += 1
-            if self.frame_use == "required":
-                return
-            frame = None
+        elif not self._slots.acquire(blocking=False):
+            if self.drop_frames:
+                self.images_dropped += 1
+                if self.frame_use == "required":
+                    return
+                frame = None
+            else:
+                t0 = time.perf_counter()
+                self._slots.acquire()
+                self._clock.add("loop blocked on full slots", time.perf_counter() - t0)
         self._queue.put((frame, record))
 
     def _work(self) -> None:
+        clock = self._clock
         while True:
+            clock.enter("in")
             item = self._queue.get()
             if isinstance(item, _Close):
+                clock.finish()
                 return
+            clock.enter("work")
             frame, record = item
             try:
                 if self._error is None:
