@@ -28,6 +28,13 @@ frame take less CPU than it does), as FPS, as a share of the reference row and a
 the run reached of it; then the MP4's and the MCAP log's bytes per frame and their ratio.
 
     python benchmarks/pipeline_throughput.py [--rd vittrack] [--frames 536] [--heights 360,720] [--repeats 3] [--live]
+        [--trace]
+
+``--trace`` runs ``hclt track`` with ``HCLT_TRACE=1`` (:mod:`hclt_cli.io.stage_trace`) and
+adds a table per height and row: each pipeline thread's wall time per frame waiting for
+input, working and waiting to hand on, its CPU and run-queue time, the time it slept while
+working (the GIL, a lock), and the CPU of the process's other threads (onnxruntime's,
+x264's, OpenCV's pools), all in milliseconds per frame, median over the repeats.
 
 ``--rd lightfc`` is the ``pc`` profile's own RD, so those rows are the defaults. Models
 come from ``HCLT_MODEL_DIR``, the sequence from ``HCLT_DATA_ROOT`` (or ``--data-root``).
@@ -45,6 +52,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 from clips import write_ping_pong
@@ -108,7 +116,7 @@ TESTS = Path(__file__).resolve().parents[1] / "tests"
 """The test suite's stand-ins: the MJPEG camera and the Foxglove viewer."""
 
 
-def serve_and_track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[str, float]:
+def serve_and_track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[str, Any]:
     """Track the clip served as a live MJPEG stream at :data:`LIVE_FPS`."""
     sys.path.insert(0, str(TESTS))
     from mjpeg_server import MjpegServer, jpegs_of
@@ -124,10 +132,15 @@ def serve_and_track(clip: Path, box: str, rd: str, row: Row, out: Path) -> dict[
         server.close()
 
 
-def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[int, ...] = (0,)) -> dict[str, float]:
+TRACE = False
+"""``--trace``: run with ``HCLT_TRACE=1`` and keep each run's per-thread accounting."""
+
+
+def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[int, ...] = (0,)) -> dict[str, Any]:
+    env = {**os.environ, "COLUMNS": "200", **({"HCLT_TRACE": "1"} if TRACE else {})}
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(clip), "--init", box, "--rd", rd,
                              "--out", str(out), *row.args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ, "COLUMNS": "200"})
+                            text=True, env=env)
     assert proc.stderr is not None
     viewer, lines = None, []
     for line in proc.stderr:
@@ -154,7 +167,48 @@ def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[in
     return {"pipeline": report["fps"]["pipeline"], "tracker": report["fps"]["tracker"],
             "cpu_ms": report["cpu_ms_per_frame"], "dropped": dropped, "frames": frames,
             "received": sampler.get("received", 0), "rate_drops": sampler.get("dropped_rate", 0),
-            "mp4_bytes": sizes["mp4"], "mcap_bytes": sizes["mcap"]}
+            "mp4_bytes": sizes["mp4"], "mcap_bytes": sizes["mcap"],
+            **({"trace": trace_ms(report["trace"], frames)} if "trace" in report else {})}
+
+
+TRACE_COLUMNS = ("in", "work", "out", "work: CPU", "work: run queue", "work: slept", "thread CPU",
+                 "loop blocked on it")
+"""Wall time waiting for input, working and waiting to hand on; the work's wall time split
+into CPU, run queue (no free core) and sleep (the GIL, a lock); the thread's CPU in every
+state; the time the loop waited for this sink's frame slots."""
+
+
+def trace_ms(trace: dict[str, Any], frames: int) -> dict[str, dict[str, float]]:
+    """A run's trace (:func:`hclt_cli.io.stage_trace.report`) as milliseconds per frame,
+    by stage and :data:`TRACE_COLUMNS`, and the process's other threads' CPU."""
+    per = 1000.0 / max(1, frames)
+    stages: dict[str, dict[str, float]] = {}
+    for name, stage in trace["stages"].items():
+        seconds, caller = stage["seconds"], stage.get("caller", {})
+        work = seconds["work"]
+        stages[name] = {"in": seconds["in"]["wall"] * per, "work": work["wall"] * per,
+                        "out": seconds["out"]["wall"] * per, "work: CPU": work["cpu"] * per,
+                        "work: run queue": work["runqueue"] * per,
+                        "work: slept": (work["wall"] - work["cpu"] - work["runqueue"]) * per,
+                        "thread CPU": sum(v["cpu"] for v in seconds.values()) * per,
+                        "loop blocked on it": sum(c["seconds"] for c in caller.values()) * per}
+    others = trace["other_threads"]
+    stages[f"other threads ({others['threads']})"] = {"thread CPU": others["cpu_s"] * per,
+                                                      "work: run queue": others["runqueue_s"] * per}
+    stages["process"] = {"thread CPU": trace["process_cpu_s"] * per}
+    return stages
+
+
+def trace_table(title: str, rs: list[dict[str, Any]]) -> Table:
+    """The median over ``rs`` of each stage's :data:`TRACE_COLUMNS`."""
+    table = Table(title=title)
+    for name in ("thread", *TRACE_COLUMNS):
+        table.add_column(name + ("" if name == "thread" else " ms/f"), justify="left" if name == "thread" else "right")
+    for stage in rs[0]["trace"]:
+        values = [r["trace"].get(stage, {}) for r in rs]
+        table.add_row(stage, *(f"{statistics.median(v.get(c, 0.0) for v in values):.2f}"
+                               if c in values[0] else "" for c in TRACE_COLUMNS))
+    return table
 
 
 def main() -> None:
@@ -168,15 +222,19 @@ def main() -> None:
     parser.add_argument("--live", action="store_true", help="add the live MJPEG rows")
     parser.add_argument("--only", default=None, metavar="TEXT[,TEXT...]",
                         help="run only the rows whose label contains one of the TEXTs (and the reference row)")
+    parser.add_argument("--trace", action="store_true",
+                        help="also show each pipeline thread's time per frame (HCLT_TRACE=1)")
     parser.add_argument("--json", type=Path, default=None, help="also write every run's numbers here")
     args = parser.parse_args()
+    global TRACE
+    TRACE = args.trace
     heights = [int(h) for h in args.heights.split(",")]
     only = args.only.split(",") if args.only else None
     rows = tuple(r for r in ROWS if only is None or any(t in r.label for t in only) or r.label == REFERENCE)
     live_rows = tuple(r for r in LIVE_ROWS if args.live and (only is None or any(t in r.label for t in only)))
     console = Console()
     cores = os.cpu_count() or 1
-    runs: dict[tuple[int, str], list[dict[str, float]]] = {}
+    runs: dict[tuple[int, str], list[dict[str, Any]]] = {}
     decode: dict[int, list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="hclt-throughput-") as tmp:
         clips = {h: Path(tmp) / f"clip{h}.mp4" for h in heights}
@@ -221,6 +279,10 @@ def main() -> None:
                           f"{sum(r['rate_drops'] for r in rs):.0f} / {sum(r['received'] for r in rs):.0f}"
                           if live else "")
         console.print(table)
+        for row in rows + live_rows:
+            rs = runs[(h, row.label)]
+            if all("trace" in r for r in rs):
+                console.print(trace_table(f"{h}p {row.label}: each thread's time per frame (median)", rs))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"rd": args.rd, "frames": args.frames, "cores": cores, "decode_fps": decode,
