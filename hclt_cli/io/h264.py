@@ -81,10 +81,16 @@ def available() -> bool:
 
 def encoder_threads(cores: int, tracker_threads: int) -> int:
     """x264 threads for a run whose tracker uses ``tracker_threads`` of ``cores``: what is
-    left once the tracker and the decoding (or camera) thread have a core each, at least
-    one and at most :data:`MAX_THREADS`. More threads than free cores only make x264's
-    threads and the tracker take turns."""
-    return max(1, min(MAX_THREADS, cores - tracker_threads - 1))
+    left once the tracker and the decoding (or camera) thread have a core each, at most
+    :data:`MAX_THREADS`, and never fewer than two where there are two cores.
+
+    Past two, more threads than free cores only make x264's threads and the tracker take
+    turns. But one thread makes the video sink's thread the pipeline's bottleneck on two
+    cores: with every output on at 720p it was busy all the time (x264 most of it) while
+    the loop waited for its frame slots half of each frame and a core sat idle a quarter
+    of the run (``pipeline_throughput.py --trace``); a second x264 thread lets the encode
+    use that idle time."""
+    return max(min(2, cores), min(MAX_THREADS, cores - tracker_threads - 1))
 
 
 @dataclass(frozen=True)
@@ -168,7 +174,9 @@ class H264Encoder:
             frame = cv2.copyMakeBorder(frame, 0, height - frame.shape[0], 0, width - frame.shape[1],
                                        cv2.BORDER_REPLICATE)
         yuv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2YUV_I420), dtype=np.uint8)
-        picture = self._av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+        # The picture wraps ``yuv`` without a copy (from_ndarray copied it, about 1 ms at 720p
+        # on the video sink's thread, the pipeline's bottleneck); x264 copies it in encode().
+        picture = self._av.VideoFrame.from_numpy_buffer(yuv, format="yuv420p")
         picture.pts = self._pts
         last = self._last_key_s
         if keyframe or last is None or not last <= seconds < last + KEYFRAME_S - 1e-6:
