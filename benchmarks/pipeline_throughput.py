@@ -36,6 +36,10 @@ input, working and waiting to hand on, its CPU and run-queue time, the time it s
 working (the GIL, a lock), and the CPU of the process's other threads (onnxruntime's,
 x264's, OpenCV's pools), all in milliseconds per frame, median over the repeats.
 
+``--before DIR`` also runs every row with ``PYTHONPATH=DIR`` (another checkout of hclt, such
+as ``main``), interleaved with this tree's runs, as rows marked ``(before)``; each row of
+this tree then shows its pipeline FPS as a share of its ``(before)`` row (``× before``).
+
 ``--rd lightfc`` is the ``pc`` profile's own RD, so those rows are the defaults. Models
 come from ``HCLT_MODEL_DIR``, the sequence from ``HCLT_DATA_ROOT`` (or ``--data-root``).
 """
@@ -136,11 +140,16 @@ TRACE = False
 """``--trace``: run with ``HCLT_TRACE=1`` and keep each run's per-thread accounting."""
 
 
-def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[int, ...] = (0,)) -> dict[str, Any]:
-    env = {**os.environ, "COLUMNS": "200", **({"HCLT_TRACE": "1"} if TRACE else {})}
+BEFORE = " (before)"
+
+
+def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[int, ...] = (0,),
+          pythonpath: str | None = None) -> dict[str, Any]:
+    env = {**os.environ, "COLUMNS": "200", **({"HCLT_TRACE": "1"} if TRACE else {}),
+           **({"PYTHONPATH": pythonpath} if pythonpath else {})}
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(clip), "--init", box, "--rd", rd,
                              "--out", str(out), *row.args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, env=env)
+                            text=True, env=env, cwd=pythonpath)  # -m puts the cwd first on sys.path
     assert proc.stderr is not None
     viewer, lines = None, []
     for line in proc.stderr:
@@ -224,6 +233,8 @@ def main() -> None:
                         help="run only the rows whose label contains one of the TEXTs (and the reference row)")
     parser.add_argument("--trace", action="store_true",
                         help="also show each pipeline thread's time per frame (HCLT_TRACE=1)")
+    parser.add_argument("--before", default=None, metavar="DIR",
+                        help="also run every row with PYTHONPATH=DIR (another hclt checkout), interleaved")
     parser.add_argument("--json", type=Path, default=None, help="also write every run's numbers here")
     args = parser.parse_args()
     global TRACE
@@ -232,6 +243,7 @@ def main() -> None:
     only = args.only.split(",") if args.only else None
     rows = tuple(r for r in ROWS if only is None or any(t in r.label for t in only) or r.label == REFERENCE)
     live_rows = tuple(r for r in LIVE_ROWS if args.live and (only is None or any(t in r.label for t in only)))
+    variants: tuple[tuple[str, str | None], ...] = (("", None), *(((BEFORE, args.before),) if args.before else ()))
     console = Console()
     cores = os.cpu_count() or 1
     runs: dict[tuple[int, str], list[dict[str, Any]]] = {}
@@ -241,16 +253,18 @@ def main() -> None:
         boxes = {h: make_clip(args.data_root / args.sequence, args.frames, h, clips[h]) for h in heights}
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
         with Progress(*columns, console=console) as progress:
-            task = progress.add_task("runs", total=args.repeats * len(heights) * (len(rows) + len(live_rows) + 1))
+            task = progress.add_task("runs", total=args.repeats * len(heights)
+                                     * (len(variants) * len(rows) + len(live_rows) + 1))
             for _ in range(args.repeats):
                 for h in heights:
                     decode.setdefault(h, []).append(decode_fps(clips[h]))
                     progress.advance(task)
                     for row in rows:
-                        progress.update(task, description=f"{h}p {row.label}")
-                        runs.setdefault((h, row.label), []).append(
-                            track(clips[h], boxes[h], args.rd, row, Path(tmp) / "out"))
-                        progress.advance(task)
+                        for suffix, pythonpath in variants:
+                            progress.update(task, description=f"{h}p {row.label}{suffix}")
+                            runs.setdefault((h, row.label + suffix), []).append(
+                                track(clips[h], boxes[h], args.rd, row, Path(tmp) / "out", pythonpath=pythonpath))
+                            progress.advance(task)
                     for row in live_rows:
                         progress.update(task, description=f"{h}p {row.label}")
                         runs.setdefault((h, row.label), []).append(
@@ -261,23 +275,27 @@ def main() -> None:
                             f"(median of {args.repeats})")
         for name in ("row", "pipeline FPS", "× reference", "tracker FPS", "CPU ms / frame", "CPU ceiling FPS",
                      "ceiling × reference", "× ceiling", "MP4 KB / frame", "MCAP KB / frame", "MCAP / MP4",
-                     "images dropped", "rate drops / received"):
-            table.add_column(name, justify="left" if name == "row" else "right")
+                     "images dropped", "rate drops / received", *(("× before",) if args.before else ())):
+            table.add_column(name, justify="left" if name == "row" else "right", overflow="fold")
         table.add_row("decode only", f"{statistics.median(decode[h]):.0f}")
-        reference = statistics.median(r["pipeline"] for r in runs[(h, REFERENCE)])
-        for row in rows + live_rows:
-            rs = runs[(h, row.label)]
+        references = {suffix: statistics.median(r["pipeline"] for r in runs[(h, REFERENCE + suffix)])
+                      for suffix, _ in variants}
+        labelled = [(row.label + suffix, row, suffix) for row in rows for suffix, _ in variants]
+        for label, row, suffix in labelled + [(row.label, row, "") for row in live_rows]:
+            rs, reference = runs[(h, label)], references[suffix]
             pipeline, cpu = statistics.median(r["pipeline"] for r in rs), statistics.median(r["cpu_ms"] for r in rs)
             mp4, mcap = (statistics.median(r[k] for r in rs) / 1024 for k in ("mp4_bytes", "mcap_bytes"))
             ceiling = cores * 1000 / cpu
             live = row in LIVE_ROWS
-            table.add_row(row.label, f"{pipeline:.0f}", "" if live else f"{pipeline / reference:.2f}",
+            before = runs.get((h, label + BEFORE)) if args.before and not suffix else None
+            versus = (f"{pipeline / statistics.median(r['pipeline'] for r in before):.2f}",) if before else ()
+            table.add_row(label, f"{pipeline:.0f}", "" if live else f"{pipeline / reference:.2f}",
                           f"{statistics.median(r['tracker'] for r in rs):.0f}", f"{cpu:.1f}", f"{ceiling:.0f}",
                           "" if live else f"{ceiling / reference:.2f}", f"{pipeline / ceiling:.2f}",
                           f"{mp4:.1f}" if mp4 else "", f"{mcap:.1f}" if mcap else "",
                           f"{mcap / mp4:.2f}" if mp4 and mcap else "", f"{sum(r['dropped'] for r in rs):.0f}",
                           f"{sum(r['rate_drops'] for r in rs):.0f} / {sum(r['received'] for r in rs):.0f}"
-                          if live else "")
+                          if live else "", *versus)
         console.print(table)
         for row in rows + live_rows:
             rs = runs[(h, row.label)]
