@@ -206,8 +206,7 @@ def test_a_live_only_stream_is_encoded_only_while_someone_watches(tmp_path):
 
 
 def test_encoder_threads_are_the_cores_the_tracker_and_decoder_leave():
-    assert h264.encoder_threads(2, 1) == 2  # this 2-core host: one x264 thread is the bottleneck
-    assert h264.encoder_threads(2, 2) == 2
+    assert h264.encoder_threads(2, 1) == 1  # this 2-core host at the pc profile
     assert h264.encoder_threads(4, 1) == 2
     assert h264.encoder_threads(8, 2) == h264.MAX_THREADS
     assert h264.encoder_threads(1, 2) == 1

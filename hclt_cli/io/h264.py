@@ -81,16 +81,11 @@ def available() -> bool:
 
 def encoder_threads(cores: int, tracker_threads: int) -> int:
     """x264 threads for a run whose tracker uses ``tracker_threads`` of ``cores``: what is
-    left once the tracker and the decoding (or camera) thread have a core each, at most
-    :data:`MAX_THREADS`, and never fewer than two where there are two cores.
-
-    Past two, more threads than free cores only make x264's threads and the tracker take
-    turns. But one thread makes the video sink's thread the pipeline's bottleneck on two
-    cores: with every output on at 720p it was busy all the time (x264 most of it) while
-    the loop waited for its frame slots half of each frame and a core sat idle a quarter
-    of the run (``pipeline_throughput.py --trace``); a second x264 thread lets the encode
-    use that idle time."""
-    return max(min(2, cores), min(MAX_THREADS, cores - tracker_threads - 1))
+    left once the tracker and the decoding (or camera) thread have a core each, at least
+    one and at most :data:`MAX_THREADS`. More threads than free cores only make x264's
+    threads and the tracker take turns (on this 2-core host a second thread measured
+    1.02-1.03x with every output on, within the noise, and it changes the bitstream)."""
+    return max(1, min(MAX_THREADS, cores - tracker_threads - 1))
 
 
 @dataclass(frozen=True)
