@@ -72,13 +72,28 @@ def test_sink_thread_counts_one_work_state_per_write(tracing):
     assert "caller" not in stage  # the loop never waited: 7 frames, 8 slots
 
 
+class SignallingSlots(threading.BoundedSemaphore):
+    """Frame slots that say when a caller is about to wait for one, so that a test can
+    open the gate only once the loop is waiting (no timer, whatever the host's load)."""
+
+    def __init__(self, value: int, waiting: threading.Event) -> None:
+        super().__init__(value)
+        self.waiting = waiting
+
+    def acquire(self, blocking: bool = True, timeout: float | None = None) -> bool:
+        if blocking:
+            self.waiting.set()
+        return super().acquire(blocking) if timeout is None else super().acquire(blocking, timeout)
+
+
 def test_the_loop_waiting_for_a_full_sink_goes_on_its_account(tracing):
-    gate = threading.Event()
+    gate, waiting = threading.Event(), threading.Event()
     sink = SinkThread(GatedSink(gate), drop_frames=False, frame_slots=1)
+    sink._slots = SignallingSlots(1, waiting)  # before any write: the sink's only slot
     sink.write(FRAME, FrameRecord(frame=0))  # its slot is held until the gate opens
-    opener = threading.Timer(0.5, gate.set)
+    opener = threading.Thread(target=lambda: (waiting.wait(), gate.set()))
     opener.start()
-    sink.write(FRAME, FrameRecord(frame=1))  # no slot free: waits for the opener
+    sink.write(FRAME, FrameRecord(frame=1))  # no slot free: waits until the opener saw it wait
     sink.close()
     opener.join()
     caller = stage_trace.report()["stages"]["video sink"]["caller"]  # type: ignore[index]
