@@ -35,19 +35,24 @@ ENV = "HCLT_TRACE"
 STATES = ("in", "work", "out")
 
 
+def _parse_schedstat(text: bytes) -> tuple[float, float]:
+    """``(cpu_s, runqueue_s)`` from a ``schedstat``'s text: nanoseconds on the CPU, then
+    runnable but waiting for one."""
+    cpu_ns, wait_ns = text.split()[:2]
+    return int(cpu_ns) / 1e9, int(wait_ns) / 1e9
+
+
 def _read_schedstat(fd: int) -> tuple[float, float]:
     """``(cpu_s, runqueue_s)`` from an open ``schedstat``."""
-    cpu_ns, wait_ns = os.pread(fd, 64, 0).split()[:2]
-    return int(cpu_ns) / 1e9, int(wait_ns) / 1e9
+    return _parse_schedstat(os.pread(fd, 64, 0))
 
 
 def _schedstat(path: str) -> tuple[float, float] | None:
     """``(cpu_s, runqueue_s)`` of a thread from its ``schedstat``; None where there is none."""
     try:
-        cpu_ns, wait_ns = Path(path).read_text().split()[:2]
+        return _parse_schedstat(Path(path).read_bytes())
     except (OSError, ValueError):
         return None
-    return int(cpu_ns) / 1e9, int(wait_ns) / 1e9
 
 
 def _tasks() -> dict[int, tuple[float, float]]:
