@@ -144,3 +144,28 @@ def test_closing_read_ahead_early_runs_the_sources_clean_up_on_its_thread():
     assert released.is_set()
     with pytest.raises(StopIteration):
         next(ahead)
+
+
+def test_a_call_runs_on_the_sinks_thread_in_order_with_its_writes_and_not_after_close():
+    inner = RecordingSink(frame_use="optional")
+    sink = SinkThread(inner, drop_frames=False)
+    ran_on: list[str] = []
+    sink.write(FRAME, FrameRecord(frame=0))
+    sink.call(lambda: (ran_on.append(threading.current_thread().name), inner.got.append((-1, False))))
+    sink.write(FRAME, FrameRecord(frame=1))
+    sink.close()
+    assert [f for f, _ in inner.got] == [0, -1, 1] and ran_on == ["hclt-video-sink"]
+    sink.call(lambda: inner.got.append((-2, False)))  # closed: dropped, and nothing waits for it
+    assert [f for f, _ in inner.got] == [0, -1, 1]
+
+
+def test_an_error_in_a_call_is_the_sinks_error():
+    inner = RecordingSink()
+    sink = SinkThread(inner, drop_frames=False)
+
+    def fail() -> None:
+        raise OSError(28, "No space left on device")
+
+    sink.call(fail)
+    with pytest.raises(OSError, match="No space"):
+        sink.close()

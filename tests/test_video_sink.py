@@ -264,3 +264,84 @@ def test_several_targets_are_drawn_into_the_one_encode_each_in_its_colour(tmp_pa
     if mp4:
         from_file = decoded(tmp_path / "v.mp4")
         assert len(from_file) == 12 and diff(from_file[9], pictures[9]) < 1  # one encode: the same pictures
+
+
+# -- the encoder on a thread of its own ----------------------------------------------------
+
+
+class RecordingThread:
+    """A consumer's sink thread stand-in: runs each call when told, and says from where."""
+
+    def __init__(self) -> None:
+        self.calls: list = []
+
+    def call(self, fn) -> None:
+        self.calls.append(fn)
+
+
+def test_the_encoder_on_its_own_thread_writes_the_same_mp4_and_stream_as_inline(tmp_path):
+    """Drawing on the caller's thread and x264 on another changes where the work runs,
+    not what comes out: the MP4 bytes and the consumers' access units are those of the
+    inline encoder, and the encoder thread's counters are in the sink's report."""
+    fps = 20.0
+    shots = frames(30, 160, 120)
+    outputs = {}
+    for threaded in (False, True):
+        sink = AnnotatedVideoSink(tmp_path / f"{threaded}.mp4", fps, encode_thread=threaded)
+        collect = Collect()
+        sink.consumers.append(collect)
+        for i, frame in enumerate(shots):
+            sink.write(frame, FrameRecord(frame=i, timestamp=i / fps, x=5 + 2 * i, y=10, w=20, h=20,
+                                          state="NORMAL", detector="FD"))
+        report = sink.report()
+        sink.close()
+        outputs[threaded] = ((tmp_path / f"{threaded}.mp4").read_bytes(), collect.units, report)
+    assert outputs[True][0] == outputs[False][0]
+    assert [u.data for u in outputs[True][1]] == [u.data for u in outputs[False][1]] and len(outputs[True][1]) == 30
+    assert outputs[False][2] == {} and outputs[True][2]["encoder"]["images_dropped"] == 0
+
+
+def test_an_encoder_error_on_its_thread_reaches_the_writer(tmp_path, monkeypatch):
+    """x264 failing on the encoder's thread is raised by a later write or by close, as
+    the inline encoder would have raised it."""
+    sink = AnnotatedVideoSink(tmp_path / "v.mp4", 20.0, encode_thread=True)
+    shots = frames(20, 160, 120)
+    sink.write(shots[0], record(0))
+
+    def fail(*_args, **_kwargs):
+        raise OutputError("cannot write video v.mp4: No space left on device")
+
+    assert sink._encoder is not None
+    monkeypatch.setattr(sink._encoder, "encode_picture", fail)
+    with pytest.raises(OutputError, match="No space left"):
+        for i in range(1, 20):
+            sink.write(shots[i], record(i))
+        sink.close()
+
+
+def test_a_keyframe_asked_for_while_a_frame_is_encoded_is_not_lost():
+    """Requests are counted: one made before the next frame makes that frame a keyframe,
+    and two requests between frames still give one keyframe, not two."""
+    encoder = h264.H264Encoder(30.0, 160, 120, EncoderSettings())
+    collect = Collect()
+    stage = video_sink.H264Stage(encoder, [collect])
+    shots = frames(6, 160, 120)
+    for i, frame in enumerate(shots):
+        if i in (2, 4):
+            stage.request_keyframe()
+        if i == 4:
+            stage.request_keyframe()
+        stage.write(encoder.picture(frame), FrameRecord(frame=i, timestamp=i / 30.0))
+    stage.close()
+    assert [i for i, u in enumerate(collect.units) if u.keyframe] == [0, 2, 4]
+
+
+def test_a_consumer_on_a_thread_gets_each_unit_through_its_threads_queue():
+    collect = Collect()
+    thread = RecordingThread()
+    relayed = video_sink.VideoOnThread(collect, thread)  # type: ignore[arg-type]
+    unit = AccessUnit(b"\x00\x00\x01\x65", True, 0.0, (160, 120))
+    relayed.write_video(unit)
+    assert relayed.wants_video() and collect.units == [] and len(thread.calls) == 1
+    thread.calls[0]()
+    assert collect.units == [unit]

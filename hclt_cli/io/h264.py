@@ -161,16 +161,25 @@ class H264Encoder:
         self._failed = False
 
     def encode(self, frame: np.ndarray, seconds: float, keyframe: bool = False) -> list[AccessUnit]:
-        """Encode one frame shown at ``seconds``; ``keyframe`` forces one now (a viewer
-        joined). Returns the access units the encoder finished (it may hold frames back
-        with more than one thread)."""
+        """Encode one BGR frame shown at ``seconds``: :meth:`picture`, then
+        :meth:`encode_picture`."""
+        return self.encode_picture(self.picture(frame), seconds, keyframe)
+
+    def picture(self, frame: np.ndarray) -> np.ndarray:
+        """The I420 picture x264 takes for a BGR frame, padded to even sizes. It touches no
+        encoder state, so a thread other than the encoder's can make it."""
         width, height = self._size
         if frame.shape[1] != width or frame.shape[0] != height:
             frame = cv2.copyMakeBorder(frame, 0, height - frame.shape[0], 0, width - frame.shape[1],
                                        cv2.BORDER_REPLICATE)
-        yuv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2YUV_I420), dtype=np.uint8)
+        return np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2YUV_I420), dtype=np.uint8)
+
+    def encode_picture(self, yuv: np.ndarray, seconds: float, keyframe: bool = False) -> list[AccessUnit]:
+        """Encode one :meth:`picture` shown at ``seconds``; ``keyframe`` forces one now (a
+        viewer joined). Returns the access units the encoder finished (it may hold frames
+        back with more than one thread)."""
         # The picture wraps ``yuv`` without a copy (from_ndarray copied it, about 1 ms at 720p
-        # on the video sink's thread, the pipeline's bottleneck); x264 copies it in encode().
+        # on the encoder's thread); x264 copies it in encode().
         picture = self._av.VideoFrame.from_numpy_buffer(yuv, format="yuv420p")
         picture.pts = self._pts
         last = self._last_key_s

@@ -17,7 +17,7 @@ from hclt_cli.io.mcap_images import McapImages
 from hclt_cli.io.path_guard import Named, same_file
 from hclt_cli.io.sink import Sink
 from hclt_cli.io.sink_thread import SinkThread
-from hclt_cli.io.video_sink import AnnotatedVideoSink, TargetsVideoSink
+from hclt_cli.io.video_sink import AnnotatedVideoSink, TargetsVideoSink, VideoOnThread
 from hclt_cli.params import HCLTParams
 
 
@@ -31,7 +31,8 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     run left in ``out`` are removed when this run does not write them, so the folder never
     mixes two runs.
 
-    ``threads`` puts each sink on its own thread (:mod:`hclt_cli.io.sink_thread`);
+    ``threads`` puts each sink on its own thread (:mod:`hclt_cli.io.sink_thread`), and the
+    video's H.264 encoder on one more, behind its drawing;
     ``drop_frames`` (live input) lets a sink that cannot keep up drop images rather than
     hold up the loop. ``video_codec`` is ``--video-codec``
     (:data:`~hclt_cli.io.video_sink.VIDEO_CODECS`); ``live`` (host, port) adds the live
@@ -72,7 +73,7 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
                 max_fps = IMAGE_FPS
             video_sink = TargetsVideoSink if several else AnnotatedVideoSink
             video = video_sink(None if no_video else out / "track.mp4", fps or 30.0, video_codec, settings,
-                               max_fps=max_fps)
+                               max_fps=max_fps, encode_thread=threads, drop_frames=drop_frames)
             if not video_only_live:
                 opened.append((video, video.path))
         if mcap_path is not None and live is not None and images.kind == "jpeg":
@@ -89,7 +90,11 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
             if images.video and video is not None:
                 video.consumers.append(mcap)
         if threads:
-            opened = [(SinkThread(sink, drop_frames=drop_frames), created) for sink, created in opened]
+            threaded = {id(sink): SinkThread(sink, drop_frames=drop_frames) for sink, _ in opened}
+            opened = [(threaded[id(sink)], created) for sink, created in opened]
+            if video is not None:  # the MCAP log writes the stream on its own thread
+                video.consumers[:] = [VideoOnThread(c, threaded[id(c)]) if id(c) in threaded else c
+                                      for c in video.consumers]
         if live is not None:
             from hclt_cli.io.live_view import LiveView
 

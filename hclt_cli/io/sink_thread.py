@@ -26,6 +26,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -47,6 +48,13 @@ that far behind on records alone is stalled, not slow."""
 
 class _Close:
     """The queue's last item."""
+
+
+class _Call:
+    """A queued call to run on the sink's thread, in order with its writes."""
+
+    def __init__(self, fn: Callable[[], None]) -> None:
+        self.fn = fn
 
 
 class SinkThread:
@@ -71,7 +79,7 @@ class SinkThread:
         self.write_ms = Timings()
         """The sink's own time per write, on its thread."""
         self._slots = threading.BoundedSemaphore(frame_slots)
-        self._queue: queue.Queue[tuple[np.ndarray | None, FrameRecord] | _Close] = queue.Queue(maxsize=backlog)
+        self._queue: queue.Queue[tuple[np.ndarray | None, FrameRecord] | _Call | _Close] = queue.Queue(maxsize=backlog)
         self._error: BaseException | None = None
         self._error_raised = False
         self._closed = False
@@ -95,6 +103,14 @@ class SinkThread:
                 self._clock.add("loop blocked on full slots", time.perf_counter() - t0)
         self._queue.put((frame, record))
 
+    def call(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the sink's thread, after everything queued before it (another
+        thread's output meant for this sink, so that it costs this thread's time, not the
+        caller's). Dropped once the sink is closed, as the sink would refuse it then; an
+        error in it is the sink's error."""
+        if not self._closed:
+            self._queue.put(_Call(fn))
+
     def _work(self) -> None:
         clock = self._clock
         while True:
@@ -104,6 +120,13 @@ class SinkThread:
                 clock.finish()
                 return
             clock.enter("work")
+            if isinstance(item, _Call):
+                try:
+                    if self._error is None:
+                        item.fn()
+                except BaseException as err:  # raised again on the loop's thread
+                    self._error = err
+                continue
             frame, record = item
             try:
                 if self._error is None:
@@ -141,6 +164,8 @@ class SinkThread:
 
     def report(self) -> dict[str, Any]:
         """What the run's report says of this sink: records written, images dropped
-        (live input only) and the sink's own write time."""
+        (live input only) and the sink's own write time, with what the sink itself
+        reports (its own ``report()``, such as the video's encoder thread)."""
+        own = getattr(self.sink, "report", None)
         return {"written": self.written, "images_dropped": self.images_dropped,
-                "write_ms": self.write_ms.summary()}
+                "write_ms": self.write_ms.summary(), **(own() if own is not None else {})}

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -27,6 +27,7 @@ from hclt_cli.io import h264
 from hclt_cli.io.draw import draw_record, draw_targets
 from hclt_cli.io.h264 import AccessUnit, EncoderSettings
 from hclt_cli.io.mcap_log import record_seconds
+from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 
@@ -45,6 +46,23 @@ class VideoConsumer(Protocol):
         ...
 
     def write_video(self, unit: AccessUnit) -> None: ...
+
+
+class VideoOnThread:
+    """A consumer whose access units are written on its own sink's thread
+    (:meth:`~hclt_cli.io.sink_thread.SinkThread.call`), not on the encoder's: the MCAP
+    log's JSON, base64 and chunk writes then leave the encoder's thread, the slowest of a
+    run with every output on, to a thread that waits most of the time."""
+
+    def __init__(self, consumer: VideoConsumer, thread: SinkThread) -> None:
+        self.consumer, self._thread = consumer, thread
+
+    def wants_video(self) -> bool:
+        return self.consumer.wants_video()
+
+    def write_video(self, unit: AccessUnit) -> None:
+        consumer = self.consumer
+        self._thread.call(lambda: consumer.write_video(unit))
 
 
 class _Writer(Protocol):
@@ -72,10 +90,18 @@ def resolve_codec(codec: str, path: Path) -> str:
 class AnnotatedVideoSink:
     """The annotated frames to ``path`` (None: no file, the H.264 stream for the
     consumers only, and the sink is named ``h264``) and to every consumer added to
-    :attr:`consumers`."""
+    :attr:`consumers`.
+
+    ``encode_thread`` puts the H.264 encoder on a thread of its own behind this sink
+    (:class:`H264Stage` in a :class:`~hclt_cli.io.sink_thread.SinkThread`; ``drop_frames``
+    is its policy when x264 falls behind): the drawing and the colour conversion then run on
+    the caller's thread and x264 on the other, so a threaded run's video costs the slowest
+    of the two, not their sum. Without it the encoder runs inline (``hclt profile`` times
+    drawing and encoding apart on one thread)."""
 
     def __init__(self, path: Path | None, fps: float, codec: str = "auto",
-                 settings: EncoderSettings | None = None, max_fps: float | None = None) -> None:
+                 settings: EncoderSettings | None = None, max_fps: float | None = None,
+                 encode_thread: bool = False, drop_frames: bool = False) -> None:
         if path is not None and path.suffix.lower() not in SUFFIXES:
             raise OutputError(f"video output {path}: use one of {', '.join(SUFFIXES)}")
         self.path, self.fps = path, fps if fps and fps > 0 else 30.0
@@ -85,9 +111,11 @@ class AnnotatedVideoSink:
         self.consumers: list[VideoConsumer] = []
         self._writer: _Writer | None = None
         self._encoder: h264.H264Encoder | None = None
+        self._stage: H264Stage | None = None
+        self._stage_sink: H264Stage | SinkThread | None = None
+        """Where pictures go: the stage itself, or the thread in front of it."""
+        self._encode_thread, self._drop_frames = encode_thread, drop_frames
         self._opened = False
-        self._keyframe_next = False
-        """A consumer started wanting the stream: the next frame is a keyframe it can start from."""
         self.max_fps = max_fps
         """Frames encoded per second of wall time at most, for a stream with no file behind it
         that only a live view watches: a file tracked several times faster than a camera
@@ -102,7 +130,8 @@ class AnnotatedVideoSink:
     def write(self, frame: np.ndarray, record: FrameRecord) -> None:
         wanting = any(consumer.wants_video() for consumer in self.consumers)
         if self.path is None and not wanting:
-            self._keyframe_next = True  # nothing to write: a viewer who comes later starts at a keyframe
+            if self._stage is not None:  # nothing to write: a viewer who comes later starts at a keyframe
+                self._stage.request_keyframe()
             return
         if self.path is None and self.max_fps:
             now = time.monotonic()
@@ -116,18 +145,15 @@ class AnnotatedVideoSink:
         self.last_draw_s = time.perf_counter() - t0
         if self._writer is not None:
             self._writer.write(annotated)
-        if self._encoder is not None and (wanting or self._encoder.path is not None):
-            self._hand_out(self._encoder.encode(annotated, record_seconds(record), keyframe=self._keyframe_next))
-            self._keyframe_next = False
+        if self._encoder is not None and self._stage is not None and self._stage_sink is not None:
+            if wanting or self._encoder.path is not None:
+                self._stage_sink.write(self._encoder.picture(annotated), record)
+            else:  # the MP4 is OpenCV's and nobody watches: a viewer who comes later starts at a keyframe
+                self._stage.request_keyframe()
         self.frames += 1
 
     def _annotate(self, frame: np.ndarray, record: FrameRecord) -> np.ndarray:
         return draw_record(frame, record)
-
-    def _hand_out(self, units: list[AccessUnit]) -> None:
-        for unit in units:
-            for consumer in self.consumers:
-                consumer.write_video(unit)
 
     def _open(self, width: int, height: int) -> None:
         if self.path is not None:
@@ -142,6 +168,10 @@ class AnnotatedVideoSink:
                 self._writer = self._open_opencv(self.path, width, height)
             if self.consumers:
                 self._encoder = h264.H264Encoder(self.fps, width, height, self.settings)
+        if self._encoder is not None:
+            self._stage = H264Stage(self._encoder, self.consumers)
+            self._stage_sink = (SinkThread(self._stage, drop_frames=self._drop_frames) if self._encode_thread
+                                else self._stage)
         self._opened = True
 
     def _open_opencv(self, path: Path, width: int, height: int) -> _Writer:
@@ -151,15 +181,55 @@ class AnnotatedVideoSink:
             raise OutputError(f"cannot write video {path}")
         return _OpenCvWriter(writer)
 
+    def report(self) -> dict[str, Any]:
+        """The encoder thread's counters (:meth:`SinkThread.report`), when it has one."""
+        return {"encoder": self._stage_sink.report()} if isinstance(self._stage_sink, SinkThread) else {}
+
     def close(self) -> None:
+        """Encode what is queued, flush the encoder and finish the files."""
         writer, self._writer = self._writer, None
-        encoder, self._encoder = self._encoder, None
         try:
-            if encoder is not None:
-                self._hand_out(encoder.close())
+            if self._stage_sink is not None:  # closing twice is a no-op; its report stays
+                self._stage_sink.close()
         finally:
             if writer is not None:
                 writer.close()
+
+
+class H264Stage:
+    """The encoding half of the annotated video: I420 pictures in
+    (:meth:`~hclt_cli.io.h264.H264Encoder.picture`), access units out to the encoder's MP4
+    and to every consumer; a :class:`~hclt_cli.io.sink.Sink` of pictures, so that a
+    :class:`~hclt_cli.io.sink_thread.SinkThread` can run it. A consumer that starts
+    wanting the stream asks for a keyframe from the drawing thread
+    (:meth:`request_keyframe`); the requests are counted, not flagged, so one made while a
+    frame is being encoded is served by the next, never lost."""
+
+    frame_use = "required"
+
+    def __init__(self, encoder: h264.H264Encoder, consumers: list[VideoConsumer]) -> None:
+        self.name = "h264 encode"
+        self.path = encoder.path
+        self._encoder = encoder
+        self._consumers = consumers
+        self._keyframes_asked = 0
+        self._keyframes_given = 0
+
+    def request_keyframe(self) -> None:
+        self._keyframes_asked += 1
+
+    def write(self, frame: np.ndarray, record: FrameRecord) -> None:
+        asked = self._keyframes_asked
+        keyframe, self._keyframes_given = asked != self._keyframes_given, asked
+        self._hand_out(self._encoder.encode_picture(frame, record_seconds(record), keyframe=keyframe))
+
+    def _hand_out(self, units: list[AccessUnit]) -> None:
+        for unit in units:
+            for consumer in self._consumers:
+                consumer.write_video(unit)
+
+    def close(self) -> None:
+        self._hand_out(self._encoder.close())
 
 
 class TargetsVideoSink(AnnotatedVideoSink):
