@@ -515,6 +515,10 @@ class RuntimeParams(ParamGroup):
     """onnxruntime intra-op threads of each RD session."""
     opencv_threads: int = bounded(0, low=0, high=256)
     """``cv2.setNumThreads``; 0 lets OpenCV choose."""
+    target_threads: int = bounded(0, low=0, high=256)
+    """Threads that step the targets of a multi-target run at once where the RD budget's
+    credit lets no order change a grant (the records are the same either way); 0: one per
+    ``intra_op_threads`` cores the machine has, 1: one target after the other."""
     rd: str = "nanotrack-v3"
     """The Reliable Detector."""
     fd: str = "kcf"

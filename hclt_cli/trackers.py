@@ -8,6 +8,7 @@ baselines (:mod:`hclt_cli.baselines`); ``hclt:<rd>`` is the hybrid closed loop.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -190,7 +191,8 @@ class TrackerBuilder:
         first = rd or self.rd(params, runtime)
         rds = [first, *(twin(first) for _ in range(targets - 1))]
         trackers = [self.hybrid(params, runtime, rd=one, budget=TargetBudget(shared, len(rds))) for one in rds]
-        return MultiTargetLoop(trackers, shared)
+        threads = params.runtime.target_threads or max(1, (os.cpu_count() or 1) // params.runtime.intra_op_threads)
+        return MultiTargetLoop(trackers, shared, threads)
 
     def sparse(self, name: str, runtime: RuntimeConfig) -> Tracker:
         """A ``skip:`` or ``interleave:`` baseline (:mod:`hclt_cli.sparse`), its FD the

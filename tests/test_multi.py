@@ -147,3 +147,40 @@ def test_a_group_refuses_trackers_that_own_their_budgets(model_dir):
     lone = builder.hybrid(params, runtime)
     with pytest.raises(ValueError, match="account"):
         MultiTargetLoop([lone], RDBudget(None, 30))
+
+
+@pytest.mark.parametrize("rd_budget", [0.25, 0.06], ids=["credit to spare", "credit short"])
+def test_targets_stepped_at_once_leave_the_records_of_targets_stepped_in_turn(model_dir, data_root, rd_budget):
+    """Two threads step the targets at once where the credit lets no order change a
+    grant: every record (boxes, states, calls by cause, the credit each shows) is the one
+    of the same group stepping its targets one after the other. With a budget that runs
+    short the frames without that much credit step in turn."""
+    frames, truth = _frames(data_root, "Crossing")
+    assert truth[0] is not None
+    builder, runtime = _builder(model_dir), RuntimeConfig(intra_op_threads=1)
+    runs, together = {}, {}
+    for threads in (1, 2):
+        # The search inline: on its worker its grants would land in whichever frame it finished in.
+        group = builder.multi(_params(**{"switching.rd_budget": rd_budget, "runtime.target_threads": threads,
+                                         "recovery.worker": "inline"}), runtime, 2)
+        try:
+            group.init(frames[0], [truth[0], Box(20, 120, 40, 40)])
+            runs[threads] = [[_plain(r) for r in group.step(frame).records] for frame in frames[1:]]
+            together[threads] = group.frames_together
+        finally:
+            group.close()
+    assert runs[2] == runs[1]
+    assert together[1] == 0
+    if rd_budget == 0.25:
+        assert together[2] == len(frames) - 1
+    else:
+        assert 0 < together[2] < len(frames) - 1
+    assert sum(r["rd_calls"] for frame in runs[2] for r in frame) > 0
+
+
+def test_the_bucket_grants_all_only_with_credit_for_every_call_and_the_highest_reserve():
+    bucket = RDBudget(0.1, 50)  # depth 5 calls
+    assert bucket.grants_all(3) and not bucket.grants_all(4)  # 5 >= 3 + the schedule's reserve of 2
+    assert bucket.grant(Cause.LOST)
+    assert bucket.grants_all(2) and not bucket.grants_all(3)
+    assert RDBudget(None, 50).grants_all(1000)

@@ -131,6 +131,15 @@ class RDBudget:
             self._calls[cause] += 1
             return True
 
+    def grants_all(self, calls: int) -> bool:
+        """Whether the next ``calls`` calls would all be granted, whatever their causes and
+        order (nothing is spent): who asks first cannot change a grant."""
+        with self._lock:
+            if self.per_frame is None:
+                return True
+            reserve = min(max(RESERVE), max(self._depth() - 1.0, 0.0))
+            return self.credit >= calls + reserve - 1e-9
+
     def _allows(self, cause: Cause) -> bool:
         if self.per_frame is None:
             return True

@@ -15,6 +15,15 @@ Within a frame the targets step in order of need — LOST ones first, then by ri
 order is a function of the previous frame's states only: the same frames give the same
 grants on any machine.
 
+Where the bucket holds credit for every call all targets could ask for in the frame
+(:data:`MAX_GRANTS_PER_STEP` each), no order can change a grant, and with ``threads``
+above one the targets step at once, each on a core of its own (onnxruntime and OpenCV
+release the GIL while they work), which is where the second target's RD call stops
+costing a whole call of time. The records are those of the targets stepping one after
+the other in order of need — the credit each record shows is put back to what it would
+have read then — so the threads change the time a frame takes, never a box or a grant.
+Where credit is short the targets step one after the other, in that order.
+
 The bucket's rate is ``switching.rd_budget`` RD calls per frame across all targets, or
 what ``f_target`` allows for the whole frame, whichever is lower: a frame of ``n``
 targets costs the sum of their steps, so with each target's step times ``t_RD`` (one RD
@@ -31,6 +40,8 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor, wait
+from dataclasses import replace
 
 from hclt_cli.detectors.base import Frame
 from hclt_cli.geometry import Box
@@ -40,6 +51,11 @@ from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import SwitchingParams
+
+MAX_GRANTS_PER_STEP = 6
+"""The most RD calls one target's step can be granted: the switch's (schedule, gate,
+doubt), the loop's own detection (a loss, a stray box, a doubt), the distracted search's
+candidate and the proof of its hand-over, a sweep tile and the proof of its hand-over."""
 
 
 class TargetBudget(RDBudget):
@@ -142,7 +158,7 @@ class MultiTargetLoop:
     them so); their RDs may share networks (:func:`~hclt_cli.detectors.sharing.twin`).
     """
 
-    def __init__(self, trackers: Sequence[HCLTracker], budget: RDBudget) -> None:
+    def __init__(self, trackers: Sequence[HCLTracker], budget: RDBudget, threads: int = 1) -> None:
         if not trackers:
             raise ValueError("a multi-target loop needs at least one tracker")
         for tracker in trackers:
@@ -153,6 +169,11 @@ class MultiTargetLoop:
         self.params = trackers[0].params
         self.clock = trackers[0].clock
         """The first target's scheduling clock (every target's is of the same kind), for reports."""
+        self.threads = max(1, min(threads, len(self.trackers)))
+        """Targets stepped at once where the credit allows it (the caller's thread is one)."""
+        self._pool: ThreadPoolExecutor | None = None
+        self.frames_together = 0
+        """Frames whose targets stepped at once (the rest stepped one after the other)."""
 
     def __len__(self) -> int:
         return len(self.trackers)
@@ -173,12 +194,37 @@ class MultiTargetLoop:
         t0 = time.perf_counter()
         self.budget.next_frame(shared_rate(self.params.switching, [(t.switch.t_rd, t.switch.t_fd)
                                                                    for t in self.trackers]))
-        records: list[FrameRecord | None] = [None] * len(self.trackers)
-        for i in self.order():
-            records[i] = self.trackers[i].step(frame, frame_index, timestamp)
+        order = self.order()
+        if self.threads > 1 and self.budget.grants_all(len(order) * MAX_GRANTS_PER_STEP):
+            records = self._step_together(order, frame, frame_index, timestamp)
+            self.frames_together += 1
+        else:
+            stepped = {i: self.trackers[i].step(frame, frame_index, timestamp) for i in order}
+            records = [stepped[i] for i in range(len(self.trackers))]
         self.budget.take_counts()  # the accounts hold the counts; the bucket's own would only grow
-        done = tuple(r for r in records if r is not None)
-        return FrameTargets(done, (time.perf_counter() - t0) * 1000.0)
+        return FrameTargets(tuple(records), (time.perf_counter() - t0) * 1000.0)
+
+    def _step_together(self, order: list[int], frame: Frame, frame_index: int | None,
+                       timestamp: float) -> list[FrameRecord]:
+        """Every target's step at once, the first in ``order`` on this thread; each
+        record's credit is then the credit before the frame less the calls of the targets
+        up to it in ``order``, as stepping one after the other would have left it."""
+        credit = self.budget.credit
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="hclt-target")
+        first, *rest = order
+        futures = {i: self._pool.submit(self.trackers[i].step, frame, frame_index, timestamp) for i in rest}
+        try:
+            stepped = {first: self.trackers[first].step(frame, frame_index, timestamp)}
+        finally:
+            wait(futures.values())  # no target is still stepping when an error leaves here
+        stepped.update({i: future.result() for i, future in futures.items()})
+        spent = 0
+        for i in order:
+            spent += stepped[i].rd_calls
+            if math.isfinite(stepped[i].rd_credit):
+                stepped[i] = replace(stepped[i], rd_credit=credit - spent)
+        return [stepped[i] for i in range(len(self.trackers))]
 
     def order(self) -> list[int]:
         """The targets' indices in the order they step on the next frame: LOST first, then
@@ -191,6 +237,9 @@ class MultiTargetLoop:
         return sorted(range(len(self.trackers)), key=need)
 
     def close(self) -> None:
-        """Stop every target's recovery worker (idempotent)."""
+        """Stop every target's recovery worker and the stepping threads (idempotent)."""
         for tracker in self.trackers:
             tracker.close()
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
