@@ -163,3 +163,20 @@ def test_sigterm_keeps_the_finished_sequences_and_the_rerun_does_the_rest(tmp_pa
     again = hclt(*args)  # no signal: in this process
     assert again.returncode == 0, again.stderr
     assert f"{len(kept)} runs cached, {5 - len(kept)} to run" in again.stdout + again.stderr
+
+
+def test_jobs_run_sequence_by_sequence_so_speed_ratios_are_measured_side_by_side(tmp_path, small_root, model_dir):
+    """Every tracker on a sequence before the next sequence, in the order the trackers
+    were given: a load change during a long run then hits every tracker's FPS alike."""
+    from hclt_cli.eval.datasets import discover
+    from hclt_cli.eval.runner import EvalSetup, pending_jobs
+    from hclt_cli.runtime.config import RuntimeConfig
+    from hclt_cli.trackers import TrackerBuilder
+
+    setup = EvalSetup("otb", tmp_path / "results", TrackerBuilder(model_dir), RuntimeConfig())
+    seqs = discover(small_root)
+    assert len(seqs) >= 2
+    todo, done = pending_jobs(["vittrack", "hclt:vittrack", "kcf"], seqs, setup)
+    assert not done
+    assert [(j.sequence.name, j.tracker) for j in todo] == [
+        (s.name, t) for s in seqs for t in ("vittrack", "hclt:vittrack", "kcf")]

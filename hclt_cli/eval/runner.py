@@ -70,7 +70,8 @@ ProgressFn = Callable[[Job, int], None]
 
 
 def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetup) -> tuple[list[Job], list[Job]]:
-    """Split the (tracker, sequence) pairs into (to run, already finished).
+    """Split the (tracker, sequence) pairs into (to run, already finished); the ones to
+    run sequence by sequence, the trackers in the order given on each.
 
     A tracker's stored results count only if they were made with the configuration it
     has now (its ``config.json`` fingerprint, :func:`tracker_config`: the code, the
@@ -89,6 +90,11 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
             complete = (stored is not None and len(stored.boxes) == len(seq.frames)
                         and (stored.timeline is not None) == (setup.realtime is not None))
             (done if complete else todo).append(job)
+    # Sequence by sequence, every tracker on it in turn: a tracker's FPS is then measured
+    # beside the others' on the same sequence, so that a change of the machine's load
+    # during a long run moves every tracker's figure alike and their ratios hold.
+    order = {s.name: i for i, s in enumerate(sequences)}
+    todo.sort(key=lambda j: order[j.sequence.name])
     return todo, done
 
 
