@@ -191,7 +191,7 @@ class TrackerBuilder:
         first = rd or self.rd(params, runtime)
         rds = [first, *(twin(first) for _ in range(targets - 1))]
         trackers = [self.hybrid(params, runtime, rd=one, budget=TargetBudget(shared, len(rds))) for one in rds]
-        threads = params.runtime.target_threads or max(1, (os.cpu_count() or 1) // params.runtime.intra_op_threads)
+        threads = params.runtime.target_threads or max(1, (os.cpu_count() or 1) // runtime.intra_op_threads)
         return MultiTargetLoop(trackers, shared, threads)
 
     def sparse(self, name: str, runtime: RuntimeConfig) -> Tracker:

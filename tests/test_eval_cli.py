@@ -178,5 +178,7 @@ def test_jobs_run_sequence_by_sequence_so_speed_ratios_are_measured_side_by_side
     assert len(seqs) >= 2
     todo, done = pending_jobs(["vittrack", "hclt:vittrack", "kcf"], seqs, setup)
     assert not done
-    assert [(j.sequence.name, j.tracker) for j in todo] == [
-        (s.name, t) for s in seqs for t in ("vittrack", "hclt:vittrack", "kcf")]
+    expected = [(s.name, t) for s in seqs for t in ("vittrack", "hclt:vittrack", "kcf")]
+    assert [(j.sequence.name, j.tracker) for j in todo] == expected
+    rerun, none = pending_jobs(["vittrack", "hclt:vittrack", "kcf"], seqs, setup, rerun=True)
+    assert [(j.sequence.name, j.tracker) for j in rerun] == expected and not none

@@ -15,7 +15,7 @@ import pytest
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import Cause, RDBudget
-from hclt_cli.loop.multi import MultiTargetLoop, TargetBudget, shared_rate
+from hclt_cli.loop.multi import MAX_GRANTS_PER_STEP, MultiTargetLoop, TargetBudget, shared_rate
 from hclt_cli.params import load_profile
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
@@ -170,6 +170,7 @@ def test_targets_stepped_at_once_leave_the_records_of_targets_stepped_in_turn(mo
         finally:
             group.close()
     assert runs[2] == runs[1]
+    assert max(r["rd_calls"] for frame in runs[1] for r in frame) <= MAX_GRANTS_PER_STEP
     assert together[1] == 0
     if rd_budget == 0.25:
         assert together[2] == len(frames) - 1

@@ -169,3 +169,15 @@ def test_an_error_in_a_call_is_the_sinks_error():
     sink.call(fail)
     with pytest.raises(OSError, match="No space"):
         sink.close()
+
+
+def test_images_a_sink_dropped_further_on_count_among_its_threads():
+    class Relaying(RecordingSink):
+        def report(self) -> dict:
+            return {"images_dropped": 3, "encoder": {"written": 7}}
+
+    sink = SinkThread(Relaying(), drop_frames=True)
+    feed(sink, 2)
+    sink.close()
+    report = sink.report()
+    assert report["images_dropped"] == 3 + sink.images_dropped and report["encoder"] == {"written": 7}

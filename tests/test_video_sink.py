@@ -319,21 +319,23 @@ def test_an_encoder_error_on_its_thread_reaches_the_writer(tmp_path, monkeypatch
         sink.close()
 
 
-def test_a_keyframe_asked_for_while_a_frame_is_encoded_is_not_lost():
-    """Requests are counted: one made before the next frame makes that frame a keyframe,
-    and two requests between frames still give one keyframe, not two."""
+def test_a_keyframe_asked_for_is_the_first_picture_from_the_frame_that_asked():
+    """A request names the time of the frame that asked (a viewer joined there): the
+    first picture of that time or later is the keyframe — not one queued before the
+    request — and two requests before it give one keyframe, not two."""
     encoder = h264.H264Encoder(30.0, 160, 120, EncoderSettings())
     collect = Collect()
     stage = video_sink.H264Stage(encoder, [collect])
-    shots = frames(6, 160, 120)
+    shots = frames(8, 160, 120)
     for i, frame in enumerate(shots):
-        if i in (2, 4):
-            stage.request_keyframe()
-        if i == 4:
-            stage.request_keyframe()
+        if i == 2:
+            stage.request_keyframe(4 / 30.0)  # asked while pictures 2 and 3 were queued
+        if i == 6:
+            stage.request_keyframe(6 / 30.0)
+            stage.request_keyframe(6 / 30.0)
         stage.write(encoder.picture(frame), FrameRecord(frame=i, timestamp=i / 30.0))
     stage.close()
-    assert [i for i, u in enumerate(collect.units) if u.keyframe] == [0, 2, 4]
+    assert [i for i, u in enumerate(collect.units) if u.keyframe] == [0, 4, 6]
 
 
 def test_a_consumer_on_a_thread_gets_each_unit_through_its_threads_queue():
@@ -345,3 +347,31 @@ def test_a_consumer_on_a_thread_gets_each_unit_through_its_threads_queue():
     assert relayed.wants_video() and collect.units == [] and len(thread.calls) == 1
     thread.calls[0]()
     assert collect.units == [unit]
+
+
+def test_live_frames_the_encoder_thread_drops_count_as_the_videos_dropped_images(tmp_path, monkeypatch):
+    """Live input, x264 stalled: drawing never waits for the encoder, whose queue drops
+    pictures, and the video's ``images_dropped`` counts them, so the CSV's rows are the
+    MP4's frames plus the dropped images (its sink thread adds its own drops to these)."""
+    import threading
+
+    sink = AnnotatedVideoSink(tmp_path / "v.mp4", 20.0, encode_thread=True, drop_frames=True)
+    gate = threading.Event()
+    shots = frames(40, 160, 120)
+    sink.write(shots[0], record(0))
+    assert sink._encoder is not None
+    real = sink._encoder.encode_picture
+
+    def stalled(*args, **kwargs):
+        gate.wait(30)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sink._encoder, "encode_picture", stalled)
+    for i in range(1, 40):
+        sink.write(shots[i], record(i))
+    gate.set()
+    sink.close()
+    report = sink.report()
+    kept = len(decoded(tmp_path / "v.mp4"))
+    assert report["images_dropped"] == report["encoder"]["images_dropped"] > 0
+    assert kept + report["images_dropped"] == 40

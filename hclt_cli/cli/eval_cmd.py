@@ -139,9 +139,7 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     folders = [results_dir / dataset / safe_name(n) for n in names]
     with folders_locked(folders, lambda folder, holder: click.echo(
             f"hclt eval: waiting for {holder}, which is writing {folder}", err=True)):
-        todo, done = pending_jobs(names, seqs, setup)
-        if rerun:
-            todo, done = todo + done, []
+        todo, done = pending_jobs(names, seqs, setup, rerun=rerun)
         console.print(f"[bold]{len(seqs)}[/] sequences, [bold]{len(names)}[/] trackers, "
                       f"{len(done)} runs cached, {len(todo)} to run (results in {results_dir / dataset})")
         mark_configs(names, setup)

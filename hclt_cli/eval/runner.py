@@ -69,9 +69,11 @@ ProgressFn = Callable[[Job, int], None]
 """Called with (job, frames newly done)."""
 
 
-def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetup) -> tuple[list[Job], list[Job]]:
-    """Split the (tracker, sequence) pairs into (to run, already finished); the ones to
-    run sequence by sequence, the trackers in the order given on each.
+def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetup,
+                 rerun: bool = False) -> tuple[list[Job], list[Job]]:
+    """Split the (tracker, sequence) pairs into (to run, already finished; with
+    ``rerun``, all of them to run); the ones to run sequence by sequence, the trackers in
+    the order given on each.
 
     A tracker's stored results count only if they were made with the configuration it
     has now (its ``config.json`` fingerprint, :func:`tracker_config`: the code, the
@@ -89,7 +91,7 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
             stored = read_result(setup.results_dir, setup.dataset, name, seq.name) if fresh else None
             complete = (stored is not None and len(stored.boxes) == len(seq.frames)
                         and (stored.timeline is not None) == (setup.realtime is not None))
-            (done if complete else todo).append(job)
+            (done if complete and not rerun else todo).append(job)
     # Sequence by sequence, every tracker on it in turn: a tracker's FPS is then measured
     # beside the others' on the same sequence, so that a change of the machine's load
     # during a long run moves every tracker's figure alike and their ratios hold.

@@ -102,8 +102,10 @@ class McapLog:
     images), and ``jpegs`` (keyed by the record's frame index) shares their encoding with
     the live view, so each frame is encoded once; ``state_schema`` replaces the state
     topic's (several targets' records carry their ``target``). ``write(frame, record)``
-    makes it a pipeline sink like the CSV and video ones. The video arrives on the encoder's thread
-    and the records on the sink's own, so every write to the file holds a lock.
+    makes it a pipeline sink like the CSV and video ones. In a threaded run the video
+    arrives on the sink's own thread, queued by the encoder's
+    (:class:`~hclt_cli.io.video_sink.VideoOnThread`); a caller may still hand it over from
+    another thread than the records', so every write to the file holds a lock.
     """
 
     name = "mcap"

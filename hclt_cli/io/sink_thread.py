@@ -165,7 +165,8 @@ class SinkThread:
     def report(self) -> dict[str, Any]:
         """What the run's report says of this sink: records written, images dropped
         (live input only) and the sink's own write time, with what the sink itself
-        reports (its own ``report()``, such as the video's encoder thread)."""
-        own = getattr(self.sink, "report", None)
-        return {"written": self.written, "images_dropped": self.images_dropped,
-                "write_ms": self.write_ms.summary(), **(own() if own is not None else {})}
+        reports (its own ``report()``, such as the video's encoder thread); images the
+        sink dropped further on count among this thread's."""
+        own = dict(getattr(self.sink, "report", dict)())
+        dropped = self.images_dropped + own.pop("images_dropped", 0)
+        return {"written": self.written, "images_dropped": dropped, "write_ms": self.write_ms.summary(), **own}

@@ -15,6 +15,7 @@ which is what makes a run interrupted by Ctrl-C still produce a playable file.
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -131,7 +132,7 @@ class AnnotatedVideoSink:
         wanting = any(consumer.wants_video() for consumer in self.consumers)
         if self.path is None and not wanting:
             if self._stage is not None:  # nothing to write: a viewer who comes later starts at a keyframe
-                self._stage.request_keyframe()
+                self._stage.request_keyframe(record_seconds(record))
             return
         if self.path is None and self.max_fps:
             now = time.monotonic()
@@ -149,7 +150,7 @@ class AnnotatedVideoSink:
             if wanting or self._encoder.path is not None:
                 self._stage_sink.write(self._encoder.picture(annotated), record)
             else:  # the MP4 is OpenCV's and nobody watches: a viewer who comes later starts at a keyframe
-                self._stage.request_keyframe()
+                self._stage.request_keyframe(record_seconds(record))
         self.frames += 1
 
     def _annotate(self, frame: np.ndarray, record: FrameRecord) -> np.ndarray:
@@ -182,8 +183,12 @@ class AnnotatedVideoSink:
         return _OpenCvWriter(writer)
 
     def report(self) -> dict[str, Any]:
-        """The encoder thread's counters (:meth:`SinkThread.report`), when it has one."""
-        return {"encoder": self._stage_sink.report()} if isinstance(self._stage_sink, SinkThread) else {}
+        """The encoder thread's counters (:meth:`SinkThread.report`), when it has one, and
+        the images it dropped (live input), which are frames the video does not have."""
+        if not isinstance(self._stage_sink, SinkThread):
+            return {}
+        encoder = self._stage_sink.report()
+        return {"encoder": encoder, "images_dropped": encoder["images_dropped"]}
 
     def close(self) -> None:
         """Encode what is queued, flush the encoder and finish the files."""
@@ -202,8 +207,8 @@ class H264Stage:
     and to every consumer; a :class:`~hclt_cli.io.sink.Sink` of pictures, so that a
     :class:`~hclt_cli.io.sink_thread.SinkThread` can run it. A consumer that starts
     wanting the stream asks for a keyframe from the drawing thread
-    (:meth:`request_keyframe`); the requests are counted, not flagged, so one made while a
-    frame is being encoded is served by the next, never lost."""
+    (:meth:`request_keyframe`) with the time of the frame it skipped: the first picture
+    of that time or later is the keyframe, not one that was queued before the request."""
 
     frame_use = "required"
 
@@ -212,16 +217,21 @@ class H264Stage:
         self.path = encoder.path
         self._encoder = encoder
         self._consumers = consumers
-        self._keyframes_asked = 0
-        self._keyframes_given = 0
+        self._key_from: float | None = None
+        """A keyframe is due at the first picture of this time or later."""
+        self._key_lock = threading.Lock()
 
-    def request_keyframe(self) -> None:
-        self._keyframes_asked += 1
+    def request_keyframe(self, from_seconds: float) -> None:
+        with self._key_lock:
+            self._key_from = from_seconds if self._key_from is None else max(self._key_from, from_seconds)
 
-    def write(self, frame: np.ndarray, record: FrameRecord) -> None:
-        asked = self._keyframes_asked
-        keyframe, self._keyframes_given = asked != self._keyframes_given, asked
-        self._hand_out(self._encoder.encode_picture(frame, record_seconds(record), keyframe=keyframe))
+    def write(self, frame: np.ndarray, record: FrameRecord | FrameTargets) -> None:
+        seconds = record_seconds(record)
+        with self._key_lock:
+            keyframe = self._key_from is not None and seconds >= self._key_from
+            if keyframe:
+                self._key_from = None
+        self._hand_out(self._encoder.encode_picture(frame, seconds, keyframe=keyframe))
 
     def _hand_out(self, units: list[AccessUnit]) -> None:
         for unit in units:

@@ -19,10 +19,14 @@ Where the bucket holds credit for every call all targets could ask for in the fr
 (:data:`MAX_GRANTS_PER_STEP` each), no order can change a grant, and with ``threads``
 above one the targets step at once, each on a core of its own (onnxruntime and OpenCV
 release the GIL while they work), which is where the second target's RD call stops
-costing a whole call of time. The records are those of the targets stepping one after
-the other in order of need — the credit each record shows is put back to what it would
-have read then — so the threads change the time a frame takes, never a box or a grant.
-Where credit is short the targets step one after the other, in that order.
+costing a whole call of time. On the modelled clock and with the searches inline (as
+evaluations run them), the records are those of the targets stepping one after the
+other in order of need — the credit each record shows is put back to what it would have
+read then — so the threads change the time a frame takes, never a box or a grant. On
+the measured clock (live input) the step times the schedules read are the threads',
+and a search on its worker asks whenever it is ready, so there the threads move the
+schedule as the machine's load does. Where credit is short the targets step one after
+the other, in that order.
 
 The bucket's rate is ``switching.rd_budget`` RD calls per frame across all targets, or
 what ``f_target`` allows for the whole frame, whichever is lower: a frame of ``n``
@@ -53,9 +57,11 @@ from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import SwitchingParams
 
 MAX_GRANTS_PER_STEP = 6
-"""The most RD calls one target's step can be granted: the switch's (schedule, gate,
-doubt), the loop's own detection (a loss, a stray box, a doubt), the distracted search's
-candidate and the proof of its hand-over, a sweep tile and the proof of its hand-over."""
+"""The most RD calls one target's step can be granted with its search inline: one for
+the detector (the switch's, or the loop's own detection: a loss, a stray box, a doubt;
+never both), a distracted-search candidate, a sweep tile and the proof of its
+hand-over, and the hand-over proofs at the two scales of a candidate's refinement. The
+bound is tight: a new RD call in the step must raise it."""
 
 
 class TargetBudget(RDBudget):

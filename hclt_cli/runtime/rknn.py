@@ -24,6 +24,7 @@ them; one of another shape is reported rather than silently reinterpreted.
 
 from __future__ import annotations
 
+import threading
 import weakref
 from collections.abc import Mapping
 from pathlib import Path
@@ -74,7 +75,9 @@ class RknnSession:
     ``inputs`` and ``outputs`` are the ONNX graph's tensors at the size the model was
     built for; ``image_inputs`` names the inputs that carry pixels (see the module
     docstring). The NPU context is released by :meth:`close`, or when the session is
-    garbage-collected.
+    garbage-collected. One RKNN context must not run from two threads at once (the
+    recovery worker and the targets of a multi-target run share the session), so its
+    runs take turns under a lock.
     """
 
     def __init__(
@@ -106,6 +109,7 @@ class RknnSession:
                 f"mask {core_mask}); check /usr/lib/librknnrt.so and /dev/dri/renderD129"
             )
         self._lite = lite
+        self._lock = threading.Lock()
         self._release = weakref.finalize(self, lite.release)
 
     @property
@@ -120,7 +124,8 @@ class RknnSession:
         if not self._release.alive:
             raise RuntimeError(f"{self._path}: session used after close()")
         arrays = nhwc_inputs(feeds, self._inputs, self._data_type)
-        result = self._lite.inference(inputs=arrays, data_type=self._data_type, data_format="nhwc")
+        with self._lock:
+            result = self._lite.inference(inputs=arrays, data_type=self._data_type, data_format="nhwc")
         if result is None:
             raise NpuError(f"{self._path}: RKNNLite inference failed (returned None)")
         if len(result) != len(self._outputs):
