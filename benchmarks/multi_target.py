@@ -21,8 +21,10 @@ sequence (the bar: at least single − 0.02), and the tracker FPS of the multi r
 harmonic mean of the two single runs' FPS, ``2n / (T_A + T_B)`` — the rate one target
 alone is tracked at on these frames — so that two independent trackers run one after
 the other would score 0.5 (the bar: at least 0.6). Both use the modelled scheduling
-clock (as ``hclt track`` does for a file): the boxes, and so the AUCs, are the same on an
-idle and a busy machine; only the FPS figures depend on the load. FPS are medians over
+clock (as ``hclt track`` does for a file) and run the distracted search inline (as
+``hclt eval`` does; on its worker thread a search's calls land in whichever frame it
+finishes in): the boxes, and so the AUCs, are the same on an idle and a busy machine;
+only the FPS figures depend on the load. FPS are medians over
 ``--repeats`` runs.
 
     python benchmarks/multi_target.py [--pairs Biker,MotorRolling bag,Surfer]
@@ -141,7 +143,7 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
                                                  for b in starts))
 
     builder = TrackerBuilder()
-    base = load_profile("pc").params({"switching.clock": "modelled"})
+    base = load_profile("pc").params({"switching.clock": "modelled", "recovery.worker": "inline"})
     single_auc: list[float] = []
     single_s: list[list[float]] = [[], []]
     result: dict[str, Any] = {"pair": list(names), "frames": n, "settings": {}}
