@@ -276,7 +276,7 @@ class Run:
             src = self.source = stack.enter_context(
                 open_source(plan.source, params=plan.params.sampler, clock=SYSTEM_CLOCK))
             live = src.live or plan.realtime
-            self.params = live_params(plan.params, plan.explicit) if live else plan.params
+            self.params = live_params(plan.params, plan.explicit) if live else file_params(plan.params, plan.explicit)
             note = None
             if plan.runtime is not None:
                 self.runtime = plan.runtime
@@ -459,6 +459,18 @@ def live_params(params: HCLTParams, explicit: frozenset[str]) -> HCLTParams:
     if params.switching.clock == "auto":
         params = params.with_values({"switching.clock": "measured"})
     return params
+
+
+def file_params(params: HCLTParams, explicit: frozenset[str]) -> HCLTParams:
+    """``params`` for a file tracked as fast as possible: the distracted search runs
+    inline, each LOST frame's share of it inside the step, unless the profile or the user
+    set ``recovery.worker`` (``explicit``). On its worker thread a search's RD calls land
+    in whichever frame it finishes in, so the boxes would depend on the machine's load,
+    which the modelled clock exists to prevent; a file does not have to keep up with
+    anything, a camera does (:func:`live_params` keeps the worker)."""
+    if explicit & {"worker", "recovery.worker"}:
+        return params
+    return params.with_values({"recovery.worker": "inline"})
 
 
 def step_seconds(record: Record) -> float:

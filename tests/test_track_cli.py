@@ -107,8 +107,8 @@ def _outputs(out: Path) -> tuple[list[dict[str, str]], list[tuple[str, int, obje
             if channel.topic == "/hclt/state":
                 data = {k: v for k, v in json.loads(message.data).items() if not k.startswith("t_")}
             messages.append((channel.topic, message.log_time, data))
-    # Each topic in time order: the video's access units come from the encoder's thread
-    # and the records from the log's own, so how the topics interleave in the file is the
+    # Each topic in time order: the video's access units and the records reach the log
+    # from different threads' queues, so how the topics interleave in the file is the
     # threads' timing, not what was written.
     messages.sort(key=lambda m: (m[0], m[1]))
     capture, frames = cv2.VideoCapture(str(out / "track.mp4")), []
@@ -604,3 +604,20 @@ def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(mcap_
     assert len(texts) == 2 and texts[0].startswith("1 ") and texts[1].startswith("2 ")
     boxes = [p for p in annotations[0]["points"] if p["thickness"] == 2.0]
     assert len(boxes) == 2 and boxes[0]["outline_color"] != boxes[1]["outline_color"]
+
+
+def test_a_file_run_searches_inline_so_a_lost_target_gives_the_same_rows_every_run(tmp_path, data_root, model_dir):
+    """A box on the background: the target is soon LOST and the distracted search runs.
+    For a file the search runs inside the step (``recovery.worker=inline`` unless asked
+    otherwise), so two runs write the same rows whatever the machine did meanwhile."""
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    rows = []
+    for run in ("a", "b"):
+        out = tmp_path / run
+        result = here("track", str(seq.path), "--init", "20,120,40,40", "--out", str(out),
+                      "--model-dir", str(model_dir), "--no-video", "--no-mcap")
+        assert result.returncode == 0, result.stderr
+        rows.append([{k: v for k, v in row.items() if not k.startswith("t_")} for row in csv_rows(out / "track.csv")])
+        assert load_strict(out / "report.json")["params"]["recovery"]["worker"] == "inline"
+    assert any(r["recovery_active"] in ("1", "True", "true") for r in rows[0])
+    assert rows[0] == rows[1]

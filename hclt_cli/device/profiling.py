@@ -80,9 +80,9 @@ STAGES: dict[str, Stage] = {
                             "and re-seeding (FeaturePoints.settle/reset)"),
     "quality": Stage(None, "histogram similarity H_k, Q_inst/Q_t and the LOST/NORMAL "
                      "hysteresis (t_quality_ms less FeaturePoints.settle)"),
-    "recovery": Stage(None, "the distracted search's calls from the loop; with "
-                      "recovery.worker = thread its search runs beside the loop and only "
-                      "the hand-over is here"),
+    "recovery": Stage(None, "the distracted search's calls from the loop (a file runs "
+                      "the search inline, so all of it; with recovery.worker = thread it "
+                      "runs beside the loop and only the hand-over is here)"),
     "drawing": Stage(None, "the annotated video's overlay (draw_record)"),
 }
 """Every stage a profile can report, in report order. Sinks add ``<sink> writing``."""

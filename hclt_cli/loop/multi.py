@@ -20,7 +20,7 @@ Where the bucket holds credit for every call all targets could ask for in the fr
 above one the targets step at once, each on a core of its own (onnxruntime and OpenCV
 release the GIL while they work), which is where the second target's RD call stops
 costing a whole call of time. On the modelled clock and with the searches inline (as
-evaluations run them), the records are those of the targets stepping one after the
+evaluations and file runs run them), the records are those of the targets stepping one after the
 other in order of need — the credit each record shows is put back to what it would have
 read then — so the threads change the time a frame takes, never a box or a grant. On
 the measured clock (live input) the step times the schedules read are the threads',
