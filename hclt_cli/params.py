@@ -696,6 +696,16 @@ def _type_name(hint: Any) -> str:
     return repr(hint)
 
 
+def search_inline(overrides: dict[str, str]) -> dict[str, str]:
+    """``overrides`` with the distracted search inline (``recovery.worker=inline``) unless
+    they set its worker: what a run whose boxes must not depend on the machine's load
+    needs (an evaluation, a VOT or got10k session), since on its worker thread a search's
+    RD calls land in whichever frame it finishes in."""
+    if any(k in overrides for k in ("worker", "recovery.worker")):
+        return dict(overrides)
+    return {**overrides, "recovery.worker": "inline"}
+
+
 def parse_assignments(items: tuple[str, ...] | list[str]) -> dict[str, str]:
     """``["beta=0.7", "f_target=60"]`` → ``{"beta": "0.7", "f_target": "60"}``."""
     out: dict[str, str] = {}

@@ -239,3 +239,11 @@ def test_the_library_s_params_are_objects_taken_whole_or_names_value_by_value():
 def test_params_of_another_kind_are_one_line_errors(params, message):
     with pytest.raises(ConfigError, match=re.escape(message)):
         param_values(params)
+
+
+def test_runs_that_must_be_reproducible_search_inline_unless_told_otherwise():
+    from hclt_cli.params import search_inline
+
+    assert search_inline({"beta": "0.7"}) == {"beta": "0.7", "recovery.worker": "inline"}
+    assert search_inline({"worker": "thread"}) == {"worker": "thread"}
+    assert search_inline({"recovery.worker": "thread"}) == {"recovery.worker": "thread"}

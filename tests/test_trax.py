@@ -339,3 +339,20 @@ def test_the_vot_toolkit_s_realtime_experiment_stores_hclt_s_boxes_and_repeats_t
             assert regions[i] == pytest.approx(list(expected[i]), abs=1e-3), (name, i)  # hclt's box, stored
         for i in skipped:
             assert regions[i] == regions[i - 1], (name, i)  # the last answer, repeated
+
+
+def test_a_vot_or_got10k_session_searches_inline_unless_told_otherwise(model_dir):
+    """Their boxes must not depend on when a search's worker finishes."""
+    from hclt_cli.cli.trax_cmd import open_tracker
+    from hclt_cli.integrations.got10k import Got10kTracker
+
+    with open_tracker(TRACKER, "pc", {}, model_dir) as handle:
+        assert handle.params is not None and handle.params.recovery.worker == "inline"
+    with open_tracker(TRACKER, "pc", {"recovery.worker": "thread"}, model_dir) as handle:
+        assert handle.params is not None and handle.params.recovery.worker == "thread"
+    for params, worker in ((None, "inline"), ({"beta": 0.7}, "inline"), ([{"recovery.worker": "thread"}], "thread")):
+        adapter = Got10kTracker(TRACKER, params=params, model_dir=model_dir)
+        adapter.init(np.zeros((120, 160, 3), np.uint8), [40, 30, 30, 30])
+        assert adapter._handle is not None and adapter._handle.params is not None
+        assert adapter._handle.params.recovery.worker == worker
+        adapter.close()

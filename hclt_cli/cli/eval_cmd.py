@@ -40,7 +40,7 @@ from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_repo
 from hclt_cli.eval.results import safe_name
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
 from hclt_cli.eval.step_costs import step_costs
-from hclt_cli.params import load_profile, parse_assignments
+from hclt_cli.params import load_profile, parse_assignments, search_inline
 from hclt_cli.sparse import is_sparse, parse_sparse_name
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder, split_tracker_list, tracker_names
 
@@ -119,11 +119,7 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
             probe(address)
         root, model_dir = root.resolve(), model_dir.resolve() if model_dir else None
     profile = load_profile(device)
-    overrides = parse_assignments(params)
-    # Evaluation must be reproducible: the recovery search runs inline, not on a thread
-    # whose progress depends on the machine's load (unless asked otherwise).
-    if not any(k in overrides for k in ("worker", "recovery.worker")):
-        overrides["recovery.worker"] = "inline"
+    overrides = search_inline(parse_assignments(params))  # an evaluation must be reproducible
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()), calibration)
     runtime, note = runtime_for_here(profile.params(overrides))
     if note:

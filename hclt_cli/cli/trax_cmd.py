@@ -2,10 +2,11 @@
 starts it (:mod:`hclt_cli.integrations.trax_server`); ``--ini`` prints the
 ``trackers.ini`` entry that does so.
 
-A hybrid served here schedules on the modelled clock (the device profile's ``[costs]``),
-as in ``hclt eval``: the VOT toolkit compares trackers by the boxes it stores, and those
-must be the same on a busy and an idle machine. ``--param switching.clock=measured``
-schedules on the wall clock instead."""
+A hybrid served here schedules on the modelled clock (the device profile's ``[costs]``)
+and runs its distracted search inline, as in ``hclt eval``: the VOT toolkit compares
+trackers by the boxes it stores, and those must be the same on a busy and an idle
+machine. ``--param switching.clock=measured`` schedules on the wall clock instead, and
+``--param recovery.worker=thread`` searches beside the loop."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import click
 from hclt_cli.api import TrackerHandle
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.errors import InputError
-from hclt_cli.params import load_profile, parse_assignments
+from hclt_cli.params import load_profile, parse_assignments, search_inline
 from hclt_cli.trackers import HYBRID_PREFIX
 
 
@@ -54,8 +55,8 @@ def trax(tracker: str | None, device: str, params: tuple[str, ...], model_dir: P
 
 def open_tracker(name: str, device: str, overrides: dict[str, str], model_dir: Path | None) -> TrackerHandle:
     """The tracker a TraX session gets: the library's, whose ``auto`` clock is the modelled
-    one (see the module docstring)."""
-    return TrackerHandle(name, device=device, params=overrides, model_dir=model_dir)
+    one, with the distracted search inline (see the module docstring)."""
+    return TrackerHandle(name, device=device, params=search_inline(overrides), model_dir=model_dir)
 
 
 def ini_entry(label: str, tracker: str, device: str, params: tuple[str, ...], model_dir: Path | None) -> str:

@@ -33,8 +33,10 @@ class Got10kTracker(Tracker):  # got10k has no type information: Tracker is Any 
     hybrid), behind got10k's ``init(image, box)`` / ``update(image) -> box``.
 
     ``name``, which got10k uses for its result folders, is the tracker's name with ``:``
-    and brackets made safe for a path (``hclt_vittrack``). Close it (or use ``with``):
-    a hybrid's recovery search runs on a worker thread.
+    and brackets made safe for a path (``hclt_vittrack``). A hybrid runs its distracted
+    search inline, as ``hclt eval`` does, so that its boxes are the same on every load (the
+    ``is_deterministic`` got10k is told), unless ``params`` set ``recovery.worker``;
+    close it (or use ``with``) to stop a search's worker thread then.
     """
 
     def __init__(self, tracker: str | None = None, *, device: str = "pc", params: Params | None = None,
@@ -43,7 +45,9 @@ class Got10kTracker(Tracker):  # got10k has no type information: Tracker is Any 
         safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in spec).strip("_")
         super().__init__(name=safe, is_deterministic=True)
         self.tracker = spec
-        self._options: dict[str, Any] = {"device": device, "params": params, "model_dir": model_dir}
+        parts = list(params) if isinstance(params, list | tuple) else [] if params is None else [params]
+        self._options: dict[str, Any] = {"device": device, "params": [{"recovery.worker": "inline"}, *parts],
+                                         "model_dir": model_dir}
         self._handle: TrackerHandle | None = None
 
     def init(self, image: Any, box: Any) -> None:
