@@ -48,6 +48,7 @@ from hclt_cli.io.sink import Sink
 from hclt_cli.io.sink_thread import SinkThread
 from hclt_cli.io.sources import END_OF_INPUT, Source, SourceFrame, files_read, open_source
 from hclt_cli.io.video_sink import AnnotatedVideoSink
+from hclt_cli.loop.multi import MultiTargetLoop
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams
@@ -399,6 +400,8 @@ class Run:
         summary = self.summary
         if isinstance(summary, TargetsSummary):
             extra.update(summary.report(self.boxes, self.stats.frames))
+            if isinstance(self.tracker, MultiTargetLoop):
+                extra["frames_targets_stepped_at_once"] = self.tracker.frames_together
             summary = summary.total
         return build_report(self.stats, summary, source=self.source.description, profile=self.plan.profile,
                             params=self.params.as_dict(), extra=extra, init_frames=1)

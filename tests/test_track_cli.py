@@ -576,6 +576,7 @@ def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(mcap_
     assert report["targets"][0]["init"] == pytest.approx(list(start.as_tuple()))
     rd_calls = sum(int(r["rd_calls"]) for r in rows)
     assert report["rd_calls_per_frame_all_targets"] == pytest.approx(rd_calls / 19)
+    assert 0 <= report["frames_targets_stepped_at_once"] <= 19
     assert sum(t["calls_per_frame"]["rd_calls"] * 19 for t in report["targets"]) == pytest.approx(rd_calls)
     with (out / "track.mcap").open("rb") as f:
         messages = [(schema.name, channel.topic, json.loads(message.data))
