@@ -17,7 +17,7 @@ import math
 import tomllib
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -517,8 +517,9 @@ class RuntimeParams(ParamGroup):
     """``cv2.setNumThreads``; 0 lets OpenCV choose."""
     target_threads: int = bounded(0, low=0, high=256)
     """Threads that step the targets of a multi-target run at once where the RD budget's
-    credit lets no order change a grant (the records are the same either way); 0: one per
-    ``intra_op_threads`` cores the machine has, 1: one target after the other."""
+    credit lets no order change a grant (on the modelled clock with the search inline the
+    records are the same either way); 0: one per ``intra_op_threads`` cores the machine
+    has, 1: one target after the other."""
     rd: str = "nanotrack-v3"
     """The Reliable Detector."""
     fd: str = "kcf"
@@ -696,12 +697,13 @@ def _type_name(hint: Any) -> str:
     return repr(hint)
 
 
-def search_inline(overrides: dict[str, str]) -> dict[str, str]:
+def search_inline(overrides: Mapping[str, Any], given: Iterable[str] = ()) -> dict[str, Any]:
     """``overrides`` with the distracted search inline (``recovery.worker=inline``) unless
-    they set its worker: what a run whose boxes must not depend on the machine's load
-    needs (an evaluation, a VOT or got10k session), since on its worker thread a search's
+    they, or the names in ``given`` (what a profile or the user already set), set its
+    worker: what a run whose boxes must not depend on the machine's load needs (an
+    evaluation, a file, a VOT or got10k session), since on its worker thread a search's
     RD calls land in whichever frame it finishes in."""
-    if any(k in overrides for k in ("worker", "recovery.worker")):
+    if {"worker", "recovery.worker"} & {*overrides, *given}:
         return dict(overrides)
     return {**overrides, "recovery.worker": "inline"}
 

@@ -51,7 +51,7 @@ from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.loop.multi import MultiTargetLoop
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
-from hclt_cli.params import HCLTParams
+from hclt_cli.params import HCLTParams, search_inline
 from hclt_cli.pipeline import track_frames
 from hclt_cli.run_stats import RunStats
 from hclt_cli.runtime.config import RuntimeConfig
@@ -471,9 +471,7 @@ def file_params(params: HCLTParams, explicit: frozenset[str]) -> HCLTParams:
     in whichever frame it finishes in, so the boxes would depend on the machine's load,
     which the modelled clock exists to prevent; a file does not have to keep up with
     anything, a camera does (:func:`live_params` keeps the worker)."""
-    if explicit & {"worker", "recovery.worker"}:
-        return params
-    return params.with_values({"recovery.worker": "inline"})
+    return params.with_values(search_inline({}, given=explicit))
 
 
 def step_seconds(record: Record) -> float:

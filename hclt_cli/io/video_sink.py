@@ -146,9 +146,9 @@ class AnnotatedVideoSink:
         self.last_draw_s = time.perf_counter() - t0
         if self._writer is not None:
             self._writer.write(annotated)
-        if self._encoder is not None and self._stage is not None and self._stage_sink is not None:
-            if wanting or self._encoder.path is not None:
-                self._stage_sink.write(self._encoder.picture(annotated), record)
+        if self._stage is not None and self._stage_sink is not None:
+            if wanting or self._stage.path is not None:
+                self._stage_sink.write(self._stage.picture(annotated), record)
             else:  # the MP4 is OpenCV's and nobody watches: a viewer who comes later starts at a keyframe
                 self._stage.request_keyframe(record_seconds(record))
         self.frames += 1
@@ -215,6 +215,8 @@ class H264Stage:
     def __init__(self, encoder: h264.H264Encoder, consumers: list[VideoConsumer]) -> None:
         self.name = "h264 encode"
         self.path = encoder.path
+        self.picture = encoder.picture
+        """The I420 picture of a BGR frame, made on the caller's thread."""
         self._encoder = encoder
         self._consumers = consumers
         self._key_from: float | None = None
