@@ -19,8 +19,8 @@ from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
-from hclt_cli.loop.recovery import DistractedSearch, SearchState, lk_chain
-from hclt_cli.loop.search_geometry import carry_along
+from hclt_cli.loop.recovery import DistractedSearch, SearchState, _strongest_corners, lk_chain
+from hclt_cli.loop.search_geometry import carry_along, fan_at, fan_mask
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, RecoveryParams, load_profile
 from hclt_cli.trackers import TrackerBuilder
@@ -280,6 +280,24 @@ def test_the_buffer_never_exceeds_buffer_frames():
     for k in range(1, 30):
         idle.add_frame(scene.frames[k])
     assert [scene.index(b.image) for b in idle.buffer] == list(range(24, 30))
+
+
+@pytest.mark.parametrize("center, speed", [((160.0, 120.0), (6.0, 2.0)), ((3.0, 236.0), (-5.0, 4.0)),
+                                           ((300.0, 10.0), (0.0, 0.0))])
+def test_fan_corners_are_those_fast_finds_on_the_whole_image(center, speed):
+    """The search runs FAST on the fan's bounding square only: the same corners, scores
+    and order as FAST on the whole image with the fan's mask, also where the fan is cut
+    by the image's edge."""
+    rng = np.random.default_rng(7)
+    gray = cv2.GaussianBlur(rng.integers(0, 256, (240, 320), np.uint8), (3, 3), 0)
+    fast = cv2.FastFeatureDetector.create(12, nonmaxSuppression=True)
+    fan = fan_at(4, center, speed, 30.0, 400.0, (320, 240), RecoveryParams())
+    assert not fan.whole_image
+    limit = 80
+    whole = sorted(fast.detect(gray, fan_mask(fan, gray.shape)), key=lambda kp: -kp.response)[:limit]
+    expected = np.array([kp.pt for kp in whole], np.float32).reshape(-1, 2)
+    assert len(expected) >= 20
+    np.testing.assert_array_equal(_strongest_corners(fast, gray, fan, 1.0, limit), expected)
 
 
 # -- DistractedSearch on its worker thread --------------------------------------------------

@@ -375,8 +375,8 @@ class KCF:
         half = self.params.psr_exclusion // 2
         # The excluded square around the peak, wrapped around the map's edges; the sidelobe
         # moments are then the whole map's minus the square's (no mask, no shifted copy).
-        near = response[np.ix_(np.arange(row - half, row + half + 1) % rows,
-                               np.arange(col - half, col + half + 1) % cols)]
+        near = response.take(np.arange(row - half, row + half + 1) % rows, axis=0).take(
+            np.arange(col - half, col + half + 1) % cols, axis=1)
         n = response.size - near.size
         if n <= 1:
             return 0.0

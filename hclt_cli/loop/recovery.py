@@ -113,9 +113,7 @@ class SearchState:
         self.fan = fan_at(self.k, loss.box.center, loss.velocity, loss.box.diag, loss.box.area,
                           self.image_size, self.params)
         gray = _small_gray(frame, self.scale)
-        mask = fan_mask(self.fan, gray.shape, self.scale)
-        keypoints = sorted(self.fast.detect(gray, mask), key=lambda kp: -kp.response)[: self.params.m_rec]
-        points = np.array([kp.pt for kp in keypoints], np.float32).reshape(-1, 2) / self.scale
+        points = _strongest_corners(self.fast, gray, self.fan, self.scale, self.params.m_rec) / self.scale
         self.buffer.append(_Buffered(frame, gray, points, self.fan.center))
         while len(self.buffer) > self.params.buffer_frames:
             self.buffer.pop(0)
@@ -180,6 +178,38 @@ class SearchState:
         groups = [g for g in cluster_points(buffered.points, eps) if len(g) >= self.params.min_cluster_points]
         apex = np.array(buffered.apex)
         return sorted(groups, key=lambda g: float(np.linalg.norm(buffered.points[g].mean(axis=0) - apex)))
+
+
+_FAST_MARGIN = 4
+"""Pixels around the fan that FAST must see to score its corners as on the whole image:
+the radius-3 circle of the test plus the neighbours of non-maximum suppression."""
+
+
+def _strongest_corners(fast: cv2.FastFeatureDetector, gray: np.ndarray, fan: Fan, scale: float,
+                       limit: int) -> np.ndarray:
+    """The ``limit`` strongest FAST corners of ``gray`` inside ``fan`` (coordinates of
+    ``gray``, strongest first, ties in scan order), shape (n, 2).
+
+    OpenCV's FAST scores the whole image and only then drops the corners outside its
+    mask, so the detector is run on the fan's bounding square (and the margin FAST
+    needs) instead: the same corners at a fraction of the cost while the fan is small."""
+    rows, cols = gray.shape
+    x0, y0, x1, y1 = 0, 0, cols, rows
+    if not fan.whole_image:
+        reach = max(fan.radius, fan.apex_radius) * scale + 1 + _FAST_MARGIN
+        cx, cy = fan.center[0] * scale, fan.center[1] * scale
+        x0, x1 = max(0, math.floor(cx - reach)), min(cols, math.ceil(cx + reach) + 1)
+        y0, y1 = max(0, math.floor(cy - reach)), min(rows, math.ceil(cy + reach) + 1)
+    if x1 - x0 < 1 or y1 - y0 < 1:
+        return np.empty((0, 2), np.float32)
+    mask = fan_mask(fan, gray.shape, scale)[y0:y1, x0:x1]
+    keypoints = fast.detect(np.ascontiguousarray(gray[y0:y1, x0:x1]), np.ascontiguousarray(mask))
+    if not keypoints:
+        return np.empty((0, 2), np.float32)
+    strength = np.fromiter((kp.response for kp in keypoints), np.float64, len(keypoints))
+    order = np.argsort(-strength, kind="stable")[:limit]
+    points = cv2.KeyPoint.convert(keypoints)[order].reshape(-1, 2)
+    return points + np.array([x0, y0], np.float32)
 
 
 def _small_gray(frame: Frame, scale: float) -> np.ndarray:
