@@ -208,7 +208,7 @@ def _strongest_corners(fast: cv2.FastFeatureDetector, gray: np.ndarray, fan: Fan
         return np.empty((0, 2), np.float32)
     strength = np.fromiter((kp.response for kp in keypoints), np.float64, len(keypoints))
     order = np.argsort(-strength, kind="stable")[:limit]
-    points = cv2.KeyPoint.convert(keypoints)[order].reshape(-1, 2)
+    points = np.asarray(cv2.KeyPoint.convert(keypoints), np.float32)[order].reshape(-1, 2)
     return points + np.array([x0, y0], np.float32)
 
 
