@@ -144,6 +144,19 @@ def test_penalized_peak_prefers_keeping_the_shape():
     assert peak.index == 1 and peak.penalty == pytest.approx(1.0) and peak.score == 0.85
 
 
+def test_the_shape_penalty_spreads_over_the_frames_since_the_size_was_the_rds_own():
+    """After ``elapsed`` frames (the hybrid's FD kept the RD's size meanwhile) a change
+    of shape is penalised as that many per-frame changes of its ``elapsed``-th root: the
+    cell that doubled its size, which loses right after an RD frame, wins after eight."""
+    params = PenaltyParams(window_influence=0.0, penalty_k=0.15, lr=0.4)
+    boxes = np.array([[0.0, 16.0], [0.0, 0.0], [100.0, 50.0], [100.0, 50.0]])
+    scores = np.array([0.9, 0.85])
+    at_once = penalized_peak(scores, boxes, (50.0, 50.0), np.ones(2), params)
+    later = penalized_peak(scores, boxes, (50.0, 50.0), np.ones(2), params, elapsed=8)
+    assert at_once.index == 1 and later.index == 0
+    assert later.penalty == pytest.approx(math.exp(-(2.0 ** (1 / 8) - 1.0) * 0.15))  # twice the size
+
+
 def test_penalized_peak_window_favours_the_centre():
     params = PenaltyParams(window_influence=0.5, penalty_k=0.15, lr=0.4)
     window = hanning_window(16)

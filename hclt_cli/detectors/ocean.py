@@ -87,6 +87,7 @@ def penalized_peak(
     ref_size: tuple[float, float],
     window: np.ndarray,
     params: PenaltyParams,
+    elapsed: int = 1,
 ) -> Peak:
     """Pick the cell the SiamFC/Ocean way (pysot's ``SiamRPNTracker.track``).
 
@@ -94,11 +95,18 @@ def penalized_peak(
     the given target size in crop pixels. Each cell's score is multiplied by
     ``exp(−(r_c·s_c − 1)·k)``, where ``s_c`` and ``r_c`` (≥ 1) measure the change of
     scale and of aspect ratio from ``ref_size``, then blended with the cosine window.
+
+    The penalty is a prior on one frame's change of shape. ``elapsed`` frames after
+    ``ref_size`` was this detector's own estimate (in the hybrid the FD keeps the size
+    meanwhile) the change is penalised as that many frames of its ``elapsed``-th root:
+    with the one-frame penalty, a target that had shrunk or turned over a run of FD
+    frames lost to a cell that kept the old shape at a lower score, whose low confidence
+    then kept the old size in the track too.
     """
     ref_w, ref_h = ref_size
     scale_change = _change(_sz(boxes[2], boxes[3]) / _sz(ref_w, ref_h))
     ratio_change = _change((ref_w / ref_h) / (boxes[2] / boxes[3]))
-    penalty = np.exp(-(ratio_change * scale_change - 1.0) * params.penalty_k)
+    penalty = np.exp(-((ratio_change * scale_change) ** (1.0 / elapsed) - 1.0) * params.penalty_k)
     pscore = penalty * score * (1.0 - params.window_influence) + window * params.window_influence
     best = int(np.argmax(pscore))
     return Peak(best, float(score[best]), float(penalty[best]), float(pscore[best]))
@@ -152,9 +160,10 @@ def ocean_step(
     """The peak of ``score``/``boxes`` (as for :func:`penalized_peak`) for a target of
     ``size`` frame pixels seen at ``scale`` crop pixels per frame pixel.
 
-    ``elapsed`` frames since ``size`` was this detector's own estimate compound the
-    smoothing rate as that many steps of it would: ``1 − (1 − rate)^elapsed``.
+    ``elapsed`` frames since ``size`` was this detector's own estimate spread the shape
+    penalty over them (:func:`penalized_peak`) and compound the smoothing rate as that
+    many steps of it would: ``1 − (1 − rate)^elapsed``.
     """
-    peak = penalized_peak(score, boxes, (size[0] * scale, size[1] * scale), window, params)
+    peak = penalized_peak(score, boxes, (size[0] * scale, size[1] * scale), window, params, elapsed)
     lr = 1.0 - (1.0 - peak.penalty * peak.score * params.lr) ** elapsed
     return OceanStep(peak, boxes[:, peak.index] / scale, lr)
