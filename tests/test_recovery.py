@@ -236,6 +236,27 @@ def test_a_candidate_must_beat_the_best_quality_of_the_loss(best, taken):
     assert (found is not None) is taken and state.last.accepted is taken
 
 
+@pytest.mark.parametrize(("detector", "held", "taken"), [("RD", False, False), ("RD", True, True), ("FD", False, True)])
+def test_a_place_found_must_be_surer_than_the_loops_own_rd_box_on_the_same_frame(detector, held, taken):
+    """While LOST the loop's own RD detections are 0.95 sure of their box (``c_term``), but
+    the appearance and retention factors hold their ``Q_inst`` at 0.45. A place the RD is
+    only 0.9 sure of on the same frame must not take the track: it would jump off the
+    target it was following. Against an FD box (or a held one) the loss's ``Q_inst`` is
+    the bar, which 0.9 beats."""
+    scene = Scene(shift=(0, 0))
+    rd = TargetRD(scene.target_of, hit=0.9 * THETA_P)  # Q_cand = 0.9 on the target
+    search = DistractedSearch(rd, RecoveryParams(worker="inline", accept_min=0.5), THETA_P)
+    search.start(scene.frames[0], _loss())
+    found = []
+    for k in range(1, 12):
+        record = FrameRecord(k, detector=detector, held=held, c_term=0.95, q_inst=0.45)
+        box = search.step(scene.frames[k], record, UNBOUNDED)
+        if box is not None:
+            found.append(box)
+    assert any(_patch_of(scene, frame_id, c) == 0 for frame_id, c in rd.calls)  # the target was verified
+    assert bool(found) is taken
+
+
 def test_an_accepted_candidate_is_carried_to_the_newest_buffered_frame():
     """Found in buffered frame 1 at the target; the view moves (3, 2) px per frame, so in
     the newest buffered frame (8) it is 7·(3, 2) = (21, 14) px further."""

@@ -180,6 +180,19 @@ class SearchState:
         return sorted(groups, key=lambda g: float(np.linalg.norm(buffered.points[g].mean(axis=0) - apex)))
 
 
+def _surer_than_the_track(q_cand: float, record: FrameRecord) -> bool:
+    """Whether a place found, refined on this frame to ``q_cand``, may take the track from
+    the loop's own box: where the loop's RD decided this frame, only if the RD is surer
+    of the place (``Q_cand`` against its own ``clip(c_det/θ_p, 0, 1)``, the same formula
+    on the same frame). The loss's best ``Q_inst``, which a candidate already had to
+    beat, also carries the colour and retention factors that a candidate's score does
+    not, so a candidate the RD was less sure of than of the box it had been following
+    all along could win, and the track jumped off its target."""
+    if record.detector != "RD" or record.held:
+        return True
+    return q_cand > record.c_term
+
+
 _FAST_MARGIN = 4
 """Pixels around the fan that FAST must see to score its corners as on the whole image:
 the radius-3 circle of the test plus the neighbours of non-maximum suppression."""
@@ -319,7 +332,7 @@ class DistractedSearch:
         if found is None:
             return None
         refined = self._refine(frame, found, budget)
-        if refined is None:
+        if refined is None or not _surer_than_the_track(refined[1], record):
             return None
         box, record.q_cand = refined
         return box
