@@ -8,7 +8,8 @@ verified by the RD, on that frame, at the cluster centroid with the target size 
 ``Q_cand = clip(c_det/θ_p, 0, 1)``. A candidate that beats the best quality seen during
 the loss (and reaches ``accept_min``) is carried to the newest buffered frame along an
 LK chain through the buffered frames (built for that candidate, from corners around it),
-refined there by one more RD detection on the current frame, and handed back to the loop.
+refined there by one more RD detection on the current frame, and handed back to the loop
+unless the loop's own RD detection on that frame was at least as sure of its own box.
 When a frame's clusters are used up it leaves the buffer; the next oldest is evaluated;
 frames keep accumulating meanwhile.
 
