@@ -134,12 +134,13 @@ def init_record(frame: int, timestamp: float, box: Box, q_t: float, posterior: O
                        kf_cx=posterior.cx, kf_cy=posterior.cy, kf_d=posterior.d, kf_vx=0.0, kf_vy=0.0, kf_vd=0.0)
 
 
-def so_far(frame: int, box: Box, correction: Correction, detected: Detected, terms: QualityTerms) -> FrameRecord:
+def so_far(frame: int, box: Box, correction: Correction, detected: Detected, terms: QualityTerms,
+           held: bool) -> FrameRecord:
     """The record a recovery search is handed on LOST frame ``frame``: the box to report
-    so far, which detector found it and the frame's confidences, for the search to fill
-    with its own fields."""
+    so far, which detector found it (``held``: none did, the last box is reported again)
+    and the frame's confidences, for the search to fill with its own fields."""
     return FrameRecord(frame, x=box.x, y=box.y, w=box.w, h=box.h, detector=detected.choice.value,
-                       held=detected.held, score=correction.c_det, raw_score=detected.detection.score,
+                       held=held, score=correction.c_det, raw_score=detected.detection.score,
                        c_term=terms.c_term, q_inst=terms.q_inst)
 
 

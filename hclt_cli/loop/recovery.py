@@ -38,6 +38,7 @@ from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.search_geometry import Fan, Link, carry, carry_along, cluster_points, fan_at, fan_mask
 from hclt_cli.loop.sweep import GlobalSweep, SweepResult
+from hclt_cli.loop.switching import Choice
 from hclt_cli.params import RecoveryParams
 
 
@@ -189,7 +190,7 @@ def _surer_than_the_track(q_cand: float, record: FrameRecord) -> bool:
     beat, also carries the colour and retention factors that a candidate's score does
     not, so a candidate the RD was less sure of than of the box it had been following
     all along could win, and the track jumped off its target."""
-    if record.detector != "RD" or record.held:
+    if record.detector != Choice.RD or record.held:
         return True
     return q_cand > record.c_term
 

@@ -267,7 +267,7 @@ class HCLTracker:
         out = last if held else box
         if self.recovery is None:
             return Settled(out, held)
-        searched = so_far(self.frame_index, out, correction, detected, terms)
+        searched = so_far(self.frame_index, out, correction, detected, terms, held)
         found = self.recovery.step(work, searched, self.budget)
         if found is None:
             return Settled(out, held, recovery=searched)
