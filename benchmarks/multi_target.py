@@ -25,7 +25,12 @@ clock (as ``hclt track`` does for a file) and run the distracted search inline (
 ``hclt eval`` does; on its worker thread a search's calls land in whichever frame it
 finishes in): the boxes, and so the AUCs, are the same on an idle and a busy machine;
 only the FPS figures depend on the load. FPS are medians over
-``--repeats`` runs.
+``--repeats`` runs. Beside them, the same ratio on the modelled clock (the ``pc``
+profile's cost of every detector call and of the loop's own step): single runs cost the
+sum of their steps, a multi frame whose targets stepped at once its dearest target's
+step, one whose targets stepped in turn the sum. It is the ratio two free cores would
+give, with no GIL and no memory traffic between them: the ceiling of stepping the
+targets frame by frame, and the same on any machine.
 
     python benchmarks/multi_target.py [--pairs Biker,MotorRolling bag,Surfer]
         [--settings defaults switching.rd_budget=0.25] [--repeats 3] [--frames N]
@@ -73,38 +78,46 @@ def shifted(box: Box | None, dx: float) -> Box | None:
     return None if box is None else Box(box.x + dx, box.y, box.w, box.h)
 
 
-def run_single(builder: TrackerBuilder, params: Any, frames: list[np.ndarray], start: Box) -> tuple[list[Box], float]:
-    """Boxes of every frame (the init frame's first) and seconds inside the steps."""
+def run_single(builder: TrackerBuilder, params: Any, frames: list[np.ndarray],
+               start: Box) -> tuple[list[Box], float, float]:
+    """Boxes of every frame (the init frame's first), seconds inside the steps, and the
+    steps' modelled seconds (the profile's costs)."""
     tracker = builder.hybrid(params, RuntimeConfig(intra_op_threads=1))
     try:
         tracker.init(frames[0], start)
-        boxes, spent = [start], 0.0
+        boxes, spent, modelled = [start], 0.0, 0.0
         for frame in frames[1:]:
             t0 = time.perf_counter()
             record = tracker.step(frame)
             spent += time.perf_counter() - t0
             boxes.append(record.box)
-        return boxes, spent
+            modelled += tracker.clock.step_seconds(record.rd_calls, record.fd_calls, 0.0)
+        return boxes, spent, modelled
     finally:
         tracker.close()
 
 
 def run_multi(builder: TrackerBuilder, params: Any, frames: list[np.ndarray],
-              starts: list[Box]) -> tuple[list[list[Box]], float, float]:
-    """Each target's boxes, seconds inside the steps, and RD calls per frame (all targets)."""
+              starts: list[Box]) -> tuple[list[list[Box]], float, float, float]:
+    """Each target's boxes, seconds inside the steps, RD calls per frame (all targets),
+    and the steps' modelled seconds: a frame whose targets stepped at once costs its
+    dearest target's step, one whose targets stepped in turn the sum."""
     group = builder.multi(params, RuntimeConfig(intra_op_threads=1), len(starts))
     try:
         group.init(frames[0], starts)
         boxes: list[list[Box]] = [[s] for s in starts]
-        spent, rd_calls = 0.0, 0
+        spent, rd_calls, modelled = 0.0, 0, 0.0
         for frame in frames[1:]:
+            together = group.frames_together
             t0 = time.perf_counter()
             result = group.step(frame)
             spent += time.perf_counter() - t0
             for target, record in zip(boxes, result.records, strict=True):
                 target.append(record.box)
             rd_calls += sum(r.rd_calls for r in result.records)
-        return boxes, spent, rd_calls / (len(frames) - 1)
+            costs = [group.clock.step_seconds(r.rd_calls, r.fd_calls, 0.0) for r in result.records]
+            modelled += max(costs) if group.frames_together > together else sum(costs)
+        return boxes, spent, rd_calls / (len(frames) - 1), modelled
     finally:
         group.close()
 
@@ -146,25 +159,28 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
     base = load_profile("pc").params({"switching.clock": "modelled", "recovery.worker": "inline"})
     single_auc: list[float] = []
     single_s: list[list[float]] = [[], []]
+    single_modelled = [0.0, 0.0]
     result: dict[str, Any] = {"pair": list(names), "frames": n, "settings": {}}
     runs: dict[str, dict[str, Any]] = {}
     for repeat in range(repeats):
         for i in range(2):
-            boxes, spent = run_single(builder, base, own[i], seqs[i].init_box)
+            boxes, spent, modelled = run_single(builder, base, own[i], seqs[i].init_box)
             single_s[i].append(spent)
             if repeat == 0:
                 single_auc.append(auc(names[i], boxes, truth[i]))
+                single_modelled[i] = modelled
         for setting in settings:
             params = base.with_values(parse_setting(setting))
             run = runs.setdefault(setting, {"multi_s": [], "single_s": [[], []]})
-            boxes_m, spent_m, rd_per_frame = run_multi(builder, params, clip, [s for s in starts if s])
+            boxes_m, spent_m, rd_per_frame, modelled_m = run_multi(builder, params, clip, [s for s in starts if s])
             run["multi_s"].append(spent_m)
             if repeat == 0:
                 run["auc"] = [auc(names[i], boxes_m[i], clip_truth[i]) for i in range(2)]
                 run["rd_calls_per_frame"] = rd_per_frame
+                run["modelled_ratio"] = sum(single_modelled) / (2 * modelled_m)
             if setting != "defaults":
                 for i in range(2):
-                    boxes, spent = run_single(builder, params, own[i], seqs[i].init_box)
+                    boxes, spent, _ = run_single(builder, params, own[i], seqs[i].init_box)
                     run["single_s"][i].append(spent)
                     if repeat == 0:
                         run.setdefault("single_auc_at_setting", []).append(auc(names[i], boxes, truth[i]))
@@ -181,13 +197,15 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
         line = (f"  multi [{setting}]: AUC {run['auc'][0]:.3f} ({margins[0]:+.3f}) / {run['auc'][1]:.3f} "
                 f"({margins[1]:+.3f}) {'meets' if ok_auc else 'MISSES'} single−{AUC_MARGIN}; FPS {fps:.1f} = "
                 f"{ratio:.2f}× single {'meets' if ratio >= FPS_BAR else 'MISSES'} {FPS_BAR}×; "
+                f"modelled on two cores {run['modelled_ratio']:.2f}×; "
                 f"RD calls/frame (both) {run['rd_calls_per_frame']:.2f}")
         if "single_auc_at_setting" in run:
             alone = run["single_auc_at_setting"]
             line += f"; single at the setting: AUC {alone[0]:.3f} / {alone[1]:.3f}"
         print(line)
         result["settings"][setting] = {"multi_auc": run["auc"], "auc_margin": margins, "multi_fps": fps,
-                                       "fps_ratio": ratio, "rd_calls_per_frame": run["rd_calls_per_frame"],
+                                       "fps_ratio": ratio, "modelled_ratio": run["modelled_ratio"],
+                                       "rd_calls_per_frame": run["rd_calls_per_frame"],
                                        "single_auc_at_setting": run.get("single_auc_at_setting")}
     result.update({"single_auc": single_auc, "single_fps": single_fps, "single_fps_harmonic": harmonic})
     return result

@@ -1,11 +1,13 @@
 """Several targets on one RD budget: a group of one tracks exactly as a lone tracker,
-the RD's sessions are loaded once, each target's calls are its own, and the frame's RD
-calls across all targets keep to the shared rate, a LOST target's first."""
+the RD's sessions are loaded once, each target's calls are its own, the frame's RD
+calls across all targets keep to the shared rate, a LOST target's first, and a target's
+re-anchoring moves to a frame whose RD runs for another target."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from pathlib import Path
 
 import cv2
@@ -15,7 +17,7 @@ import pytest
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import Cause, RDBudget
-from hclt_cli.loop.multi import MAX_GRANTS_PER_STEP, MultiTargetLoop, TargetBudget, shared_rate
+from hclt_cli.loop.multi import MAX_GRANTS_PER_STEP, FramePeers, MultiTargetLoop, TargetBudget, shared_rate
 from hclt_cli.params import load_profile
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
@@ -170,6 +172,7 @@ def test_targets_stepped_at_once_leave_the_records_of_targets_stepped_in_turn(mo
         finally:
             group.close()
     assert runs[2] == runs[1]
+    assert any(r["switch_reason"] == "beside" for frame in runs[1] for r in frame)  # the targets heard each other
     assert max(r["rd_calls"] for frame in runs[1] for r in frame) <= MAX_GRANTS_PER_STEP
     assert together[1] == 0
     if rd_budget == 0.25:
@@ -177,6 +180,61 @@ def test_targets_stepped_at_once_leave_the_records_of_targets_stepped_in_turn(mo
     else:
         assert 0 < together[2] < len(frames) - 1
     assert sum(r["rd_calls"] for frame in runs[2] for r in frame) > 0
+
+
+def test_a_target_takes_its_re_anchoring_on_a_frame_whose_rd_runs_for_the_target_ahead(model_dir, data_root):
+    """A re-anchoring taken early (``beside``) lands only on a frame where the other
+    target's RD runs too; so the two targets' calls meet on more frames than with the
+    targets deaf to each other."""
+    frames, truth = _frames(data_root, "Crossing")
+    assert truth[0] is not None
+    builder, runtime = _builder(model_dir), RuntimeConfig(intra_op_threads=1)
+    both = {}
+    for hearing in (True, False):
+        group = builder.multi(_params(**{"recovery.worker": "inline"}), runtime, 2)
+        if not hearing:
+            for tracker in group.trackers:
+                tracker.detection.peers = None
+        try:
+            group.init(frames[0], [truth[0], Box(20, 120, 40, 40)])
+            both[hearing], beside = 0, 0
+            for frame in frames[1:]:
+                records = group.step(frame).records
+                both[hearing] += all(r.rd_calls for r in records)
+                for i, record in enumerate(records):
+                    if record.switch_reason == "beside":
+                        beside += 1
+                        assert record.rd_calls >= 1 and records[1 - i].rd_calls >= 1
+            assert (beside > 0) is hearing
+        finally:
+            group.close()
+    assert both[True] > both[False]
+
+
+def test_a_target_hears_only_the_targets_ahead_of_it_and_only_their_first_word():
+    peers = FramePeers(3)
+    peers.start([2, 0, 1])
+    assert peers.ahead_run_rd(2) is False  # the first asks no one
+    heard: list[bool] = []
+    done = threading.Event()
+
+    def last_in_order() -> None:
+        heard.append(peers.ahead_run_rd(1))
+        done.set()
+
+    behind = threading.Thread(target=last_in_order)
+    behind.start()
+    peers.announce(2, False)
+    assert not done.is_set()  # target 0 has not spoken yet
+    peers.announce(0, True)
+    peers.announce(0, False)  # a second word on the frame does not count
+    behind.join(timeout=30)
+    assert heard == [True]
+    peers.start([0, 1, 2])  # a new frame: nothing heard yet, target 0 first
+    assert peers.ahead_run_rd(0) is False
+    peers.announce(0, False)
+    peers.announce(1, False)
+    assert peers.ahead_run_rd(2) is False
 
 
 def test_the_bucket_grants_all_only_with_credit_for_every_call_and_the_highest_reserve():

@@ -131,3 +131,59 @@ def test_a_reset_makes_the_fd_earn_its_runs_again():
     sw.economy_interval = 6
     sw.reset()
     assert sw.economy_interval == 1
+
+
+def _budget_switch(**values) -> Switch:
+    from hclt_cli.loop.budget import RDBudget
+
+    params = SwitchingParams(**{"schedule": "budget", "rd_budget": 0.25, **values})
+    return Switch(params, RDBudget(params.rd_budget, params.rd_budget_window))
+
+
+def test_a_half_due_re_anchoring_taken_early_moves_the_schedule_and_keeps_its_rate():
+    """The budget schedule re-anchors every 10 frames at 0.25 (0.1 of credit a frame):
+    from half its credit on, a call taken early (beside another target's RD) resets the
+    FD run and spends the credit the schedule's own call would have, so the next one is
+    a whole interval later and the calls stay one per 10 frames (the longest FD run out
+    of the way)."""
+    sw = _budget_switch(max_fd_run=100)
+    due = []
+    for _ in range(5):
+        assert sw.choose(1.0).choice is Choice.FD
+        due.append(sw.early_due)
+    assert due == [False, False, False, False, True]
+    assert sw.take_early() and sw.since_rd == 0 and not sw.early_due
+    choices = []
+    for _ in range(100):
+        choices.append(sw.choose(1.0).choice)
+        if sw.early_due:
+            assert sw.take_early()
+            choices[-1] = Choice.RD
+    assert choices.count(Choice.RD) == 10
+
+
+def test_the_longest_fd_run_makes_a_re_anchoring_due_at_its_half_and_other_schedules_never():
+    """By the longest FD run (RD every 10 frames here; the credit alone would take 250),
+    a re-anchoring is due from the fifth FD frame on; taken early at every chance the
+    calls are at most twice the schedule's own."""
+    slow = {"rd_budget": 0.01, "max_fd_run": 9, "rd_budget_window": 3000}
+    sw = _budget_switch(**slow)
+    due = []
+    for _ in range(6):
+        sw.choose(1.0)
+        due.append(sw.early_due)
+    assert due == [False, False, False, False, True, True]  # since_rd ≥ half of 10
+    alone, eager = _budget_switch(**slow), _budget_switch(**slow)
+    calls = {"alone": 0, "eager": 0}
+    for _ in range(100):
+        calls["alone"] += alone.choose(1.0).choice is Choice.RD
+        calls["eager"] += eager.choose(1.0).choice is Choice.RD
+        if eager.early_due:
+            calls["eager"] += eager.take_early()
+    assert calls["alone"] == 10 and 10 < calls["eager"] <= 20
+    for params in (SwitchingParams(schedule="economy"), SwitchingParams(rd_share=0.5),
+                   SwitchingParams(schedule="budget", mode="fd-only")):
+        other = Switch(params)
+        for _ in range(12):
+            other.choose(1.0)
+            assert not other.early_due

@@ -13,6 +13,13 @@ frame later, and the next RD search starts from there. On an economy RD frame th
 searches too, and whether its box agreed with the RD's sets how long the next FD run may
 be (only after an FD run: there is nothing to judge after an RD frame).
 
+Where the loop tracks one of several targets, its :class:`Peers` say whether a target
+stepping before it runs the RD on the frame; where one does and the budget schedule's
+next re-anchoring is half due or more, the re-anchoring is taken on this frame instead
+(reason ``beside``), after the FD detection: where the targets step at once, the two
+calls share the frame's time, so the schedule's calls cost little where the frame pays
+for an RD call already.
+
 The detectors are passed to each call, not kept: the ones to run are the loop's own,
 which a profiler may have wrapped since the loop was built.
 """
@@ -20,6 +27,7 @@ which a profiler may have wrapped since the loop was built.
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
@@ -32,12 +40,27 @@ from hclt_cli.loop.switching import Choice, Decision, Switch
 from hclt_cli.params import HCLTParams
 
 
+class Peers(Protocol):
+    """The other targets of a frame, for a loop that tracks one of several (see
+    :mod:`hclt_cli.loop.multi`)."""
+
+    def announce(self, runs_rd: bool) -> None:
+        """This target's detection runs the RD on the frame (or not): said once a frame,
+        before the RD runs."""
+
+    def ahead_run_rd(self) -> bool:
+        """Whether a target that steps before this one on the frame runs the RD in its
+        detection (waiting, where they step at once, until each has said so)."""
+
+
 class DetectionStage:
     """One frame's detection; keeps the frame on which the RD last gave the track its box."""
 
     def __init__(self, switch: Switch, budget: RDBudget, fd_training: FDTraining) -> None:
         self.switch, self.budget, self.fd_training = switch, budget, fd_training
         self._rd_frame = 0
+        self.peers: Peers | None = None
+        """The other targets of a multi-target loop (None: this loop tracks one)."""
 
     def reset(self, index: int) -> None:
         """The track (re)starts in frame ``index``, whose box the RD's size smoothing starts from."""
@@ -46,16 +69,24 @@ class DetectionStage:
     def detect(self, rd: ReliableDetector, fd: FastDetector, frame: np.ndarray, index: int, decision: Decision,
                prediction: Prediction, last: Box, lost: bool, params: HCLTParams) -> Detected:
         """The detection of frame ``index`` around ``prediction``, by the detector
-        ``decision`` chose or the RD in its place; ``last`` is the box reported last."""
+        ``decision`` chose or the RD in its place; ``last`` is the box reported last.
+        The :attr:`peers` hear whether the RD runs as soon as that is decided, before it runs."""
         sw = params.switching
         center, size = prediction.center, prediction.size
         if decision.choice is Choice.FD:
             det = self.fd_training.detect(fd, frame, center, size)
             stray = self.switch.economy and strays(det.box, prediction.anchor, params)
             if det.confidence >= sw.fd_fallback_score and not stray:
-                return Detected(Choice.FD, det, decision.reason)
+                if not self._early(lost):
+                    self._announce(False)
+                    return Detected(Choice.FD, det, decision.reason)
+                self._announce(True)
+                det = rd.detect(frame, center, size, elapsed=self._rd_elapsed(index))
+                self.switch.vouch(det.confidence)
+                return Detected(Choice.RD, det, "beside")
             replaced = self.budget.grant(Cause.LOST if lost else Cause.DRIFT if stray else Cause.DOUBT)
             self.switch.fallback(replaced)
+            self._announce(replaced)
             if not replaced:
                 if stray:
                     return Detected(Choice.FD, det, decision.reason)
@@ -63,6 +94,7 @@ class DetectionStage:
             det = rd.detect(frame, center, size, elapsed=self._rd_elapsed(index))
             self.switch.vouch(det.confidence)
             return Detected(Choice.RD, det, "drift" if stray else "fallback")
+        self._announce(True)
         elapsed = self._rd_elapsed(index)
         det = rd.detect(frame, center, size, elapsed=elapsed)
         self.switch.vouch(det.confidence)
@@ -72,6 +104,18 @@ class DetectionStage:
         iou = check.box.iou(det.box)
         self.switch.agreement(iou >= sw.agree_iou)
         return Detected(Choice.RD, det, decision.reason, fd_check_iou=iou)
+
+    def _early(self, lost: bool) -> bool:
+        """Whether the schedule's next re-anchoring is taken on this frame, after an FD
+        detection that did not doubt itself: only beside peers, where one stepping
+        before this target runs the RD on the frame (then this call shares its time),
+        and where the schedule is due enough and the budget grants it."""
+        return (self.peers is not None and not lost and self.switch.early_due and self.peers.ahead_run_rd()
+                and self.switch.take_early())
+
+    def _announce(self, runs_rd: bool) -> None:
+        if self.peers is not None:
+            self.peers.announce(runs_rd)
 
     def _rd_elapsed(self, index: int) -> int:
         """Frames since the RD last gave the track its size (its size smoothing catches up

@@ -28,6 +28,17 @@ and a search on its worker asks whenever it is ready, so there the threads move 
 schedule as the machine's load does. Where credit is short the targets step one after
 the other, in that order.
 
+On a frame where a target ahead in the order runs the RD, a target whose FD did not
+doubt itself takes its schedule's next re-anchoring there if it is half due or more
+(:mod:`hclt_cli.loop.detection`, :class:`FramePeers`), so that the targets' RD calls
+fall on the same frames, where, stepping at once, the calls run side by side, each on a
+core of its own. A re-anchoring moves by at most half its interval: by the schedule's credit the
+calls stay as many (the credit is spent as the call it replaces would have spent it);
+by the longest FD run a target beside one whose RD runs often re-anchors at most twice
+as often as alone, every such call paid from the bucket at the schedule's priority. A
+target asks only about those ahead of it, so the answer is the same whether the targets
+step at once or one after the other.
+
 The bucket's rate is ``switching.rd_budget`` RD calls per frame across all targets, or
 what ``f_target`` allows for the whole frame, whichever is lower: a frame of ``n``
 targets costs the sum of their steps, so with each target's step times ``t_RD`` (one RD
@@ -45,7 +56,7 @@ import time
 from collections import Counter
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor, wait
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from hclt_cli.detectors.base import Frame
 from hclt_cli.geometry import Box
@@ -156,6 +167,55 @@ def _implied(params: SwitchingParams, times: Sequence[tuple[float | None, float 
     return max(floor, spare / (sum(rd - fd for rd, fd in known) / n))
 
 
+class FramePeers:
+    """What each target's detection said about the RD on the current frame, for the
+    targets that step after it (:class:`~hclt_cli.loop.detection.Peers`): a target asks
+    only about those before it in the frame's order, so where they step at once it waits
+    on nothing that waits on it, and where they step one after the other the answers are
+    already there — the same answers either way."""
+
+    def __init__(self, targets: int) -> None:
+        self._said = [threading.Event() for _ in range(targets)]
+        self._runs_rd = [False] * targets
+        self._ahead: list[list[int]] = [[] for _ in range(targets)]
+
+    def start(self, order: Sequence[int]) -> None:
+        """A new frame, its targets stepping in ``order`` (no target is stepping)."""
+        for rank, i in enumerate(order):
+            self._ahead[i] = list(order[:rank])
+            self._runs_rd[i] = False
+            self._said[i].clear()
+
+    def announce(self, target: int, runs_rd: bool) -> None:
+        """``target``'s detection runs the RD (or not); only its first word on a frame counts."""
+        if not self._said[target].is_set():
+            self._runs_rd[target] = runs_rd
+            self._said[target].set()
+
+    def ahead_run_rd(self, target: int) -> bool:
+        ahead = self._ahead[target]
+        for i in ahead:
+            self._said[i].wait()
+        return any(self._runs_rd[i] for i in ahead)
+
+    def of(self, target: int) -> TargetPeers:
+        return TargetPeers(self, target)
+
+
+@dataclass(frozen=True, slots=True)
+class TargetPeers:
+    """One target's view of its :class:`FramePeers`."""
+
+    frame: FramePeers
+    target: int
+
+    def announce(self, runs_rd: bool) -> None:
+        self.frame.announce(self.target, runs_rd)
+
+    def ahead_run_rd(self) -> bool:
+        return self.frame.ahead_run_rd(self.target)
+
+
 class MultiTargetLoop:
     """The closed loop over several targets: ``init`` with one box per target, then
     ``step`` every frame (a pipeline stepper, as a lone tracker is).
@@ -177,6 +237,10 @@ class MultiTargetLoop:
         """The first target's scheduling clock (every target's is of the same kind), for reports."""
         self.threads = max(1, min(threads, len(self.trackers)))
         """Targets stepped at once where the credit allows it (the caller's thread is one)."""
+        self.peers = FramePeers(len(self.trackers))
+        if len(self.trackers) > 1:
+            for i, tracker in enumerate(self.trackers):
+                tracker.detection.peers = self.peers.of(i)
         self._pool: ThreadPoolExecutor | None = None
         self.frames_together = 0
         """Frames whose targets stepped at once (the rest stepped one after the other)."""
@@ -201,11 +265,12 @@ class MultiTargetLoop:
         self.budget.next_frame(shared_rate(self.params.switching, [(t.switch.t_rd, t.switch.t_fd)
                                                                    for t in self.trackers]))
         order = self.order()
+        self.peers.start(order)
         if self.threads > 1 and self.budget.grants_all(len(order) * MAX_GRANTS_PER_STEP):
             records = self._step_together(order, frame, frame_index, timestamp)
             self.frames_together += 1
         else:
-            stepped = {i: self.trackers[i].step(frame, frame_index, timestamp) for i in order}
+            stepped = {i: self._step_one(i, frame, frame_index, timestamp) for i in order}
             records = [stepped[i] for i in range(len(self.trackers))]
         self.budget.take_counts()  # the accounts hold the counts; the bucket's own would only grow
         return FrameTargets(tuple(records), (time.perf_counter() - t0) * 1000.0)
@@ -219,9 +284,9 @@ class MultiTargetLoop:
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="hclt-target")
         first, *rest = order
-        futures = {i: self._pool.submit(self.trackers[i].step, frame, frame_index, timestamp) for i in rest}
+        futures = {i: self._pool.submit(self._step_one, i, frame, frame_index, timestamp) for i in rest}
         try:
-            stepped = {first: self.trackers[first].step(frame, frame_index, timestamp)}
+            stepped = {first: self._step_one(first, frame, frame_index, timestamp)}
         finally:
             wait(futures.values())  # no target is still stepping when an error leaves here
         stepped.update({i: future.result() for i, future in futures.items()})
@@ -231,6 +296,14 @@ class MultiTargetLoop:
             if math.isfinite(stepped[i].rd_credit):
                 stepped[i] = replace(stepped[i], rd_credit=credit - spent)
         return [stepped[i] for i in range(len(self.trackers))]
+
+    def _step_one(self, i: int, frame: Frame, frame_index: int | None, timestamp: float) -> FrameRecord:
+        """Target ``i``'s step; one that fails before its detection has spoken says it runs
+        no RD, so that no target waits on it."""
+        try:
+            return self.trackers[i].step(frame, frame_index, timestamp)
+        finally:
+            self.peers.announce(i, False)
 
     def order(self) -> list[int]:
         """The targets' indices in the order they step on the next frame: LOST first, then

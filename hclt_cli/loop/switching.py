@@ -90,6 +90,11 @@ class Decision:
     """The current interleaving ``N``: one RD frame every ``N`` (the economy's ``N_econ``
     when that schedule runs)."""
 
+EARLY_DUE = 0.5
+"""The budget schedule: how due its next re-anchoring must be to be taken early, on a
+frame whose RD runs for another target anyway: half its credit, or half the longest FD
+run. A re-anchoring is moved by at most half its interval."""
+
 
 class Switch:
     """Decides RD or FD for each frame and keeps the timing and gate state for it."""
@@ -195,6 +200,28 @@ class Switch:
             if self.params.rd_share > 0 or self.params.schedule == "budget":
                 self._share_credit -= 1.0
         self.economy_interval = max(1, self.economy_interval // 2)
+
+    @property
+    def early_due(self) -> bool:
+        """The budget schedule's next re-anchoring is at least :data:`EARLY_DUE` due, by
+        its credit or by the longest FD run (``max_fd_run``), so that :meth:`take_early`
+        moves it by at most that share of its interval."""
+        p = self.params
+        if p.mode != "hybrid" or p.schedule != "budget" or p.rd_share > 0:
+            return False
+        return (self._share_credit >= EARLY_DUE - 1e-9
+                or self.since_rd >= EARLY_DUE * (p.max_fd_run + 1) - 1e-9)
+
+    def take_early(self) -> bool:
+        """The schedule's next re-anchoring on this frame, after an FD detection that did
+        not doubt itself (see :mod:`hclt_cli.loop.multi`: another target's RD runs on the
+        frame too); whether the budget granted it. Granted, it spends the schedule's
+        credit as the call it replaces would have."""
+        if not self.budget.grant(Cause.SCHEDULE):
+            return False
+        self.since_rd = 0
+        self._share_credit -= 1.0
+        return True
 
     def update_gate(self, q_t: float) -> bool:
         """Hysteresis on ``Q_t``: gate on below ``τ_low``, off above ``τ_high``."""
