@@ -31,9 +31,9 @@ the other, in that order.
 On a frame where a target ahead in the order runs the RD, a target whose FD did not
 doubt itself takes its schedule's next re-anchoring there if it is half due or more
 (:mod:`hclt_cli.loop.detection`, :class:`FramePeers`), so that the targets' RD calls
-fall on the same frames, where, stepping at once, the calls run side by side, each on a
-core of its own. A re-anchoring moves by at most half its interval: by the schedule's credit the
-calls stay as many (the credit is spent as the call it replaces would have spent it);
+fall on the same frames, where, stepping at once, they run side by side, each on a core
+of its own. A re-anchoring moves by at most half its interval: by the schedule's credit
+the calls stay as many (the early call spends the credit the schedule's own would have);
 by the longest FD run a target beside one whose RD runs often re-anchors at most twice
 as often as alone, every such call paid from the bucket at the schedule's priority. A
 target asks only about those ahead of it, so the answer is the same whether the targets
@@ -193,12 +193,14 @@ class FramePeers:
             self._said[target].set()
 
     def ahead_run_rd(self, target: int) -> bool:
+        """Whether a target ahead of ``target`` on this frame runs the RD, once each has said."""
         ahead = self._ahead[target]
         for i in ahead:
             self._said[i].wait()
         return any(self._runs_rd[i] for i in ahead)
 
     def of(self, target: int) -> TargetPeers:
+        """``target``'s side of the frame, for its detection stage."""
         return TargetPeers(self, target)
 
 

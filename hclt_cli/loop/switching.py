@@ -90,6 +90,7 @@ class Decision:
     """The current interleaving ``N``: one RD frame every ``N`` (the economy's ``N_econ``
     when that schedule runs)."""
 
+
 EARLY_DUE = 0.5
 """The budget schedule: how due its next re-anchoring must be to be taken early, on a
 frame whose RD runs for another target anyway: half its credit, or half the longest FD
@@ -215,8 +216,8 @@ class Switch:
     def take_early(self) -> bool:
         """The schedule's next re-anchoring on this frame, after an FD detection that did
         not doubt itself (see :mod:`hclt_cli.loop.multi`: another target's RD runs on the
-        frame too); whether the budget granted it. Granted, it spends the schedule's
-        credit as the call it replaces would have."""
+        frame too); whether the budget granted it. Granted, it starts a new FD run and
+        spends a call of the schedule's credit, as the budget schedule's own call does."""
         if not self.budget.grant(Cause.SCHEDULE):
             return False
         self.since_rd = 0
