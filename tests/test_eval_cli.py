@@ -71,6 +71,35 @@ def test_runs_caches_and_reports(small_root, tmp_path, model_dir):
     assert "4 runs cached, 2 to run" in changed.stdout  # only the hybrid's configuration changed
 
 
+def test_another_selection_keeps_the_report_it_would_overwrite(small_root, tmp_path, model_dir):
+    """Scoring a subset again (or other trackers) into the same folder takes names of its
+    own; the same selection again rewrites its own report."""
+    results = tmp_path / "results"
+    base = ["eval", "--root", str(small_root), "--trackers", "kcf", "--results", str(results),
+            "--model-dir", str(model_dir)]
+    whole = hclt(*base)
+    assert whole.returncode == 0, whole.stderr
+    folder = results / "otb"
+    report, success = folder / "report.json", folder / "success.png"
+    before = report.read_bytes(), success.read_bytes()
+    assert load_strict(report)["selection"]["sequences"] == ["Crossing", "Girl"]
+
+    part = hclt(*base, "--sequences", "Girl")
+    assert part.returncode == 0, part.stderr
+    assert (report.read_bytes(), success.read_bytes()) == before
+    subset = load_strict(folder / "report-2.json")
+    assert set(subset["trackers"]["kcf"]["sequences"]) == {"Girl"}
+    assert (folder / "success-2.png").stat().st_size > 1000
+    said = " ".join(part.stdout.split())  # the console wraps long paths
+    assert "report-2.json" in said and "it is kept" in said
+
+    again = hclt(*base)
+    assert again.returncode == 0, again.stderr
+    assert not (folder / "report-3.json").exists()
+    assert load_strict(report)["selection"]["sequences"] == ["Crossing", "Girl"]
+    assert "report-2.json" not in again.stdout
+
+
 @pytest.mark.parametrize("case, message", [
     ("missing-root", "not a directory"),
     ("unknown-tracker", "unknown tracker"),

@@ -37,6 +37,7 @@ from hclt_cli.eval.realtime_report import realtime_section
 from hclt_cli.eval.redetection import CONVENTIONS as REDETECTION_CONVENTIONS
 from hclt_cli.eval.redetection import RedetectionReport, redetection_report
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
+from hclt_cli.eval.report_slot import report_slot
 from hclt_cli.eval.results import safe_name
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
 from hclt_cli.eval.step_costs import step_costs
@@ -155,24 +156,35 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
             extra["longterm"] = {"conventions": {**LT_CONVENTIONS, **REDETECTION_CONVENTIONS},
                                  **{n: {**lt.as_dict(), "redetection": redetection[n].as_dict()}
                                     for n, lt in lt_reports.items()}}
-        report_path = results_dir / dataset / "report.json"
-        write_report(report_path, report_dict(reports, dataset=dataset, root=root, extra=extra))
-        _print_summary(console, reports, per_sequence)
-        if setting is not None:
-            _print_realtime(console, setting, reports, lt_reports, profile.name, calibration)
-        _print_hybrid_comparison(console, reports, builder)
-        if longterm:
-            _print_longterm(console, lt_reports)
-            _print_redetection(console, redetection)
-        if plots:
-            title = f"{dataset} ({len(seqs)} sequences)"
+        selection = {"trackers": sorted(set(names)), "sequences": sorted(s.name for s in seqs),
+                     "device": profile.name, "params_override": overrides, "longterm": longterm,
+                     "realtime": setting.label if setting is not None else None,
+                     "calibration": str(calibration) if calibration is not None else None}
+        folder = results_dir / dataset
+        with folders_locked([folder], lambda _folder, holder: click.echo(
+                f"hclt eval: waiting for {holder}, which is writing a report in {folder}", err=True)):
+            slot = report_slot(folder, selection)
+            write_report(slot.report, report_dict(reports, dataset=dataset, root=root,
+                                                  extra={"selection": selection, **extra}))
+            _print_summary(console, reports, per_sequence)
             if setting is not None:
-                title += f", real time {setting.label}, {profile.name}"
-            paths = plot_success_precision(reports, results_dir / dataset, title=title)
+                _print_realtime(console, setting, reports, lt_reports, profile.name, calibration)
+            _print_hybrid_comparison(console, reports, builder)
             if longterm:
-                paths += plot_longterm(lt_reports, results_dir / dataset, title=title)
-            console.print("plots: " + ", ".join(str(p) for p in paths))
-        console.print(f"report: {report_path}")
+                _print_longterm(console, lt_reports)
+                _print_redetection(console, redetection)
+            if plots:
+                title = f"{dataset} ({len(seqs)} sequences)"
+                if setting is not None:
+                    title += f", real time {setting.label}, {profile.name}"
+                paths = plot_success_precision(reports, folder, title=title, suffix=slot.suffix)
+                if longterm:
+                    paths += plot_longterm(lt_reports, folder, title=title, suffix=slot.suffix)
+                console.print("plots: " + ", ".join(str(p) for p in paths))
+        if slot.suffix:
+            console.print(f"[yellow]note:[/] {folder / 'report.json'} holds another selection of trackers, "
+                          "sequences or settings; it is kept, and this one has names of its own")
+        console.print(f"report: {slot.report}")
 
 
 def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Console, engine: str,

@@ -28,13 +28,13 @@ ISO_F = (0.2, 0.4, 0.6, 0.8)
 LegendCorner = Literal["lower left", "lower right"]
 
 
-def plot_longterm(reports: Mapping[str, LongTermReport], out_dir: Path, title: str) -> list[Path]:
-    """Write the three plots for the trackers in ``reports`` (name → report); returns
-    their paths."""
+def plot_longterm(reports: Mapping[str, LongTermReport], out_dir: Path, title: str, suffix: str = "") -> list[Path]:
+    """Write the three plots for the trackers in ``reports`` (name → report), each
+    named with ``suffix`` before ``.png``; returns their paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    return [_tracking_pr(reports, out_dir / "longterm_pr.png", title),
-            _failure_roc(reports, out_dir / "failure_roc.png", title),
-            _failure_pr(reports, out_dir / "failure_pr.png", title)]
+    return [_tracking_pr(reports, out_dir / f"longterm_pr{suffix}.png", title),
+            _failure_roc(reports, out_dir / f"failure_roc{suffix}.png", title),
+            _failure_pr(reports, out_dir / f"failure_pr{suffix}.png", title)]
 
 
 def _tracking_pr(reports: Mapping[str, LongTermReport], path: Path, title: str) -> Path:

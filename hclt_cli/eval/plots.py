@@ -20,8 +20,9 @@ COLOURS = plt.get_cmap("tab10")
 """Ten distinct colours; curves past the tenth are dashed so no two look alike."""
 
 
-def plot_success_precision(reports: list[TrackerReport], out_dir: Path, title: str) -> list[Path]:
-    """Write ``success.png`` and ``precision.png`` into ``out_dir``; returns the paths."""
+def plot_success_precision(reports: list[TrackerReport], out_dir: Path, title: str, suffix: str = "") -> list[Path]:
+    """Write ``success<suffix>.png`` and ``precision<suffix>.png`` into ``out_dir``;
+    returns the paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for kind in ("success", "precision"):
@@ -45,7 +46,7 @@ def plot_success_precision(reports: list[TrackerReport], out_dir: Path, title: s
         ax.grid(alpha=0.3)
         ax.legend(loc="lower left" if kind == "success" else "lower right", fontsize=8)
         fig.tight_layout()
-        path = out_dir / f"{kind}.png"
+        path = out_dir / f"{kind}{suffix}.png"
         write_atomic(path, partial(fig.savefig, format="png"))
         plt.close(fig)
         paths.append(path)
