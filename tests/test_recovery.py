@@ -303,6 +303,27 @@ def test_the_buffer_never_exceeds_buffer_frames():
     assert [scene.index(b.image) for b in idle.buffer] == list(range(24, 30))
 
 
+def test_corners_are_found_only_on_the_frames_the_search_evaluates():
+    """A long loss buffers more frames than the search verifies (here it gets a turn on
+    every third frame only, as where the sweep takes the others): the frames that leave
+    the buffer unevaluated never cost their FAST corners or their gray copy."""
+    scene = Scene(shift=(1, 1), frames=30)
+    rd = TargetRD(scene.target_of, hit=0.1)
+    state = _state(scene, rd, buffer_frames=6, min_buffered=5)
+    seen = {}
+    for k in range(1, 30):
+        state.add_frame(scene.frames[k])
+        seen.update({scene.index(b.image): b for b in state.buffer})
+        if k % 3 == 0:
+            state.evaluate_one(0.0, UNBOUNDED)
+    evaluated = [b for b in seen.values() if b.clusters is not None]
+    still_in = {id(b) for b in state.buffer}
+    skipped = [b for b in seen.values() if b.clusters is None and id(b) not in still_in]
+    assert len(evaluated) >= 5 and len(skipped) >= 10
+    assert all(b.points is not None for b in evaluated)
+    assert all(b.points is None and b.gray is None for b in skipped)
+
+
 @pytest.mark.parametrize("center, speed", [((160.0, 120.0), (6.0, 2.0)), ((3.0, 236.0), (-5.0, 4.0)),
                                            ((300.0, 10.0), (0.0, 0.0))])
 def test_fan_corners_are_those_fast_finds_on_the_whole_image(center, speed):

@@ -1,8 +1,9 @@
 """The distracted search: re-finding a LOST target beside the main loop (paper §3.4.2).
 
-From the loss on, every frame adds to a bounded buffer: FAST corners inside the fan
-(:mod:`hclt_cli.loop.search_geometry`) and a downscaled gray copy for the Lucas–Kanade
-chain between buffered frames. Once ``min_buffered`` frames are in, the oldest buffered frame's corners
+From the loss on, every frame adds to a bounded buffer, with its fan
+(:mod:`hclt_cli.loop.search_geometry`); its FAST corners inside the fan, and the
+downscaled gray copy they and the Lucas–Kanade chain between buffered frames are found
+on, are made when the frame is first evaluated. Once ``min_buffered`` frames are in, the oldest buffered frame's corners
 are clustered (``ε = sqrt(w·h)`` of the target at loss) and one cluster per frame is
 verified by the RD, on that frame, at the cluster centroid with the target size at loss:
 ``Q_cand = clip(c_det/θ_p, 0, 1)``. A candidate that beats the best quality seen during
@@ -60,14 +61,18 @@ class _Work:
 
 @dataclass
 class _Buffered:
+    """A frame of the loss in the buffer. Its gray copy and its corners are made when
+    first needed: in a long loss most frames leave the buffer before they are evaluated,
+    and only an accepted candidate's LK chain needs the gray copies of all of them."""
+
     image: Frame
     """The full frame, for the RD's verification."""
-    gray: np.ndarray
-    """Downscaled gray copy, for corners and LK."""
-    points: np.ndarray
-    """FAST corners inside the fan, frame coordinates (n, 2)."""
-    apex: tuple[float, float]
-    """Where the target was predicted in this frame (the fan's apex)."""
+    fan: Fan
+    """The fan on this frame; its apex is where the target was predicted."""
+    gray: np.ndarray | None = None
+    """Downscaled gray copy, for corners and LK (see :meth:`SearchState._gray`)."""
+    points: np.ndarray | None = None
+    """FAST corners inside the fan, frame coordinates (n, 2) (see :meth:`SearchState._points`)."""
     clusters: list[np.ndarray] | None = None
     next_cluster: int = 0
 
@@ -114,9 +119,7 @@ class SearchState:
         loss = self.loss
         self.fan = fan_at(self.k, loss.box.center, loss.velocity, loss.box.diag, loss.box.area,
                           self.image_size, self.params)
-        gray = _small_gray(frame, self.scale)
-        points = _strongest_corners(self.fast, gray, self.fan, self.scale, self.params.m_rec) / self.scale
-        self.buffer.append(_Buffered(frame, gray, points, self.fan.center))
+        self.buffer.append(_Buffered(frame, self.fan))
         while len(self.buffer) > self.params.buffer_frames:
             self.buffer.pop(0)
 
@@ -133,7 +136,7 @@ class SearchState:
             if oldest is None:
                 return None
             assert oldest.clusters is not None
-            mean_x, mean_y = oldest.points[oldest.clusters[oldest.next_cluster]].mean(axis=0)
+            mean_x, mean_y = self._points(oldest)[oldest.clusters[oldest.next_cluster]].mean(axis=0)
             centroid = (float(mean_x), float(mean_y))
             if screen is None or screen(oldest.image, Box.from_center(*centroid, *size)):
                 break
@@ -151,7 +154,7 @@ class SearchState:
         self.last = Candidate(centroid, q_cand, accepted)
         if not accepted:
             return None
-        links = lk_chain([b.gray for b in self.buffer], det.box, self.scale)
+        links = lk_chain([self._gray(b) for b in self.buffer], det.box, self.scale)
         carried = carry_along(det.box.center, links, radius=math.sqrt(size[0] * size[1]))
         return det.box.with_center(*carried)
 
@@ -177,9 +180,23 @@ class SearchState:
         ``min_cluster_points`` corners (one or two isolated corners are texture, not an
         object), nearest to the predicted position first (the paper leaves the order
         open; the prediction is where the target most likely is)."""
-        groups = [g for g in cluster_points(buffered.points, eps) if len(g) >= self.params.min_cluster_points]
-        apex = np.array(buffered.apex)
-        return sorted(groups, key=lambda g: float(np.linalg.norm(buffered.points[g].mean(axis=0) - apex)))
+        points = self._points(buffered)
+        groups = [g for g in cluster_points(points, eps) if len(g) >= self.params.min_cluster_points]
+        apex = np.array(buffered.fan.center)
+        return sorted(groups, key=lambda g: float(np.linalg.norm(points[g].mean(axis=0) - apex)))
+
+    def _gray(self, buffered: _Buffered) -> np.ndarray:
+        """The buffered frame's downscaled gray copy, made once."""
+        if buffered.gray is None:
+            buffered.gray = _small_gray(buffered.image, self.scale)
+        return buffered.gray
+
+    def _points(self, buffered: _Buffered) -> np.ndarray:
+        """The buffered frame's strongest corners inside its fan, found once."""
+        if buffered.points is None:
+            corners = _strongest_corners(self.fast, self._gray(buffered), buffered.fan, self.scale, self.params.m_rec)
+            buffered.points = corners / self.scale
+        return buffered.points
 
 
 def _surer_than_the_track(q_cand: float, record: FrameRecord) -> bool:
