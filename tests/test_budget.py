@@ -37,17 +37,28 @@ def test_no_span_of_frames_holds_more_than_its_share_and_a_window():
         assert worst <= 0.2 * (n + 10) + 1e-9
 
 
-def test_a_loss_is_granted_what_a_doubt_and_the_schedule_must_leave():
-    """At the same credit, the schedule keeps two calls for the tiers above it and the
-    doubts keep one for a loss."""
-    loss = {Cause.LOST, Cause.RECOVERY, Cause.SWEEP, Cause.HANDOVER}
-    for credit, granted in ((0.9, set()), (1.5, loss), (2.5, loss | {Cause.GATE, Cause.DOUBT, Cause.DRIFT}),
-                            (3.0, set(Cause))):
+def test_each_tier_leaves_what_the_others_are_kept():
+    """At the same credit, the schedule keeps two calls for the tiers above it, the doubts
+    keep one for a loss, and a loss keeps two for the doubts after the target's return."""
+    doubts = {Cause.GATE, Cause.DOUBT, Cause.DRIFT}
+    for credit, granted in ((0.9, set()), (1.5, set()), (2.5, doubts), (3.0, set(Cause))):
         for cause in Cause:
             budget = RDBudget(0.5, window=10)
             budget.credit = credit
             assert budget.grant(cause) == (cause in granted), (credit, cause)
     assert TIER[Cause.HANDOVER] == TIER[Cause.RECOVERY] == TIER[Cause.SWEEP] == TIER[Cause.LOST] == 0
+    assert TIER[Cause.GATE] == TIER[Cause.DOUBT] == TIER[Cause.DRIFT] == 1
+
+
+def test_a_long_loss_leaves_calls_for_the_frames_after_the_return():
+    """A loss asking on every frame spends the saved credit and then paces itself at the
+    budget's rate, never below two calls; the returned target's first doubts get them."""
+    budget = RDBudget(0.25, window=40)  # ten calls saved
+    during = _asking(budget, Cause.LOST, 200)
+    assert sum(during[:20]) == pytest.approx(10 + 0.25 * 20 - 2, abs=1)  # the saving and the rate, less two
+    assert sum(during[100:]) == pytest.approx(0.25 * 100, abs=1)  # then the budget's rate
+    assert budget.credit >= 2.0 - 1e-9
+    assert budget.grant(Cause.DOUBT)  # back, and doubting: a call at once
 
 
 def test_a_small_budget_still_grants_every_tier():

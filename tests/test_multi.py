@@ -115,10 +115,11 @@ def test_accounts_count_their_own_calls_from_one_bucket_that_keeps_its_prioritie
     assert shared.credit == 4 and a.credit == 4 and a.per_frame == 1.0 and a.bounded
     assert a.grant(Cause.SCHEDULE) and a.grant(Cause.SCHEDULE)  # 4 → 2: the schedule leaves 2
     assert not b.grant(Cause.SCHEDULE)  # another target's schedule is refused the reserve...
-    assert b.grant(Cause.LOST) and b.grant(Cause.LOST)  # ...which a loss may spend
+    assert not b.grant(Cause.LOST)  # ...which a loss leaves for a returned target...
+    assert b.grant(Cause.DOUBT)  # ...whose doubt may spend one of it
     assert a.take_counts() == ({Cause.SCHEDULE: 2}, 0)
-    assert b.take_counts() == ({Cause.LOST: 2}, 1)
-    assert shared.credit == 0
+    assert b.take_counts() == ({Cause.DOUBT: 1}, 2)
+    assert shared.credit == 1
 
 
 def test_two_targets_keep_to_the_shared_rate_and_a_lost_target_steps_first(model_dir, data_root):

@@ -15,7 +15,10 @@ than ``per_frame`` times a frame. Credit is granted by priority: a call of a low
 :data:`TIER` must leave the credit that the tiers above it are guaranteed
 (:data:`RESERVE`), so the schedule never spends what a loss or a doubt would need, and
 calls at the steady rate are spread evenly (each waits for its credit) instead of coming
-in bursts.
+in bursts. A loss, too, leaves the bucket's last two calls: a long absence would
+otherwise spend all of it on a target that is not there, and the frames right after its
+return — the FD's template then the oldest it gets, its doubts the likeliest — would
+find none.
 
 The order — a loss and its recovery first, then the gate and the FD's doubts, then the
 schedule — is the order of what a missing call costs: a loss left unsearched is a target
@@ -63,10 +66,13 @@ TIER = {Cause.HANDOVER: 0, Cause.LOST: 0, Cause.RECOVERY: 0, Cause.SWEEP: 0,
 """Priority of each cause: 0 (a loss and its recovery) before 1 (the gate and the FD's
 doubts) before 2 (the schedule)."""
 
-RESERVE = (0.0, 1.0, 2.0)
-"""Credit each tier must leave after its call: the doubts keep one call for a loss, the
-schedule one more for a doubt. Capped by the bucket's depth, so a small budget still
-grants every tier something."""
+RESERVE = (2.0, 1.0, 2.0)
+"""Credit each tier must leave after its call: a loss keeps two calls for the frames after
+the target's return, the doubts keep one for a loss, the schedule two, one of them for a
+doubt. So the order holds while the bucket has credit, and at its bottom a loss paces
+itself at the budget's rate while a track that has just come back may still check a
+doubt. Capped by the bucket's depth, so a small budget still grants every tier
+something."""
 
 
 class RDBudget:

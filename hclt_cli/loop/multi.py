@@ -6,9 +6,10 @@ switch, quality score, FD and recovery; the RD's networks shared, see
 calls, counted across every target, are paid from one token bucket that accrues once per
 frame. A wrapper that ran one whole tracker per target would make the RD cost grow with
 every target; here the budget caps what the frame costs, and its priorities decide which
-target gets the RD: a call for a LOST target before a doubt of another target's FD, before
-any schedule call (the reserve of :mod:`hclt_cli.loop.budget` holds across targets, since
-they draw on one bucket).
+target gets the RD: a call for a LOST target before a doubt of another target's FD (while
+the bucket holds more than the two calls a loss leaves for a target that has just come
+back), before any schedule call (the reserve of :mod:`hclt_cli.loop.budget` holds across
+targets, since they draw on one bucket).
 
 Within a frame the targets step in order of need — LOST ones first, then by rising
 ``Q_t`` — so where credit is short the target that needs the RD most asks first. The
