@@ -61,7 +61,7 @@ def test_a_realtime_evaluation_on_a_busy_machine_writes_the_same_files(small_roo
             twin = busy / path.relative_to(idle)
             assert twin.is_file() and filecmp.cmp(path, twin, shallow=False), path.relative_to(idle)
             compared += 1
-    assert compared == 2 * 3 + 2  # boxes, timeline and records per sequence; a config and a lock
+    assert compared == 2 * 3 + 3  # boxes, timeline and records per sequence; a config, a lock, the reports' lock
     folder = idle / "realtime" / "240fps-grace0-pc" / "otb" / "hclt_vittrack"
     reports = [load_strict(d / "realtime" / "240fps-grace0-pc" / "otb" / "report.json") for d in (idle, busy)]
     assert reports[0]["realtime"] == reports[1]["realtime"]
@@ -114,7 +114,8 @@ def test_a_board_s_calibration_changes_what_a_slow_tracker_misses(small_root, tm
     capsys.readouterr()
     _eval(small_root, results, model_dir, "nanotrack-v2", *args, "--calibration", str(board))
     assert "1 to run" in capsys.readouterr().out  # the costs are part of the cache key
-    calibrated = load_strict(folder / "report.json")["realtime"]
+    calibrated = load_strict(folder / "report-2.json")["realtime"]  # another selection: the first report stays
+    assert load_strict(folder / "report.json")["realtime"]["trackers"]["nanotrack-v2"] == estimated
     assert calibrated["trackers"]["nanotrack-v2"]["frames_missed"] == FRAMES // 2
     assert calibrated["trackers"]["nanotrack-v2"]["costs"]["rd_ms"] == 50.0
     assert calibrated["calibration"] == str(board)

@@ -68,8 +68,9 @@ def test_an_evaluation_on_a_busy_machine_gives_the_same_files(tmp_path, data_roo
         burner.kill()
         burner.wait()
     compared = _same_files(idle, busy)
-    # a boxes file, a records file per sequence, a config and an (empty) lock per tracker
-    assert compared == len(TRACKERS) * (2 * 2 + 2)
+    # a boxes file, a records file per sequence, a config and an (empty) lock per tracker,
+    # and the (empty) lock the reports are written under
+    assert compared == len(TRACKERS) * (2 * 2 + 2) + 1
     # and the speed rule really scheduled: some FD frames where the RD cannot keep up
     records = (idle / "otb" / "hclt_vittrack[f_target=250]" / "book_records.csv").read_text()
     assert ",FD," in records

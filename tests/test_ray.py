@@ -206,8 +206,9 @@ def test_a_two_node_cluster_writes_what_one_process_writes_though_a_node_dies(
                       "--results", str(tmp_path / "local"), "--model-dir", str(model_dir), "--no-plots", "--jobs", "1")
     assert local.returncode == 0, local.stderr
     expected = _result_files(tmp_path / "local")
-    # boxes per pair, records per hybrid sequence, a config and an (empty) lock per tracker
-    assert len(expected) == 2 * 4 + 4 + 2 * 2
+    # boxes per pair, records per hybrid sequence, a config and an (empty) lock per tracker,
+    # and the (empty) lock the reports are written under
+    assert len(expected) == 2 * 4 + 4 + 2 * 2 + 1
 
     # The worker node is killed once the first result is in, with both nodes still busy:
     # its job is retried on the head, and nothing it had done is lost or counted twice.
