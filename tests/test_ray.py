@@ -133,21 +133,13 @@ def _listening(root: int) -> list[str]:
     return found
 
 
-def _first_trial_done(out: Path, proc: subprocess.Popen[str]) -> None:
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        if any(p.stat().st_size for p in (out / "ray").rglob("result.json")):
-            return
-        time.sleep(0.1)
-    pytest.fail(f"no trial finished (exit status {proc.poll()})")
-
-
 def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_path, data_root, model_dir):
-    """Once a trial is done: exit 130, every finished trial written (the unfinished ones
-    raised KeyError), no traceback. SIGTERM takes the same way out (exit 143); its
-    native stack dump is the local instance's test below. The whole sequence, not the
-    short copy: on the copy a trial took well under a second, and on a busy host all of
-    them finished before the signal landed."""
+    """Once the command says a trial is done: exit 130, every finished trial written (the
+    unfinished ones raised KeyError), no traceback. SIGTERM takes the same way out (exit
+    143); its native stack dump is the local instance's test below. The command's own
+    line, not the trial's folder: Ray Tune syncs the folders late, and on a fast host
+    only at the end, when every trial has finished. The whole sequence, not the short
+    copy: on the copy a trial took well under a second."""
     address, env, _ = ray_cluster
     out = tmp_path / "tune"
     grid = ",".join(f"{0.50 + 0.01 * i:.2f}" for i in range(TRIALS))
@@ -159,7 +151,8 @@ def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_p
         assert proc.stdout is not None
         announced = next((line for line in proc.stdout if line.startswith("Ray:")), "")
         assert announced.startswith(f"Ray: the cluster at {address}, 2 nodes on 127.0.0.1,"), announced
-        _first_trial_done(out, proc)
+        first = next((line for line in proc.stdout if line.startswith("trial ")), "")
+        assert first.startswith(f"trial 1 of {TRIALS} done: objective "), first
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=120)
     stderr = (tmp_path / "stderr").read_text()

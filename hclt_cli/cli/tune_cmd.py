@@ -3,8 +3,11 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 from rich.console import Console
@@ -83,10 +86,19 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     setup = EvalSetup(dataset, out_dir, builder, runtime)  # trials write no result files
     console.print(f"[bold]hclt tune[/] hclt:{rd} on {len(seqs)} sequences, {search} search over "
                   f"{', '.join(space.names)}, objective {goal}")
+    total = samples * math.prod(len(values) for values in space.grid.values()) if search == "grid" else samples
+    done = itertools.count(1)
+
+    def finished(params: dict[str, Any], scores: dict[str, Any]) -> None:
+        """One line per finished trial: the search's progress, in a terminal and in a log."""
+        setting = ", ".join(f"{k}={v}" for k, v in sorted(params.items()))
+        console.print(f"trial {next(done)} of {total} done: objective {float(scores['objective']):.4f}, "
+                      f"AUC {float(scores['auc']):.4f}, {float(scores['fps']):.1f} FPS ({setting})", highlight=False)
+
     with GracefulStop() as stopper:
         rows = run_search(space, rd, seqs, setup, search=search, samples=samples, goal=goal, weights=weight_map,
                           storage=out_dir / "ray", address=address, workers=jobs, stop=stopper.event,
-                          announce=lambda line: console.print(line, highlight=False))
+                          announce=lambda line: console.print(line, highlight=False), finished=finished)
         stopper.hold()  # what was finished is written whole
     paths = write_trials(rows, space.names, out_dir)
     if rows:

@@ -35,19 +35,23 @@ def trial_tracker(rd: str, config: dict[str, Any]) -> str:
 def run_search(space: SearchSpace, rd: str, sequences: list[Sequence], setup: EvalSetup, *, search: str,
                samples: int, goal: str, weights: dict[str, float], storage: Path,
                address: str | None, workers: int, stop: threading.Event,
-               announce: Callable[[str], None] = lambda _line: None) -> list[dict[str, Any]]:
+               announce: Callable[[str], None] = lambda _line: None,
+               finished: Callable[[dict[str, Any], dict[str, Any]], None] = lambda _params, _scores: None,
+               ) -> list[dict[str, Any]]:
     """Every finished trial's parameters and scores, ordered by their parameters (Ray
     Tune finishes them in whatever order the cluster runs them).
 
     Setting ``stop`` (the command's Ctrl-C or SIGTERM) ends the search after the trials
     that are done: the running ones are dropped and the rows are those that finished.
     Ray Tune's own Ctrl-C handler is kept out, so that the signal stays the command's.
-    ``announce`` gets one line saying where the trials run."""
+    ``announce`` gets one line saying where the trials run, ``finished`` each trial's
+    parameters and scores as it finishes."""
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # with verbose=0: no tables of Ray Tune's own on stdout
     os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
     with connect(address, workers, announce):
         from ray import tune
 
+        from hclt_cli.tune.progress import TrialsFinished
         from hclt_cli.tune.stopping import StopWhenSet
 
         setup = replace(setup, runtime=replace(setup.runtime, intra_op_threads=1, opencv_threads=1))
@@ -62,7 +66,7 @@ def run_search(space: SearchSpace, rd: str, sequences: list[Sequence], setup: Ev
             tune_config=tune.TuneConfig(metric="objective", mode="max", search_alg=_searcher(search),
                                         num_samples=samples, reuse_actors=True),
             run_config=tune.RunConfig(storage_path=str(storage.resolve()), name="trials", verbose=0,
-                                      stop=StopWhenSet(stop)),
+                                      stop=StopWhenSet(stop), callbacks=[TrialsFinished(finished)]),
         )
         if stop.is_set():  # stopped while Ray started: no trial ran
             return []
