@@ -66,7 +66,9 @@ DATA_ROOT_ENV = "HCLT_DATA_ROOT"
 @click.option("--address", default=None, metavar="HOST:PORT",
               help="With --engine ray: the running Ray cluster to use (as for `ray start --address`).")
 @click.option("--results", "results_dir", type=click.Path(path_type=Path), default=Path("results"),
-              show_default=True, help="Where per-sequence results, report.json and plots go.")
+              show_default=True,
+              help="Where per-sequence results, report.json and plots go (report-2.json and so on for "
+                   "another selection of trackers, sequences or settings, so that no report is replaced).")
 @click.option("--device", "device", default="pc", show_default=True,
               help="Device profile for hclt:* trackers and thread budgets (pc, rk3588, or a .toml path).")
 @click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
