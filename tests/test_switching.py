@@ -2,6 +2,7 @@
 
 import pytest
 
+from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.switching import Choice, Switch, interleave_interval
 from hclt_cli.params import SwitchingParams
 
@@ -134,8 +135,6 @@ def test_a_reset_makes_the_fd_earn_its_runs_again():
 
 
 def _budget_switch(**values) -> Switch:
-    from hclt_cli.loop.budget import RDBudget
-
     params = SwitchingParams(**{"schedule": "budget", "rd_budget": 0.25, **values})
     return Switch(params, RDBudget(params.rd_budget, params.rd_budget_window))
 

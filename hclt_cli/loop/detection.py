@@ -81,9 +81,7 @@ class DetectionStage:
                     self._announce(False)
                     return Detected(Choice.FD, det, decision.reason)
                 self._announce(True)
-                det = rd.detect(frame, center, size, elapsed=self._rd_elapsed(index))
-                self.switch.vouch(det.confidence)
-                return Detected(Choice.RD, det, "beside")
+                return Detected(Choice.RD, self._rd_in_place(rd, frame, index, prediction), "beside")
             replaced = self.budget.grant(Cause.LOST if lost else Cause.DRIFT if stray else Cause.DOUBT)
             self.switch.fallback(replaced)
             self._announce(replaced)
@@ -91,8 +89,7 @@ class DetectionStage:
                 if stray:
                     return Detected(Choice.FD, det, decision.reason)
                 return Detected(Choice.FD, Detection(last, det.score, det.confidence), decision.reason, held=True)
-            det = rd.detect(frame, center, size, elapsed=self._rd_elapsed(index))
-            self.switch.vouch(det.confidence)
+            det = self._rd_in_place(rd, frame, index, prediction)
             return Detected(Choice.RD, det, "drift" if stray else "fallback")
         self._announce(True)
         elapsed = self._rd_elapsed(index)
@@ -104,6 +101,13 @@ class DetectionStage:
         iou = check.box.iou(det.box)
         self.switch.agreement(iou >= sw.agree_iou)
         return Detected(Choice.RD, det, decision.reason, fd_check_iou=iou)
+
+    def _rd_in_place(self, rd: ReliableDetector, frame: np.ndarray, index: int, prediction: Prediction) -> Detection:
+        """The RD's detection of frame ``index`` in the FD's place, and the switch told how
+        sure it is (the FD takes over next only from a sure one)."""
+        det = rd.detect(frame, prediction.center, prediction.size, elapsed=self._rd_elapsed(index))
+        self.switch.vouch(det.confidence)
+        return det
 
     def _early(self, lost: bool) -> bool:
         """Whether the schedule's next re-anchoring is taken on this frame, after an FD
