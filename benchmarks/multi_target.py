@@ -171,19 +171,17 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
                 single_modelled[i] = modelled
         for setting in settings:
             params = base.with_values(parse_setting(setting))
-            run = runs.setdefault(setting, {"multi_s": [], "single_s": [[], []]})
+            run = runs.setdefault(setting, {"multi_s": []})
             boxes_m, spent_m, rd_per_frame, modelled_m = run_multi(builder, params, clip, [s for s in starts if s])
             run["multi_s"].append(spent_m)
             if repeat == 0:
                 run["auc"] = [auc(names[i], boxes_m[i], clip_truth[i]) for i in range(2)]
                 run["rd_calls_per_frame"] = rd_per_frame
                 run["modelled_ratio"] = sum(single_modelled) / (2 * modelled_m)
-            if setting != "defaults":
+            if setting != "defaults" and repeat == 0:  # printed beside: the ratios are against the defaults
                 for i in range(2):
-                    boxes, spent, _ = run_single(builder, params, own[i], seqs[i].init_box)
-                    run["single_s"][i].append(spent)
-                    if repeat == 0:
-                        run.setdefault("single_auc_at_setting", []).append(auc(names[i], boxes, truth[i]))
+                    boxes, _, _ = run_single(builder, params, own[i], seqs[i].init_box)
+                    run.setdefault("single_auc_at_setting", []).append(auc(names[i], boxes, truth[i]))
     tracked = n - 1
     single_fps = [tracked / statistics.median(s) for s in single_s]
     harmonic = 2 * tracked / (statistics.median(single_s[0]) + statistics.median(single_s[1]))
