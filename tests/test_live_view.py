@@ -156,7 +156,11 @@ def test_hclt_track_serves_every_frame_live_and_a_stalled_viewer_does_not_hold_i
     live = report["sinks"]["live"]
     assert live["written"] == len(rows)  # the sink took every record
     images = viewer.payloads(IMAGE_TOPIC)
-    assert 1 <= len(images) <= len(frames)  # at most IMAGE_FPS a second
+    # The MCAP log wants the H.264 stream, so every frame is encoded and each access unit
+    # goes out as the video sink's thread gets to it: later than its frame's state, and
+    # on a busy host far enough behind that units of frames from before the state
+    # subscription still arrive. So at most one unit per frame of the run.
+    assert 1 <= len(images) <= len(rows)
 
 
 def test_a_port_in_use_is_a_one_line_output_error():
