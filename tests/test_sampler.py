@@ -164,24 +164,31 @@ def test_blur_gate_judges_against_the_median_of_kept_frames():
 
 
 def test_a_full_queue_drops_the_oldest_frame():
-    source = ScriptedLive(scripted(100))
+    # the rest of the stream waits until the consumer has its first frame: on a busy host
+    # its first pop could otherwise come after the whole stream, and take frame 98
+    release = threading.Event()
+    source = ScriptedLive(scripted(100), hold_after_first=release)
     sampler = Sampler(source, SamplerParams(queue_size=2))
     frames = sampler.frames()
     first = next(frames)
+    release.set()
     assert source.exhausted.wait(5)  # the sampler has taken every frame
     rest = [f.index for f in frames]
     assert rest == [98, 99]
     assert sampler.counters["dropped_late"] == 100 - 1 - 2
-    assert first.index < 98
+    assert first.index == 0
     balanced(sampler)
 
 
 def test_frames_lost_while_the_tracker_starts_do_not_count_against_keeping_up():
-    # all 100 frames arrive while the "tracker" is still loading: 97 are lost to the start
-    source = ScriptedLive(scripted(100))
+    # all 99 frames after the first arrive while the "tracker" is still loading: 97 are
+    # lost to the start (the rest wait until the consumer has the first, as above)
+    held = threading.Event()
+    source = ScriptedLive(scripted(100), hold_after_first=held)
     sampler = Sampler(source, SamplerParams(queue_size=2))
     frames = sampler.frames()
     next(frames)
+    held.set()
     assert source.exhausted.wait(5)
     sampler.tracking_started()
     assert [f.index for f in frames] == [98, 99]
