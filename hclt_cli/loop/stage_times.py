@@ -9,8 +9,6 @@ loop: the loop only names the stage it is in.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Literal
 
@@ -34,17 +32,27 @@ class StageTimes:
 
 
 class StageTimer:
-    """Times one step from its making: each stage inside ``with timer.stage(name)``."""
+    """Times one step from its making: each stage inside ``with timer.stage(name)``.
+
+    The timer is its own context manager (``stage`` names the stage and returns the
+    timer), so timing a stage allocates nothing: a generator-based context manager per
+    stage cost more than some of the stages it timed."""
 
     def __init__(self) -> None:
         self._start = time.perf_counter()
         self._ms: dict[Stage, float] = {}
+        self._name: Stage = "camera"
+        self._t = self._start
 
-    @contextmanager
-    def stage(self, name: Stage) -> Iterator[None]:
-        t = time.perf_counter()
-        yield
-        self._ms[name] = (time.perf_counter() - t) * 1000.0
+    def stage(self, name: Stage) -> StageTimer:
+        self._name = name
+        return self
+
+    def __enter__(self) -> None:
+        self._t = time.perf_counter()
+
+    def __exit__(self, *_: object) -> None:
+        self._ms[self._name] = (time.perf_counter() - self._t) * 1000.0
 
     def elapsed_s(self) -> float:
         """Seconds since the step started."""
