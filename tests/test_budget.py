@@ -39,9 +39,11 @@ def test_no_span_of_frames_holds_more_than_its_share_and_a_window():
 
 def test_each_tier_leaves_what_the_others_are_kept():
     """At the same credit, the schedule keeps two calls for the tiers above it, the doubts
-    keep one for a loss, and a loss keeps two for the doubts after the target's return."""
+    keep one for a loss, and a loss keeps two for the doubts after the target's return;
+    the proof of that return (a hand-over) keeps nothing."""
     doubts = {Cause.GATE, Cause.DOUBT, Cause.DRIFT}
-    for credit, granted in ((0.9, set()), (1.5, set()), (2.5, doubts), (3.0, set(Cause))):
+    proof = {Cause.HANDOVER}
+    for credit, granted in ((0.9, set()), (1.5, proof), (2.5, doubts | proof), (3.0, set(Cause))):
         for cause in Cause:
             budget = RDBudget(0.5, window=10)
             budget.credit = credit
@@ -59,6 +61,17 @@ def test_a_long_loss_leaves_calls_for_the_frames_after_the_return():
     assert sum(during[100:]) == pytest.approx(0.25 * 100, abs=1)  # then the budget's rate
     assert budget.credit >= 2.0 - 1e-9
     assert budget.grant(Cause.DOUBT)  # back, and doubting: a call at once
+
+
+def test_a_place_a_search_found_at_the_bottom_of_the_bucket_gets_its_proof():
+    """A long loss's search call has just spent the credit above the loss's reserve; the
+    proof of the hand-over on the same frame is the return that reserve is kept for."""
+    budget = RDBudget(0.25, window=40)
+    _asking(budget, Cause.SWEEP, 200)  # at the bottom: a tile every fourth frame
+    while not budget.grant(Cause.SWEEP):
+        budget.next_frame(budget.per_frame)
+    assert not budget.grant(Cause.LOST)
+    assert budget.grant(Cause.HANDOVER)
 
 
 def test_a_small_budget_still_grants_every_tier():

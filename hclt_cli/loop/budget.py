@@ -72,7 +72,10 @@ the target's return, the doubts keep one for a loss, the schedule two, one of th
 doubt. So the order holds while the bucket has credit, and at its bottom a loss paces
 itself at the budget's rate while a track that has just come back may still check a
 doubt. Capped by the bucket's depth, so a small budget still grants every tier
-something."""
+something. The proof of a hand-over leaves nothing: it is the target's return that the
+loss's reserve is kept for, and it follows the search call that found the place, which
+at the bucket's bottom has just spent the credit above the reserve (made to wait, the
+place was searched again on the search's next call, and refused its proof again)."""
 
 
 class RDBudget:
@@ -150,7 +153,7 @@ class RDBudget:
         if self.per_frame is None:
             return True
         depth = self._depth()
-        reserve = min(RESERVE[TIER[cause]], max(depth - 1.0, 0.0))
+        reserve = 0.0 if cause is Cause.HANDOVER else min(RESERVE[TIER[cause]], max(depth - 1.0, 0.0))
         return self.credit >= 1.0 + reserve - 1e-9
 
     def _rate(self) -> float:
