@@ -3,9 +3,11 @@ every RD call it makes, whatever asked for it."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from hclt_cli.loop.budget import TIER, Cause, RDBudget
+from hclt_cli.loop.budget import SEARCH_SHARE, TIER, Cause, RDBudget
+from hclt_cli.loop.multi import TargetBudget
 from hclt_cli.loop.switching import Choice, Switch
 from hclt_cli.params import SwitchingParams
 
@@ -61,6 +63,88 @@ def test_a_long_loss_leaves_calls_for_the_frames_after_the_return():
     assert sum(during[100:]) == pytest.approx(0.25 * 100, abs=1)  # then the budget's rate
     assert budget.credit >= 2.0 - 1e-9
     assert budget.grant(Cause.DOUBT)  # back, and doubting: a call at once
+
+
+def _searching(budget: RDBudget, frames: int, searches: tuple[Cause, ...]) -> dict[Cause, list[int]]:
+    """Each of ``searches`` asks once a frame, in that order (the loop's own search in the
+    detection, the distracted search and the sweep later in the step): the frames each was
+    granted a call on."""
+    grants: dict[Cause, list[int]] = {cause: [] for cause in searches}
+    for frame in range(frames):
+        budget.next_frame(budget.per_frame)
+        for cause in searches:
+            if budget.grant(cause):
+                grants[cause].append(frame)
+    return grants
+
+
+SEARCHES = (Cause.LOST, Cause.RECOVERY, Cause.SWEEP)
+
+
+def test_first_come_first_served_the_loops_own_search_takes_a_long_loss():
+    """Until the loop says its own search has lost its footing, the first to ask is granted
+    first: at the bucket's bottom, every call of a long loss is the loop's own search's."""
+    grants = _searching(RDBudget(0.25, window=40), 400, SEARCHES)
+    assert len([f for f in grants[Cause.LOST] if f >= 100]) == pytest.approx(0.25 * 300, abs=1)
+    assert all(f < 100 for f in grants[Cause.RECOVERY] + grants[Cause.SWEEP])
+
+
+def test_sharing_searches_take_turns_by_their_shares():
+    budget = RDBudget(0.25, window=40)
+    budget.share_searches(True)
+    grants = _searching(budget, 400, SEARCHES)
+    late = {cause: [f for f in frames if f >= 100] for cause, frames in grants.items()}
+    total = sum(len(f) for f in late.values())
+    assert total == pytest.approx(0.25 * 300, abs=1)  # the same calls, shared
+    for cause, share in SEARCH_SHARE.items():
+        assert len(late[cause]) == pytest.approx(share * total, abs=1.5), cause
+        gaps = np.diff(late[cause])
+        assert gaps.max() - gaps.min() <= 4, cause  # in rotation, not in bursts
+
+
+def test_two_sharing_searches_split_by_their_shares():
+    budget = RDBudget(0.25, window=40)
+    budget.share_searches(True)
+    grants = _searching(budget, 400, (Cause.LOST, Cause.SWEEP))
+    late = {cause: len([f for f in frames if f >= 100]) for cause, frames in grants.items()}
+    share = SEARCH_SHARE[Cause.LOST] / (SEARCH_SHARE[Cause.LOST] + SEARCH_SHARE[Cause.SWEEP])
+    assert late[Cause.LOST] == pytest.approx(share * (late[Cause.LOST] + late[Cause.SWEEP]), abs=1.5)
+
+
+def test_a_search_asking_alone_or_no_longer_holds_no_one_up():
+    alone = RDBudget(0.25, window=40)
+    alone.share_searches(True)
+    assert len([f for f in _searching(alone, 400, (Cause.LOST,))[Cause.LOST] if f >= 100]) == pytest.approx(
+        0.25 * 300, abs=1)
+    budget = RDBudget(0.25, window=40)
+    budget.share_searches(True)
+    _searching(budget, 100, (Cause.LOST, Cause.RECOVERY))  # then the distracted search runs out of places
+    after = _searching(budget, 200, (Cause.LOST,))
+    assert len(after[Cause.LOST]) == pytest.approx(0.25 * 200, abs=1)
+
+
+def test_several_trackers_on_one_bucket_share_while_any_says_so():
+    """Targets drawing on one bucket each say so for their own searches, in turn on each
+    frame: the one whose search has shrunk is not undone by the next that has not."""
+    shared = RDBudget(0.25, window=40)
+    first, second = TargetBudget(shared, targets=2), TargetBudget(shared, targets=2)
+    for frame in range(400):
+        shared.next_frame(shared.per_frame)
+        first.share_searches(frame >= 100)
+        second.share_searches(False)
+        for cause in SEARCHES:
+            first.grant(cause)
+    calls = first.take_counts()[0]
+    assert calls[Cause.RECOVERY] > 10 and calls[Cause.SWEEP] > 10
+
+
+def test_with_credit_for_every_search_none_waits_its_turn():
+    budget = RDBudget(0.25, window=40)
+    budget.share_searches(True)
+    _searching(budget, 200, SEARCHES)  # at the bottom, in rotation
+    budget.credit = 10.0  # say a quiet stretch refilled it
+    budget.next_frame(budget.per_frame)
+    assert all(budget.grant(cause) for cause in SEARCHES)
 
 
 def test_a_place_a_search_found_at_the_bottom_of_the_bucket_gets_its_proof():

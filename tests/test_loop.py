@@ -9,6 +9,7 @@ import pytest
 from hclt_cli.detectors.base import Detection
 from hclt_cli.errors import ConfigError
 from hclt_cli.geometry import Box
+from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.record import COLUMNS, FrameRecord
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams
@@ -109,6 +110,43 @@ def _lost(rd, fd, **values):
         t.step(_frame())
     assert t.hysteresis.state.value == "LOST"
     return t
+
+
+class Shrinking(Scripted):
+    """An RD that, unsure, gives a box a quarter smaller on every call: a search that
+    shrinks onto the background while the target is away."""
+
+    def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
+        w, h = size
+        return Detection(Box.from_center(*center, 0.75 * w, 0.75 * h), self.score, self.score)
+
+
+class SharingSpy(RDBudget):
+    """A budget that remembers what the loop said of its searches on each frame."""
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.said: list[bool] = []
+
+    def share_searches(self, on):
+        self.said.append(on)
+        super().share_searches(on)
+
+
+def test_the_searches_share_the_calls_once_the_loops_own_search_has_shrunk_to_half_the_target():
+    """While LOST the loop's own search follows its RD's boxes; once they have shrunk below
+    half the target's diagonal at the loss, the searches share the calls, and not before
+    (nor while the target is tracked)."""
+    rd, fd = Shrinking("rd", score=0.05), Scripted("fd", score=0.05)
+    params = HCLTParams().with_values({"warmup_frames": 0, "n_bad": 2, "use_feedforward": "off", "mode": "rd-only"})
+    budget = SharingSpy(None, params.switching.rd_budget_window)
+    t = HCLTracker(rd, fd, params, budget=budget)
+    t.init(_frame(), Box(100, 100, 40, 40))
+    records = [t.step(_frame()) for _ in range(8)]
+    loss_diag = t.reacquire.loss.box.diag
+    for before, said in zip(records, budget.said[1:], strict=False):  # said at the start of the next step
+        assert said == (before.state == "LOST" and math.hypot(before.w, before.h) < 0.5 * loss_diag)
+    assert budget.said[0] is False and any(budget.said) and not all(budget.said)
 
 
 def test_a_proven_rd_detection_ends_the_loss_on_its_frame():

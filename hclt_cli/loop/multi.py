@@ -125,6 +125,10 @@ class TargetBudget(RDBudget):
     def next_frame(self, per_frame: float | None) -> None:
         """The group advances the shared bucket once per frame, for every target."""
 
+    def share_searches(self, on: bool, tracker: int = 0) -> None:
+        """Said for this target's searches, to the shared bucket."""
+        self.shared.share_searches(on, tracker=id(self))
+
     def allows(self, cause: Cause) -> bool:
         return self.shared.allows(cause)
 

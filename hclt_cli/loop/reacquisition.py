@@ -29,6 +29,13 @@ the RD is called on it: a centroid's box is placed less exactly than the RD's, s
 screen asks half as much of it as the proof asks of the RD's box."""
 
 
+SHRUNK_SEARCH = 0.5
+"""The loop's own search while LOST has lost its footing once its box's diagonal is below
+this share of the target's at the loss: a target does not halve while it is hidden, so
+the RD's boxes have shrunk onto the background, and the search looks at a patch a fraction
+of the target's size. The other searches then share its calls (:data:`~hclt_cli.loop.budget.SEARCH_SHARE`)."""
+
+
 class Reacquisition:
     """The last frame that was not bad, the loss while it lasts, and the searches for it."""
 
@@ -66,6 +73,11 @@ class Reacquisition:
                              proof, screen)
         if recovery is not None:
             recovery.start(frame, self.loss)
+
+    def search_shrunk(self, box: Box) -> bool:
+        """Whether the loop's own search, at ``box`` while LOST, has lost its footing
+        (:data:`SHRUNK_SEARCH`); False while the target is tracked."""
+        return self.loss is not None and box.diag < SHRUNK_SEARCH * self.loss.box.diag
 
     def proves_return(self, frame: Frame, box: Box, c_term: float, accept_min: float) -> bool:
         """Whether an RD detection on a LOST frame found the target back as surely as a

@@ -159,6 +159,7 @@ class HCLTracker:
             v_cam = self.camera.estimate(work, last, dt) if self.params.observer.camera_motion else None
         with timer.stage("predict"):
             prediction = self._predict(work, last, dt, v_cam, lost)
+        self.budget.share_searches(lost and self.reacquire.search_shrunk(last))
         decision = self.switch.choose(self.quality.q_t, lost)
         with timer.stage("detect"):
             detected = self.detection.detect(self.rd, self.fd, work, index, decision, prediction, last, lost,
