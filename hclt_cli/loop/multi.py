@@ -126,7 +126,8 @@ class TargetBudget(RDBudget):
         """The group advances the shared bucket once per frame, for every target."""
 
     def share_searches(self, on: bool, tracker: int = 0) -> None:
-        """Said for this target's searches, to the shared bucket."""
+        """Said for this target's searches, to the shared bucket: the account itself is
+        the tracker it speaks for, whatever ``tracker`` says."""
         self.shared.share_searches(on, tracker=id(self))
 
     def allows(self, cause: Cause) -> bool:
