@@ -17,6 +17,7 @@ import pytest
 from hclt_cli.detectors.base import Detection
 from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import RDBudget
+from hclt_cli.loop.corners import StrongestCorners
 from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.recovery import DistractedSearch, SearchState, _strongest_corners, lk_chain
@@ -339,7 +340,7 @@ def test_fan_corners_are_those_fast_finds_on_the_whole_image(center, speed):
     whole = sorted(fast.detect(gray, fan_mask(fan, gray.shape)), key=lambda kp: -kp.response)[:limit]
     expected = np.array([kp.pt for kp in whole], np.float32).reshape(-1, 2)
     assert len(expected) >= 20
-    np.testing.assert_array_equal(_strongest_corners(fast, gray, fan, 1.0, limit), expected)
+    np.testing.assert_array_equal(_strongest_corners(StrongestCorners(12), gray, fan, 1.0, limit), expected)
 
 
 # -- DistractedSearch on its worker thread --------------------------------------------------

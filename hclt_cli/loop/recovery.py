@@ -35,6 +35,7 @@ import numpy as np
 from hclt_cli.detectors.base import Frame, ReliableDetector
 from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import Cause, RDBudget
+from hclt_cli.loop.corners import StrongestCorners
 from hclt_cli.loop.loss import LossInfo
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.search_geometry import Fan, Link, carry, carry_along, cluster_points, fan_at, fan_mask
@@ -109,7 +110,7 @@ class SearchState:
         self.k = max(self.loss.frames_since - 1, 0)
         w = self.image_size[0]
         self.scale = min(1.0, self.params.work_width / w)
-        self.fast = cv2.FastFeatureDetector.create(12, nonmaxSuppression=True)
+        self.corners = StrongestCorners(12)
 
     def add_frame(self, frame: Frame, k: int | None = None) -> None:
         """A frame since the loss (the ``k``-th from the last good frame; default: the
@@ -194,7 +195,8 @@ class SearchState:
     def _points(self, buffered: _Buffered) -> np.ndarray:
         """The buffered frame's strongest corners inside its fan, found once."""
         if buffered.points is None:
-            corners = _strongest_corners(self.fast, self._gray(buffered), buffered.fan, self.scale, self.params.m_rec)
+            corners = _strongest_corners(self.corners, self._gray(buffered), buffered.fan, self.scale,
+                                         self.params.m_rec)
             buffered.points = corners / self.scale
         return buffered.points
 
@@ -217,7 +219,7 @@ _FAST_MARGIN = 4
 the radius-3 circle of the test plus the neighbours of non-maximum suppression."""
 
 
-def _strongest_corners(fast: cv2.FastFeatureDetector, gray: np.ndarray, fan: Fan, scale: float,
+def _strongest_corners(corners: StrongestCorners, gray: np.ndarray, fan: Fan, scale: float,
                        limit: int) -> np.ndarray:
     """The ``limit`` strongest FAST corners of ``gray`` inside ``fan`` (coordinates of
     ``gray``, strongest first, ties in scan order), shape (n, 2).
@@ -235,12 +237,7 @@ def _strongest_corners(fast: cv2.FastFeatureDetector, gray: np.ndarray, fan: Fan
     if x1 - x0 < 1 or y1 - y0 < 1:
         return np.empty((0, 2), np.float32)
     mask = fan_mask(fan, gray.shape, scale)[y0:y1, x0:x1]
-    keypoints = fast.detect(np.ascontiguousarray(gray[y0:y1, x0:x1]), np.ascontiguousarray(mask))
-    if not keypoints:
-        return np.empty((0, 2), np.float32)
-    strength = np.fromiter((kp.response for kp in keypoints), np.float64, len(keypoints))
-    order = np.argsort(-strength, kind="stable")[:limit]
-    points = np.asarray(cv2.KeyPoint.convert(keypoints), np.float32)[order].reshape(-1, 2)
+    points = corners.find(np.ascontiguousarray(gray[y0:y1, x0:x1]), np.ascontiguousarray(mask), limit)
     return points + np.array([x0, y0], np.float32)
 
 
