@@ -47,6 +47,7 @@ def test_too_few_corners_at_the_guess_falls_back_to_the_configured_threshold():
     sharp, flat = _scene(0, 3), cv2.GaussianBlur(_scene(1, 3), (15, 15), 0)
     corners.find(sharp, None, 50)
     assert corners._guess > 12
-    found = corners.find(flat, None, 50)  # few strong corners on the blurred frame
+    found = corners.find(flat, None, 50)  # fewer than 50 corners even at 12 on the blurred frame
     np.testing.assert_array_equal(found, _strongest(flat, None, 12, 50))
-    assert corners._guess == 12 or len(found) == 50
+    assert 0 < len(found) < 50
+    assert corners._guess == 12  # and the next frame starts at the configured threshold
