@@ -9,7 +9,9 @@ left and down) and scaled by 1.01 and 0.99 — on every sequence below the data 
 OTB's spatial robustness evaluation (SRE) does with larger perturbations, and prints per
 sequence the mean AUC of each over the five runs, the difference of the means, and each
 one's range. A per-sequence difference smaller than the RD's own range is a draw, not a
-property of the hybrid.
+property of the hybrid. Then every draw in which the hybrid scored :data:`LOST_BY` or more
+below its RD from the same first box: a target the hybrid lost while its RD kept it,
+which is a bug to trace whatever the means say.
 
     python benchmarks/init_jitter.py [--rds vittrack,nanotrack-v2] [--jobs 2] [--json out.json]
         [--sequences MotorRolling,yamaha] [--device rk3588 --param runtime.backend=rknn-sim]
@@ -46,6 +48,17 @@ from hclt_cli.trackers import TrackerBuilder
 
 JITTERS = ((0.0, 0.0, 1.0), (0.5, 0.5, 1.0), (-0.5, 0.5, 1.0), (0.0, 0.0, 1.01), (0.0, 0.0, 0.99))
 """(dx, dy, scale) of the first box: the ground truth, then four perturbations."""
+
+LOST_BY = 0.10
+"""A draw in which the hybrid scores this much below its RD from the same first box is
+listed as a lost target (one early loss of the target costs a sequence about that much)."""
+
+
+def describe(jitter: tuple[float, float, float]) -> str:
+    dx, dy, scale = jitter
+    if (dx, dy, scale) == (0.0, 0.0, 1.0):
+        return "ground truth"
+    return f"×{scale:g}" if scale != 1.0 else f"{dx:+g}, {dy:+g} px"
 
 
 def jittered(box: Box, dx: float, dy: float, scale: float) -> Box:
@@ -115,8 +128,23 @@ def main() -> None:
         console.print(table)
         summary[rd] = {seq.name: {"rd": results[(rd, seq.name)], "hybrid": results[(f"hclt:{rd}", seq.name)]}
                        for seq in sequences}
+    lost = lost_draws(summary)
+    table = Table(title=f"Draws where hclt:<rd> scored {LOST_BY:g} or more below its RD from the same first box")
+    for col in ("RD", "sequence", "first box", "RD", "hybrid"):
+        table.add_column(col, justify="left" if col in ("RD", "sequence", "first box") else "right")
+    for row in lost:
+        table.add_row(row["rd"], row["sequence"], row["first_box"], f"{row['rd_auc']:.3f}", f"{row['hybrid_auc']:.3f}")
+    console.print(table if lost else f"No draw where a hybrid scored {LOST_BY:g} or more below its RD.")
     if args.json:
-        write_json(args.json, {"jitters": JITTERS, "auc": summary})
+        write_json(args.json, {"jitters": JITTERS, "auc": summary, "lost_draws": lost})
+
+
+def lost_draws(summary: dict[str, dict[str, dict[str, list[float]]]]) -> list[dict[str, object]]:
+    """The draws, per RD and sequence, where the hybrid scored :data:`LOST_BY` or more
+    below its RD from the same first box."""
+    return [{"rd": rd, "sequence": seq, "first_box": describe(jitter), "rd_auc": a, "hybrid_auc": h}
+            for rd, per_seq in summary.items() for seq, aucs in per_seq.items()
+            for jitter, a, h in zip(JITTERS, aucs["rd"], aucs["hybrid"], strict=True) if h <= a - LOST_BY]
 
 
 if __name__ == "__main__":

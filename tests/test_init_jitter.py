@@ -1,0 +1,33 @@
+"""benchmarks/init_jitter.py lists the draws where a hybrid lost what its RD kept."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "init_jitter.py"
+
+
+@pytest.fixture(scope="module")
+def init_jitter():
+    spec = importlib.util.spec_from_file_location("init_jitter", PATH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_only_draws_the_hybrid_scored_a_lost_target_below_its_rd_from_the_same_box_are_listed(init_jitter):
+    n = len(init_jitter.JITTERS)
+    summary = {
+        "vittrack": {
+            "book": {"rd": [0.66, 0.63, 0.30, 0.64, 0.28], "hybrid": [0.30, 0.60, 0.65, 0.64, 0.66]},
+            "Girl": {"rd": [0.70] * n, "hybrid": [0.61] * n},  # 0.09 below: a draw, not a loss
+        },
+        "lightfc": {"yamaha": {"rd": [0.71] * n, "hybrid": [0.71, 0.71, 0.71, 0.71, 0.60]}},
+    }
+    lost = init_jitter.lost_draws(summary)
+    assert [(r["rd"], r["sequence"], r["first_box"]) for r in lost] == [
+        ("vittrack", "book", "ground truth"), ("lightfc", "yamaha", "×0.99")]
+    assert lost[0]["rd_auc"] == 0.66 and lost[0]["hybrid_auc"] == 0.30
+    # the RD's own bad draws (0.30, 0.28) are not the hybrid's losses, and the means do not hide them
+    assert init_jitter.describe((0.5, 0.5, 1.0)) == "+0.5, +0.5 px"
