@@ -15,6 +15,12 @@ which is a bug to trace whatever the means say.
 
     python benchmarks/init_jitter.py [--rds vittrack,nanotrack-v2] [--jobs 2] [--json out.json]
         [--sequences MotorRolling,yamaha] [--device rk3588 --param runtime.backend=rknn-sim]
+        [--frame-step 2]
+
+``--frame-step K`` keeps every K-th frame of each sequence from the first, as a camera at
+1/K of the rate would deliver them (UAV123's 10 FPS set is its 30 FPS set so thinned):
+the target moves K times as far between frames, and the sequences are no longer the ones
+the loop's values were chosen on.
 
 ``--device`` and ``--param`` apply to both trackers as in ``hclt eval`` (the profile's
 runtime, with ``rknn`` run on onnxruntime off the board), so the RK3588's simulated
@@ -65,6 +71,14 @@ def jittered(box: Box, dx: float, dy: float, scale: float) -> Box:
     return Box.from_center(box.cx + dx, box.cy + dy, box.w * scale, box.h * scale)
 
 
+def every(seq: Sequence, step: int) -> Sequence:
+    """``seq`` as a camera at 1/``step`` of its rate sees it: every ``step``-th frame,
+    from the first, with its ground truth."""
+    if step < 1:
+        raise ValueError(f"frame step must be at least 1, got {step}")
+    return replace(seq, frames=seq.frames[::step], gt=seq.gt[::step])
+
+
 def run(job: tuple[str, Sequence, str, tuple[tuple[str, str], ...]]) -> tuple[str, str, list[float]]:
     """AUCs of one tracker on one sequence, one per jitter."""
     name, seq, device, overrides = job
@@ -94,10 +108,13 @@ def main() -> None:
     parser.add_argument("--sequences", default=None, help="only these sequences (comma-separated)")
     parser.add_argument("--device", default="pc")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    parser.add_argument("--frame-step", type=int, default=1, help="keep every K-th frame of each sequence")
     args = parser.parse_args()
     sequences = discover(Path(os.environ["HCLT_DATA_ROOT"]))
     if args.sequences:
         sequences = [s for s in sequences if s.name in args.sequences.split(",")]
+    sequences = [every(s, args.frame_step) for s in sequences]
+    thinned = f", every {args.frame_step}th frame" if args.frame_step > 1 else ""
     overrides = tuple(tuple(p.split("=", 1)) for p in args.param)
     names = [n for rd in args.rds.split(",") for n in (rd, f"hclt:{rd}")]
     jobs = [(name, seq, args.device, overrides) for name in names for seq in sequences]
@@ -113,7 +130,7 @@ def main() -> None:
     summary = {}
     for rd in args.rds.split(","):
         table = Table(title=f"{rd} alone vs hclt:{rd}, AUC over {len(JITTERS)} first boxes"
-                            " (ground truth, ±0.5 px, ×1.01, ×0.99)")
+                            f" (ground truth, ±0.5 px, ×1.01, ×0.99){thinned}")
         for col in ("sequence", "RD mean", "RD range", "hybrid mean", "hybrid range", "Δ of means", "Δ at GT box"):
             table.add_column(col, justify="left" if col == "sequence" else "right")
         deltas, gt_deltas = [], []
@@ -136,7 +153,7 @@ def main() -> None:
         table.add_row(row["rd"], row["sequence"], row["first_box"], f"{row['rd_auc']:.3f}", f"{row['hybrid_auc']:.3f}")
     console.print(table if lost else f"No draw where a hybrid scored {LOST_BY:g} or more below its RD.")
     if args.json:
-        write_json(args.json, {"jitters": JITTERS, "auc": summary, "lost_draws": lost})
+        write_json(args.json, {"jitters": JITTERS, "frame_step": args.frame_step, "auc": summary, "lost_draws": lost})
 
 
 def lost_draws(summary: dict[str, dict[str, dict[str, list[float]]]]) -> list[dict[str, object]]:

@@ -1,9 +1,13 @@
-"""benchmarks/init_jitter.py lists the draws where a hybrid lost what its RD kept."""
+"""benchmarks/init_jitter.py lists the draws where a hybrid lost what its RD kept, and
+thins sequences to a lower frame rate."""
 
 import importlib.util
 from pathlib import Path
 
 import pytest
+
+from hclt_cli.eval.datasets import Sequence
+from hclt_cli.geometry import Box
 
 PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "init_jitter.py"
 
@@ -31,3 +35,16 @@ def test_only_draws_the_hybrid_scored_a_lost_target_below_its_rd_from_the_same_b
     assert lost[0]["rd_auc"] == 0.66 and lost[0]["hybrid_auc"] == 0.30
     # the RD's own bad draws (0.30, 0.28) are not the hybrid's losses, and the means do not hide them
     assert init_jitter.describe((0.5, 0.5, 1.0)) == "+0.5, +0.5 px"
+
+
+def test_a_thinned_sequence_keeps_every_kth_frame_from_the_first_with_its_ground_truth(init_jitter):
+    frames = tuple(Path(f"{i:04d}.jpg") for i in range(1, 8))
+    gt = tuple(None if i == 3 else Box(float(i), 0.0, 10.0, 10.0) for i in range(7))
+    seq = Sequence("s", "otb", Path("."), frames, gt)
+    thinned = init_jitter.every(seq, 3)
+    assert thinned.frames == (frames[0], frames[3], frames[6])
+    assert thinned.gt == (gt[0], None, gt[6])
+    assert thinned.init_box == seq.init_box and thinned.name == "s"
+    assert init_jitter.every(seq, 1) == seq
+    with pytest.raises(ValueError):
+        init_jitter.every(seq, 0)
