@@ -114,7 +114,7 @@ def main() -> None:
     if args.sequences:
         sequences = [s for s in sequences if s.name in args.sequences.split(",")]
     sequences = [every(s, args.frame_step) for s in sequences]
-    thinned = f", every {args.frame_step}th frame" if args.frame_step > 1 else ""
+    thinned = f", one frame in {args.frame_step}" if args.frame_step > 1 else ""
     overrides = tuple(tuple(p.split("=", 1)) for p in args.param)
     names = [n for rd in args.rds.split(",") for n in (rd, f"hclt:{rd}")]
     jobs = [(name, seq, args.device, overrides) for name in names for seq in sequences]
