@@ -110,6 +110,8 @@ def main() -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     parser.add_argument("--frame-step", type=int, default=1, help="keep every K-th frame of each sequence")
     args = parser.parse_args()
+    if args.frame_step < 1:
+        parser.error(f"--frame-step must be at least 1, got {args.frame_step}")
     sequences = discover(Path(os.environ["HCLT_DATA_ROOT"]))
     if args.sequences:
         sequences = [s for s in sequences if s.name in args.sequences.split(",")]
