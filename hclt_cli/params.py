@@ -327,6 +327,13 @@ class ObserverParams(ParamGroup):
     a Siamese RD's window pulls each measurement towards the search centre, so the
     prediction fed the detector's own drift back into the next search and lost whole
     sequences the RD alone tracks (``docs/design-choices.md``)."""
+    fd_velocity_gain: float = bounded(1.0, low=0.0, high=1.0)
+    """The same for the FD's search: 1 (the default) searches the KCF at the predicted
+    centre. The KCF finds a displacement only within a fraction of its padded crop (its
+    response is cyclic and windowed), so a target that moves a large share of its size
+    between frames leaves it, where the Siamese RDs' wider search regions still hold it at
+    the last box; and the KCF's box is the measurement the observer trusts least, so its
+    pull toward the search centre feeds less drift back than the RD's."""
     coast_velocity_decay: float = bounded(0.9, low=0.0, high=1.0)
     """While LOST the observer coasts (predict only); its velocity is multiplied by this
     each frame so a stale velocity does not carry the prediction off the image."""

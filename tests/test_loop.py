@@ -92,6 +92,35 @@ def test_feedforward_corrects_fd_towards_point_flow():
     assert rec.points_tracked >= 5
 
 
+class Aimed(Scripted):
+    """A scripted detector that also notes where it was asked to search."""
+
+    def __init__(self, name, offset=(0.0, 0.0), score=1.0):
+        super().__init__(name, offset, score)
+        self.centers: list[tuple[float, float]] = []
+
+    def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
+        self.centers.append(center)
+        return super().detect(frame, center, size, search_scale=search_scale, elapsed=elapsed)
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.0])
+def test_the_fd_searches_fd_velocity_gain_of_the_way_to_the_prediction(gain):
+    """A target the FD finds 6 px right of wherever it looks: the observer learns the
+    motion, and the FD's next search starts at its prediction (1) or the last box (0)."""
+    fd = Aimed("fd", offset=(6.0, 0.0), score=0.95)
+    t = _tracker(Scripted("rd"), fd, mode="fd-only", use_feedforward="off", fd_velocity_gain=gain)
+    t.init(_frame(), Box(100, 100, 20, 20))
+    for _ in range(6):
+        last = t.box
+        rec = t.step(_frame())
+    searched = fd.centers[-1]
+    assert rec.pred_cx > last.cx + 3.0  # the observer has learnt the motion
+    expected = (rec.pred_cx, rec.pred_cy) if gain else last.center
+    assert searched == pytest.approx(expected)
+    assert (rec.search_cx, rec.search_cy) == pytest.approx(last.center)  # the RD's search: the last box
+
+
 def test_sustained_bad_quality_enters_lost_and_coasts():
     rd, fd = Scripted("rd", score=0.05), Scripted("fd", score=0.05)
     t = _tracker(rd, fd, warmup_frames=0, n_bad=3, use_feedforward="off")

@@ -41,6 +41,9 @@ class Prediction:
     """The observer's prediction (None without feedback)."""
     u: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """The control input it applied."""
+    fd_center: tuple[float, float] | None = None
+    """Where the FD searches (``fd_velocity_gain`` of the way to the prediction); None:
+    at ``center``."""
 
 
 @dataclass(frozen=True, slots=True)

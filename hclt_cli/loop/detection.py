@@ -74,7 +74,7 @@ class DetectionStage:
         sw = params.switching
         center, size = prediction.center, prediction.size
         if decision.choice is Choice.FD:
-            det = self.fd_training.detect(fd, frame, center, size)
+            det = self.fd_training.detect(fd, frame, prediction.fd_center or center, size)
             stray = self.switch.economy and strays(det.box, prediction.anchor, params)
             if det.confidence >= sw.fd_fallback_score and not stray:
                 if not self._early(lost):

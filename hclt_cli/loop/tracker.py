@@ -188,15 +188,17 @@ class HCLTracker:
     def _predict(self, work: np.ndarray, last: Box, dt: float, v_cam: np.ndarray | None, lost: bool) -> Prediction:
         """Where to search, and the prediction the FD's drift is judged against: the search
         starts where the camera moved the last box and goes ``velocity_gain`` of the way
-        on to the observer's prediction. While LOST the observer only coasts: the search
-        stays at the last box."""
+        on to the observer's prediction, the FD's ``fd_velocity_gain`` of the way. While
+        LOST the observer only coasts: the search stays at the last box."""
         observer = self.params.observer
         prior = self.observer.predict(dt, v_cam) if observer.use_feedback else None
         center = _search_center(last.center, v_cam, dt, prior, observer.velocity_gain, work)
         if prior is None:
             return Prediction(last.center if lost else center, last.size, center)
+        fd_center = _search_center(last.center, v_cam, dt, prior, observer.fd_velocity_gain, work)
         u_x, u_y, u_s = (float(v) for v in self.observer.u)
-        return Prediction(last.center if lost else center, last.size, (prior.cx, prior.cy), prior, (u_x, u_y, u_s))
+        return Prediction(last.center if lost else center, last.size, (prior.cx, prior.cy), prior, (u_x, u_y, u_s),
+                          last.center if lost else fd_center)
 
     def _score(self, work: np.ndarray, correction: Correction, detected: Detected, flow: PointFlow | None,
                unchecked: bool) -> Scored:
