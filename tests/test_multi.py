@@ -186,8 +186,9 @@ def test_targets_stepped_at_once_leave_the_records_of_targets_stepped_in_turn(mo
 def test_a_target_takes_its_re_anchoring_on_a_frame_whose_rd_runs_for_the_target_ahead(model_dir, data_root):
     """A re-anchoring taken early (``beside``) lands only on a frame where the other
     target's RD runs too; so the two targets' calls meet on more frames than with the
-    targets deaf to each other."""
-    frames, truth = _frames(data_root, "Crossing")
+    targets deaf to each other (over 80 frames: in a shorter stretch a re-anchoring taken
+    early can cost a meeting that chance would have brought later)."""
+    frames, truth = _frames(data_root, "Crossing", 80)
     assert truth[0] is not None
     builder, runtime = _builder(model_dir), RuntimeConfig(intra_op_threads=1)
     both = {}
