@@ -118,6 +118,7 @@ def test_the_fd_searches_fd_velocity_gain_of_the_way_to_the_prediction(gain):
     assert rec.pred_cx > last.cx + 3.0  # the observer has learnt the motion
     expected = (rec.pred_cx, rec.pred_cy) if gain else last.center
     assert searched == pytest.approx(expected)
+    assert (rec.fd_search_cx, rec.fd_search_cy) == pytest.approx(searched)  # the record says where
     assert (rec.search_cx, rec.search_cy) == pytest.approx(last.center)  # the RD's search: the last box
 
 

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
+from hclt_cli.io.overlays import candidate_point, fan_outline, search_region, sweep_tile
 from hclt_cli.loop.record import FrameRecord
 
 GREEN = (60, 200, 60)
@@ -36,9 +36,10 @@ def state_colour(record: FrameRecord) -> tuple[int, int, int]:
 def draw_record(frame: np.ndarray, record: FrameRecord) -> np.ndarray:
     """A copy of ``frame`` with the record drawn on it."""
     out = frame.copy()
-    if _finite(record.search_cx, record.search_cy, record.search_w, record.search_h):
-        _rect(out, record.search_cx - record.search_w, record.search_cy - record.search_h,
-              2 * record.search_w, 2 * record.search_h, GREY, 1)
+    search = search_region(record)
+    if search is not None:
+        cx, cy, w, h = search
+        _rect(out, cx - w, cy - h, 2 * w, 2 * h, GREY, 1)
     h, w = out.shape[:2]
     fan = fan_outline(record, w, h)
     if fan is not None:

@@ -53,7 +53,7 @@ from hclt_cli.io.draw import target_colour
 from hclt_cli.io.foxglove import RGBA, Circle, Polyline
 from hclt_cli.io.h264 import AccessUnit
 from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
-from hclt_cli.io.overlays import candidate_point, fan_outline, sweep_tile
+from hclt_cli.io.overlays import candidate_point, fan_outline, search_region, sweep_tile
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams
@@ -429,12 +429,14 @@ def image_annotations(
     colour and ``label`` goes before the text (a target's, when there are several).
 
     The search rectangle is the region's centre and the target size it was built from
-    (``search_*`` fields); the detector's own context multiple is not in the record.
+    (:func:`~hclt_cli.io.overlays.search_region`: the FD's centre on an FD frame); the
+    detector's own context multiple is not in the record.
     The state text sits just above the box, or at the top-left corner when there is none.
     """
     points: list[dict[str, Any]] = []
     circles: list[dict[str, Any]] = []
-    search = foxglove.rectangle(record.search_cx, record.search_cy, record.search_w, record.search_h)
+    region = search_region(record)
+    search = foxglove.rectangle(*region) if region is not None else None
     if search:
         points.append(foxglove.points_annotation(stamp, foxglove.LINE_LOOP, search, SEARCH_COLOR, 1.0))
     box = foxglove.rectangle(

@@ -1,5 +1,5 @@
 """Shapes derived from a record for the overlays (annotated video and MCAP annotations),
-so that both draw the same recovery fan, candidate and sweep tile."""
+so that both draw the same search region, recovery fan, candidate and sweep tile."""
 
 from __future__ import annotations
 
@@ -9,6 +9,18 @@ from hclt_cli.loop.record import FrameRecord
 
 FAN_STEPS = 24
 """Segments of the fan's arc."""
+
+
+def search_region(record: FrameRecord) -> tuple[float, float, float, float] | None:
+    """Centre and target size ``(cx, cy, w, h)`` of the search the frame's box came from:
+    the FD's on an FD frame, which searches nearer the prediction than the RD does, the
+    RD's otherwise (and on a record that does not say where the FD searched, as a log
+    written before it did); None when the record has none."""
+    cx, cy = record.search_cx, record.search_cy
+    if record.detector == "FD" and math.isfinite(record.fd_search_cx) and math.isfinite(record.fd_search_cy):
+        cx, cy = record.fd_search_cx, record.fd_search_cy
+    region = (cx, cy, record.search_w, record.search_h)
+    return region if all(math.isfinite(v) for v in region) else None
 
 
 def fan_outline(record: FrameRecord, width: int, height: int) -> list[tuple[float, float]] | None:

@@ -172,6 +172,8 @@ def assemble(frame: int, timestamp: float, *, decision: Decision, prediction: Pr
         held=detected.held or settled.held, drift_guard=correction.drift_guard,
         search_cx=prediction.center[0], search_cy=prediction.center[1],
         search_w=prediction.size[0], search_h=prediction.size[1],
+        fd_search_cx=(prediction.fd_center or prediction.center)[0],
+        fd_search_cy=(prediction.fd_center or prediction.center)[1],
         pred_cx=prior.cx if prior is not None else math.nan, pred_cy=prior.cy if prior is not None else math.nan,
         pred_d=prior.d if prior is not None else math.nan,
         kf_cx=posterior.cx, kf_cy=posterior.cy, kf_d=posterior.d,

@@ -111,6 +111,11 @@ class FrameRecord:
     """Target size the search region was built from (the region is the detector's own
     multiple of it)."""
     search_h: float = px()
+    fd_search_cx: float = px()
+    """Where the FD's search was centred on an FD frame: ``observer.fd_velocity_gain`` of
+    the way from the last box to the observer's prediction, where the RD searches at
+    ``search_cx``/``search_cy`` (the same point without a prediction)."""
+    fd_search_cy: float = px()
     pred_cx: float = px()
     pred_cy: float = px()
     pred_d: float = px()
