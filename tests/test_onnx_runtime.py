@@ -11,7 +11,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 from hclt_cli.errors import ModelCorruptError, ModelMissingError
 from hclt_cli.runtime.config import RuntimeConfig
-from hclt_cli.runtime.onnx import load_with_dynamic_input, make_session
+from hclt_cli.runtime.onnx import load_with_dynamic_input, load_with_map_side, make_session
 
 RUNTIME = RuntimeConfig(intra_op_threads=1, inter_op_threads=1)
 
@@ -45,6 +45,37 @@ def test_rewrite_accepts_other_sizes(fixed_conv: Path):
         make_session(fixed_conv, RUNTIME).run(None, {"x": x})
     session = make_session(load_with_dynamic_input(fixed_conv, "x"), RUNTIME)
     assert session.run(None, {"x": x})[0].shape == (1, 2, 3, 4)
+
+
+def flattening(tmp_path: Path, side: int = 4) -> Path:
+    """A graph that flattens a ``side``² map and folds it back, both reshapes constants
+    spelling the map, as the converted LightFC fusion does."""
+    flat = numpy_helper.from_array(np.array([1, 2, side * side], np.int64), "flat")
+    back = numpy_helper.from_array(np.array([1, 2, side, side], np.int64), "back")
+    nodes = [helper.make_node("Reshape", ["x", "flat"], ["f"]),
+             helper.make_node("Relu", ["f"], ["r"]),
+             helper.make_node("Reshape", ["r", "back"], ["y"])]
+    graph = helper.make_graph(
+        nodes, "flattening",
+        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 2, side, side])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 2, side, side])],
+        initializer=[flat, back],
+        value_info=[helper.make_tensor_value_info("f", TensorProto.FLOAT, [1, 2, side * side])],
+    )
+    path = tmp_path / "flattening.onnx"
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), path)
+    return path
+
+
+def test_a_graph_whose_reshapes_spell_its_map_is_set_for_another_side(tmp_path: Path):
+    x = np.arange(-9, 9, dtype=np.float32).reshape(1, 2, 3, 3)
+    session = make_session(load_with_map_side(flattening(tmp_path), "x", 3), RUNTIME)
+    assert np.array_equal(session.run(None, {"x": x})[0], np.maximum(x, 0))
+
+
+def test_a_graph_with_no_reshape_of_its_map_is_not_the_expected_model(fixed_conv: Path):
+    with pytest.raises(ModelCorruptError, match="no reshape"):
+        load_with_map_side(fixed_conv, "x", 6)
 
 
 def test_session_takes_the_thread_budget(fixed_conv: Path):

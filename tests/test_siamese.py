@@ -118,6 +118,29 @@ def test_vittrack_search_scale_reaches_beyond_the_normal_square(model_dir: Path,
     assert centre_error(vit.detect(shifted, centre, TARGET.size, search_scale=1.5).box, dx, dy) < 5
 
 
+def test_lightfc_searches_a_narrower_region_at_the_same_resolution(model_dir: Path, frame: np.ndarray):
+    """0.75 of the usual region as a 192-pixel crop: the same target found, the size read
+    against the region the head was trained on; a region it has no graphs for is refused."""
+    lightfc = get_spec("lightfc").build(model_files(model_dir, "lightfc_fp32"), RuntimeConfig(intra_op_threads=1))
+    lightfc.init(frame, TARGET)
+    assert lightfc.narrow_region == 0.75
+    shifted = moved(frame, 12, -8)
+    usual = lightfc.detect(shifted, TARGET.center, TARGET.size)
+    narrow = lightfc.detect(shifted, TARGET.center, TARGET.size, search_scale=0.75)
+    assert narrow.box.iou(usual.box) > 0.9
+    assert centre_error(narrow.box, 12, -8) < 6
+    crop, side = lightfc._search_crop(shifted, TARGET.center, TARGET.size, 0.75)
+    assert crop.shape[-2:] == (192, 192) and side == math.ceil(math.sqrt(TARGET.w * TARGET.h) * 3.0)
+    with pytest.raises(ValueError, match="narrower"):
+        lightfc.detect(shifted, TARGET.center, TARGET.size, search_scale=0.5)
+
+
+@pytest.mark.parametrize("name", [rd for rd in RDS if rd != "lightfc"])
+def test_the_rds_with_one_input_size_have_no_narrow_search(model_dir: Path, name: str):
+    spec = get_spec(name)
+    assert spec.build(model_files(model_dir, spec.model), RuntimeConfig(intra_op_threads=1)).narrow_region is None
+
+
 def test_decode_ltrb_grid():
     for size, first in ((16, -128), (15, -112)):
         ltrb = np.ones((4, size, size), np.float32)

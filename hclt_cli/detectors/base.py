@@ -79,12 +79,19 @@ class Detector(Protocol):
 
 class ReliableDetector(Detector, Protocol):
     """An RD: a :class:`Detector` whose search region can also be widened, which the
-    recovery search uses to re-check a candidate that may have moved a little."""
+    recovery search uses to re-check a candidate that may have moved a little, and
+    sometimes narrowed, for a cheaper check where the loop knows about where to look."""
+
+    narrow_region: float | None
+    """The ``search_scale`` below 1 at which this RD searches a narrower region at its
+    usual resolution, a smaller network input that costs less than a usual call; None
+    where its networks take one input size only."""
 
     def detect(self, frame: Frame, center: tuple[float, float], size: tuple[float, float], *,
                search_scale: float = 1.0, elapsed: int = 1) -> Detection:
         """As :meth:`Detector.detect`, over a search region ``search_scale`` times wider
-        (resized to the network's input, so beyond ~1.5 localisation degrades).
+        (resized to the network's input, so beyond ~1.5 localisation degrades), or at
+        :attr:`narrow_region` the narrower one.
 
         ``elapsed``: frames since ``size`` was this RD's own estimate (more than 1 when
         another detector tracked in between). An RD that smooths its size from frame to

@@ -83,19 +83,21 @@ class HeadPeak:
 
 
 def decode(score: np.ndarray, size: np.ndarray, offset: np.ndarray, window: np.ndarray,
-           center: tuple[float, float], side: float) -> HeadPeak:
+           center: tuple[float, float], side: float, size_side: float | None = None) -> HeadPeak:
     """The centre head's box for a search crop of ``side`` pixels around ``center``.
 
     ``score`` (S, S), ``size`` and ``offset`` (2, S, S): the maps of one search, the
-    sizes as fractions of the crop, the offsets in cells. The cell is the arg-max of
-    ``score·window``; its centre ``(col + off_x, row + off_y)/S`` and size are fractions
-    of the crop, scaled by ``side`` and placed around ``center``."""
+    sizes as fractions of ``size_side`` (the crop, unless the crop is narrower than the
+    one the head was trained on: then that one's side), the offsets in cells. The cell is
+    the arg-max of ``score·window``; its centre ``(col + off_x, row + off_y)/S`` is a
+    fraction of the crop, scaled by ``side`` and placed around ``center``."""
     windowed = score * window
     row, col = np.unravel_index(int(np.argmax(windowed)), windowed.shape)
     cells = score.shape[0]
+    sizes = side if size_side is None else size_side
     cx = (col + float(offset[0, row, col])) / cells * side + center[0] - side / 2
     cy = (row + float(offset[1, row, col])) / cells * side + center[1] - side / 2
-    return HeadPeak(float(cx), float(cy), float(size[0, row, col]) * side, float(size[1, row, col]) * side,
+    return HeadPeak(float(cx), float(cy), float(size[0, row, col]) * sizes, float(size[1, row, col]) * sizes,
                     float(score[row, col]), float(windowed[row, col]), float(score.max()))
 
 
@@ -112,8 +114,20 @@ class CentreHeadRD(SiameseRD[int]):
 
     def __init__(self, name: str, score_scale: ScoreScale, *, map_size: int, clip_margin: float) -> None:
         super().__init__(name, score_scale)
-        self._window = centred_hann(map_size)
+        self._map_size = map_size
+        self._windows = {map_size: centred_hann(map_size)}
         self._clip_margin = clip_margin
+
+    def _narrow_to(self, region: float) -> None:
+        """Offer searches over ``region`` (< 1) of the usual one at the usual resolution:
+        a crop of ``region·256`` pixels, whose maps have ``region·S`` cells a side (both
+        whole: the networks' stride divides them); the subclass's :meth:`_infer` must
+        take that input."""
+        cells, pixels = self._map_size * region, self.SEARCH_SIZE * region
+        if not (0.0 < region < 1.0 and cells == int(cells) and pixels == int(pixels)):
+            raise ValueError(f"{self.name}: a narrow region of {region} is not a whole number of cells")
+        self.narrow_region = region
+        self._windows[int(cells)] = centred_hann(int(cells))
 
     def _template_crop(self, frame: Frame, box: Box) -> np.ndarray:
         """The normalised template crop: a ``2·sqrt(w·h)`` square around ``box``, resized to 128."""
@@ -123,9 +137,15 @@ class CentreHeadRD(SiameseRD[int]):
     def _search_crop(
         self, frame: Frame, center: tuple[float, float], size: tuple[float, float], search_scale: float
     ) -> tuple[np.ndarray, int]:
-        """A ``4·sqrt(w·h)·search_scale`` square around ``center``, resized to 256."""
+        """A ``4·sqrt(w·h)·search_scale`` square around ``center``, resized to 256 — or,
+        at :attr:`narrow_region`, to that share of 256, the usual resolution."""
         side = ostrack_side(size[0], size[1], self.SEARCH_FACTOR * search_scale)
-        return normalise(ostrack_crop(frame, center, side, self.SEARCH_SIZE)), side
+        pixels = self.SEARCH_SIZE
+        if search_scale < 1.0:
+            if search_scale != self.narrow_region:
+                raise ValueError(f"{self.name}: no search narrower than usual but at {self.narrow_region}")
+            pixels = round(self.SEARCH_SIZE * search_scale)
+        return normalise(ostrack_crop(frame, center, side, pixels)), side
 
     def _decode(self, maps: Sequence[np.ndarray], geometry: int, frame: Frame,
                 center: tuple[float, float], size: tuple[float, float], elapsed: int) -> Found:
@@ -134,7 +154,11 @@ class CentreHeadRD(SiameseRD[int]):
         maximum (upstream's confidence); ``elapsed`` changes nothing, the size not being
         smoothed."""
         score_map, size_map, offset_map = maps
-        head = decode(score_map[0, 0], size_map[0], offset_map[0], self._window, center, geometry)
+        cells = score_map.shape[-1]
+        # The size head was trained on the usual region: its sizes are fractions of that
+        # region's side also where the crop is narrower (and its map smaller).
+        head = decode(score_map[0, 0], size_map[0], offset_map[0], self._windows[cells], center, geometry,
+                      size_side=geometry * self._map_size / cells)
         return Found(
             box=clip_box(head.cx - head.w / 2, head.cy - head.h / 2, head.w, head.h, frame, self._clip_margin),
             score=head.score,

@@ -17,6 +17,13 @@ Two weight sets, two graph layouts:
   ``lightfc_offset``;
 - ``lightfc-w8a8``: the upstream int8 pair — ``backbone`` (the template) and ``tracking``
   (search backbone, fusion and heads in one graph).
+
+The fp32 graphs also search a narrower region at the same resolution
+(:data:`NARROW_REGION`): the backbone takes any input size, the heads are convolutions
+that take any map, and the fusion's reshapes are set for the smaller map while loading
+(:func:`~hclt_cli.runtime.onnx.load_with_map_side`). A 192-pixel crop, three target
+sizes wide instead of four, costs about 0.6 of a usual call, and finds a target whose
+place is already known about as well: the closed loop checks the FD's doubts with it.
 """
 
 from __future__ import annotations
@@ -30,11 +37,14 @@ from hclt_cli.detectors.center_head import CentreHeadRD
 from hclt_cli.detectors.confidence import ScoreScale
 from hclt_cli.geometry import Box
 from hclt_cli.runtime.config import RuntimeConfig
-from hclt_cli.runtime.onnx import make_session
+from hclt_cli.runtime.onnx import load_with_dynamic_input, load_with_map_side, make_session
 
 CLIP_MARGIN = 2.0
 """Upstream's ``clip_box`` margin."""
 MAP_SIZE = 16
+NARROW_REGION = 0.75
+"""The narrower search of the fp32 graphs: 0.75 of the usual region, a 192-pixel crop
+and 12×12 maps."""
 
 SCORE_SCALES = {
     "lightfc": ScoreScale(center=-0.104, width=0.298),
@@ -55,6 +65,15 @@ class LightFC(CentreHeadRD):
             self._backbone = make_session(files["lightfc_search"], runtime)
             self._fusion = make_session(files["lightfc_fusion"], runtime)
             self._heads = [make_session(files[f"lightfc_{role}"], runtime) for role in ("score", "size", "offset")]
+            cells = round(MAP_SIZE * NARROW_REGION)
+            self._narrow_fusion = make_session(
+                load_with_map_side(files["lightfc_fusion"], "search_features", cells), runtime,
+                label=str(files["lightfc_fusion"]))
+            self._narrow_heads = [
+                make_session(load_with_dynamic_input(files[f"lightfc_{role}"], "fused"), runtime,
+                             label=str(files[f"lightfc_{role}"]))
+                for role in ("score", "size", "offset")]
+            self._narrow_to(NARROW_REGION)
         else:
             self._backbone = make_session(files["backbone"], runtime)
             self._tracking = make_session(files["tracking"], runtime)
@@ -69,8 +88,10 @@ class LightFC(CentreHeadRD):
             return self._tracking.run(
                 ["score_map", "size_map", "offset_map"], {"template_features": template, "search": search})
         features = self._backbone.run(None, {"image": search})[0]
-        fused = self._fusion.run(None, {"template_features": template, "search_features": features})[0]
-        return [head.run(None, {"fused": fused})[0] for head in self._heads]
+        narrow = features.shape[-1] != MAP_SIZE
+        fusion, heads = (self._narrow_fusion, self._narrow_heads) if narrow else (self._fusion, self._heads)
+        fused = fusion.run(None, {"template_features": template, "search_features": features})[0]
+        return [head.run(None, {"fused": fused})[0] for head in heads]
 
 
 @register("lightfc", kind="rd", model="lightfc_fp32",

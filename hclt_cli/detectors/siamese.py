@@ -59,6 +59,8 @@ class SiameseRD(ABC, Generic[Geometry]):
         self.name = name
         self.score_scale = score_scale
         self._template: np.ndarray | None = None
+        self.narrow_region: float | None = None
+        """No narrower search unless a subclass's networks take a smaller input."""
 
     @abstractmethod
     def init(self, frame: Frame, box: Box) -> None:

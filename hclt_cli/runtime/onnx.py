@@ -12,7 +12,9 @@ declared input H and W are made symbolic while loading. The rewrite happens in m
 the file on disk stays byte-identical to the upstream download and keeps matching its
 sha256 in the model manifest. :func:`load_with_fixed_input` is the opposite rewrite, for
 the RKNN path: the NPU compiler wants one fixed size per model, so the template backbone
-is a copy of the same graph fixed at 127×127.
+is a copy of the same graph fixed at 127×127. :func:`load_with_map_side` re-sizes a graph
+whose reshapes spell its input map's size as constants (LightFC's fusion), for a search
+region narrower than the one it was exported for.
 
 :class:`OnnxSession` is onnxruntime behind the backend-neutral
 :class:`~hclt_cli.runtime.session.Session` contract.
@@ -98,6 +100,42 @@ def load_with_dynamic_input(path: Path, input_name: str, axes: Sequence[int] = (
     for axis in axes:
         dims[axis].ClearField("dim_value")
         dims[axis].dim_param = f"{input_name}_{axis}"
+    _forget_shapes(model)
+    return model.SerializeToString()
+
+
+def load_with_map_side(path: Path, input_name: str, side: int) -> bytes:
+    """The model at ``path`` fed a square map of ``side`` cells in NCHW input
+    ``input_name`` instead of the size it was exported for: the input's H and W, and every
+    Reshape target that spells the old side (``[…, C, H, W]``) or the old area
+    (``[…, C, H·W]``) in its trailing axes, set for ``side``; the inferred shapes are
+    dropped as in :func:`load_with_dynamic_input`. A graph none of whose Reshape targets
+    spells the map is not the expected model (:class:`ModelCorruptError`)."""
+    model = load_model(path)
+    dims = _input_dims(model, input_name, 4, str(path))
+    old = dims[2].dim_value
+    if old <= 0 or dims[3].dim_value != old:
+        raise ModelCorruptError(f"{path}: input {input_name!r} is not a fixed square map")
+    targets = {node.input[1] for node in model.graph.node if node.op_type == "Reshape" and len(node.input) > 1}
+    changed = 0
+    for init in model.graph.initializer:
+        if init.name not in targets:
+            continue
+        shape = onnx.numpy_helper.to_array(init).copy()
+        if shape.ndim != 1:
+            continue
+        if len(shape) >= 4 and shape[-2] == old and shape[-1] == old:
+            shape[-2:] = side
+        elif len(shape) >= 3 and shape[-1] == old * old:
+            shape[-1] = side * side
+        else:
+            continue
+        init.CopyFrom(onnx.numpy_helper.from_array(shape, init.name))
+        changed += 1
+    if not changed:
+        raise ModelCorruptError(f"{path}: no reshape spells the {old}×{old} map of {input_name!r}")
+    for axis in (2, 3):
+        dims[axis].dim_value = side
     _forget_shapes(model)
     return model.SerializeToString()
 
