@@ -837,13 +837,19 @@ def _per_rd(path: Path, table: Any) -> dict[str, dict[str, Any]]:
     return per_rd
 
 
+NARROW_SUFFIX = "-narrow"
+"""``<rd>-narrow`` in a ``[costs]`` table: the RD's call over its narrower region
+(:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`)."""
+
+
 def _costs(path: Path, table: Any) -> dict[str, float]:
     """The ``[costs]`` table of a profile: positive finite milliseconds by name."""
     if not isinstance(table, dict):
         raise ConfigError(f"profile {path.name}: [costs] must be a table of detector = milliseconds")
     from hclt_cli.detectors.base import detector_specs
 
-    known = [*detector_specs(), "loop", DECODE_COST]
+    specs = detector_specs()
+    known = [*specs, *(name + NARROW_SUFFIX for name, spec in specs.items() if spec.kind == "rd"), "loop", DECODE_COST]
     costs = {}
     for name, value in table.items():
         if name not in known:

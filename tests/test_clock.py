@@ -28,9 +28,19 @@ def test_modelled_clock_charges_fixed_costs_whatever_the_step_took():
 def test_later_cost_tables_override_earlier_ones_and_name_their_source():
     clock = modelled_clock([("profile pc", {"vittrack": 4.0, "kcf": 0.3, "loop": 1.0}),
                             ("calibration board.json", {"vittrack": 9.0})], "vittrack", "kcf")
-    assert clock.describe() == {"kind": "modelled", "rd_ms": 9.0, "fd_ms": 0.3, "loop_ms": 1.0,
+    assert clock.describe() == {"kind": "modelled", "rd_ms": 9.0, "fd_ms": 0.3, "loop_ms": 1.0, "narrow_ms": None,
                                 "sources": {"rd": "calibration board.json", "fd": "profile pc",
                                             "loop": "profile pc"}}
+
+
+def test_a_narrow_rd_call_is_charged_its_own_cost_and_a_usual_one_where_none_is_given():
+    clock = modelled_clock([("profile pc", {"lightfc": 17.0, "lightfc-narrow": 10.0, "kcf": 0.3})], "lightfc", "kcf")
+    assert clock.describe()["narrow_ms"] == 10.0
+    # a doubt checked narrowly: the FD's call and one narrow RD call
+    assert clock.step_seconds(1, 1, 5.0, narrow_calls=1) == pytest.approx(0.0103)
+    assert clock.step_seconds(2, 1, 5.0, narrow_calls=1) == pytest.approx(0.0273)
+    unpriced = modelled_clock([("profile pc", {"vittrack": 4.0, "kcf": 0.3})], "vittrack", "kcf")
+    assert unpriced.step_seconds(1, 1, 5.0, narrow_calls=1) == unpriced.step_seconds(1, 1, 5.0)
 
 
 def test_a_cost_no_table_has_is_measured_at_start_up_and_then_frozen():

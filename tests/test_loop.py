@@ -19,6 +19,8 @@ class Scripted:
     """A detector whose answers the test dictates: a box offset from the search centre,
     wherever it is pointed and however wide it searches."""
 
+    narrow_region = None
+
     def __init__(self, name, offset=(0.0, 0.0), score=1.0):
         self.name, self.offset, self.score = name, offset, score
         self.updates: list[tuple[Box, float | None]] = []
@@ -120,6 +122,55 @@ def test_the_fd_searches_fd_velocity_gain_of_the_way_to_the_prediction(gain):
     assert searched == pytest.approx(expected)
     assert (rec.fd_search_cx, rec.fd_search_cy) == pytest.approx(searched)  # the record says where
     assert (rec.search_cx, rec.search_cy) == pytest.approx(last.center)  # the RD's search: the last box
+
+
+class Doubting(Aimed):
+    """An FD that finds the target 6 px right of wherever it looks, sure of it but on
+    frame ``doubt``."""
+
+    def __init__(self, doubt):
+        super().__init__("fd", offset=(6.0, 0.0), score=0.95)
+        self.doubt, self.calls = doubt, 0
+
+    def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
+        self.calls += 1
+        self.score = 0.3 if self.calls == self.doubt else 0.95
+        return super().detect(frame, center, size, search_scale=search_scale, elapsed=elapsed)
+
+
+class Narrowing(Aimed):
+    """An RD with a narrow search, which notes the regions it was asked for."""
+
+    def __init__(self, narrow_region):
+        super().__init__("rd")
+        self.narrow_region = narrow_region
+        self.scales: list[float] = []
+
+    def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
+        self.scales.append(search_scale)
+        return super().detect(frame, center, size, search_scale=search_scale, elapsed=elapsed)
+
+
+@pytest.mark.parametrize("region", [0.75, None])
+def test_a_doubt_is_checked_by_the_rds_narrow_search_where_the_fd_searched(region):
+    """The FD doubts itself on its fifth call: an RD with a narrow search checks it there,
+    centred where the FD searched, and the record counts the call as narrow; an RD
+    without one searches its usual region at the last box, as before."""
+    rd, fd = Narrowing(region), Doubting(doubt=5)
+    t = _tracker(rd, fd, use_feedforward="off", schedule="budget", rd_budget=1.0)
+    t.init(_frame(), Box(100, 100, 20, 20))
+    fd.calls = 0  # the start-up's timing calls do not count
+    for _ in range(12):
+        last = t.box
+        rec = t.step(_frame())
+        if rec.switch_reason == "fallback":
+            break
+    assert rec.switch_reason == "fallback" and rec.detector == "RD"
+    assert rec.pred_cx > last.cx + 1.0  # the observer has learnt the motion: the FD searched ahead
+    assert rd.scales[-1] == (region or 1.0)
+    where = fd.centers[-1] if region else last.center
+    assert rd.centers[-1] == pytest.approx(where)
+    assert rec.rd_narrow == (1 if region else 0) and rec.rd_doubt == 1
 
 
 def test_sustained_bad_quality_enters_lost_and_coasts():

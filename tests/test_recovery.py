@@ -82,6 +82,7 @@ class TargetRD:
     failing (the first ``fail`` calls raise), or held at a gate until released."""
 
     name = "scripted-rd"
+    narrow_region = None
 
     def __init__(self, target_of, hit=THETA_P, miss=0.1, reach=20.0, delay=0.0, fail=0, gate=None):
         self.target_of, self.hit, self.miss, self.reach = target_of, hit, miss, reach

@@ -63,6 +63,7 @@ def test_a_tracker_or_sequence_named_twice_counts_once(data_root):
     ("[runtime]\nintra_op_threads = true\n", "bad value True for parameter 'intra_op_threads'"),
     ("[quality]\nhist_bins = [8.5, 8, 4]\n", "bad value [8.5, 8, 4]"),
     ("[costs]\nlightfcc = 17.0\n", "[costs] lightfcc: not a detector"),
+    ("[costs]\nkcf-narrow = 0.1\n", "[costs] kcf-narrow: not a detector"),  # only an RD narrows
     ("description = 5\n", "description must be text"),
 ])
 def test_a_profile_of_the_wrong_shape_is_one_line_naming_the_key(text, message, tmp_path):

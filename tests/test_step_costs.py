@@ -43,6 +43,14 @@ def test_the_hybrid_pays_every_call_its_step_made_and_the_loop():
     assert costs.init_seconds(SHAPE_720P) * 1000 == pytest.approx(PC["loop"] + PC["vittrack"] + PC["kcf"] + DECODE_720P)
 
 
+def test_a_narrow_rd_call_of_the_hybrid_is_charged_the_narrow_cost():
+    costs = step_costs("hclt:lightfc", TrackerBuilder())
+    doubt = FrameRecord(5, rd_calls=1, fd_calls=1, rd_doubt=1, rd_narrow=1)
+    assert costs.step_seconds(_result(record=doubt), SHAPE_720P) * 1000 == pytest.approx(
+        PC["loop"] + PC["lightfc-narrow"] + PC["kcf"] + DECODE_720P)
+    assert PC["lightfc-narrow"] < PC["lightfc"]
+
+
 def test_the_sparse_baselines_pay_the_rd_on_its_frames_and_the_fd_or_nothing_between():
     skip = step_costs("skip:lightfc[share=0.5]", TrackerBuilder())
     between = step_costs("interleave:lightfc[share=0.5]", TrackerBuilder())

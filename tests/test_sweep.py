@@ -72,6 +72,7 @@ class PlacedRD:
     search re-detects on instead of the target (a wide-search hit on texture)."""
 
     name = "placed-rd"
+    narrow_region = None
 
     def __init__(self, target, hit=0.8, miss=0.2, decoy=None):
         self.target, self.hit, self.miss, self.decoy = target, hit, miss, decoy

@@ -300,12 +300,13 @@ def _print_hybrid_comparison(console: Console, reports: list[TrackerReport], bui
 
 CAUSE_COLUMNS = (("schedule", "rd_schedule"), ("gate", "rd_gate"), ("doubt", "rd_doubt"), ("drift", "rd_drift"),
                  ("lost", "rd_lost"), ("recovery", "rd_recovery"), ("sweep", "rd_sweep"),
-                 ("hand-over", "rd_handover"), ("refused", "rd_denied"), ("FD calls", "fd_calls"))
+                 ("hand-over", "rd_handover"), ("refused", "rd_denied"), ("of them narrow", "rd_narrow"),
+                 ("FD calls", "fd_calls"))
 
 
 def _print_calls_by_cause(console: Console, hybrids: list[TrackerReport]) -> None:
     """Per hybrid, the RD calls per frame by what asked for them, the calls its budget
-    refused, and its FD calls per frame."""
+    refused, those of its calls over the RD's narrower region, and its FD calls per frame."""
     table = Table(title="RD calls per frame by cause (and refused by the budget)")
     table.add_column("hybrid")
     for title, _ in CAUSE_COLUMNS:

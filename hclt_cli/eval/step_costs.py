@@ -56,7 +56,8 @@ class StepCosts:
     def step_seconds(self, result: TrackResult, shape: tuple[int, ...]) -> float:
         """A tracked frame of ``shape`` whose answer was ``result``."""
         rd, fd = self._calls(result)
-        return self._decode_s(shape) + self.clock.step_seconds(rd, fd, math.nan)
+        narrow = result.record.rd_narrow if self.kind == "hybrid" and result.record is not None else 0
+        return self._decode_s(shape) + self.clock.step_seconds(rd, fd, math.nan, narrow)
 
     def describe(self) -> dict[str, Any]:
         """What the config and the report record: every cost charged and its source."""

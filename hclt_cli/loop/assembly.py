@@ -58,6 +58,8 @@ class Detected:
     """The FD doubted itself and the budget gave no RD call: the detection is the last box."""
     fd_check_iou: float = math.nan
     """Economy RD frames: the IoU of the FD's box, searched too, with the RD's."""
+    narrow: bool = False
+    """The RD detection was a narrow call (:attr:`ReliableDetector.narrow_region`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,12 +121,15 @@ class Calls:
     fd: int
     credit: float = math.nan
     """The budget's credit after the step (NaN: no budget)."""
+    narrow: int = 0
+    """Of the RD calls, the narrow ones (cheaper than a usual call)."""
 
     @classmethod
-    def take(cls, budget: RDBudget, fd_calls: int) -> Calls:
-        """The calls ``budget`` counted since it was last asked, and ``fd_calls``."""
+    def take(cls, budget: RDBudget, fd_calls: int, narrow: int = 0) -> Calls:
+        """The calls ``budget`` counted since it was last asked, ``fd_calls`` and, of the
+        RD's, ``narrow``."""
         calls, denied = budget.take_counts()
-        return cls(calls, denied, fd_calls, budget.credit if budget.bounded else math.nan)
+        return cls(calls, denied, fd_calls, budget.credit if budget.bounded else math.nan, narrow)
 
     @property
     def rd_total(self) -> int:
@@ -162,7 +167,7 @@ def assemble(frame: int, timestamp: float, *, decision: Decision, prediction: Pr
         rd_calls=calls.rd_total, fd_calls=calls.fd, rd_schedule=calls.rd[Cause.SCHEDULE],
         rd_gate=calls.rd[Cause.GATE], rd_doubt=calls.rd[Cause.DOUBT], rd_drift=calls.rd[Cause.DRIFT],
         rd_lost=calls.rd[Cause.LOST], rd_recovery=calls.rd[Cause.RECOVERY], rd_sweep=calls.rd[Cause.SWEEP],
-        rd_handover=calls.rd[Cause.HANDOVER], rd_denied=calls.denied, rd_credit=calls.credit,
+        rd_handover=calls.rd[Cause.HANDOVER], rd_denied=calls.denied, rd_credit=calls.credit, rd_narrow=calls.narrow,
         fd_check_iou=detected.fd_check_iou, score=correction.c_det, raw_score=detected.detection.score,
         c_term=terms.c_term, h_k=scored.h_k, h_term=terms.h_term, r_f=scored.r_f, delta_rf=scored.delta_rf,
         rf_term=terms.rf_term, q_inst=terms.q_inst, q_t=terms.q_t, rd_vouch=scored.rd_vouch,

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from hclt_cli.loop.switching import Choice
+from hclt_cli.params import NARROW_SUFFIX
 
 
 class Clock(Protocol):
@@ -35,10 +36,11 @@ class Clock(Protocol):
     modelled: bool
     """True when the time does not depend on the machine's load."""
 
-    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float) -> float:
+    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float, narrow_calls: int = 0) -> float:
         """The time to account for a step that made ``rd_calls`` RD calls (every cause:
-        the schedule's, a replaced FD detection's, the recovery's...) and ``fd_calls`` FD
-        calls and took ``measured_s``."""
+        the schedule's, a replaced FD detection's, the recovery's...), ``narrow_calls``
+        of them over the RD's narrower region, and ``fd_calls`` FD calls, and took
+        ``measured_s``."""
         ...
 
     def seed(self, choice: Choice, measured_s: float) -> None:
@@ -55,7 +57,7 @@ class MeasuredClock:
 
     modelled = False
 
-    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float) -> float:
+    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float, narrow_calls: int = 0) -> float:
         return measured_s
 
     def seed(self, choice: Choice, measured_s: float) -> None:
@@ -68,18 +70,21 @@ class MeasuredClock:
 @dataclass
 class ModelledClock:
     """Fixed costs in milliseconds: ``rd_ms`` per RD call, ``fd_ms`` per FD call and
-    ``loop_ms`` per step for everything else. A cost given as None is measured at
-    start-up — the median of the seed calls — and frozen from the first step on;
-    ``sources`` says where each cost came from, for the reports."""
+    ``loop_ms`` per step for everything else; ``narrow_ms`` per RD call over the RD's
+    narrower region (None: what a usual call costs, the conservative guess for an RD
+    whose narrow calls were never timed). A cost given as None is measured at start-up —
+    the median of the seed calls — and frozen from the first step on; ``sources`` says
+    where each cost came from, for the reports."""
 
     rd_ms: float | None
     fd_ms: float | None
     loop_ms: float
     sources: dict[str, str] = field(default_factory=dict)
+    narrow_ms: float | None = None
     modelled = True
     _seeds: dict[Choice, list[float]] = field(default_factory=dict, repr=False)
 
-    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float) -> float:
+    def step_seconds(self, rd_calls: int, fd_calls: int, measured_s: float, narrow_calls: int = 0) -> float:
         total = self.loop_ms
         for choice, count in ((Choice.RD, rd_calls), (Choice.FD, fd_calls)):
             if count:
@@ -87,6 +92,10 @@ class ModelledClock:
                 if cost is None:  # no cost and no seed: nothing to model yet
                     return measured_s
                 total += count * cost
+        if narrow_calls and self.narrow_ms is not None:
+            rd = self._frozen(Choice.RD)
+            assert rd is not None  # the RD calls above were charged
+            total += narrow_calls * (self.narrow_ms - rd)
         return total / 1000.0
 
     def seed(self, choice: Choice, measured_s: float) -> None:
@@ -95,7 +104,7 @@ class ModelledClock:
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "modelled", "rd_ms": self._given(Choice.RD), "fd_ms": self._given(Choice.FD),
-                "loop_ms": self.loop_ms, "sources": dict(self.sources)}
+                "loop_ms": self.loop_ms, "narrow_ms": self.narrow_ms, "sources": dict(self.sources)}
 
     def _given(self, choice: Choice) -> float | None:
         return self.rd_ms if choice is Choice.RD else self.fd_ms
@@ -117,13 +126,14 @@ class ModelledClock:
 
 def modelled_clock(tables: Sequence[tuple[str, Mapping[str, float]]], rd: str, fd: str) -> ModelledClock:
     """A modelled clock for the detectors named ``rd`` and ``fd`` from cost tables
-    (``(source, {detector name → ms per call, "loop" → ms per step})``, later tables
-    overriding earlier ones); a detector no table has is measured at start-up, a loop
-    cost no table has is 0."""
+    (``(source, {detector name → ms per call, "<rd>-narrow" → ms per narrow RD call,
+    "loop" → ms per step})``, later tables overriding earlier ones); a detector no table
+    has is measured at start-up, a loop cost no table has is 0, a narrow call no table
+    has costs a usual one."""
     costs: dict[str, float] = {}
     sources: dict[str, str] = {}
     for source, table in tables:
-        for role, name in (("rd", rd), ("fd", fd), ("loop", "loop")):
+        for role, name in (("rd", rd), ("fd", fd), ("loop", "loop"), ("narrow", rd + NARROW_SUFFIX)):
             if name in table:
                 costs[role], sources[role] = float(table[name]), source
-    return ModelledClock(costs.get("rd"), costs.get("fd"), costs.get("loop", 0.0), sources)
+    return ModelledClock(costs.get("rd"), costs.get("fd"), costs.get("loop", 0.0), sources, costs.get("narrow"))

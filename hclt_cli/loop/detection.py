@@ -9,7 +9,11 @@ the paper, and a doubtful one does not move the track: the last box is reported 
 (``held``) with the FD's low confidence, so the quality falls as it should, and the
 observer coasts. Followed, a doubtful FD box on a frame the RD did not check was where
 budgeted runs lost their targets: the FD settles on the background, confident again a
-frame later, and the next RD search starts from there. On an economy RD frame the FD
+frame later, and the next RD search starts from there. Where the RD has a narrower,
+cheaper search (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`), a
+doubt or a stray box of a NORMAL frame is checked with it, centred where the FD searched:
+the place is about known, and the check costs less than a full search (and, on a camera
+that does not wait, fits between two frames where a full one does not). On an economy RD frame the FD
 searches too, and whether its box agreed with the RD's sets how long the next FD run may
 be (only after an FD run: there is nothing to judge after an RD frame).
 
@@ -89,8 +93,11 @@ class DetectionStage:
                 if stray:
                     return Detected(Choice.FD, det, decision.reason)
                 return Detected(Choice.FD, Detection(last, det.score, det.confidence), decision.reason, held=True)
-            det = self._rd_in_place(rd, frame, index, prediction)
-            return Detected(Choice.RD, det, "drift" if stray else "fallback")
+            if lost or rd.narrow_region is None:
+                det = self._rd_in_place(rd, frame, index, prediction)
+                return Detected(Choice.RD, det, "drift" if stray else "fallback")
+            det = self._rd_in_place(rd, frame, index, prediction, narrow=rd.narrow_region)
+            return Detected(Choice.RD, det, "drift" if stray else "fallback", narrow=True)
         self._announce(True)
         elapsed = self._rd_elapsed(index)
         det = rd.detect(frame, center, size, elapsed=elapsed)
@@ -102,10 +109,18 @@ class DetectionStage:
         self.switch.agreement(iou >= sw.agree_iou)
         return Detected(Choice.RD, det, decision.reason, fd_check_iou=iou)
 
-    def _rd_in_place(self, rd: ReliableDetector, frame: np.ndarray, index: int, prediction: Prediction) -> Detection:
+    def _rd_in_place(self, rd: ReliableDetector, frame: np.ndarray, index: int, prediction: Prediction,
+                     narrow: float | None = None) -> Detection:
         """The RD's detection of frame ``index`` in the FD's place, and the switch told how
-        sure it is (the FD takes over next only from a sure one)."""
-        det = rd.detect(frame, prediction.center, prediction.size, elapsed=self._rd_elapsed(index))
+        sure it is (the FD takes over next only from a sure one). A ``narrow`` search (the
+        RD's narrower region) is centred where the FD searched: a region three target
+        sizes wide around the last box lost fast targets that the FD, searching at the
+        prediction, had nearly found."""
+        if narrow is not None:
+            det = rd.detect(frame, prediction.fd_center or prediction.center, prediction.size,
+                            search_scale=narrow, elapsed=self._rd_elapsed(index))
+        else:
+            det = rd.detect(frame, prediction.center, prediction.size, elapsed=self._rd_elapsed(index))
         self.switch.vouch(det.confidence)
         return det
 

@@ -68,6 +68,9 @@ class FrameRecord:
     """RD calls proving a hand-over (a sweep find or a recovered candidate) on this frame."""
     rd_denied: int = 0
     """RD calls asked for on this frame that the budget refused."""
+    rd_narrow: int = 0
+    """Of ``rd_calls``, those over the RD's narrower region (an FD's doubt checked where
+    the FD searched), which cost less than a usual call."""
     rd_credit: float = math.nan
     """The budget's credit after this frame, in RD calls (NaN: no budget)."""
     fd_check_iou: float = math.nan
@@ -208,7 +211,7 @@ class FrameRecord:
 POSITIONAL = tuple(f.name for f in dataclasses.fields(FrameRecord) if f.metadata.get("px"))
 COLUMNS = tuple(f.name for f in dataclasses.fields(FrameRecord))
 CALL_COLUMNS = ("rd_calls", "fd_calls", "rd_schedule", "rd_gate", "rd_doubt", "rd_drift", "rd_lost", "rd_recovery",
-                "rd_sweep", "rd_handover", "rd_denied")
+                "rd_sweep", "rd_handover", "rd_denied", "rd_narrow")
 """The detector-call counts of a frame: what it cost, in calls, and why."""
 DECISION_COLUMNS = tuple(c for c in COLUMNS if not (c.startswith("t_") and c.endswith("_ms")))
 """Every field but the wall-clock stage times: what the loop saw and decided, which is the

@@ -177,9 +177,9 @@ class HCLTracker:
         self.box = swept.box
         if flow is not None:
             self.cadence.reported(swept.box)
-        calls = Calls.take(self.budget, self.fd_training.take_calls())
+        calls = Calls.take(self.budget, self.fd_training.take_calls(), int(detected.narrow))
         step_s = timer.elapsed_s()
-        self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s))
+        self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s, calls.narrow))
         return self.input.record(assemble(
             index, timestamp, decision=decision, prediction=prediction, detected=detected, correction=correction,
             scored=scored, settled=settled, swept=swept, calls=calls, posterior=self.observer.posterior,
