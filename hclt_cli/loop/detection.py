@@ -13,9 +13,9 @@ frame later, and the next RD search starts from there. Where the RD has a narrow
 cheaper search (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`), a
 doubt or a stray box of a NORMAL frame is checked with it, centred where the FD searched:
 the place is about known, and the check costs less than a full search (and, on a camera
-that does not wait, fits between two frames where a full one does not). On an economy RD frame the FD
-searches too, and whether its box agreed with the RD's sets how long the next FD run may
-be (only after an FD run: there is nothing to judge after an RD frame).
+that does not wait, fits between two frames where a full one does not). On an economy
+RD frame the FD searches too, and whether its box agreed with the RD's sets how long the
+next FD run may be (only after an FD run: there is nothing to judge after an RD frame).
 
 Where the loop tracks one of several targets, its :class:`Peers` say whether a target
 stepping before it runs the RD on the frame; where one does and the budget schedule's
