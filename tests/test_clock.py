@@ -41,6 +41,11 @@ def test_a_narrow_rd_call_is_charged_its_own_cost_and_a_usual_one_where_none_is_
     assert clock.step_seconds(2, 1, 5.0, narrow_calls=1) == pytest.approx(0.0273)
     unpriced = modelled_clock([("profile pc", {"vittrack": 4.0, "kcf": 0.3})], "vittrack", "kcf")
     assert unpriced.step_seconds(1, 1, 5.0, narrow_calls=1) == unpriced.step_seconds(1, 1, 5.0)
+    # a board that timed the RD but not its narrow calls: the profile's narrow cost is not the board's
+    board = modelled_clock([("profile pc", {"lightfc": 17.0, "lightfc-narrow": 10.0, "kcf": 0.3}),
+                            ("calibration board.json", {"lightfc": 40.0})], "lightfc", "kcf")
+    assert board.describe()["narrow_ms"] is None
+    assert board.step_seconds(1, 0, 5.0, narrow_calls=1) == pytest.approx(0.040)
 
 
 def test_a_cost_no_table_has_is_measured_at_start_up_and_then_frozen():

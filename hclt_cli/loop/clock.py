@@ -129,10 +129,14 @@ def modelled_clock(tables: Sequence[tuple[str, Mapping[str, float]]], rd: str, f
     (``(source, {detector name → ms per call, "<rd>-narrow" → ms per narrow RD call,
     "loop" → ms per step})``, later tables overriding earlier ones); a detector no table
     has is measured at start-up, a loop cost no table has is 0, a narrow call no table
-    has costs a usual one."""
+    has costs a usual one — and so does a narrow call priced by an earlier table than the
+    RD's usual call (a board's calibration that timed the RD but not its narrow calls)."""
     costs: dict[str, float] = {}
     sources: dict[str, str] = {}
     for source, table in tables:
+        if rd in table:
+            costs.pop("narrow", None)
+            sources.pop("narrow", None)
         for role, name in (("rd", rd), ("fd", fd), ("loop", "loop"), ("narrow", rd + NARROW_SUFFIX)):
             if name in table:
                 costs[role], sources[role] = float(table[name]), source
