@@ -217,9 +217,11 @@ def test_the_sweep_can_be_switched_off():
 def test_the_sweep_alone_re_finds_a_target_that_reappeared_out_of_reach(model_dir):
     """The recovery test's clip (the target vanishes and reappears 130 px away, beyond
     the coasting search window), with the distracted search off: only the sweep can find
-    it, and it must, and stay on it."""
+    it, and it must, and stay on it. NanoTrack v2, whose checks of the FD's doubts search
+    at the last box: LightFC's narrow checks search where the FD did, and its loop's own
+    search finds the target on the frame it reappears, before any sweep."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params({"use_recovery": "off"})
+    params = load_profile("pc").params({"use_recovery": "off", "rd": "nanotrack-v2"})
     tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     tracker.init(frames[0], truth[0])
     records = [tracker.step(frames[k]) for k in range(1, FRAMES)]
@@ -230,6 +232,20 @@ def test_the_sweep_alone_re_finds_a_target_that_reappeared_out_of_reach(model_di
     assert records[at - 1].box.iou(truth[at]) > 0.5, f"swept off the target\n{table}"
     after = [records[k - 1].box.iou(truth[k]) > 0.5 for k in range(at, FRAMES)]
     assert sum(after) >= 0.8 * len(after), f"on target on {sum(after)} of {len(after)} frames after\n{table}"
+
+
+@pytest.mark.slow
+def test_lightfc_s_narrow_checks_find_the_reappeared_target_without_the_sweep(model_dir):
+    """The same clip with LightFC: its checks of the FD's doubts search where the FD did,
+    and the loop's own search finds the target back on the frame it reappears."""
+    frames, truth = hidden_target_clip()
+    params = load_profile("pc").params({"use_recovery": "off"})
+    tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
+    tracker.init(frames[0], truth[0])
+    records = [tracker.step(frames[k]) for k in range(1, FRAMES)]
+    back = records[HIDDEN.stop - 1]
+    assert back.frame == HIDDEN.stop and back.state == "NORMAL" and not back.swept, _table(records, truth)
+    assert back.box.iou(truth[HIDDEN.stop]) > 0.5, _table(records, truth)
 
 
 # -- what the logs show ---------------------------------------------------------------------
