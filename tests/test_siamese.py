@@ -136,7 +136,7 @@ def test_lightfc_searches_a_narrower_region_at_the_same_resolution(model_dir: Pa
 
 
 @pytest.mark.parametrize("name", [rd for rd in RDS if rd != "lightfc"])
-def test_the_rds_with_one_input_size_have_no_narrow_search(model_dir: Path, name: str):
+def test_the_other_rds_have_no_narrow_search(model_dir: Path, name: str):
     spec = get_spec(name)
     assert spec.build(model_files(model_dir, spec.model), RuntimeConfig(intra_op_threads=1)).narrow_region is None
 

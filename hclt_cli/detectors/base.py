@@ -85,7 +85,8 @@ class ReliableDetector(Detector, Protocol):
     narrow_region: float | None
     """The ``search_scale`` below 1 at which this RD searches a narrower region at its
     usual resolution, a smaller network input that costs less than a usual call; None
-    where its networks take one input size only."""
+    where it has none (networks that take one input size, or no graphs made for a
+    smaller map yet)."""
 
     def detect(self, frame: Frame, center: tuple[float, float], size: tuple[float, float], *,
                search_scale: float = 1.0, elapsed: int = 1) -> Detection:
