@@ -33,6 +33,10 @@ class Prediction:
     """Where the step searches, and the prediction the FD's drift is judged against."""
 
     center: tuple[float, float]
+    """Where the RD searches."""
+    fd_center: tuple[float, float]
+    """Where the FD searches (``fd_velocity_gain`` of the way to the prediction), and the
+    RD where it checks an FD's doubt over its narrower region."""
     size: tuple[float, float]
     """The target size the search region is built from (the last box's)."""
     anchor: tuple[float, float]
@@ -41,9 +45,6 @@ class Prediction:
     """The observer's prediction (None without feedback)."""
     u: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """The control input it applied."""
-    fd_center: tuple[float, float] | None = None
-    """Where the FD searches (``fd_velocity_gain`` of the way to the prediction); None:
-    at ``center``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,8 +178,7 @@ def assemble(frame: int, timestamp: float, *, decision: Decision, prediction: Pr
         held=detected.held or settled.held, drift_guard=correction.drift_guard,
         search_cx=prediction.center[0], search_cy=prediction.center[1],
         search_w=prediction.size[0], search_h=prediction.size[1],
-        fd_search_cx=(prediction.fd_center or prediction.center)[0],
-        fd_search_cy=(prediction.fd_center or prediction.center)[1],
+        fd_search_cx=prediction.fd_center[0], fd_search_cy=prediction.fd_center[1],
         pred_cx=prior.cx if prior is not None else math.nan, pred_cy=prior.cy if prior is not None else math.nan,
         pred_d=prior.d if prior is not None else math.nan,
         kf_cx=posterior.cx, kf_cy=posterior.cy, kf_d=posterior.d,

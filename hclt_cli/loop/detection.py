@@ -78,7 +78,7 @@ class DetectionStage:
         sw = params.switching
         center, size = prediction.center, prediction.size
         if decision.choice is Choice.FD:
-            det = self.fd_training.detect(fd, frame, prediction.fd_center or center, size)
+            det = self.fd_training.detect(fd, frame, prediction.fd_center, size)
             stray = self.switch.economy and strays(det.box, prediction.anchor, params)
             if det.confidence >= sw.fd_fallback_score and not stray:
                 if not self._early(lost):
@@ -93,11 +93,9 @@ class DetectionStage:
                 if stray:
                     return Detected(Choice.FD, det, decision.reason)
                 return Detected(Choice.FD, Detection(last, det.score, det.confidence), decision.reason, held=True)
-            if lost or rd.narrow_region is None:
-                det = self._rd_in_place(rd, frame, index, prediction)
-                return Detected(Choice.RD, det, "drift" if stray else "fallback")
-            det = self._rd_in_place(rd, frame, index, prediction, narrow=rd.narrow_region)
-            return Detected(Choice.RD, det, "drift" if stray else "fallback", narrow=True)
+            narrow = None if lost else rd.narrow_region
+            det = self._rd_in_place(rd, frame, index, prediction, narrow)
+            return Detected(Choice.RD, det, "drift" if stray else "fallback", narrow=narrow is not None)
         self._announce(True)
         elapsed = self._rd_elapsed(index)
         det = rd.detect(frame, center, size, elapsed=elapsed)
@@ -116,11 +114,8 @@ class DetectionStage:
         RD's narrower region) is centred where the FD searched: a region three target
         sizes wide around the last box lost fast targets that the FD, searching at the
         prediction, had nearly found."""
-        if narrow is not None:
-            det = rd.detect(frame, prediction.fd_center or prediction.center, prediction.size,
-                            search_scale=narrow, elapsed=self._rd_elapsed(index))
-        else:
-            det = rd.detect(frame, prediction.center, prediction.size, elapsed=self._rd_elapsed(index))
+        center, scale = (prediction.center, 1.0) if narrow is None else (prediction.fd_center, narrow)
+        det = rd.detect(frame, center, prediction.size, search_scale=scale, elapsed=self._rd_elapsed(index))
         self.switch.vouch(det.confidence)
         return det
 

@@ -193,12 +193,13 @@ class HCLTracker:
         observer = self.params.observer
         prior = self.observer.predict(dt, v_cam) if observer.use_feedback else None
         center = _search_center(last.center, v_cam, dt, prior, observer.velocity_gain, work)
+        searched = last.center if lost else center
         if prior is None:
-            return Prediction(last.center if lost else center, last.size, center)
+            return Prediction(searched, searched, last.size, center)
         fd_center = _search_center(last.center, v_cam, dt, prior, observer.fd_velocity_gain, work)
         u_x, u_y, u_s = (float(v) for v in self.observer.u)
-        return Prediction(last.center if lost else center, last.size, (prior.cx, prior.cy), prior, (u_x, u_y, u_s),
-                          last.center if lost else fd_center)
+        return Prediction(searched, last.center if lost else fd_center, last.size, (prior.cx, prior.cy), prior,
+                          (u_x, u_y, u_s))
 
     def _score(self, work: np.ndarray, correction: Correction, detected: Detected, flow: PointFlow | None,
                unchecked: bool) -> Scored:
