@@ -4,7 +4,10 @@ The modelled scheduling clock (``hclt_cli.loop.clock``) charges each detector ca
 fixed cost from the device profile, so that a schedule does not depend on the machine's
 load. This script measures those costs here: every detector (each RD and the FD) tracks
 the first ``--frames`` frames of every sequence below the data root on its own, and the
-median wall time of its ``detect`` calls is its cost. ``loop`` is the hybrid's own work
+median wall time of its ``detect`` calls is its cost; an RD with a narrower search is
+also timed over that region, each frame's two calls one after the other, and its
+``<rd>-narrow`` cost printed with its ratio to the usual call (the ratio carries to
+another host better than either time). ``loop`` is the hybrid's own work
 per step, everything but the detector calls, measured the same way on ``hclt:<rd>``
 with the economy schedule of the ``pc`` profile. Threads: 1 onnxruntime, 1 OpenCV, as
 the ``pc`` profile runs them. Prints the TOML table to paste into a profile.
@@ -20,33 +23,48 @@ import argparse
 import os
 import time
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
-from hclt_cli.detectors.base import detector_specs
+from hclt_cli.detectors.base import Detection, Detector, ReliableDetector, detector_specs
 from hclt_cli.eval.datasets import discover, read_frame
-from hclt_cli.params import load_profile
+from hclt_cli.geometry import Box
+from hclt_cli.params import NARROW_SUFFIX, load_profile
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
 
 
 def detect_times(
     builder: TrackerBuilder, name: str, sequences: list, frames: int, runtime: RuntimeConfig
-) -> list[float]:
-    """Wall seconds of every ``detect`` of ``name`` tracking alone (search at its last box)."""
-    times = []
+) -> dict[float, list[float]]:
+    """Wall seconds of every ``detect`` of ``name`` tracking alone (search at its last box),
+    by search region: the usual one and, for an RD that has one, the narrower one on the
+    same frames (the usual search's box is the one tracked)."""
+    times: dict[float, list[float]] = {}
     for seq in sequences:
         images = [read_frame(p) for p in seq.frames[:frames]]
         detector = builder.detector(name, runtime)
         detector.init(images[0], seq.init_box)
+        narrow: float | None = getattr(detector, "narrow_region", None)
+        regions = [1.0] if narrow is None else [1.0, narrow]
         box = seq.init_box
-        detector.detect(images[0], box.center, box.size)  # warm-up, not timed
+        for region in regions:
+            _detect(detector, images[0], box, region)  # warm-up, not timed
         for image in images[1:]:
-            t0 = time.perf_counter()
-            det = detector.detect(image, box.center, box.size)
-            times.append(time.perf_counter() - t0)
+            for region in reversed(regions):
+                t0 = time.perf_counter()
+                det = _detect(detector, image, box, region)
+                times.setdefault(region, []).append(time.perf_counter() - t0)
             box = det.box
     return times
+
+
+def _detect(detector: Detector, image: np.ndarray, box: Box, region: float) -> Detection:
+    """One search at ``box``; the FD, which has one region, is not asked for one."""
+    if region == 1.0:
+        return detector.detect(image, box.center, box.size)
+    return cast(ReliableDetector, detector).detect(image, box.center, box.size, search_scale=region)
 
 
 def loop_times(builder: TrackerBuilder, rd: str, sequences: list, frames: int, runtime: RuntimeConfig) -> list[float]:
@@ -78,7 +96,11 @@ def main() -> None:
     print("[costs]")
     for name in detector_specs():
         times = detect_times(builder, name, sequences, args.frames, runtime)
-        print(f"{name!r} = {np.median(times) * 1000.0:.3f}".replace("'", '"'))
+        usual = float(np.median(times.pop(1.0)))
+        print(f'"{name}" = {usual * 1000.0:.3f}')
+        for narrow in times.values():
+            cost = float(np.median(narrow))
+            print(f'"{name}{NARROW_SUFFIX}" = {cost * 1000.0:.3f}  # {cost / usual:.3f} of a usual call')
     loop = loop_times(builder, args.rd, sequences, args.frames, runtime)
     print(f"loop = {max(np.median(loop), 0.0) * 1000.0:.3f}")
 
