@@ -223,6 +223,15 @@ class SwitchingParams(ParamGroup):
     where the target is easy, the RD's own where it is not. The speed rule still bounds
     both: the RD never runs more often than ``f_target`` allows, except where the gate
     or a doubt asks for it."""
+    narrow_checks: bool = False
+    """Check an FD's doubt (or a stray box) of a NORMAL frame with the RD's narrower search
+    (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`, LightFC's fp32
+    graphs), centred where the FD searched: about 0.6 of a usual call, and on a 60 FPS
+    camera a check that fits between two frames where a full one does not. Off by
+    default: where the target moves farther between frames (the shared sequences at every
+    second frame) the narrower region missed targets that jumped out of it, and a chain of
+    such misses lost them, where the usual search kept them. On for a camera fast enough
+    that the target moves little between two frames."""
     agree_iou: float = bounded(0.8, low=0.0, high=1.0, low_open=True)
     """Economy: on each RD frame the FD also searches (it costs little next to the RD), and
     it *agrees* when its box overlaps the RD's by at least this IoU. Each agreement lets

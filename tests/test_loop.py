@@ -151,13 +151,14 @@ class Narrowing(Aimed):
         return super().detect(frame, center, size, search_scale=search_scale, elapsed=elapsed)
 
 
-@pytest.mark.parametrize("region", [0.75, None])
-def test_a_doubt_is_checked_by_the_rds_narrow_search_where_the_fd_searched(region):
-    """The FD doubts itself on its fifth call: an RD with a narrow search checks it there,
-    centred where the FD searched, and the record counts the call as narrow; an RD
-    without one searches its usual region at the last box, as before."""
+@pytest.mark.parametrize(("region", "checks"), [(0.75, True), (0.75, False), (None, True)])
+def test_a_doubt_is_checked_by_the_rds_narrow_search_where_the_fd_searched(region, checks):
+    """The FD doubts itself on its fifth call: with ``narrow_checks`` on, an RD with a
+    narrow search checks it there, centred where the FD searched, and the record counts
+    the call as narrow; an RD without one, or with the checks off (the default), searches
+    its usual region at the last box."""
     rd, fd = Narrowing(region), Doubting(doubt=5)
-    t = _tracker(rd, fd, use_feedforward="off", schedule="budget", rd_budget=1.0)
+    t = _tracker(rd, fd, use_feedforward="off", schedule="budget", rd_budget=1.0, narrow_checks=checks)
     t.init(_frame(), Box(100, 100, 20, 20))
     fd.calls = 0  # the start-up's timing calls do not count
     for _ in range(12):
@@ -167,10 +168,11 @@ def test_a_doubt_is_checked_by_the_rds_narrow_search_where_the_fd_searched(regio
             break
     assert rec.switch_reason == "fallback" and rec.detector == "RD"
     assert rec.pred_cx > last.cx + 1.0  # the observer has learnt the motion: the FD searched ahead
-    assert rd.scales[-1] == (region or 1.0)
-    where = fd.centers[-1] if region else last.center
+    narrow = region is not None and checks
+    assert rd.scales[-1] == (region if narrow else 1.0)
+    where = fd.centers[-1] if narrow else last.center
     assert rd.centers[-1] == pytest.approx(where)
-    assert rec.rd_narrow == (1 if region else 0) and rec.rd_doubt == 1
+    assert rec.rd_narrow == int(narrow) and rec.rd_doubt == 1
 
 
 def test_sustained_bad_quality_enters_lost_and_coasts():

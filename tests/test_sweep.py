@@ -218,8 +218,9 @@ def test_the_sweep_alone_re_finds_a_target_that_reappeared_out_of_reach(model_di
     """The recovery test's clip (the target vanishes and reappears 130 px away, beyond
     the coasting search window), with the distracted search off: only the sweep can find
     it, and it must, and stay on it. NanoTrack v2, whose checks of the FD's doubts search
-    at the last box: LightFC's narrow checks search where the FD did, and its loop's own
-    search finds the target on the frame it reappears, before any sweep."""
+    at the last box: LightFC's narrow checks, where they are on, search where the FD did,
+    and its loop's own search finds the target on the frame it reappears, before any
+    sweep (below)."""
     frames, truth = hidden_target_clip()
     params = load_profile("pc").params({"use_recovery": "off", "rd": "nanotrack-v2"})
     tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
@@ -236,10 +237,11 @@ def test_the_sweep_alone_re_finds_a_target_that_reappeared_out_of_reach(model_di
 
 @pytest.mark.slow
 def test_lightfc_s_narrow_checks_find_the_reappeared_target_without_the_sweep(model_dir):
-    """The same clip with LightFC: its checks of the FD's doubts search where the FD did,
-    and the loop's own search finds the target back on the frame it reappears."""
+    """The same clip with LightFC and its narrow checks on: its checks of the FD's doubts
+    search where the FD did, and the loop's own search finds the target back on the frame
+    it reappears."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params({"use_recovery": "off"})
+    params = load_profile("pc").params({"use_recovery": "off", "narrow_checks": True})
     tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     tracker.init(frames[0], truth[0])
     records = [tracker.step(frames[k]) for k in range(1, FRAMES)]

@@ -23,7 +23,8 @@ The fp32 graphs also search a narrower region at the same resolution
 that take any map, and the fusion's reshapes are set for the smaller map while loading
 (:func:`~hclt_cli.runtime.onnx.load_with_map_side`). A 192-pixel crop, three target
 sizes wide instead of four, costs about 0.6 of a usual call, and finds a target whose
-place is already known about as well: the closed loop checks the FD's doubts with it.
+place is already known about as well: the closed loop can check the FD's doubts with it
+(``switching.narrow_checks``).
 """
 
 from __future__ import annotations

@@ -10,12 +10,13 @@ the paper, and a doubtful one does not move the track: the last box is reported 
 observer coasts. Followed, a doubtful FD box on a frame the RD did not check was where
 budgeted runs lost their targets: the FD settles on the background, confident again a
 frame later, and the next RD search starts from there. Where the RD has a narrower,
-cheaper search (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`), a
-doubt or a stray box of a NORMAL frame is checked with it, centred where the FD searched:
-the place is about known, and the check costs less than a full search (and, on a camera
-that does not wait, fits between two frames where a full one does not). On an economy
-RD frame the FD searches too, and whether its box agreed with the RD's sets how long the
-next FD run may be (only after an FD run: there is nothing to judge after an RD frame).
+cheaper search (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`) and
+``narrow_checks`` is on, a doubt or a stray box of a NORMAL frame is checked with it,
+centred where the FD searched: the place is about known, and the check costs less than a
+full search (and, on a camera that does not wait, fits between two frames where a full
+one does not). On an economy RD frame the FD searches too, and whether its box agreed
+with the RD's sets how long the next FD run may be (only after an FD run: there is
+nothing to judge after an RD frame).
 
 Where the loop tracks one of several targets, its :class:`Peers` say whether a target
 stepping before it runs the RD on the frame; where one does and the budget schedule's
@@ -93,7 +94,7 @@ class DetectionStage:
                 if stray:
                     return Detected(Choice.FD, det, decision.reason)
                 return Detected(Choice.FD, Detection(last, det.score, det.confidence), decision.reason, held=True)
-            narrow = None if lost else rd.narrow_region
+            narrow = rd.narrow_region if sw.narrow_checks and not lost else None
             det = self._rd_in_place(rd, frame, index, prediction, narrow)
             return Detected(Choice.RD, det, "drift" if stray else "fallback", narrow=narrow is not None)
         self._announce(True)
