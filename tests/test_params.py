@@ -5,6 +5,7 @@ from dataclasses import fields, replace
 
 import pytest
 
+from hclt_cli.device.estimate import NCNN_BAND
 from hclt_cli.errors import ConfigError
 from hclt_cli.params import (
     HCLTParams,
@@ -71,6 +72,19 @@ def test_builtin_profiles_load_and_differ():
     assert {"pc", "rk3588"} <= set(builtin_profiles())
     pc, rk = load_profile("pc").params(), load_profile("rk3588").params()
     assert pc.runtime.rd != rk.runtime.rd
+
+
+def test_the_board_s_cpu_costs_are_the_pc_s_times_the_a76_factor():
+    """The rk3588 profile estimates its CPU costs from the pc profile's (the FD, the loop's
+    own work, decoding) times the middle of the A76 slowdown band; when the pc profile's
+    change, the board's must follow, or its modelled schedule charges a loop that no
+    longer exists."""
+    board = load_profile("rk3588")
+    pc, rk = load_profile("pc").costs, board.costs
+    band = NCNN_BAND["A76"]
+    factor = (band.low + band.high) / 2
+    for name in (board.params().runtime.fd, "loop", "decode_per_megapixel"):
+        assert rk[name] == pytest.approx(pc[name] * factor, rel=0.02), name
 
 
 def test_user_profile_file(tmp_path):
