@@ -258,7 +258,8 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
                           mcap=folder / "track.mcap" if mcap and folder is not None else None,
                           live=parse_address(live) if live is not None else None, report=folder is not None)
     plan = RunPlan(str(source), run_params, builder, profile.name, starts,
-                   explicit=frozenset(overrides) | frozenset(profile.overrides), tracker=name, several=several,
+                   explicit=frozenset(overrides) | frozenset(profile.overrides), chosen=frozenset(overrides),
+                   tracker=name, several=several,
                    outputs=outputs, realtime=realtime, limit=max_frames - 1 if max_frames is not None else None,
                    limit_text=f"max_frames {max_frames}")
     plan.refuse_collisions([("the device profile", profile.path)] if profile.path else [])

@@ -148,6 +148,7 @@ class HysteresisParams(ParamGroup):
 
 SCHEDULES = ("speed", "economy", "budget")
 CLOCKS = ("auto", "modelled", "measured")
+NARROW_CHECKS = ("auto", "on", "off")
 
 
 @dataclass(frozen=True)
@@ -223,15 +224,18 @@ class SwitchingParams(ParamGroup):
     where the target is easy, the RD's own where it is not. The speed rule still bounds
     both: the RD never runs more often than ``f_target`` allows, except where the gate
     or a doubt asks for it."""
-    narrow_checks: bool = False
-    """Check an FD's doubt (or a stray box) of a NORMAL frame with the RD's narrower search
-    (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`, LightFC's fp32
-    graphs), centred where the FD searched: about 0.6 of a usual call, and on a 60 FPS
-    camera a check that fits between two frames where a full one does not. Off by
-    default: where the target moves farther between frames (the shared sequences at every
-    second frame) the narrower region missed targets that jumped out of it, and a chain of
-    such misses lost them, where the usual search kept them. On for a camera fast enough
-    that the target moves little between two frames."""
+    narrow_checks: str = "auto"
+    """Whether an FD's doubt (or a stray box) of a NORMAL frame is checked with the RD's
+    narrower search (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`,
+    LightFC's fp32 graphs), centred where the FD searched: about 0.6 of a usual call.
+    ``auto``: where a usual RD step takes longer than the frame interval ``1/f_target``
+    and a narrower one does not (a camera faster than the RD: every usual call misses the
+    next frame, the narrower one none, and the target moves little between two frames);
+    ``on``: always; ``off``: never. Where the target moves farther between the frames
+    taken (the shared sequences at every second frame) the narrower region missed
+    targets that jumped out of it, and a chain of such misses lost them where the usual
+    search kept them, so ``auto`` keeps the usual search where the RD keeps up, and where
+    even the narrower call misses frames."""
     agree_iou: float = bounded(0.8, low=0.0, high=1.0, low_open=True)
     """Economy: on each RD frame the FD also searches (it costs little next to the RD), and
     it *agrees* when its box overlaps the RD's by at least this IoU. Each agreement lets
@@ -261,6 +265,8 @@ class SwitchingParams(ParamGroup):
             raise ConfigError(f"schedule {self.schedule!r} is not one of {', '.join(SCHEDULES)}")
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock {self.clock!r} is not one of {', '.join(CLOCKS)}")
+        if self.narrow_checks not in NARROW_CHECKS:
+            raise ConfigError(f"narrow_checks {self.narrow_checks!r} is not one of {', '.join(NARROW_CHECKS)}")
         if self.tau_low > self.tau_high:
             raise ConfigError(f"tau_low ({self.tau_low:g}) must not exceed tau_high ({self.tau_high:g})")
         if self.schedule == "budget" and self.rd_budget == 0 and self.mode == "hybrid" and self.rd_share == 0:
@@ -722,6 +728,23 @@ def search_inline(overrides: Mapping[str, Any], given: Iterable[str] = ()) -> di
     if {"worker", "recovery.worker"} & {*overrides, *given}:
         return dict(overrides)
     return {**overrides, "recovery.worker": "inline"}
+
+
+MAX_FRAME_RATE = 1000.0
+"""The highest source rate taken as a camera's: a stream that reports more (or none) says
+nothing about how fast its frames come."""
+
+
+def at_frame_rate(overrides: Mapping[str, Any], fps: float | None, given: Iterable[str] = ()) -> dict[str, Any]:
+    """``overrides`` with the hybrid's target rate (``switching.f_target``) set to ``fps``,
+    the rate the frames arrive at, unless they or the names in ``given`` (what the user
+    set) set it, or the rate is unknown. A camera's rate is the rate the tracker must keep
+    up with: it decides, among other things, whether a usual RD call misses the next
+    frame (``switching.narrow_checks``)."""
+    known = fps is not None and math.isfinite(fps) and 0.0 < fps <= MAX_FRAME_RATE
+    if not known or {"f_target", "switching.f_target"} & {*overrides, *given}:
+        return dict(overrides)
+    return {**overrides, "switching.f_target": f"{fps:g}"}
 
 
 def parse_assignments(items: tuple[str, ...] | list[str]) -> dict[str, str]:

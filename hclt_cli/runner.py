@@ -51,7 +51,7 @@ from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.loop.multi import MultiTargetLoop
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
-from hclt_cli.params import HCLTParams, search_inline
+from hclt_cli.params import HCLTParams, at_frame_rate, search_inline
 from hclt_cli.pipeline import track_frames
 from hclt_cli.run_stats import RunStats
 from hclt_cli.runtime.config import RuntimeConfig
@@ -109,6 +109,9 @@ class RunPlan:
     """The targets' boxes on the first frame (none when :meth:`RunHooks.choose` gives them)."""
     explicit: frozenset[str] = frozenset()
     """The parameters the profile or the user set, which live input leaves alone."""
+    chosen: frozenset[str] = frozenset()
+    """Of :attr:`explicit`, those the user set: live input replaces the profile's target
+    rate by the source's, never the user's."""
     tracker: str | None = None
     """A tracker's command-line name: None or ``hclt:...`` runs the hybrid on
     :attr:`params` (named so, if given), anything else that plain tracker."""
@@ -277,7 +280,8 @@ class Run:
             src = self.source = stack.enter_context(
                 open_source(plan.source, params=plan.params.sampler, clock=SYSTEM_CLOCK))
             live = src.live or plan.realtime
-            self.params = live_params(plan.params, plan.explicit) if live else file_params(plan.params, plan.explicit)
+            self.params = (live_params(plan.params, plan.explicit, plan.chosen, src.fps) if live
+                           else file_params(plan.params, plan.explicit))
             note = None
             if plan.runtime is not None:
                 self.runtime = plan.runtime
@@ -447,16 +451,20 @@ class PlainStepper:
         """The tracker is closed with the run's other parts."""
 
 
-def live_params(params: HCLTParams, explicit: frozenset[str]) -> HCLTParams:
-    """``params`` for live input (or a real-time replay).
+def live_params(params: HCLTParams, explicit: frozenset[str], chosen: frozenset[str] = frozenset(),
+                fps: float | None = None) -> HCLTParams:
+    """``params`` for live input (or a real-time replay) at ``fps`` frames per second
+    (None or 0: the source does not say).
 
     Camera-motion compensation goes on unless the profile or the user set it
     (``explicit``): a live camera moves, a dataset's frames carry no camera motion the
     paper compensates. The ``auto`` scheduling clock becomes the measured one: live, the
     tracker must keep up with the frames it really gets; a file tracked as fast as
     possible schedules on the modelled clock, so that it gives the same boxes on every
-    machine load.
+    machine load. The target rate becomes the source's, unless the user set it
+    (``chosen``): it is the rate the tracker must keep up with.
     """
+    params = params.with_values(at_frame_rate({}, fps, given=chosen))
     if not explicit & {"camera_motion", "observer.camera_motion"}:
         params = params.with_values({"observer.camera_motion": True})
     if params.switching.clock == "auto":

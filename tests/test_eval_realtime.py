@@ -65,6 +65,8 @@ def test_a_realtime_evaluation_on_a_busy_machine_writes_the_same_files(small_roo
     folder = idle / "realtime" / "240fps-grace0-pc" / "otb" / "hclt_vittrack"
     reports = [load_strict(d / "realtime" / "240fps-grace0-pc" / "otb" / "report.json") for d in (idle, busy)]
     assert reports[0]["realtime"] == reports[1]["realtime"]
+    # the hybrid aims at the camera's rate: a usual ViTTrack step (4.2 ms) is late at 240 FPS
+    assert reports[0]["hybrid_params"]["hclt:vittrack"]["switching"]["f_target"] == 240.0
     for seq in ("Crossing", "uav123_wakeboard7"):
         timeline = _timeline(folder / f"{seq}_realtime.csv")
         taken = [int(row[0]) for row in timeline if row[2] == "0"]
@@ -98,6 +100,22 @@ def test_a_tracker_in_time_scores_what_it_scores_without_realtime(small_root, tm
         assert report["realtime"]["trackers"][name]["frames_missed"] == 0
         assert report["trackers"][name]["sequence_mean"] == before["trackers"][name]["sequence_mean"]
     assert report["realtime"]["setting"] == {"fps": 30.0, "grace": 0}
+
+
+def test_the_user_s_target_rate_wins_over_the_camera_s(small_root, tmp_path, model_dir):
+    """``--realtime FPS`` sets the hybrids' ``f_target`` to the camera's rate, but a rate
+    the user gives stays, for every hybrid (``--param``) or one (its brackets)."""
+    results = tmp_path / "results"
+    _eval(small_root, results, model_dir, "hclt:vittrack,hclt:vittrack[f_target=50]", "--realtime", "60",
+          "--sequences", "Crossing", "--param", "switching.rd_budget=0.3")
+    report = load_strict(results / "realtime" / "60fps-grace0-pc" / "otb" / "report.json")
+    rates = {name: p["switching"]["f_target"] for name, p in report["hybrid_params"].items()}
+    assert rates == {"hclt:vittrack": 60.0, "hclt:vittrack[f_target=50]": 50.0}
+    given = tmp_path / "given"
+    _eval(small_root, given, model_dir, "hclt:vittrack", "--realtime", "60", "--sequences", "Crossing",
+          "--param", "f_target=45")
+    report = load_strict(given / "realtime" / "60fps-grace0-pc" / "otb" / "report.json")
+    assert report["hybrid_params"]["hclt:vittrack"]["switching"]["f_target"] == 45.0
 
 
 def test_a_board_s_calibration_changes_what_a_slow_tracker_misses(small_root, tmp_path, model_dir, capsys):

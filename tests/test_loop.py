@@ -10,6 +10,7 @@ from hclt_cli.detectors.base import Detection
 from hclt_cli.errors import ConfigError
 from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import RDBudget
+from hclt_cli.loop.clock import ModelledClock
 from hclt_cli.loop.record import COLUMNS, FrameRecord
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams
@@ -151,14 +152,23 @@ class Narrowing(Aimed):
         return super().detect(frame, center, size, search_scale=search_scale, elapsed=elapsed)
 
 
-@pytest.mark.parametrize(("region", "checks"), [(0.75, True), (0.75, False), (None, True)])
-def test_a_doubt_is_checked_by_the_rds_narrow_search_where_the_fd_searched(region, checks):
-    """The FD doubts itself on its fifth call: with ``narrow_checks`` on, an RD with a
-    narrow search checks it there, centred where the FD searched, and the record counts
-    the call as narrow; an RD without one, or with the checks off (the default), searches
-    its usual region at the last box."""
+@pytest.mark.parametrize(("region", "checks", "rd_ms", "narrow"), [
+    (0.75, "on", 10.0, True),
+    (0.75, "off", 50.0, False),
+    (0.75, "auto", 50.0, True),  # a usual RD step (50.5 ms) misses the next frame at 30 FPS
+    (0.75, "auto", 10.0, False),  # one (10.5 ms) that keeps up
+    (None, "on", 50.0, False),
+])
+def test_a_doubt_is_checked_by_the_rds_narrow_search_where_the_fd_searched(region, checks, rd_ms, narrow):
+    """The FD doubts itself on its fifth call: where ``narrow_checks`` asks for it (``on``,
+    or ``auto`` with a usual RD step longer than the frame interval), an RD with a narrow
+    search checks it there, centred where the FD searched, and the record counts the call
+    as narrow; an RD without one, or with the checks off or not needed, searches its usual
+    region at the last box."""
     rd, fd = Narrowing(region), Doubting(doubt=5)
-    t = _tracker(rd, fd, use_feedforward="off", schedule="budget", rd_budget=1.0, narrow_checks=checks)
+    params = HCLTParams().with_values({"use_feedforward": "off", "schedule": "budget", "rd_budget": 1.0,
+                                       "narrow_checks": checks, "f_target": 30.0})
+    t = HCLTracker(rd, fd, params, clock=ModelledClock(rd_ms=rd_ms, fd_ms=1.0, loop_ms=0.5))
     t.init(_frame(), Box(100, 100, 20, 20))
     fd.calls = 0  # the start-up's timing calls do not count
     for _ in range(12):
@@ -168,7 +178,6 @@ def test_a_doubt_is_checked_by_the_rds_narrow_search_where_the_fd_searched(regio
             break
     assert rec.switch_reason == "fallback" and rec.detector == "RD"
     assert rec.pred_cx > last.cx + 1.0  # the observer has learnt the motion: the FD searched ahead
-    narrow = region is not None and checks
     assert rd.scales[-1] == (region if narrow else 1.0)
     where = fd.centers[-1] if narrow else last.center
     assert rd.centers[-1] == pytest.approx(where)

@@ -11,12 +11,14 @@ from hclt_cli.params import (
     HCLTParams,
     QualityParams,
     SwitchingParams,
+    at_frame_rate,
     builtin_profiles,
     describe,
     load_profile,
     param_values,
     parse_assignments,
 )
+from hclt_cli.runner import live_params
 
 
 def test_names_are_unique_across_groups():
@@ -61,6 +63,7 @@ def test_overrides_by_short_and_dotted_name():
         {"mode": "fast"},
         {"rd_share": "1.5"},
         {"quality.tau_low": "0.3"},
+        {"narrow_checks": "true"},  # one of auto, on, off
     ],
 )
 def test_bad_overrides_are_config_errors(bad):
@@ -85,6 +88,20 @@ def test_the_board_s_cpu_costs_are_the_pc_s_times_the_a76_factor():
     factor = (band.low + band.high) / 2
     for name in (board.params().runtime.fd, "loop", "decode_per_megapixel"):
         assert rk[name] == pytest.approx(pc[name] * factor, rel=0.02), name
+
+
+def test_live_input_aims_at_the_source_s_rate_unless_the_user_set_one():
+    """A camera's rate replaces the profile's target rate (the profile's ``f_target`` is
+    among the names it set); a rate the user set, or a source that does not say its rate,
+    leaves it."""
+    profile = load_profile("pc")
+    params, explicit = profile.params(), frozenset(profile.overrides)
+    assert "switching.f_target" in explicit
+    assert live_params(params, explicit, frozenset(), 60.0).switching.f_target == 60.0
+    assert live_params(params, explicit, frozenset({"f_target"}), 60.0).switching.f_target == 30.0
+    assert live_params(params, explicit, frozenset(), None).switching.f_target == 30.0
+    assert at_frame_rate({"beta": "0.7"}, 25.0) == {"beta": "0.7", "switching.f_target": "25"}
+    assert at_frame_rate({}, 1e6) == {} and at_frame_rate({}, 0.0) == {}  # no rate a camera has
 
 
 def test_user_profile_file(tmp_path):

@@ -241,7 +241,7 @@ def test_lightfc_s_narrow_checks_find_the_reappeared_target_without_the_sweep(mo
     search where the FD did, and the loop's own search finds the target back on the frame
     it reappears."""
     frames, truth = hidden_target_clip()
-    params = load_profile("pc").params({"use_recovery": "off", "narrow_checks": True})
+    params = load_profile("pc").params({"use_recovery": "off", "narrow_checks": "on"})
     tracker = TrackerBuilder(model_dir).hybrid(params, params.runtime.config())
     tracker.init(frames[0], truth[0])
     records = [tracker.step(frames[k]) for k in range(1, FRAMES)]

@@ -38,6 +38,28 @@ def test_time_ema():
     assert sw.t_rd == pytest.approx(0.011)
 
 
+def test_the_narrower_check_pays_where_the_usual_one_misses_a_frame_and_it_does_not():
+    """At 60 FPS (16.7 ms) a usual 18 ms RD step misses the next frame; a narrower one,
+    estimated from the crop's area (0.75² of the RD's share of the step) until one is
+    timed, does not. A timed narrower step replaces the estimate and leaves ``t_RD``
+    alone; at 120 FPS (8.3 ms) it misses frames too, and at 30 FPS the usual one fits."""
+    sw = Switch(SwitchingParams(f_target=60.0))
+    assert not sw.narrow_pays(0.75)  # nothing timed yet
+    sw.observe(0, 0.002)
+    sw.observe(1, 0.018)  # estimate: 2 + 16 · 0.5625 = 11 ms
+    assert sw.narrow_pays(0.75) and not sw.narrow_pays(0.99)
+    sw.observe(1, 0.016, narrow_calls=1)
+    assert sw.t_rd == pytest.approx(0.018) and sw.t_narrow == pytest.approx(0.016)
+    assert sw.narrow_pays(0.75)  # 16 ms fits in 16.7
+    fast = Switch(SwitchingParams(f_target=120.0))
+    fast.observe(0, 0.002)
+    fast.observe(1, 0.018)
+    assert not fast.narrow_pays(0.75)  # 11 ms misses frames at 8.3 ms too
+    slow = Switch(SwitchingParams(f_target=30.0))
+    slow.observe(1, 0.018)
+    assert not slow.narrow_pays(0.75)  # 18 ms fits in 33 ms
+
+
 def test_quality_gate_hysteresis():
     sw = Switch(SwitchingParams(f_target=50.0, tau_low=0.4, tau_high=0.65, schedule="speed"))
     sw.observe(1, 0.050)

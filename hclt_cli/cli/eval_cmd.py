@@ -41,7 +41,7 @@ from hclt_cli.eval.report_slot import report_slot
 from hclt_cli.eval.results import safe_name
 from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
 from hclt_cli.eval.step_costs import step_costs
-from hclt_cli.params import load_profile, parse_assignments, search_inline
+from hclt_cli.params import at_frame_rate, load_profile, parse_assignments, search_inline
 from hclt_cli.sparse import is_sparse, parse_sparse_name
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder, split_tracker_list, tracker_names
 
@@ -123,6 +123,8 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         root, model_dir = root.resolve(), model_dir.resolve() if model_dir else None
     profile = load_profile(device)
     overrides = search_inline(parse_assignments(params))  # an evaluation must be reproducible
+    if setting is not None:  # the hybrids aim at the camera's rate, unless told another
+        overrides = at_frame_rate(overrides, setting.fps)
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()), calibration)
     runtime, note = runtime_for_here(profile.params(overrides))
     if note:

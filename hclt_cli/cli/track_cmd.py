@@ -119,7 +119,7 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
     out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
     plan = RunPlan(source, profile.params(overrides), TrackerBuilder(model_dir, device,
                    calibration=calibration), profile.name, boxes,
-                   explicit=frozenset(overrides) | frozenset(profile.overrides),
+                   explicit=frozenset(overrides) | frozenset(profile.overrides), chosen=frozenset(overrides),
                    outputs=Outputs(out, video=not no_video, mcap=None if no_mcap else mcap_path or out / "track.mcap",
                                    images=images, threads=not inline_io, video_codec=video_codec, live=live,
                                    report=True),

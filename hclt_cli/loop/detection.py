@@ -11,12 +11,15 @@ observer coasts. Followed, a doubtful FD box on a frame the RD did not check was
 budgeted runs lost their targets: the FD settles on the background, confident again a
 frame later, and the next RD search starts from there. Where the RD has a narrower,
 cheaper search (:attr:`~hclt_cli.detectors.base.ReliableDetector.narrow_region`) and
-``narrow_checks`` is on, a doubt or a stray box of a NORMAL frame is checked with it,
+``narrow_checks`` asks for it, a doubt or a stray box of a NORMAL frame is checked with it,
 centred where the FD searched: the place is about known, and the check costs less than a
 full search (and, on a camera that does not wait, fits between two frames where a full
-one does not). On an economy RD frame the FD searches too, and whether its box agreed
-with the RD's sets how long the next FD run may be (only after an FD run: there is
-nothing to judge after an RD frame).
+one does not). By default (``auto``) they run only where a usual RD step takes longer
+than the frame interval at ``f_target`` and a narrower one does not: where the RD keeps
+up, or where even the narrower call misses frames, the target may move farther between
+two frames taken than the narrower region reaches. On an economy RD frame the
+FD searches too, and whether its box agreed with the RD's sets how long the next FD run
+may be (only after an FD run: there is nothing to judge after an RD frame).
 
 Where the loop tracks one of several targets, its :class:`Peers` say whether a target
 stepping before it runs the RD on the frame; where one does and the budget schedule's
@@ -94,7 +97,7 @@ class DetectionStage:
                 if stray:
                     return Detected(Choice.FD, det, decision.reason)
                 return Detected(Choice.FD, Detection(last, det.score, det.confidence), decision.reason, held=True)
-            narrow = rd.narrow_region if sw.narrow_checks and not lost else None
+            narrow = None if lost else self._narrow(rd, sw.narrow_checks)
             det = self._rd_in_place(rd, frame, index, prediction, narrow)
             return Detected(Choice.RD, det, "drift" if stray else "fallback", narrow=narrow is not None)
         self._announce(True)
@@ -119,6 +122,16 @@ class DetectionStage:
         det = rd.detect(frame, center, prediction.size, search_scale=scale, elapsed=self._rd_elapsed(index))
         self.switch.vouch(det.confidence)
         return det
+
+    def _narrow(self, rd: ReliableDetector, checks: str) -> float | None:
+        """The search scale of the RD's check of an FD's doubt: its narrower region where
+        it has one and ``checks`` asks for it (``auto``: where a usual RD step misses the
+        next frame at ``f_target`` and a narrower one does not), else None (the usual
+        search)."""
+        region = rd.narrow_region
+        if region is None or checks == "off":
+            return None
+        return region if checks == "on" or self.switch.narrow_pays(region) else None
 
     def _early(self, lost: bool) -> bool:
         """Whether the schedule's next re-anchoring is taken on this frame, after an FD

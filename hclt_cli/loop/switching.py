@@ -106,6 +106,8 @@ class Switch:
         """Grants the RD frames this switch wants (shared with the rest of the loop)."""
         self.t_rd: float | None = None
         self.t_fd: float | None = None
+        self.t_narrow: float | None = None
+        """Step time with one RD call over the RD's narrower region (EMA; None until one ran)."""
         self.gated = False
         self.since_rd = 0
         self._share_credit = 0.0
@@ -148,17 +150,39 @@ class Switch:
         else:
             self.economy_interval = max(1, self.economy_interval // 2)
 
-    def observe(self, rd_calls: int, seconds: float) -> None:
+    def observe(self, rd_calls: int, seconds: float, narrow_calls: int = 0) -> None:
         """Fold one step's time into ``t_RD`` or ``t_FD`` (EMA): a step without an RD
         call is an FD frame; one with ``k`` calls counts as an RD frame of one call, its
-        time beyond ``t_FD`` divided by ``k``."""
+        time beyond ``t_FD`` divided by ``k``. A step with a call over the RD's narrower
+        region folds into ``t_narrow`` instead: ``t_RD`` is what a usual call's step takes,
+        and the two decide whether the narrower call is worth it (:meth:`narrow_pays`)."""
         a = self.params.time_ema
         if rd_calls == 0:
             self.t_fd = seconds if self.t_fd is None else a * self.t_fd + (1 - a) * seconds
             return
+        if narrow_calls:
+            self.t_narrow = seconds if self.t_narrow is None else a * self.t_narrow + (1 - a) * seconds
+            return
         if rd_calls > 1 and self.t_fd is not None:
             seconds = self.t_fd + (seconds - self.t_fd) / rd_calls
         self.t_rd = seconds if self.t_rd is None else a * self.t_rd + (1 - a) * seconds
+
+    def narrow_pays(self, region: float) -> bool:
+        """Whether a check over the RD's narrower ``region`` (a share of the usual search's
+        side) is the one to make: a step with a usual RD call takes longer than the frame
+        interval ``1/f_target`` (on a camera at that rate it misses the next frame) and one
+        with the narrower call would not. Where both miss frames, the target moves as far
+        between the frames taken as on a camera at a fraction of the rate, which is where
+        the narrower region loses targets that the usual one keeps. Until a narrower call
+        has been timed its step is estimated from the usual one's, the RD's share scaling
+        with the crop's area."""
+        tau = 1.0 / self.params.f_target
+        if self.t_rd is None or self.t_rd <= tau:
+            return False
+        if self.t_narrow is not None:
+            return self.t_narrow <= tau
+        base = self.t_fd if self.t_fd is not None and self.t_fd < self.t_rd else 0.0
+        return base + (self.t_rd - base) * region**2 <= tau
 
     def interval(self) -> int:
         if self.t_rd is None or self.t_fd is None:

@@ -179,7 +179,8 @@ class HCLTracker:
             self.cadence.reported(swept.box)
         calls = Calls.take(self.budget, self.fd_training.take_calls(), int(detected.narrow))
         step_s = timer.elapsed_s()
-        self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s, calls.narrow))
+        self.switch.observe(calls.rd_total, self.clock.step_seconds(calls.rd_total, calls.fd, step_s, calls.narrow),
+                            calls.narrow)
         return self.input.record(assemble(
             index, timestamp, decision=decision, prediction=prediction, detected=detected, correction=correction,
             scored=scored, settled=settled, swept=swept, calls=calls, posterior=self.observer.posterior,
