@@ -43,7 +43,7 @@ from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import HCLTParams, ParamsLike, load_profile, param_values
 from hclt_cli.runner import Outputs, Run, RunPlan
-from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder
+from hclt_cli.trackers import HYBRID_PREFIX, Tracker, TrackerBuilder, parse_hybrid_name
 from hclt_cli.tracking import TrackResult
 
 BoxLike = Box | Sequence[float]
@@ -251,6 +251,7 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
     builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(overrides.items()))
     hybrid = name.startswith(HYBRID_PREFIX)
     run_params = builder.hybrid_params(name) if hybrid else profile.params(overrides)
+    chosen = frozenset(overrides) | frozenset(parse_hybrid_name(name)[1] if hybrid else ())  # the name's brackets too
     outputs = None
     if out is not None or live is not None:
         folder = Path(out) if out is not None else None
@@ -258,8 +259,7 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
                           mcap=folder / "track.mcap" if mcap and folder is not None else None,
                           live=parse_address(live) if live is not None else None, report=folder is not None)
     plan = RunPlan(str(source), run_params, builder, profile.name, starts,
-                   explicit=frozenset(overrides) | frozenset(profile.overrides), chosen=frozenset(overrides),
-                   tracker=name, several=several,
+                   explicit=chosen | frozenset(profile.overrides), chosen=chosen, tracker=name, several=several,
                    outputs=outputs, realtime=realtime, limit=max_frames - 1 if max_frames is not None else None,
                    limit_text=f"max_frames {max_frames}")
     plan.refuse_collisions([("the device profile", profile.path)] if profile.path else [])

@@ -330,3 +330,20 @@ def test_track_targets_writes_what_hclt_track_writes_for_several_targets(tmp_pat
                                            max_frames=3, video=False))) == 3
     with (tmp_path / "one" / "track.csv").open(newline="") as f:
         assert [row["target"] for row in csv.DictReader(f)] == ["1"] * 3
+
+
+def test_a_hybrid_s_bracketed_values_are_the_user_s_for_live_input(tmp_path):
+    """Live input sets the target rate to the source's and camera motion on, unless the
+    user set them: with the library, in the call's ``params`` or in the tracker's name."""
+    from hclt_cli.api import _plan
+    from hclt_cli.runner import live_params
+
+    plan = _plan(tmp_path / "clip.mp4", [], "hclt:lightfc[f_target=50,camera_motion=off]", device="pc",
+                 params={"beta": 0.7}, model_dir=None, out=None, video=False, mcap=False, live=None,
+                 realtime=False, max_frames=None, several=False)
+    live = live_params(plan.params, plan.explicit, plan.chosen, 60.0)
+    assert live.switching.f_target == 50.0 and not live.observer.camera_motion and live.quality.beta == 0.7
+    plain = _plan(tmp_path / "clip.mp4", [], "hclt:lightfc", device="pc", params=None, model_dir=None, out=None,
+                  video=False, mcap=False, live=None, realtime=False, max_frames=None, several=False)
+    live = live_params(plain.params, plain.explicit, plain.chosen, 60.0)
+    assert live.switching.f_target == 60.0 and live.observer.camera_motion
