@@ -102,7 +102,7 @@ def test_a_tracker_in_time_scores_what_it_scores_without_realtime(small_root, tm
     assert report["realtime"]["setting"] == {"fps": 30.0, "grace": 0}
 
 
-def test_the_user_s_target_rate_wins_over_the_camera_s(small_root, tmp_path, model_dir):
+def test_the_user_s_target_rate_wins_over_the_camera_s(small_root, tmp_path, model_dir, capsys):
     """``--realtime FPS`` sets the hybrids' ``f_target`` to the camera's rate, but a rate
     the user gives stays, for every hybrid (``--param``) or one (its brackets)."""
     results = tmp_path / "results"
@@ -111,6 +111,7 @@ def test_the_user_s_target_rate_wins_over_the_camera_s(small_root, tmp_path, mod
     report = load_strict(results / "realtime" / "60fps-grace0-pc" / "otb" / "report.json")
     rates = {name: p["switching"]["f_target"] for name, p in report["hybrid_params"].items()}
     assert rates == {"hclt:vittrack": 60.0, "hclt:vittrack[f_target=50]": 50.0}
+    assert "the hybrids aim at the camera's 60 FPS" in capsys.readouterr().out
     given = tmp_path / "given"
     _eval(small_root, given, model_dir, "hclt:vittrack", "--realtime", "60", "--sequences", "Crossing",
           "--param", "f_target=45")

@@ -124,7 +124,11 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     profile = load_profile(device)
     overrides = search_inline(parse_assignments(params))  # an evaluation must be reproducible
     if setting is not None:  # the hybrids aim at the camera's rate, unless told another
-        overrides = at_frame_rate(overrides, setting.fps)
+        aimed = at_frame_rate(overrides, setting.fps)
+        if aimed != overrides and any(n.startswith(HYBRID_PREFIX) for n in names):
+            console.print(f"[yellow]note:[/] the hybrids aim at the camera's {setting.fps:g} FPS "
+                          f"(switching.f_target={setting.fps:g}; --param f_target=N for another)")
+        overrides = aimed
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()), calibration)
     runtime, note = runtime_for_here(profile.params(overrides))
     if note:
