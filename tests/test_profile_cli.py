@@ -17,6 +17,7 @@ from strict_json import load_strict
 
 from hclt_cli.cli import main, profile_cmd
 from hclt_cli.cli.profile_view import ProfileResult
+from hclt_cli.detectors.base import Detection
 from hclt_cli.device.calibration import Calibration, save_calibration
 from hclt_cli.device.mode import ModeDecision
 from hclt_cli.device.probe import CpuCluster, CpuFreqPolicy, DevfreqDevice, DeviceInfo, ThermalZone
@@ -27,9 +28,11 @@ from hclt_cli.device.profiling import (
     StepTimes,
     Timed,
     a76_cpus,
+    detector_costs,
     stage_samples,
 )
 from hclt_cli.device.report import StageSamples, assemble_report
+from hclt_cli.geometry import Box
 from hclt_cli.io.fps_report import RecordSummary
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.params import load_profile
@@ -224,6 +227,26 @@ def test_timed_forwards_everything_and_times_only_its_methods():
     assert part.rate == 0.7
     (call,) = timed.take()
     assert call.method == "detect" and call.seconds >= 0 and timed.take() == []
+
+
+def test_a_calibration_prices_the_rds_narrower_calls_apart():
+    """The RD's calls over its narrower region (``search_scale`` below 1) are timed as
+    such and priced as ``<rd>-narrow``, so that a board's calibration charges them what
+    they cost there and its usual calls are not made to look cheaper."""
+
+    class Part:
+        def detect(self, frame, center, size, *, search_scale=1.0):
+            return Detection(Box(0, 0, 1, 1), 1.0, 1.0)
+
+    timed = Timed(Part(), ("detect",))
+    timed.detect(None, (0, 0), (1, 1))
+    timed.detect(None, (0, 0), (1, 1), search_scale=0.75)
+    assert [c.narrow for c in timed.take()] == [False, True]
+    steps = [StepTimes(FrameRecord(i, t_step_ms=ms + 1.0), [Call("detect", ms / 1000.0, narrow=narrow)],
+                       [Call("detect", 0.0005)], [], [])
+             for i, (ms, narrow) in enumerate([(17.0, False), (10.0, True), (18.0, False), (11.0, True)], 1)]
+    costs = detector_costs(steps, "lightfc", "kcf")
+    assert costs == pytest.approx({"lightfc": 17.5, "lightfc-narrow": 10.5, "kcf": 0.5, "loop": 0.5})
 
 
 def test_each_second_of_a_step_lands_in_one_stage():

@@ -41,7 +41,7 @@ from hclt_cli.errors import ConfigError, HcltError, ModelError
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.modelstore import ModelStore
-from hclt_cli.params import HCLTParams
+from hclt_cli.params import NARROW_SUFFIX, HCLTParams
 from hclt_cli.run_stats import RunStats
 from hclt_cli.runtime.backends import rknn_path
 from hclt_cli.runtime.rknn import RknnSession
@@ -109,6 +109,9 @@ class Call:
     method: str
     seconds: float
     extras: dict[str, float] = field(default_factory=dict)
+    narrow: bool = False
+    """A detection over the RD's narrower region (``search_scale`` below 1), which costs
+    less than a usual one and is priced apart (``<rd>-narrow``)."""
 
 
 class Timed:
@@ -130,7 +133,7 @@ class Timed:
             result = attr(*args, **kwargs)
             seconds = time.perf_counter() - t0
             extras = result.extras if isinstance(result, Detection) else {}
-            self._calls.append(Call(name, seconds, extras))
+            self._calls.append(Call(name, seconds, extras, kwargs.get("search_scale", 1.0) < 1.0))
             return result
 
         return timed
@@ -279,12 +282,14 @@ def _total(calls: Iterable[Call]) -> float:
 
 
 def detector_costs(steps: Sequence[StepTimes], rd: str, fd: str) -> dict[str, float]:
-    """Median milliseconds per call of the RD's and the FD's ``detect``, and per step of
-    everything else (``loop``), over a run's steps: the costs a calibration file gives the
-    modelled scheduling clock (:mod:`hclt_cli.loop.clock`). Detectors that never ran are
-    left out."""
+    """Median milliseconds per call of the RD's and the FD's ``detect`` (the RD's calls
+    over its narrower region apart, as ``<rd>-narrow``), and per step of everything else
+    (``loop``), over a run's steps: the costs a calibration file gives the modelled
+    scheduling clock (:mod:`hclt_cli.loop.clock`). Detectors that never ran are left out."""
     costs: dict[str, float] = {}
-    for name, calls in ((rd, [c.seconds for s in steps for c in s.rd if c.method == "detect"]),
+    rd_calls = [c for s in steps for c in s.rd if c.method == "detect"]
+    for name, calls in ((rd, [c.seconds for c in rd_calls if not c.narrow]),
+                        (rd + NARROW_SUFFIX, [c.seconds for c in rd_calls if c.narrow]),
                         (fd, [c.seconds for s in steps for c in s.fd if c.method == "detect"])):
         if calls:
             costs[name] = float(np.median(calls)) * 1000.0
