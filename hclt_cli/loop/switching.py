@@ -171,11 +171,11 @@ class Switch:
         """Whether a check over the RD's narrower ``region`` (a share of the usual search's
         side) is the one to make: a step with a usual RD call takes longer than the frame
         interval ``1/f_target`` (on a camera at that rate it misses the next frame) and one
-        with the narrower call would not. Where both miss frames, the target moves as far
-        between the frames taken as on a camera at a fraction of the rate, which is where
-        the narrower region loses targets that the usual one keeps. Until a narrower call
-        has been timed its step is estimated from the usual one's, the RD's share scaling
-        with the crop's area."""
+        with the narrower call would not. Where both miss frames, the target moves more
+        than a frame's worth between the frames taken, the regime in which the narrower
+        region lost targets that the usual one kept. Until a narrower call has been timed
+        its step is estimated from the usual one's, the RD's share scaling with the crop's
+        area."""
         tau = 1.0 / self.params.f_target
         if self.t_rd is None or self.t_rd <= tau:
             return False
