@@ -6,8 +6,9 @@ sequence's AUC by 0.3 or more on a change nobody would call a change. This scrip
 each RD alone and ``hclt:<rd>`` (the ``pc`` profile with that RD) from the ground-truth
 first box and from four perturbations of it — shifted by half a pixel (right and down,
 left and down) and scaled by 1.01 and 0.99 — on every sequence below the data root, as
-OTB's spatial robustness evaluation (SRE) does with larger perturbations, and prints per
-sequence the mean AUC of each over the five runs, the difference of the means, and each
+OTB's spatial robustness evaluation (SRE) does with larger perturbations (``--boxes 9``
+adds four more: the other two diagonal shifts, ×1.02 and ×0.98), and prints per
+sequence the mean AUC of each over the runs, the difference of the means, and each
 one's range. A per-sequence difference smaller than the RD's own range is a draw, not a
 property of the hybrid. Then every draw in which the hybrid scored :data:`LOST_BY` or more
 below its RD from the same first box: a target the hybrid lost while its RD kept it,
@@ -15,7 +16,7 @@ which is a bug to trace whatever the means say.
 
     python benchmarks/init_jitter.py [--rds vittrack,nanotrack-v2] [--jobs 2] [--json out.json]
         [--sequences MotorRolling,yamaha] [--device rk3588 --param runtime.backend=rknn-sim]
-        [--frame-step 2]
+        [--frame-step 2] [--boxes 9]
 
 ``--frame-step K`` keeps every K-th frame of each sequence from the first, as a camera at
 1/K of the rate would deliver them (UAV123's 10 FPS set is its 30 FPS set so thinned):
@@ -52,8 +53,14 @@ from hclt_cli.io.json_out import write_json
 from hclt_cli.params import load_profile
 from hclt_cli.trackers import TrackerBuilder
 
-JITTERS = ((0.0, 0.0, 1.0), (0.5, 0.5, 1.0), (-0.5, 0.5, 1.0), (0.0, 0.0, 1.01), (0.0, 0.0, 0.99))
-"""(dx, dy, scale) of the first box: the ground truth, then four perturbations."""
+JITTERS = ((0.0, 0.0, 1.0), (0.5, 0.5, 1.0), (-0.5, 0.5, 1.0), (0.0, 0.0, 1.01), (0.0, 0.0, 0.99),
+           (0.5, -0.5, 1.0), (-0.5, -0.5, 1.0), (0.0, 0.0, 1.02), (0.0, 0.0, 0.98))
+"""(dx, dy, scale) of the first box: the ground truth, then perturbations; ``--boxes N``
+runs the first ``N``. The first five are the default set; the four after them (the other
+two diagonal half-pixel shifts, ×1.02 and ×0.98) halve the scatter of a mean when a
+difference near a bar has to be told from a draw."""
+
+DEFAULT_BOXES = 5
 
 LOST_BY = 0.10
 """A draw in which the hybrid scores this much below its RD from the same first box is
@@ -79,9 +86,12 @@ def every(seq: Sequence, step: int) -> Sequence:
     return replace(seq, frames=seq.frames[::step], gt=seq.gt[::step])
 
 
-def run(job: tuple[str, Sequence, str, tuple[tuple[str, str], ...]]) -> tuple[str, str, list[float]]:
-    """AUCs of one tracker on one sequence, one per jitter."""
-    name, seq, device, overrides = job
+Job = tuple[str, Sequence, str, tuple[tuple[str, str], ...], tuple[tuple[float, float, float], ...]]
+
+
+def run(job: Job) -> tuple[str, str, list[float]]:
+    """AUCs of one tracker on one sequence, one per first box."""
+    name, seq, device, overrides, jitters = job
     settings = {"recovery.worker": "inline", **dict(overrides)}
     runtime, _ = runtime_for_here(load_profile(device).params(settings))
     runtime = replace(runtime, intra_op_threads=1, opencv_threads=1)
@@ -89,7 +99,7 @@ def run(job: tuple[str, Sequence, str, tuple[tuple[str, str], ...]]) -> tuple[st
     builder = TrackerBuilder(Path(os.environ["HCLT_MODEL_DIR"]), device, tuple(settings.items()))
     frames = [read_frame(p) for p in seq.frames]
     aucs = []
-    for dx, dy, scale in JITTERS:
+    for dx, dy, scale in jitters:
         tracker = builder.build(name, runtime)
         tracker.init(frames[0], jittered(seq.init_box, dx, dy, scale))
         boxes = [seq.init_box] + [tracker.track(f).box for f in frames[1:]]
@@ -109,9 +119,14 @@ def main() -> None:
     parser.add_argument("--device", default="pc")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     parser.add_argument("--frame-step", type=int, default=1, help="keep every K-th frame of each sequence")
+    parser.add_argument("--boxes", type=int, default=DEFAULT_BOXES,
+                        help=f"first boxes per sequence, 1 to {len(JITTERS)} (the ground truth first)")
     args = parser.parse_args()
     if args.frame_step < 1:
         parser.error(f"--frame-step must be at least 1, got {args.frame_step}")
+    if not 1 <= args.boxes <= len(JITTERS):
+        parser.error(f"--boxes must be 1 to {len(JITTERS)}, got {args.boxes}")
+    jitters = JITTERS[:args.boxes]
     sequences = discover(Path(os.environ["HCLT_DATA_ROOT"]))
     if args.sequences:
         sequences = [s for s in sequences if s.name in args.sequences.split(",")]
@@ -119,11 +134,11 @@ def main() -> None:
     thinned = f", one frame in {args.frame_step}" if args.frame_step > 1 else ""
     overrides = tuple(tuple(p.split("=", 1)) for p in args.param)
     names = [n for rd in args.rds.split(",") for n in (rd, f"hclt:{rd}")]
-    jobs = [(name, seq, args.device, overrides) for name in names for seq in sequences]
+    jobs: list[Job] = [(name, seq, args.device, overrides, jitters) for name in names for seq in sequences]
     results = {}
     with ProcessPoolExecutor(args.jobs) as pool, Progress(*Progress.get_default_columns(), MofNCompleteColumn(),
                                                           TimeElapsedColumn()) as progress:
-        task = progress.add_task(f"{len(JITTERS)} first boxes, tracker × sequence", total=len(jobs))
+        task = progress.add_task(f"{len(jitters)} first boxes, tracker × sequence", total=len(jobs))
         for future in as_completed([pool.submit(run, job) for job in jobs]):
             name, seq_name, aucs = future.result()
             results[(name, seq_name)] = aucs
@@ -131,8 +146,8 @@ def main() -> None:
     console = Console(width=170)
     summary = {}
     for rd in args.rds.split(","):
-        table = Table(title=f"{rd} alone vs hclt:{rd}, AUC over {len(JITTERS)} first boxes"
-                            f" (ground truth, ±0.5 px, ×1.01, ×0.99){thinned}")
+        table = Table(title=f"{rd} alone vs hclt:{rd}, AUC over {len(jitters)} first boxes"
+                            f" ({', '.join(describe(j) for j in jitters)}){thinned}")
         for col in ("sequence", "RD mean", "RD range", "hybrid mean", "hybrid range", "Δ of means", "Δ at GT box"):
             table.add_column(col, justify="left" if col == "sequence" else "right")
         deltas, gt_deltas = [], []
@@ -147,7 +162,7 @@ def main() -> None:
         console.print(table)
         summary[rd] = {seq.name: {"rd": results[(rd, seq.name)], "hybrid": results[(f"hclt:{rd}", seq.name)]}
                        for seq in sequences}
-    lost = lost_draws(summary)
+    lost = lost_draws(summary, jitters)
     table = Table(title=f"Draws where hclt:<rd> scored {LOST_BY:g} or more below its RD from the same first box")
     for col in ("RD", "sequence", "first box", "RD", "hybrid"):
         table.add_column(col, justify="left" if col in ("RD", "sequence", "first box") else "right")
@@ -155,15 +170,16 @@ def main() -> None:
         table.add_row(row["rd"], row["sequence"], row["first_box"], f"{row['rd_auc']:.3f}", f"{row['hybrid_auc']:.3f}")
     console.print(table if lost else f"No draw where a hybrid scored {LOST_BY:g} or more below its RD.")
     if args.json:
-        write_json(args.json, {"jitters": JITTERS, "frame_step": args.frame_step, "auc": summary, "lost_draws": lost})
+        write_json(args.json, {"jitters": jitters, "frame_step": args.frame_step, "auc": summary, "lost_draws": lost})
 
 
-def lost_draws(summary: dict[str, dict[str, dict[str, list[float]]]]) -> list[dict[str, object]]:
+def lost_draws(summary: dict[str, dict[str, dict[str, list[float]]]],
+               jitters: tuple[tuple[float, float, float], ...]) -> list[dict[str, object]]:
     """The draws, per RD and sequence, where the hybrid scored :data:`LOST_BY` or more
-    below its RD from the same first box."""
+    below its RD from the same first box (``jitters``, in the order the AUCs are in)."""
     return [{"rd": rd, "sequence": seq, "first_box": describe(jitter), "rd_auc": a, "hybrid_auc": h}
             for rd, per_seq in summary.items() for seq, aucs in per_seq.items()
-            for jitter, a, h in zip(JITTERS, aucs["rd"], aucs["hybrid"], strict=True) if h <= a - LOST_BY]
+            for jitter, a, h in zip(jitters, aucs["rd"], aucs["hybrid"], strict=True) if h <= a - LOST_BY]
 
 
 if __name__ == "__main__":

@@ -21,7 +21,8 @@ def init_jitter():
 
 
 def test_only_draws_the_hybrid_scored_a_lost_target_below_its_rd_from_the_same_box_are_listed(init_jitter):
-    n = len(init_jitter.JITTERS)
+    jitters = init_jitter.JITTERS[:init_jitter.DEFAULT_BOXES]
+    n = len(jitters)
     summary = {
         "vittrack": {
             "book": {"rd": [0.66, 0.63, 0.30, 0.64, 0.28], "hybrid": [0.30, 0.60, 0.65, 0.64, 0.66]},
@@ -29,7 +30,7 @@ def test_only_draws_the_hybrid_scored_a_lost_target_below_its_rd_from_the_same_b
         },
         "lightfc": {"yamaha": {"rd": [0.71] * n, "hybrid": [0.71, 0.71, 0.71, 0.71, 0.60]}},
     }
-    lost = init_jitter.lost_draws(summary)
+    lost = init_jitter.lost_draws(summary, jitters)
     assert [(r["rd"], r["sequence"], r["first_box"]) for r in lost] == [
         ("vittrack", "book", "ground truth"), ("lightfc", "yamaha", "×0.99")]
     assert lost[0]["rd_auc"] == 0.66 and lost[0]["hybrid_auc"] == 0.30
@@ -48,3 +49,11 @@ def test_a_thinned_sequence_keeps_every_kth_frame_from_the_first_with_its_ground
     assert init_jitter.every(seq, 1) == seq
     with pytest.raises(ValueError):
         init_jitter.every(seq, 0)
+
+
+def test_the_wider_set_of_first_boxes_starts_with_the_default_five_and_has_no_box_twice(init_jitter):
+    jitters = init_jitter.JITTERS
+    assert jitters[0] == (0.0, 0.0, 1.0) and len(set(jitters)) == len(jitters) == 9
+    assert init_jitter.DEFAULT_BOXES == 5
+    # a run with --boxes 9 repeats the default run's five draws first, so the two compare box by box
+    assert [init_jitter.describe(j) for j in jitters[5:]] == ["+0.5, -0.5 px", "-0.5, -0.5 px", "×1.02", "×0.98"]
