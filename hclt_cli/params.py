@@ -428,9 +428,9 @@ class RecoveryParams(ParamGroup):
 
 @dataclass(frozen=True)
 class SweepParams(ParamGroup):
-    """The global sweep (:mod:`hclt_cli.loop.sweep`): while the target is LOST, one extra
-    RD search per frame over tiles covering the image, which moves the track to a clearly
-    better place. Not in the paper, whose distracted search looks only around where the
+    """The global sweep (:mod:`hclt_cli.loop.sweep`): while the target is LOST, an extra
+    RD search on LOST frames over tiles covering the image, which moves the track to a
+    clearly better place. Not in the paper, whose distracted search looks only around where the
     target was lost: a target that comes back far from there is never looked for."""
 
     use_sweep: bool = True
@@ -448,6 +448,12 @@ class SweepParams(ParamGroup):
     search_scale: float = bounded(1.5, low=1.0, high=3.0)
     """Tile side in the RD's own search regions (``4·sqrt(w·h)`` each): the widest the
     Siamese RDs still localise well at, so the fewest tiles cover the image."""
+    footed_interval: int = bounded(2, low=1, high=1000)
+    """LOST frames per tile while the loop's own search at the last box still has its
+    footing (its box not shrunk onto the background): that search may still be following
+    a target the RD is unsure of, and a tile on every frame halves the frames its calls
+    last once the budget binds. Once the search has lost its footing, a tile on every
+    LOST frame. 1: a tile on every LOST frame throughout."""
 
 
 @dataclass(frozen=True)

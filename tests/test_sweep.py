@@ -155,10 +155,11 @@ def test_search_scale_is_bounded():
 
 def test_while_lost_the_distracted_search_runs_the_sweep_and_hands_its_find_back():
     """A blank frame gives the fan no corners, so only the search's sweep can find the
-    target; its find comes back through the search's hand-back (refined on the frame)."""
+    target; its find comes back through the search's hand-back (refined on the frame).
+    A tile on every LOST frame here (``footed_interval`` 1): the pacing has its own test."""
     rd = PlacedRD(target=(290.0, 210.0), miss=0.1)
     search = DistractedSearch(rd, RecoveryParams(worker="inline"), THETA_P,
-                              GlobalSweep(rd, SweepParams(), THETA_P))
+                              GlobalSweep(rd, SweepParams(footed_interval=1), THETA_P))
     search.start(FRAME, LossInfo(0, CURRENT, (0.0, 0.0), 0.1, 0, (20.0, 20.0)))
     found = None
     for k in range(1, 30):
@@ -169,6 +170,33 @@ def test_while_lost_the_distracted_search_runs_the_sweep_and_hands_its_find_back
             break
     assert found is not None and found.center == pytest.approx((290.0, 210.0))
     assert record.q_cand == pytest.approx(1.0)
+    assert search.failures == 0
+
+
+def test_a_tile_every_other_lost_frame_while_the_loop_s_own_search_keeps_its_footing():
+    sweep = GlobalSweep(PlacedRD(target=(290.0, 210.0)), SweepParams(), THETA_P)
+    assert [sweep.due(k, footed=True) for k in range(6)] == [True, False] * 3
+    assert all(sweep.due(k, footed=False) for k in range(6))
+    every = GlobalSweep(PlacedRD(target=(290.0, 210.0)), SweepParams(footed_interval=1), THETA_P)
+    assert all(every.due(k, footed=True) for k in range(6))
+    with pytest.raises(ConfigError):
+        SweepParams(footed_interval=0)
+
+
+@pytest.mark.parametrize(("side", "tiles_every_frame"), [(20.0, False), (8.0, True)])
+def test_the_distracted_search_paces_its_sweep_by_the_loop_s_own_search(side, tiles_every_frame):
+    """The loss was of a 20-px box: a search still at that size has its footing (a tile on
+    every other LOST frame), one shrunk to 8 px has lost it (a tile on every frame)."""
+    rd = PlacedRD(target=(290.0, 210.0), miss=0.1, hit=0.1)  # nothing to find: the sweep goes on
+    search = DistractedSearch(rd, RecoveryParams(worker="inline"), THETA_P, GlobalSweep(rd, SweepParams(), THETA_P))
+    search.start(FRAME, LossInfo(0, CURRENT, (0.0, 0.0), 0.1, 0, (20.0, 20.0)))
+    box = Box.from_center(*CURRENT.center, side, side)
+    tiles = []
+    for k in range(1, 9):
+        before = len(rd.calls)
+        search.step(FRAME, FrameRecord(k, 0.0, *box.as_tuple(), raw_score=0.1, q_inst=0.1), UNBOUNDED)
+        tiles.append(sum(scale > 1.0 for _, scale in rd.calls[before:]))  # the sweep's wide searches
+    assert tiles == [1] * 8 if tiles_every_frame else tiles == [0, 1] * 4
     assert search.failures == 0
 
 
@@ -187,7 +215,7 @@ def _loop(miss, **values):
 
 
 def test_the_loop_sweeps_only_while_lost_and_restarts_where_it_finds_the_target():
-    tracker, rd = _loop(miss=0.9, mode="rd-only", n_bad=3)
+    tracker, rd = _loop(miss=0.9, mode="rd-only", n_bad=3, footed_interval=1)
     confident = [tracker.step(FRAME) for _ in range(3)]
     assert not any(r.sweep_active for r in confident)  # on target: no extra RD call
     rd.miss = 0.1  # the target is gone from the old place
@@ -203,6 +231,17 @@ def test_the_loop_sweeps_only_while_lost_and_restarts_where_it_finds_the_target(
     after = records[records.index(first) + 1:]
     assert after and all(r.box.center == pytest.approx((280.0, 200.0)) for r in after)
     assert not after[-1].sweep_active  # back on target: the sweep stopped
+
+
+def test_the_loop_s_own_sweep_leaves_every_other_lost_frame_to_its_search_at_the_last_box():
+    tracker, rd = _loop(miss=0.9, mode="rd-only", n_bad=3)
+    for _ in range(3):
+        tracker.step(FRAME)
+    rd.miss, rd.hit = 0.1, 0.1  # gone from the old place, and nowhere clearly better
+    lost = [r for r in (tracker.step(FRAME) for _ in range(20)) if r.state == "LOST"]
+    assert len(lost) >= 10 and all(r.w == pytest.approx(20.0) for r in lost)  # the search keeps its size
+    tiles = [r.sweep_active for r in lost]
+    assert tiles[0::2] != tiles[1::2] and all(a != b for a, b in zip(tiles, tiles[1:], strict=False))
 
 
 def test_the_sweep_can_be_switched_off():

@@ -13,6 +13,12 @@ from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.record import FrameRecord
 
+SHRUNK_SEARCH = 0.5
+"""The loop's own search while LOST has lost its footing once its box's diagonal is below
+this share of the target's at the loss: a target does not halve while it is hidden, so
+the RD's boxes have shrunk onto the background, and the search looks at a patch a fraction
+of the target's size."""
+
 
 @dataclass(frozen=True, slots=True)
 class LossInfo:
@@ -40,6 +46,10 @@ class LossInfo:
     """A looser form of the same proof that a candidate place must pass before the RD is
     called on it: a cluster of corners whose box shares little of the target's colours
     is background texture, and an RD call there is one less for the target."""
+
+    def search_shrunk(self, box: Box) -> bool:
+        """Whether the loop's own search, at ``box``, has lost its footing (:data:`SHRUNK_SEARCH`)."""
+        return box.diag < SHRUNK_SEARCH * self.box.diag
 
 
 class Recovery(Protocol):

@@ -29,13 +29,6 @@ the RD is called on it: a centroid's box is placed less exactly than the RD's, s
 screen asks half as much of it as the proof asks of the RD's box."""
 
 
-SHRUNK_SEARCH = 0.5
-"""The loop's own search while LOST has lost its footing once its box's diagonal is below
-this share of the target's at the loss: a target does not halve while it is hidden, so
-the RD's boxes have shrunk onto the background, and the search looks at a patch a fraction
-of the target's size. The other searches then share its calls (:data:`~hclt_cli.loop.budget.SEARCH_SHARE`)."""
-
-
 class Reacquisition:
     """The last frame that was not bad, the loss while it lasts, and the searches for it."""
 
@@ -76,8 +69,10 @@ class Reacquisition:
 
     def search_shrunk(self, box: Box) -> bool:
         """Whether the loop's own search, at ``box`` while LOST, has lost its footing
-        (:data:`SHRUNK_SEARCH`); False while the target is tracked."""
-        return self.loss is not None and box.diag < SHRUNK_SEARCH * self.loss.box.diag
+        (:meth:`~hclt_cli.loop.loss.LossInfo.search_shrunk`: the other searches then
+        share its calls, :data:`~hclt_cli.loop.budget.SEARCH_SHARE`); False while the
+        target is tracked."""
+        return self.loss is not None and self.loss.search_shrunk(box)
 
     def proves_return(self, frame: Frame, box: Box, c_term: float, accept_min: float) -> bool:
         """Whether an RD detection on a LOST frame found the target back as surely as a
@@ -90,9 +85,13 @@ class Reacquisition:
         check = self.loss.looks_like_target
         return c_term >= accept_min and (check is None or check(frame, box))
 
-    def sweep_step(self, frame: Frame, box: Box, own_confidence: float, budget: RDBudget) -> SweepResult | None:
-        """One LOST frame of the loop's own sweep (None: there is none, or it searched nothing)."""
-        if self.sweep is None:
+    def sweep_step(self, frame: Frame, index: int, box: Box, own_confidence: float,
+                   budget: RDBudget) -> SweepResult | None:
+        """LOST frame ``index`` of the loop's own sweep (None: there is none, the frame gets
+        no tile, or it searched nothing)."""
+        if self.sweep is None or self.loss is None:
+            return None
+        if not self.sweep.due(index - self.loss.frame, not self.loss.search_shrunk(box)):
             return None
         return self.sweep.step(frame, box, own_confidence, self.appearance.test(self.histogram), budget)
 

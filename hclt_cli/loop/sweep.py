@@ -1,4 +1,4 @@
-"""The global sweep: one RD search per doubtful frame, over tiles that cover the image.
+"""The global sweep: RD searches on LOST frames, over tiles that cover the image.
 
 Why it exists beside the distracted search. The fan search runs only once the hysteresis
 has declared LOST, and on the recovery bench most losses are never declared: while the
@@ -6,8 +6,11 @@ target is hidden, ViTTrack settles on the background next to where it was, and i
 there overlaps what the same targets score when visible (docs/recovery-bench.md). Worse,
 when the target comes back out of the Siamese search region (a jump, or a return after
 walking on while hidden), nothing ever looks where it is. The sweep looks everywhere, a
-tile per doubtful frame (``Q_t < below``, LOST or not), and moves the track only to a
-place whose RD score clearly beats the current box's.
+tile per LOST frame, and moves the track only to a place whose RD score clearly beats the
+current box's. While the loop's own search at the
+last box still has its footing it may be following a target the RD is unsure of, and
+both draw on one RD budget, so a tile then goes to every ``footed_interval``-th LOST
+frame only (:meth:`GlobalSweep.due`).
 
 Tiles. The RD searches a square of side ``4·sqrt(w·h)·search_scale`` around a centre
 (``search_scale`` 1.5: the widest the Siamese RDs still localise well at). The tile
@@ -102,6 +105,16 @@ class GlobalSweep:
         """End the round: the next :meth:`step` starts a new one, nearest its box first.
         For a new track (a hand-over, the end of a loss), not for a confident frame."""
         self._tiles, self._next = [], 0
+
+    def due(self, frames_lost: int, footed: bool) -> bool:
+        """Whether the ``frames_lost``-th LOST frame gets a tile: every one once the loop's
+        own search at the last box has lost its footing, every ``footed_interval``-th
+        while it still has it. That search may still be following a target the RD is
+        unsure of (a flung book: the RD's box stays the book's size and half follows it),
+        and its calls and the tiles' come from one budget: a tile on every frame empties
+        the bucket in half the frames, after which the search runs only at the budget's
+        rate and the box is held in between while the target moves."""
+        return not footed or frames_lost % self.params.footed_interval == 0
 
     def step(self, frame: Frame, box: Box, own_confidence: float,
              looks_like_target: Callable[[Frame, Box], bool] | None, budget: RDBudget) -> SweepResult | None:

@@ -290,7 +290,7 @@ class HCLTracker:
         box = settled.box
         if settled.recovered or self.hysteresis.state is not TrackState.LOST:
             return Swept(box)
-        result = self.reacquire.sweep_step(work, box, own_confidence, self.budget)
+        result = self.reacquire.sweep_step(work, self.frame_index, box, own_confidence, self.budget)
         if result is None or result.found is None:
             return Swept(box, result)
         self._restart(work, result.found, result.q_cand)
