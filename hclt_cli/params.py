@@ -430,8 +430,9 @@ class RecoveryParams(ParamGroup):
 class SweepParams(ParamGroup):
     """The global sweep (:mod:`hclt_cli.loop.sweep`): while the target is LOST, an extra
     RD search on LOST frames over tiles covering the image, which moves the track to a
-    clearly better place. Not in the paper, whose distracted search looks only around where the
-    target was lost: a target that comes back far from there is never looked for."""
+    clearly better place. Not in the paper, whose distracted search looks only around
+    where the target was lost: a target that comes back far from there is never looked
+    for."""
 
     use_sweep: bool = True
     """Off, a target that left the search region is found again only by the distracted

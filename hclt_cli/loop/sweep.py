@@ -7,10 +7,9 @@ there overlaps what the same targets score when visible (docs/recovery-bench.md)
 when the target comes back out of the Siamese search region (a jump, or a return after
 walking on while hidden), nothing ever looks where it is. The sweep looks everywhere, a
 tile per LOST frame, and moves the track only to a place whose RD score clearly beats the
-current box's. While the loop's own search at the
-last box still has its footing it may be following a target the RD is unsure of, and
-both draw on one RD budget, so a tile then goes to every ``footed_interval``-th LOST
-frame only (:meth:`GlobalSweep.due`).
+current box's. While the loop's own search at the last box still has its footing it may
+be following a target the RD is unsure of, and both draw on one RD budget, so a tile then
+goes to every ``footed_interval``-th LOST frame only (:meth:`GlobalSweep.due`).
 
 Tiles. The RD searches a square of side ``4·sqrt(w·h)·search_scale`` around a centre
 (``search_scale`` 1.5: the widest the Siamese RDs still localise well at). The tile
