@@ -175,10 +175,10 @@ def test_while_lost_the_distracted_search_runs_the_sweep_and_hands_its_find_back
 
 def test_a_tile_every_other_lost_frame_while_the_loop_s_own_search_keeps_its_footing():
     sweep = GlobalSweep(PlacedRD(target=(290.0, 210.0)), SweepParams(), THETA_P)
-    assert [sweep.due(k, footed=True) for k in range(6)] == [True, False] * 3
-    assert all(sweep.due(k, footed=False) for k in range(6))
+    assert [sweep.due(k, search_shrunk=False) for k in range(6)] == [True, False] * 3
+    assert all(sweep.due(k, search_shrunk=True) for k in range(6))
     every = GlobalSweep(PlacedRD(target=(290.0, 210.0)), SweepParams(footed_interval=1), THETA_P)
-    assert all(every.due(k, footed=True) for k in range(6))
+    assert all(every.due(k, search_shrunk=False) for k in range(6))
     with pytest.raises(ConfigError):
         SweepParams(footed_interval=0)
 

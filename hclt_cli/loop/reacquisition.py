@@ -91,7 +91,7 @@ class Reacquisition:
         no tile, or it searched nothing)."""
         if self.sweep is None or self.loss is None:
             return None
-        if not self.sweep.due(index - self.loss.frame, not self.loss.search_shrunk(box)):
+        if not self.sweep.due(index - self.loss.frame, self.loss.search_shrunk(box)):
             return None
         return self.sweep.step(frame, box, own_confidence, self.appearance.test(self.histogram), budget)
 

@@ -398,8 +398,8 @@ class DistractedSearch:
         try:
             state.add_frame(work.frame, work.k)
             found = state.evaluate_one(work.best_quality, work.budget)
-            footed = not state.loss.search_shrunk(work.box)
-            if found is None and self.sweep is not None and self.sweep.due(work.k, footed):
+            if (found is None and self.sweep is not None
+                    and self.sweep.due(work.k, state.loss.search_shrunk(work.box))):
                 self._tile = self.sweep.step(work.frame, work.box, work.confidence, state.loss.looks_like_target,
                                              work.budget)
                 found = None if self._tile is None else self._tile.found

@@ -105,7 +105,7 @@ class GlobalSweep:
         For a new track (a hand-over, the end of a loss), not for a confident frame."""
         self._tiles, self._next = [], 0
 
-    def due(self, frames_lost: int, footed: bool) -> bool:
+    def due(self, frames_lost: int, search_shrunk: bool) -> bool:
         """Whether the ``frames_lost``-th LOST frame gets a tile: every one once the loop's
         own search at the last box has lost its footing, every ``footed_interval``-th
         while it still has it. That search may still be following a target the RD is
@@ -113,7 +113,7 @@ class GlobalSweep:
         and its calls and the tiles' come from one budget: a tile on every frame empties
         the bucket in half the frames, after which the search runs only at the budget's
         rate and the box is held in between while the target moves."""
-        return not footed or frames_lost % self.params.footed_interval == 0
+        return search_shrunk or frames_lost % self.params.footed_interval == 0
 
     def step(self, frame: Frame, box: Box, own_confidence: float,
              looks_like_target: Callable[[Frame, Box], bool] | None, budget: RDBudget) -> SweepResult | None:
