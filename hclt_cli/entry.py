@@ -2,7 +2,8 @@
 
 It imports nothing before its ``try``, so a Ctrl-C while the command's modules are still
 loading gets the same one line as one during the run, never a traceback
-(:mod:`hclt_cli.interrupts` covers the places where Python would swallow it).
+(:mod:`hclt_cli.interrupts` holds one that lands inside an import until the import is
+done).
 """
 
 import sys
@@ -21,11 +22,16 @@ def main() -> None:
     try:
         cli_main()
     except SystemExit as done:
-        if interrupts.pending() and done.code in (0, None):  # interrupted where it could not stop the run
+        if interrupts.pending() and done.code in (0, None):  # the run ended before an owed Ctrl-C was handed back
             _interrupted_exit()
         raise
+    if interrupts.pending():
+        _interrupted_exit()
 
 
 def _interrupted_exit() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # an owed Ctrl-C handed back now would cut the exit short
     sys.stderr.write("hclt: interrupted\n")
     sys.exit(130)

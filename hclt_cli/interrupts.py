@@ -1,23 +1,38 @@
-"""A Ctrl-C that Python would swallow, remembered.
+"""A Ctrl-C during an import, held until the import is done.
 
 Python's own Ctrl-C handler raises ``KeyboardInterrupt`` wherever the main thread is.
-When that is a callback the interpreter runs for itself — the import system's clean-up
-of a module lock, which runs while hclt's modules load — the exception is printed as
-"ignored" with a traceback and the program goes on as if no key had been pressed. The
-handler installed here does not raise there: it only remembers the interrupt, and
-:class:`~hclt_cli.cli.signals.GracefulStop` and the entry point act on it as soon as they
-can. Everywhere else it raises as Python's would.
+Inside an import that is harmful in two ways. In the import system's clean-up of a
+module lock the exception is printed as "ignored" with a traceback and the program goes
+on as if no key had been pressed. In a compiled extension's initialisation (numpy,
+OpenCV, onnxruntime import Python code while they set themselves up) the extension sees
+an error it does not expect: onnxruntime then fails with "initialization failed", and
+some extensions crash the process outright.
+
+The handler installed here therefore never raises inside an import. It owes the
+interrupt instead, and a watcher thread hands it back to the main thread the moment no
+import is on the main thread's stack any more, as if the key had been pressed then: to
+this handler, which raises, or to whatever handler the program has installed in the
+meantime (:class:`~hclt_cli.cli.signals.GracefulStop`, which stops the run). Everywhere
+else the handler raises as Python's would.
 """
 
 from __future__ import annotations
 
+import _thread
 import signal
+import sys
+import threading
+import time
 from types import FrameType
 
-_pending = False
+_owed = False
 
-_SWALLOWING_CALLBACKS = {("<frozen importlib._bootstrap>", "cb")}
-"""(file, function) of callbacks whose exceptions the interpreter prints and ignores."""
+_IMPORT_MACHINERY = "<frozen importlib._bootstrap"
+"""Prefix of the file names of the import system's own frames (``_bootstrap`` and
+``_bootstrap_external``), present on the stack for as long as any import runs."""
+
+_POLL_S = 0.01
+"""How often the watcher looks whether the main thread's imports are done."""
 
 
 def install() -> None:
@@ -27,13 +42,36 @@ def install() -> None:
 
 
 def pending() -> bool:
-    """Whether a Ctrl-C arrived where it could not be raised."""
-    return _pending
+    """Whether a Ctrl-C arrived during an import and has not been handed back yet."""
+    return _owed
+
+
+def inside_import(frame: FrameType | None) -> bool:
+    """Whether ``frame`` or any frame that called it belongs to the import system."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith(_IMPORT_MACHINERY):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _on_interrupt(signum: int, frame: FrameType | None) -> None:
-    global _pending
-    if frame is not None and (frame.f_code.co_filename, frame.f_code.co_name) in _SWALLOWING_CALLBACKS:
-        _pending = True
+    global _owed
+    if inside_import(frame):
+        if not _owed:
+            _owed = True
+            threading.Thread(target=_hand_back_after_imports, name="hclt-owed-interrupt", daemon=True).start()
         return
+    _owed = False
     raise KeyboardInterrupt
+
+
+def _hand_back_after_imports() -> None:
+    main = threading.main_thread().ident
+    while main is not None and inside_import(sys._current_frames().get(main)):
+        time.sleep(_POLL_S)
+    # Cleared before the hand-back, so that a handler receiving it inside a new import
+    # owes it afresh; a no-op once the program ignores SIGINT (it is exiting).
+    global _owed
+    _owed = False
+    _thread.interrupt_main(signal.SIGINT)

@@ -16,23 +16,43 @@ from hclt_cli import interrupts
 from hclt_cli.cli.signals import GracefulStop
 
 
-def _frame_in(filename: str, function: str) -> SimpleNamespace:
-    return SimpleNamespace(f_code=SimpleNamespace(co_filename=filename, co_name=function))
+def _frame_in(filename: str, function: str, caller: object = None) -> SimpleNamespace:
+    return SimpleNamespace(f_code=SimpleNamespace(co_filename=filename, co_name=function), f_back=caller)
 
 
-def test_a_ctrl_c_python_would_swallow_is_remembered_and_stops_the_run(monkeypatch):
-    """Inside the import system's module-lock callback a raised KeyboardInterrupt is
-    printed as "ignored" and the program goes on; there the handler only remembers it,
-    and the run's stopper stops at once, as for a Ctrl-C during the run."""
-    monkeypatch.setattr(interrupts, "_pending", False)
-    interrupts._on_interrupt(signal.SIGINT, _frame_in("<frozen importlib._bootstrap>", "cb"))  # type: ignore[arg-type]
-    assert interrupts.pending()
-    with GracefulStop() as stopper:
-        assert stopper.event.is_set() and stopper.cause == "SIGINT"
+def _inside_an_import() -> SimpleNamespace:
+    """A frame of an extension's own Python code, run while the extension is imported."""
+    statement = _frame_in(__file__, "<module>")
+    machinery = _frame_in("<frozen importlib._bootstrap>", "_find_and_load", statement)
+    return _frame_in("/site-packages/numpy/core/_internal.py", "<module>", machinery)
+
+
+def test_a_frame_is_inside_an_import_when_the_import_system_called_it():
+    assert interrupts.inside_import(_inside_an_import())  # type: ignore[arg-type]
+    assert interrupts.inside_import(_frame_in("<frozen importlib._bootstrap_external>", "exec_module"))  # type: ignore[arg-type]
+    assert not interrupts.inside_import(_frame_in(__file__, "run", _frame_in(__file__, "main")))  # type: ignore[arg-type]
+    assert not interrupts.inside_import(None)
+
+
+def test_a_ctrl_c_inside_an_import_is_held_and_handed_back_once_the_import_is_done(monkeypatch):
+    """Raised inside an import, KeyboardInterrupt is swallowed by the import system or
+    breaks a compiled extension's initialisation; the handler owes it instead, and the
+    main thread — here outside any import — receives it from the watcher."""
+    monkeypatch.setattr(interrupts, "_owed", False)
+    previous = signal.signal(signal.SIGINT, interrupts._on_interrupt)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            interrupts._on_interrupt(signal.SIGINT, _inside_an_import())  # type: ignore[arg-type]
+            assert interrupts.pending()  # held, not raised
+            for _ in range(10_000):  # the watcher hands it back at once; bounded, not timed
+                time.sleep(0.01)
+        assert not interrupts.pending()
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_a_ctrl_c_anywhere_else_raises_as_pythons_own_handler_does(monkeypatch):
-    monkeypatch.setattr(interrupts, "_pending", False)
+    monkeypatch.setattr(interrupts, "_owed", False)
     with pytest.raises(KeyboardInterrupt):
         interrupts._on_interrupt(signal.SIGINT, _frame_in(__file__, "run"))  # type: ignore[arg-type]
     assert not interrupts.pending()

@@ -16,8 +16,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 
-from hclt_cli import interrupts
-
 SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
 """Exit status after a run that a signal ended cleanly (the shell's 128 + signal), so
 scripts can tell an interrupted run from a finished one."""
@@ -50,10 +48,6 @@ class GracefulStop:
     def __enter__(self) -> GracefulStop:
         if threading.current_thread() is threading.main_thread():
             self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
-        if interrupts.pending():  # a Ctrl-C during start-up that could not be raised: stop as asked
-            self.cause = "SIGINT"
-            self.event.set()
-            self._on_stop()
         return self
 
     @contextmanager
