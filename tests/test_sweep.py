@@ -191,12 +191,15 @@ def test_the_distracted_search_paces_its_sweep_by_the_loop_s_own_search(side, ti
     search = DistractedSearch(rd, RecoveryParams(worker="inline"), THETA_P, GlobalSweep(rd, SweepParams(), THETA_P))
     search.start(FRAME, LossInfo(0, CURRENT, (0.0, 0.0), 0.1, 0, (20.0, 20.0)))
     box = Box.from_center(*CURRENT.center, side, side)
-    tiles = []
+    tiles, logged = [], []
     for k in range(1, 9):
         before = len(rd.calls)
-        search.step(FRAME, FrameRecord(k, 0.0, *box.as_tuple(), raw_score=0.1, q_inst=0.1), UNBOUNDED)
+        record = FrameRecord(k, 0.0, *box.as_tuple(), raw_score=0.1, q_inst=0.1)
+        search.step(FRAME, record, UNBOUNDED)
         tiles.append(sum(scale > 1.0 for _, scale in rd.calls[before:]))  # the sweep's wide searches
+        logged.append(int(record.sweep_active))
     assert tiles == [1] * 8 if tiles_every_frame else tiles == [0, 1] * 4
+    assert logged == tiles  # the log shows a tile on the frames that searched one, only
     assert search.failures == 0
 
 

@@ -395,6 +395,7 @@ class DistractedSearch:
             state = self._state if generation == self._generation else None
         if state is None:
             return
+        self._tile = None  # this frame's tile, if it gets one: the log shows no older one
         try:
             state.add_frame(work.frame, work.k)
             found = state.evaluate_one(work.best_quality, work.budget)
