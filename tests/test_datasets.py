@@ -152,7 +152,7 @@ def test_unreadable_ground_truth(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match=r":2: 3 values, expected 4"):
         load_sequence(folder)
     (folder / "groundtruth_rect.txt").write_bytes(b"\xff\xfe\x00\x81garbage\n")
-    with pytest.raises(DatasetError, match="Seq: cannot read"):
+    with pytest.raises(DatasetError, match="Seq: .*groundtruth_rect.txt is not a text file of boxes"):
         load_sequence(folder)
     (folder / "groundtruth_rect.txt").write_text("\n\n")
     with pytest.raises(DatasetError, match="is empty"):

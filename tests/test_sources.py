@@ -103,13 +103,14 @@ def test_stop_ends_a_file_source_and_it_reads_once(sample_dir: Path):
     [
         (lambda d: d / "missing.mp4", "no such file or directory"),
         (lambda d: _text(d / "notes.mp4"), "not a video OpenCV can read"),
+        (lambda d: _boxes(d / "groundtruth_rect.txt"), "is a text file, not a video"),
         (lambda d: _mkdir(d / "empty"), "no images"),
         (lambda d: _text(_mkdir(d / "broken") / "1.jpg").parent, "cannot decode frame"),
         (lambda d: "/dev/video-hclt-test", "no camera at /dev/video-hclt-test"),
         (lambda d: "97", "cannot open camera 97"),
         (lambda d: "ftp://example.invalid/x", "unsupported URL scheme ftp://"),
     ],
-    ids=["missing", "text-as-mp4", "empty-folder", "bad-image", "no-device", "no-camera-index", "scheme"],
+    ids=["missing", "text-as-mp4", "text-file", "empty-folder", "bad-image", "no-device", "no-camera-index", "scheme"],
 )
 def test_bad_input_is_a_one_line_input_error(tmp_path: Path, make, message):
     with pytest.raises(InputError, match=message) as err:
@@ -119,6 +120,12 @@ def test_bad_input_is_a_one_line_input_error(tmp_path: Path, make, message):
 
 def _text(path: Path) -> Path:
     path.write_text("this is not a video\n")
+    return path
+
+
+def _boxes(path: Path) -> Path:
+    """A ground-truth file, which FFmpeg opens as a video of its rendered text."""
+    path.write_text("".join(f"{10 + k},20,30,40\n" for k in range(200)))
     return path
 
 

@@ -29,7 +29,7 @@ def init_box(text: str | None, path: Path | None) -> Box:
     if path.is_dir():
         raise InputError(f"--init-from: {path} is a folder; give its ground-truth file "
                          "(groundtruth_rect.txt or groundtruth.txt)")
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"--init-from: no such file {path}")
     first = read_ground_truth(path)[0]
     if first is None:

@@ -117,9 +117,10 @@ def read_boxes(
     (skipping one would shift every later box onto the wrong frame)."""
     try:
         lines = path.read_text(encoding="utf-8-sig").splitlines()
-    except (OSError, UnicodeDecodeError) as err:
-        reason = err.strerror if isinstance(err, OSError) and err.strerror else err
-        raise DatasetError(f"{name}: cannot read {path}: {reason}") from None
+    except UnicodeDecodeError:
+        raise DatasetError(f"{name}: {path} is not a text file of boxes") from None
+    except OSError as err:
+        raise DatasetError(f"{name}: cannot read {path}: {err.strerror or err}") from None
     while lines and not lines[-1].strip():
         lines.pop()
     if not lines:

@@ -137,6 +137,16 @@ class Source(ABC):
 # -- files and folders ------------------------------------------------------------------
 
 
+_TEXT_CODEC = "ansi"
+"""The codec FFmpeg gives a text file (``.txt`` and others): it renders the text as
+frames, so a ground-truth file passed as the source would be "tracked" without a word."""
+
+
+def _fourcc(capture: cv2.VideoCapture) -> str:
+    code = int(capture.get(cv2.CAP_PROP_FOURCC))
+    return code.to_bytes(4, "little").decode("latin-1") if 0 <= code < 2**32 else ""
+
+
 class VideoFileSource(Source):
     """Every frame of a video file, decoded by OpenCV."""
 
@@ -147,6 +157,9 @@ class VideoFileSource(Source):
         super().__init__(clock)
         self.path = path
         self._capture = cv2.VideoCapture(str(path))
+        if self._capture.isOpened() and _fourcc(self._capture) == _TEXT_CODEC:
+            self._capture.release()
+            raise InputError(f"{path} is a text file, not a video (a box file goes to --init-from)")
         ok, first = self._capture.read() if self._capture.isOpened() else (False, None)
         if not ok or first is None:
             self._capture.release()
