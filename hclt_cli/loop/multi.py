@@ -64,6 +64,7 @@ from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import Cause, RDBudget
 from hclt_cli.loop.quality import TrackState
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.rivals import Rival
 from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.loop.tracker import HCLTracker
 from hclt_cli.params import SwitchingParams
@@ -274,6 +275,7 @@ class MultiTargetLoop:
                                                                    for t in self.trackers]))
         order = self.order()
         self.peers.start(order)
+        self._show_rivals()
         if self.threads > 1 and self.budget.grants_all(len(order) * MAX_GRANTS_PER_STEP):
             records = self._step_together(order, frame, frame_index, timestamp)
             self.frames_together += 1
@@ -282,6 +284,15 @@ class MultiTargetLoop:
             records = [stepped[i] for i in range(len(self.trackers))]
         self.budget.take_counts()  # the accounts hold the counts; the bucket's own would only grow
         return FrameTargets(tuple(records), (time.perf_counter() - t0) * 1000.0)
+
+    def _show_rivals(self) -> None:
+        """Each target's rivals on this frame: the others' boxes as the last frame left
+        them (so the targets' order and threads change nothing) and their first histograms."""
+        if len(self.trackers) < 2:
+            return
+        rivals = [Rival(t.box, t.histogram.template) for t in self.trackers if t.box is not None]
+        for i, tracker in enumerate(self.trackers):
+            tracker.rivals.rivals = tuple(r for j, r in enumerate(rivals) if j != i)
 
     def _step_together(self, order: list[int], frame: Frame, frame_index: int | None,
                        timestamp: float) -> list[FrameRecord]:

@@ -187,10 +187,15 @@ class HistogramSimilarity:
         either way), 0 when the current box has left the image."""
         if self.template is None:
             return 1.0
+        return self.similarity_to(self.template, frame, box)
+
+    def similarity_to(self, template: np.ndarray, frame: np.ndarray, box: Box) -> float:
+        """The similarity of the box to another ``template`` (another target's), as
+        ``H_k`` is to this one's; 0 when the box has left the image."""
         hist = self._hist(frame, box)
         if hist is None:
             return 0.0
-        return 1.0 - float(cv2.compareHist(self.template, hist, cv2.HISTCMP_BHATTACHARYYA))
+        return 1.0 - float(cv2.compareHist(template, hist, cv2.HISTCMP_BHATTACHARYYA))
 
     def _hist(self, frame: np.ndarray, box: Box) -> np.ndarray | None:
         h, w = frame.shape[:2]

@@ -21,6 +21,7 @@ from hclt_cli.geometry import Box
 from hclt_cli.loop.budget import RDBudget
 from hclt_cli.loop.loss import LossInfo, Recovery
 from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity
+from hclt_cli.loop.rivals import RivalCheck
 from hclt_cli.loop.sweep import GlobalSweep, SweepResult
 
 SCREEN_SHARE = 0.5
@@ -33,11 +34,13 @@ class Reacquisition:
     """The last frame that was not bad, the loss while it lasts, and the searches for it."""
 
     def __init__(self, sweep: GlobalSweep | None, appearance: AppearanceReference,
-                 histogram: HistogramSimilarity) -> None:
+                 histogram: HistogramSimilarity, rivals: RivalCheck) -> None:
         self.sweep = sweep
         """The loop's own global sweep, while LOST, when there is no distracted search to
         run it on its worker."""
         self.appearance, self.histogram = appearance, histogram
+        self.rivals = rivals
+        """The other targets: a place one of them holds is not a return."""
         self.loss: LossInfo | None = None
         """The current loss (None while the target is tracked)."""
         self._last_good: tuple[int, Box, tuple[float, float]] | None = None
@@ -60,7 +63,7 @@ class Reacquisition:
         starts on it; the template size goes with it where the sweep searches."""
         assert self._last_good is not None, "reset() first"
         last, box, velocity = self._last_good
-        proof, screen = self.appearance.test(self.histogram), self.appearance.test(
+        proof, screen = self.rivals.guarding(self.appearance.test(self.histogram)), self.appearance.test(
             self.histogram, SCREEN_SHARE * self.appearance.ratio)
         self.loss = LossInfo(last, box, velocity, q_inst, index - last, self._template_size if sweep else None,
                              proof, screen)
@@ -93,7 +96,8 @@ class Reacquisition:
             return None
         if not self.sweep.due(index - self.loss.frame, self.loss.search_shrunk(box)):
             return None
-        return self.sweep.step(frame, box, own_confidence, self.appearance.test(self.histogram), budget)
+        return self.sweep.step(frame, box, own_confidence, self.rivals.guarding(self.appearance.test(self.histogram)),
+                               budget)
 
     def resume(self, recovery: Recovery | None, index: int, box: Box) -> None:
         """Tracking resumes at ``box`` in frame ``index``: the loss is over, its searches stop."""

@@ -56,6 +56,7 @@ from hclt_cli.loop.point_cadence import PointCadence
 from hclt_cli.loop.quality import AppearanceReference, HistogramSimilarity, Hysteresis, QualityScore, TrackState
 from hclt_cli.loop.reacquisition import Reacquisition
 from hclt_cli.loop.record import FrameRecord
+from hclt_cli.loop.rivals import RivalCheck
 from hclt_cli.loop.stage_times import StageTimer
 from hclt_cli.loop.sweep import GlobalSweep
 from hclt_cli.loop.switching import Choice, Switch
@@ -93,7 +94,9 @@ class HCLTracker:
         self.camera = CameraMotion(params.observer.camera_max_points)
         sweep = (GlobalSweep(rd, params.sweep, params.quality.theta_p)
                  if params.sweep.use_sweep and recovery is None else None)
-        self.reacquire = Reacquisition(sweep, self.appearance, self.histogram)
+        self.rivals = RivalCheck(self.histogram)
+        """The other targets of a multi-target loop, which sets them before each step."""
+        self.reacquire = Reacquisition(sweep, self.appearance, self.histogram, self.rivals)
         self.input, self.cadence = InputScale(params.runtime.input_scale), PointCadence()
         self.fd_training, self.jumps = FDTraining(), JumpProof(self.appearance, self.histogram)
         self.detection = DetectionStage(self.switch, self.budget, self.fd_training)
@@ -168,7 +171,8 @@ class HCLTracker:
             flow = self.cadence.follow(self.points, work, index, prediction.center, self.params.feedforward)
             correction = _correct(detected, prediction.anchor, flow, self.params)
         with timer.stage("quality"):
-            scored = self._score(work, correction, detected, flow, lost and detected.choice is not Choice.RD)
+            scored = self._score(work, correction, detected, flow,
+                                 lost and (detected.choice is not Choice.RD or self.rivals.occupied(correction.box)))
         with timer.stage("update"):
             settle = self._settle_lost if scored.state is TrackState.LOST else self._settle
             settled = settle(work, last, correction, detected, lost, scored)
@@ -210,7 +214,8 @@ class HCLTracker:
         not counted by the hysteresis: the FD still holds the template of before the loss,
         so its doubt says nothing about a target the RD has just found again, and a good
         frame of it would confirm nothing either. Only RD frames bring a lost target back
-        (with none in between, as before, when the RD ran on every LOST frame)."""
+        (with none in between, as before, when the RD ran on every LOST frame), and none
+        whose box lies on another target's (:mod:`hclt_cli.loop.rivals`)."""
         box = correction.box
         retention = self.cadence.settle(self.points, work, box, flow, self.frame_index) if flow is not None else None
         r_f, delta_rf = self.cadence.retention
@@ -232,7 +237,8 @@ class HCLTracker:
         p, box, q_inst = self.params, correction.box, scored.terms.q_inst
         if was_lost:
             self._restart(work, box, q_inst)
-        elif detected.held or self.jumps.holds(work, box, last, q_inst, p.hysteresis):
+        elif (detected.held or self.jumps.holds(work, box, last, q_inst, p.hysteresis)
+              or self.rivals.takes(work, box, last, scored.h_k)):
             if p.observer.use_feedback:
                 self.observer.coast()
             self.jumps.held()
@@ -261,7 +267,8 @@ class HCLTracker:
             self.reacquire.declare(self.recovery, work, self.frame_index, terms.q_inst, p.sweep.use_sweep)
         if p.observer.use_feedback:
             self.observer.coast()
-        held = detected.held or self.jumps.holds(work, box, last, terms.q_inst, p.hysteresis)
+        held = (detected.held or self.jumps.holds(work, box, last, terms.q_inst, p.hysteresis)
+                or self.rivals.occupied(box))
         if held:
             self.jumps.held()
         elif (was_lost and detected.choice is Choice.RD
