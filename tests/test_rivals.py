@@ -50,7 +50,7 @@ def _check() -> tuple[RivalCheck, HistogramSimilarity]:
     mine.set_template(_frame((MINE, RED)), MINE)
     theirs.set_template(_frame((THEIRS, BLUE)), THEIRS)
     check = RivalCheck(mine)
-    check.rivals = (Rival(THEIRS, theirs.template),)
+    check.see([Rival(THEIRS, theirs.template)])
     return check, mine
 
 
@@ -89,13 +89,13 @@ def test_a_lost_target_s_return_onto_a_rival_s_box_is_refused_whatever_it_looks_
     frame = _frame((THEIRS, BLUE))
     assert not proof(frame, Box(180, 20, 80, 80))  # a large box around the rival
     assert proof(frame, Box(40, 40, 40, 40))
-    check.rivals = ()
+    check.see([])
     assert proof(frame, Box(180, 20, 80, 80))  # alone, nothing is taken
 
 
 def test_a_lone_target_has_no_rivals():
     check, mine = _check()
-    check.rivals = ()
+    check.see([])
     frame = _frame((THEIRS, BLUE))
     assert not check.takes(frame, THEIRS, MINE, mine.similarity(frame, THEIRS))
     assert not check.occupied(THEIRS)

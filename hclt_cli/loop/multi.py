@@ -290,9 +290,9 @@ class MultiTargetLoop:
         them (so the targets' order and threads change nothing) and their first histograms."""
         if len(self.trackers) < 2:
             return
-        rivals = [Rival(t.box, t.histogram.template) for t in self.trackers if t.box is not None]
         for i, tracker in enumerate(self.trackers):
-            tracker.rivals.rivals = tuple(r for j, r in enumerate(rivals) if j != i)
+            tracker.rivals.see(Rival(t.box, t.histogram.template) for j, t in enumerate(self.trackers)
+                               if j != i and t.box is not None)
 
     def _step_together(self, order: list[int], frame: Frame, frame_index: int | None,
                        timestamp: float) -> list[FrameRecord]:

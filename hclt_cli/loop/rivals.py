@@ -17,7 +17,7 @@ background may pass for the lost target's colours.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,8 +52,13 @@ class RivalCheck:
 
     def __init__(self, histogram: HistogramSimilarity) -> None:
         self.histogram = histogram
-        self.rivals: Sequence[Rival] = ()
+        self.rivals: tuple[Rival, ...] = ()
         """The other targets on the frame about to be stepped (none: this loop tracks one)."""
+
+    def see(self, rivals: Iterable[Rival]) -> None:
+        """The other targets as the next frame starts (replaced whole, so that a search on
+        its worker reads one frame's set)."""
+        self.rivals = tuple(rivals)
 
     def takes(self, frame: np.ndarray, box: Box, last: Box, own_similarity: float) -> bool:
         """Whether ``box``, reached from ``last``, is a rival's place rather than this
