@@ -26,6 +26,9 @@ import time
 from types import FrameType
 
 _owed = False
+_wake = threading.Event()
+"""Set by the handler when it owes a Ctrl-C, for the watcher."""
+_watching = False
 
 _IMPORT_MACHINERY = "<frozen importlib._bootstrap"
 """Prefix of the file names of the import system's own frames (``_bootstrap`` and
@@ -36,9 +39,16 @@ _POLL_S = 0.01
 
 
 def install() -> None:
-    """Take over SIGINT, unless the process was started with it ignored (a background job)."""
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        signal.signal(signal.SIGINT, _on_interrupt)
+    """Take over SIGINT, unless the process was started with it ignored (a background job),
+    and start the watcher that hands an owed Ctrl-C back (started here, once, so that the
+    handler itself starts no thread)."""
+    global _watching
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return
+    signal.signal(signal.SIGINT, _on_interrupt)
+    if not _watching:
+        _watching = True
+        threading.Thread(target=_hand_back_after_imports, name="hclt-owed-interrupt", daemon=True).start()
 
 
 def pending() -> bool:
@@ -58,20 +68,23 @@ def inside_import(frame: FrameType | None) -> bool:
 def _on_interrupt(signum: int, frame: FrameType | None) -> None:
     global _owed
     if inside_import(frame):
-        if not _owed:
+        if not _owed:  # a second Ctrl-C before the hand-back is the same request
             _owed = True
-            threading.Thread(target=_hand_back_after_imports, name="hclt-owed-interrupt", daemon=True).start()
+            _wake.set()
         return
     _owed = False
     raise KeyboardInterrupt
 
 
 def _hand_back_after_imports() -> None:
-    main = threading.main_thread().ident
-    while main is not None and inside_import(sys._current_frames().get(main)):
-        time.sleep(_POLL_S)
-    # Cleared before the hand-back, so that a handler receiving it inside a new import
-    # owes it afresh; a no-op once the program ignores SIGINT (it is exiting).
     global _owed
-    _owed = False
-    _thread.interrupt_main(signal.SIGINT)
+    main = threading.main_thread().ident
+    while True:
+        _wake.wait()
+        _wake.clear()
+        while main is not None and inside_import(sys._current_frames().get(main)):
+            time.sleep(_POLL_S)
+        # Cleared before the hand-back, so that a handler receiving it inside a new
+        # import owes it afresh; a no-op once the program ignores SIGINT (it is exiting).
+        _owed = False
+        _thread.interrupt_main(signal.SIGINT)

@@ -39,7 +39,8 @@ def test_a_ctrl_c_inside_an_import_is_held_and_handed_back_once_the_import_is_do
     breaks a compiled extension's initialisation; the handler owes it instead, and the
     main thread — here outside any import — receives it from the watcher."""
     monkeypatch.setattr(interrupts, "_owed", False)
-    previous = signal.signal(signal.SIGINT, interrupts._on_interrupt)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    interrupts.install()
     try:
         with pytest.raises(KeyboardInterrupt):
             interrupts._on_interrupt(signal.SIGINT, _inside_an_import())  # type: ignore[arg-type]
