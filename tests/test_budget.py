@@ -314,3 +314,15 @@ def test_a_stray_fd_box_is_replaced_by_the_rd_as_a_drift_call_or_guarded_when_re
     records = [t.step(_frame()) for _ in range(6)]
     guarded = [r for r in records if r.detector == "FD" and r.rd_denied]
     assert guarded and all(r.drift_guard and r.rd_calls == 0 for r in guarded)
+
+
+def test_a_doubt_the_budget_refuses_holds_the_box_and_says_so():
+    from hclt_cli.geometry import Box
+    from tests.test_loop import Scripted, _frame, _tracker
+
+    rd, fd = Scripted("rd"), Scripted("fd", offset=(6.0, 0.0), score=0.05)  # the FD doubts itself
+    t = _tracker(rd, fd, use_feedforward="off", warmup_frames=0, rd_budget=0.01, rd_budget_window=1)
+    t.init(_frame(), Box(100, 100, 20, 20))
+    records = [t.step(_frame()) for _ in range(6)]
+    refused = [r for r in records if r.detector == "FD" and r.rd_denied]
+    assert refused and all(r.held and r.hold == "budget" and r.box.center == (110.0, 110.0) for r in refused)

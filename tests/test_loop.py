@@ -341,10 +341,10 @@ def test_after_a_bad_frame_a_jump_to_a_place_that_does_not_look_like_the_target_
     assert bad.q_inst < 0.3 and not bad.held  # no jump: followed, as the RD alone would
     rd.score, rd.offset = 1.0, (120.0, 60.0)  # a confident detection on grey, far away
     jump = t.step(frame)
-    assert jump.held and jump.box.center == pytest.approx((120.0, 120.0))
+    assert jump.held and jump.hold == "jump" and jump.box.center == pytest.approx((120.0, 120.0))
     rd.offset = (0.0, 0.0)
     back = t.step(frame)  # back on the red square: followed
-    assert not back.held and back.box.center == pytest.approx((120.0, 120.0))
+    assert not back.held and back.hold == "" and back.box.center == pytest.approx((120.0, 120.0))
 
 
 def test_a_confident_jump_is_followed_and_prove_jumps_can_be_switched_off():

@@ -120,11 +120,13 @@ def test_a_target_leaving_its_image_beside_another_does_not_take_the_other(model
     try:
         clip = (side_by_side(read_frame(a), read_frame(b)) for a, b in zip(yamaha.frames, girl.frames, strict=False))
         group.init(next(clip), [b for b in starts if b is not None])
-        on_one = []
+        on_one, holds = [], set()
         for k in range(1, frames):
-            motorbike, girl_box = (r.box for r in group.step(next(clip)).records)
-            if overlap(motorbike, girl_box) >= OVERLAP:
+            motorbike, girl_record = group.step(next(clip)).records
+            holds.add(motorbike.hold)
+            if overlap(motorbike.box, girl_record.box) >= OVERLAP:
                 on_one.append(k)
         assert not on_one, f"two tracks on one object at frames {on_one[:5]}..."
+        assert "rival" in holds  # the log says why the motorbike's box stayed
     finally:
         group.close()

@@ -97,10 +97,12 @@ class Settled:
 
     box: Box
     held: bool = False
-    """The last box was reported again (an unproven jump)."""
+    """The last box was reported again (:attr:`hold` says why)."""
     recovered: bool = False
     recovery: FrameRecord | None = None
     """The record the recovery search filled on this frame (None: it did not run)."""
+    hold: str = ""
+    """Why the box was held: ``budget``, ``jump`` or ``rival`` (empty: it was not)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,7 +177,8 @@ def assemble(frame: int, timestamp: float, *, decision: Decision, prediction: Pr
         points=retention.m if retention is not None else 0,
         points_avg=retention.m_avg if retention is not None else math.nan, points_tracked=scored.points_tracked,
         feedforward=correction.ff_shift is not None, ff_dx=ff_dx, ff_dy=ff_dy,
-        held=detected.held or settled.held, drift_guard=correction.drift_guard,
+        held=detected.held or settled.held, hold=settled.hold or ("budget" if detected.held else ""),
+        drift_guard=correction.drift_guard,
         search_cx=prediction.center[0], search_cy=prediction.center[1],
         search_w=prediction.size[0], search_h=prediction.size[1],
         fd_search_cx=prediction.fd_center[0], fd_search_cy=prediction.fd_center[1],

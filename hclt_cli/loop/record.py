@@ -104,8 +104,11 @@ class FrameRecord:
     ff_dx: float = px(0.0)
     ff_dy: float = px(0.0)
     held: bool = False
-    """The last box was reported again: an unproven jump (``hysteresis.prove_jumps``), or
-    an FD detection that doubted itself on a frame the budget gave no RD call."""
+    """The last box was reported again (:attr:`hold` says why)."""
+    hold: str = ""
+    """Why the box was held: ``budget``, an FD detection that doubted itself on a frame
+    the budget gave no RD call; ``jump``, an unproven jump (``hysteresis.prove_jumps``);
+    ``rival``, another target's place (:mod:`hclt_cli.loop.rivals`). Empty when it was not."""
     drift_guard: bool = False
     """The FD centre was too far from the prediction and was replaced by it."""
     search_cx: float = px()

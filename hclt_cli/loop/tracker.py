@@ -25,6 +25,7 @@ prediction.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -235,14 +236,15 @@ class HCLTracker:
         observer coasts); a good frame dates a later loss and adds to the appearance
         reference."""
         p, box, q_inst = self.params, correction.box, scored.terms.q_inst
+        hold = "" if was_lost else self._hold(work, box, last, q_inst, detected,
+                                               lambda: self.rivals.takes(work, box, last, scored.h_k))
         if was_lost:
             self._restart(work, box, q_inst)
-        elif (detected.held or self.jumps.holds(work, box, last, q_inst, p.hysteresis)
-              or self.rivals.takes(work, box, last, scored.h_k)):
+        elif hold:
             if p.observer.use_feedback:
                 self.observer.coast()
             self.jumps.held()
-            return Settled(last, held=True)
+            return Settled(last, held=True, hold=hold)
         else:
             if p.observer.use_feedback:
                 self.observer.update(box, reliable=detected.choice is Choice.RD)
@@ -256,6 +258,17 @@ class HCLTracker:
             return Settled(box.with_center(post.cx, post.cy).with_diag(post.d))
         return Settled(box)
 
+    def _hold(self, work: np.ndarray, box: Box, last: Box, q_inst: float, detected: Detected,
+              rival: Callable[[], bool]) -> str:
+        """Why this frame's detection at ``box`` must not move the track from ``last``
+        (empty: it may): ``budget``, a doubt the budget gave no RD call; ``jump``, an
+        unproven jump; ``rival``, another target's place (``rival()`` says whether it is)."""
+        if detected.held:
+            return "budget"
+        if self.jumps.holds(work, box, last, q_inst, self.params.hysteresis):
+            return "jump"
+        return "rival" if rival() else ""
+
     def _settle_lost(self, work: np.ndarray, last: Box, correction: Correction, detected: Detected, was_lost: bool,
                      scored: Scored) -> Settled:
         """LOST: the observer coasts and the recovery looks for the target. The box goes
@@ -267,8 +280,8 @@ class HCLTracker:
             self.reacquire.declare(self.recovery, work, self.frame_index, terms.q_inst, p.sweep.use_sweep)
         if p.observer.use_feedback:
             self.observer.coast()
-        held = (detected.held or self.jumps.holds(work, box, last, terms.q_inst, p.hysteresis)
-                or self.rivals.occupied(box))
+        hold = self._hold(work, box, last, terms.q_inst, detected, lambda: self.rivals.occupied(box))
+        held = bool(hold)
         if held:
             self.jumps.held()
         elif (was_lost and detected.choice is Choice.RD
@@ -278,14 +291,14 @@ class HCLTracker:
             return Settled(box, recovered=True)
         out = last if held else box
         if self.recovery is None:
-            return Settled(out, held)
+            return Settled(out, held, hold=hold)
         searched = so_far(self.frame_index, out, correction, detected, terms, held)
         found = self.recovery.step(work, searched, self.budget)
         if found is None:
-            return Settled(out, held, recovery=searched)
+            return Settled(out, held, recovery=searched, hold=hold)
         self._restart(work, found, searched.q_cand)
         self.hysteresis.reset()
-        return Settled(found, held, recovered=True, recovery=searched)
+        return Settled(found, held, recovered=True, recovery=searched, hold=hold)
 
     def _sweep_step(self, work: np.ndarray, settled: Settled, own_confidence: float) -> Swept:
         """The global sweep while LOST, when there is no distracted search to run it on its
