@@ -33,8 +33,13 @@ give, with no GIL and no memory traffic between them: the ceiling of stepping th
 targets frame by frame, and the same on any machine.
 
     python benchmarks/multi_target.py [--pairs Biker,MotorRolling bag,Surfer]
-        [--settings defaults switching.rd_budget=0.25] [--repeats 3] [--frames N]
-        [--clip-dir DIR] [--json out.json]
+        [--scenes Jogging2:108,96,32,100] [--settings defaults switching.rd_budget=0.25]
+        [--repeats 3] [--frames N] [--clip-dir DIR] [--json out.json]
+
+``--scenes`` tracks, in one sequence's own frames, its ground-truth target and a second
+one given by its first-frame box (no ground truth: only the first target is scored), and
+counts the frames on which the two tracks lie on one object — two targets in one scene,
+where one passes or hides the other.
 
 The equivalent command for one clip: ``hclt track CLIP_DIR --init A --init B`` (the
 boxes are printed). Single-threaded (1 onnxruntime thread, 1 OpenCV thread).
@@ -56,7 +61,8 @@ import numpy as np
 
 from hclt_cli.eval.datasets import load_sequence, read_frame
 from hclt_cli.eval.metrics import sequence_metrics
-from hclt_cli.geometry import Box
+from hclt_cli.geometry import Box, parse_box
+from hclt_cli.loop.rivals import overlap
 from hclt_cli.params import load_profile
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
@@ -209,9 +215,49 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
     return result
 
 
+def bench_scene(name: str, other: Box, settings: list[str], repeats: int, frames_cap: int | None) -> dict[str, Any]:
+    """One sequence's ground-truth target and ``other``, a second target in the same
+    frames: the first target's AUC against it alone, the frames on which the two tracks
+    lie on one object (their boxes' overlap at least half the smaller one), and the FPS
+    ratio against the first target alone."""
+    root = Path(os.environ["HCLT_DATA_ROOT"])
+    folder = root / "otb" / name
+    seq = load_sequence(folder) if folder.is_dir() else load_sequence(root / "vot" / name, "vot")
+    n = min(len(seq.frames), frames_cap or len(seq.frames))
+    frames = [read_frame(p) for p in seq.frames[:n]]
+    truth = list(seq.gt[:n])
+    start = seq.init_box
+    assert start is not None
+    first, second = (",".join(f"{v:g}" for v in b.as_tuple()) for b in (start, other))
+    print(f"\n{name} ({n} frames), a second target at {second}")
+    print(f"  hclt track {folder / 'img' if (folder / 'img').is_dir() else folder} --init {first} --init {second}")
+    builder = TrackerBuilder()
+    base = load_profile("pc").params({"switching.clock": "modelled", "recovery.worker": "inline"})
+    result: dict[str, Any] = {"scene": name, "other": list(other.as_tuple()), "frames": n, "settings": {}}
+    for setting in settings:
+        params = base.with_values(parse_setting(setting))
+        single_s, multi_s = [], []
+        for _ in range(repeats):
+            boxes, spent, _ = run_single(builder, params, frames, start)
+            single_s.append(spent)
+            both, spent_m, rd_per_frame, _ = run_multi(builder, params, frames, [start, other])
+            multi_s.append(spent_m)
+        alone, together = auc(name, boxes, truth), auc(name, both[0], truth)
+        on_one = sum(overlap(a, b) >= 0.5 for a, b in zip(both[0], both[1], strict=True))
+        ratio = statistics.median(single_s) / statistics.median(multi_s)
+        print(f"  [{setting}]: AUC alone {alone:.3f}, with the second target {together:.3f} ({together - alone:+.3f}); "
+              f"frames with both tracks on one object {on_one}; FPS {ratio:.2f}× one target alone; "
+              f"RD calls/frame (both) {rd_per_frame:.2f}")
+        result["settings"][setting] = {"auc_alone": alone, "auc_multi": together, "frames_on_one_object": on_one,
+                                       "fps_ratio": ratio, "rd_calls_per_frame": rd_per_frame}
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pairs", nargs="+", default=["Biker,MotorRolling"])
+    parser.add_argument("--pairs", nargs="*", default=["Biker,MotorRolling"])
+    parser.add_argument("--scenes", nargs="*", default=[], metavar="SEQUENCE:X,Y,W,H",
+                        help="a sequence's own target and a second one in its first frame")
     parser.add_argument("--settings", nargs="+", default=["defaults", "switching.rd_budget=0.25"])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--frames", type=int, default=None, help="cut every clip to this many frames")
@@ -223,6 +269,9 @@ def main() -> None:
         clip_root = args.clip_dir or Path(tmp)
         results = [bench_pair(tuple(p.split(",")), args.settings, args.repeats, args.frames, clip_root)
                    for p in args.pairs]
+    for scene in args.scenes:
+        name, _, box = scene.partition(":")
+        results.append(bench_scene(name, parse_box(box), args.settings, args.repeats, args.frames))
     if args.json:
         args.json.write_text(json.dumps(results, indent=2, allow_nan=False))
 
