@@ -50,7 +50,7 @@ def _check() -> tuple[RivalCheck, HistogramSimilarity]:
     mine.set_template(_frame((MINE, RED)), MINE)
     theirs.set_template(_frame((THEIRS, BLUE)), THEIRS)
     check = RivalCheck(mine)
-    check.see([Rival(THEIRS, theirs.template)])
+    check.see([Rival(1, THEIRS, theirs.template)])
     return check, mine
 
 
@@ -91,6 +91,20 @@ def test_a_lost_target_s_return_onto_a_rival_s_box_is_refused_whatever_it_looks_
     assert proof(frame, Box(40, 40, 40, 40))
     check.see([])
     assert proof(frame, Box(180, 20, 80, 80))  # alone, nothing is taken
+
+
+def test_a_target_lost_from_inside_a_rival_may_come_back_there():
+    """Targets nested by nature (a face inside its person): the face, lost while inside
+    the person's box, may be found there again; one lost elsewhere may not."""
+    check, _ = _check()
+    proof = check.guarding(lambda frame, box: True)
+    frame = _frame((THEIRS, BLUE))
+    inside = Box(210, 50, 16, 16)
+    check.lost_at(inside)
+    assert not check.occupied(inside) and proof(frame, inside)
+    check.found()
+    check.lost_at(MINE)
+    assert check.occupied(inside) and not proof(frame, inside)
 
 
 def test_a_lone_target_has_no_rivals():

@@ -291,7 +291,7 @@ class MultiTargetLoop:
         if len(self.trackers) < 2:
             return
         for i, tracker in enumerate(self.trackers):
-            tracker.rivals.see(Rival(t.box, t.histogram.template) for j, t in enumerate(self.trackers)
+            tracker.rivals.see(Rival(j, t.box, t.histogram.template) for j, t in enumerate(self.trackers)
                                if j != i and t.box is not None)
 
     def _step_together(self, order: list[int], frame: Frame, frame_index: int | None,

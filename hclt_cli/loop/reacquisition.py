@@ -52,6 +52,7 @@ class Reacquisition:
         self._template_size = box.size
         if self.sweep is not None:
             self.sweep.reset(box.size)
+        self.rivals.found()
         self._last_good, self.loss = (index, box, (0.0, 0.0)), None
 
     def good(self, index: int, box: Box, velocity: tuple[float, float]) -> None:
@@ -63,6 +64,7 @@ class Reacquisition:
         starts on it; the template size goes with it where the sweep searches."""
         assert self._last_good is not None, "reset() first"
         last, box, velocity = self._last_good
+        self.rivals.lost_at(box)
         proof, screen = self.rivals.guarding(self.appearance.test(self.histogram)), self.appearance.test(
             self.histogram, SCREEN_SHARE * self.appearance.ratio)
         self.loss = LossInfo(last, box, velocity, q_inst, index - last, self._template_size if sweep else None,
@@ -105,4 +107,5 @@ class Reacquisition:
             self.sweep.stop()
         if recovery is not None:
             recovery.stop()
+        self.rivals.found()
         self._last_good, self.loss = (index, box, (0.0, 0.0)), None

@@ -12,7 +12,8 @@ target that passes in front of another keeps its own look and moves on; one that
 onto the other is held, and its quality, scored on a box that is not its target, takes
 it to LOST. While LOST, no place on a rival's box ends the loss, whatever it looks like:
 a box much larger than the rival's, around it, looks like the background, and the
-background may pass for the lost target's colours.
+background may pass for the lost target's colours. A rival the target lay on when the
+loss began is exempt: targets nested by nature (a face inside its person) stay so.
 """
 
 from __future__ import annotations
@@ -31,9 +32,10 @@ OVERLAP = 0.5
 
 @dataclass(frozen=True, slots=True)
 class Rival:
-    """Another target as the frame starts: its box (in the loop's working pixels) and the
-    histogram of its first box (None where that box was too small for one)."""
+    """Another target as the frame starts: which one, its box (in the loop's working
+    pixels) and the histogram of its first box (None where that box was too small for one)."""
 
+    target: int
     box: Box
     template: np.ndarray | None
 
@@ -54,6 +56,8 @@ class RivalCheck:
         self.histogram = histogram
         self.rivals: tuple[Rival, ...] = ()
         """The other targets on the frame about to be stepped (none: this loop tracks one)."""
+        self._entangled: frozenset[int] = frozenset()
+        """The rivals this target lay on when its loss began: their places stay open to it."""
 
     def see(self, rivals: Iterable[Rival]) -> None:
         """The other targets as the next frame starts (replaced whole, so that a search on
@@ -67,9 +71,20 @@ class RivalCheck:
         return any(overlap(last, rival.box) < OVERLAP and self._claims(rival, frame, box, own_similarity)
                    for rival in self.rivals)
 
+    def lost_at(self, box: Box) -> None:
+        """A loss begins from ``box``: a rival that box lay on is this target's neighbour
+        by nature (a face inside its person, a plate on its car), and the lost target may
+        come back on it."""
+        self._entangled = frozenset(r.target for r in self.rivals if overlap(box, r.box) >= OVERLAP)
+
+    def found(self) -> None:
+        """The loss is over."""
+        self._entangled = frozenset()
+
     def occupied(self, box: Box) -> bool:
-        """Whether ``box`` lies on a rival's box (their overlap at least :data:`OVERLAP`)."""
-        return any(overlap(box, rival.box) >= OVERLAP for rival in self.rivals)
+        """Whether ``box`` lies on a rival's box (their overlap at least :data:`OVERLAP`),
+        other than one this target lay on when its loss began."""
+        return any(overlap(box, rival.box) >= OVERLAP for rival in self.rivals if rival.target not in self._entangled)
 
     def guarding(self, proof: Callable[[np.ndarray, Box], bool]) -> Callable[[np.ndarray, Box], bool]:
         """``proof`` of a new place for a lost target (a search's find, an RD detection
