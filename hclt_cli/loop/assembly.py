@@ -96,13 +96,16 @@ class Settled:
     """The box the state update chose, and how it came to it."""
 
     box: Box
-    held: bool = False
-    """The last box was reported again (:attr:`hold` says why)."""
+    hold: str = ""
+    """Why the last box was reported again: ``budget``, ``jump`` or ``rival`` (empty:
+    it was not held)."""
     recovered: bool = False
     recovery: FrameRecord | None = None
     """The record the recovery search filled on this frame (None: it did not run)."""
-    hold: str = ""
-    """Why the box was held: ``budget``, ``jump`` or ``rival`` (empty: it was not)."""
+
+    @property
+    def held(self) -> bool:
+        return bool(self.hold)
 
 
 @dataclass(frozen=True, slots=True)

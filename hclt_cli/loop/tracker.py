@@ -244,7 +244,7 @@ class HCLTracker:
             if p.observer.use_feedback:
                 self.observer.coast()
             self.jumps.held()
-            return Settled(last, held=True, hold=hold)
+            return Settled(last, hold)
         else:
             if p.observer.use_feedback:
                 self.observer.update(box, reliable=detected.choice is Choice.RD)
@@ -291,14 +291,14 @@ class HCLTracker:
             return Settled(box, recovered=True)
         out = last if held else box
         if self.recovery is None:
-            return Settled(out, held, hold=hold)
+            return Settled(out, hold)
         searched = so_far(self.frame_index, out, correction, detected, terms, held)
         found = self.recovery.step(work, searched, self.budget)
         if found is None:
-            return Settled(out, held, recovery=searched, hold=hold)
+            return Settled(out, hold, recovery=searched)
         self._restart(work, found, searched.q_cand)
         self.hysteresis.reset()
-        return Settled(found, held, recovered=True, recovery=searched, hold=hold)
+        return Settled(found, hold, recovered=True, recovery=searched)
 
     def _sweep_step(self, work: np.ndarray, settled: Settled, own_confidence: float) -> Swept:
         """The global sweep while LOST, when there is no distracted search to run it on its
