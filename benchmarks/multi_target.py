@@ -59,10 +59,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from hclt_cli.eval.datasets import load_sequence, read_frame
+from hclt_cli.eval.datasets import Sequence, load_sequence, read_frame
 from hclt_cli.eval.metrics import sequence_metrics
 from hclt_cli.geometry import Box, parse_box
-from hclt_cli.loop.rivals import overlap
+from hclt_cli.loop.rivals import OVERLAP, overlap
 from hclt_cli.params import load_profile
 from hclt_cli.runtime.config import RuntimeConfig
 from hclt_cli.trackers import TrackerBuilder
@@ -138,11 +138,16 @@ def parse_setting(text: str) -> dict[str, str]:
     return dict(item.split("=", 1) for item in text.split(","))
 
 
+def shared_sequence(root: Path, name: str) -> Sequence:
+    """The shared sequence ``name``, in the OTB or the VOT layout."""
+    folder = root / "otb" / name
+    return load_sequence(folder) if folder.is_dir() else load_sequence(root / "vot" / name, "vot")
+
+
 def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames_cap: int | None,
                clip_root: Path) -> dict[str, Any]:
     root = Path(os.environ["HCLT_DATA_ROOT"])
-    seqs = [load_sequence(root / "otb" / n) if (root / "otb" / n).is_dir() else load_sequence(root / "vot" / n, "vot")
-            for n in names]
+    seqs = [shared_sequence(root, n) for n in names]
     n = min(len(s.frames) for s in seqs)
     if frames_cap:
         n = min(n, frames_cap)
@@ -220,9 +225,7 @@ def bench_scene(name: str, other: Box, settings: list[str], repeats: int, frames
     frames: the first target's AUC against it alone, the frames on which the two tracks
     lie on one object (their boxes' overlap at least half the smaller one), and the FPS
     ratio against the first target alone."""
-    root = Path(os.environ["HCLT_DATA_ROOT"])
-    folder = root / "otb" / name
-    seq = load_sequence(folder) if folder.is_dir() else load_sequence(root / "vot" / name, "vot")
+    seq = shared_sequence(Path(os.environ["HCLT_DATA_ROOT"]), name)
     n = min(len(seq.frames), frames_cap or len(seq.frames))
     frames = [read_frame(p) for p in seq.frames[:n]]
     truth = list(seq.gt[:n])
@@ -230,7 +233,7 @@ def bench_scene(name: str, other: Box, settings: list[str], repeats: int, frames
     assert start is not None
     first, second = (",".join(f"{v:g}" for v in b.as_tuple()) for b in (start, other))
     print(f"\n{name} ({n} frames), a second target at {second}")
-    print(f"  hclt track {folder / 'img' if (folder / 'img').is_dir() else folder} --init {first} --init {second}")
+    print(f"  hclt track {seq.frames[0].parent} --init {first} --init {second}")
     builder = TrackerBuilder()
     base = load_profile("pc").params({"switching.clock": "modelled", "recovery.worker": "inline"})
     result: dict[str, Any] = {"scene": name, "other": list(other.as_tuple()), "frames": n, "settings": {}}
@@ -243,7 +246,7 @@ def bench_scene(name: str, other: Box, settings: list[str], repeats: int, frames
             both, spent_m, rd_per_frame, _ = run_multi(builder, params, frames, [start, other])
             multi_s.append(spent_m)
         alone, together = auc(name, boxes, truth), auc(name, both[0], truth)
-        on_one = sum(overlap(a, b) >= 0.5 for a, b in zip(both[0], both[1], strict=True))
+        on_one = sum(overlap(a, b) >= OVERLAP for a, b in zip(both[0], both[1], strict=True))
         ratio = statistics.median(single_s) / statistics.median(multi_s)
         print(f"  [{setting}]: AUC alone {alone:.3f}, with the second target {together:.3f} ({together - alone:+.3f}); "
               f"frames with both tracks on one object {on_one}; FPS {ratio:.2f}× one target alone; "

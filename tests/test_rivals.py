@@ -13,7 +13,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from hclt_cli.eval.datasets import load_sequence, read_frame
+from hclt_cli.eval.datasets import read_frame
 from hclt_cli.geometry import Box
 from hclt_cli.loop.quality import HistogramSimilarity
 from hclt_cli.loop.rivals import OVERLAP, Rival, RivalCheck, overlap
@@ -124,7 +124,7 @@ def test_a_target_leaving_its_image_beside_another_does_not_take_the_other(model
     longest."""
     bench = _benchmark("multi_target")
     shifted, side_by_side = bench.shifted, bench.side_by_side
-    yamaha, girl = load_sequence(data_root / "vot" / "yamaha", "vot"), load_sequence(data_root / "otb" / "Girl")
+    yamaha, girl = (bench.shared_sequence(data_root, name) for name in ("yamaha", "Girl"))
     frames = 330
     dx = read_frame(yamaha.frames[0]).shape[1]
     starts = [yamaha.init_box, shifted(girl.init_box, dx)]
