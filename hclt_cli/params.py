@@ -542,8 +542,9 @@ class RuntimeParams(ParamGroup):
     both builds through the simulator)."""
     intra_op_threads: int = bounded(2, low=1, high=256)
     """onnxruntime intra-op threads of each RD session."""
-    opencv_threads: int = bounded(0, low=0, high=256)
-    """``cv2.setNumThreads``; 0 lets OpenCV choose."""
+    opencv_threads: int = bounded(1, low=0, high=256)
+    """``cv2.setNumThreads``: 1 runs OpenCV's functions on the calling thread, as 0 does
+    (OpenCV's meaning of 0: no threading, not "choose"); N > 1 on a pool of N."""
     target_threads: int = bounded(0, low=0, high=256)
     """Threads that step the targets of a multi-target run at once where the RD budget's
     credit lets no order change a grant (on the modelled clock with the search inline the

@@ -175,7 +175,7 @@ def test_list_shows_the_profiles_and_a_users_file(tmp_path):
     assert result.returncode == 0, result.stderr
     out = result.stdout
     for text in ("pc", "rk3588", "jetson", "my board", "lightfc / kcf", "nanotrack-v2 / kcf",
-                 "rknn", "onnxruntime", "0/1/2", "60 FPS", "30 FPS", "4 / auto"):
+                 "rknn", "onnxruntime", "0/1/2", "60 FPS", "30 FPS", "4 / 1"):
         assert text in out, text
 
 

@@ -50,7 +50,7 @@ def profiles_table(profiles: list[Profile]) -> Table:
         rt = params.runtime
         cores = (f"{rt.npu_core_template}/{rt.npu_core_search}/{rt.npu_core_head}"
                  if rt.backend == "rknn" else "-")
-        opencv = str(rt.opencv_threads) if rt.opencv_threads else "auto"
+        opencv = str(max(rt.opencv_threads, 1))
         origin = "built-in" if profile.path in builtin else str(profile.path)
         table.add_row(f"{escape(profile.name)}\n[dim]{escape(origin)}[/]", rt.backend,
                       f"{rt.rd} / {rt.fd}", f"{rt.intra_op_threads} / {opencv}", cores,
@@ -139,7 +139,7 @@ class ProfileResult:
         used = self.runtime.backend
         backend = (used if used == rt.backend
                    else f"{used} here (the profile's {rt.backend} needs the board)")
-        opencv = str(self.runtime.opencv_threads) if self.runtime.opencv_threads else "auto"
+        opencv = str(max(self.runtime.opencv_threads, 1))
         lines = [
             f"[bold]hclt profile[/] {escape(self.profile.name)}: RD {rt.rd}, FD {rt.fd} on "
             f"{escape(self.source)}",

@@ -52,8 +52,9 @@ class RuntimeConfig:
     ``backend``: one of :data:`BACKENDS`. ``intra_op_threads``: threads one onnxruntime
     session may use inside an operator; more helps large convolutions until the cores
     run out. ``inter_op_threads``: parallel operators; the trackers' graphs are
-    sequential, so 1. ``opencv_threads``: passed to ``cv2.setNumThreads``; 0 lets OpenCV
-    decide. ``npu_cores``: the core of each network on the ``rknn`` backend.
+    sequential, so 1. ``opencv_threads``: passed to ``cv2.setNumThreads``: 1 runs OpenCV's
+    functions on the calling thread (so does 0, OpenCV's own word for it), N > 1 on a
+    pool of N. ``npu_cores``: the core of each network on the ``rknn`` backend.
     ``rknn_int8_search``: run the int8 search backbone (``hclt models export-rknn
     --int8``) instead of the fp16 one.
     """
@@ -61,7 +62,7 @@ class RuntimeConfig:
     backend: str = "onnxruntime"
     intra_op_threads: int = 2
     inter_op_threads: int = 1
-    opencv_threads: int = 0
+    opencv_threads: int = 1
     npu_cores: NpuCores = field(default_factory=NpuCores)
     rknn_int8_search: bool = False
 
