@@ -280,6 +280,29 @@ def test_the_run_sink_records_parameters_profile_and_source(tmp_path: Path):
     assert len(messages) == 4  # no images: annotations and state for 2 frames
 
 
+def test_a_source_named_in_another_encoding_is_logged_with_its_bytes_escaped(tmp_path: Path):
+    """A folder whose name is not valid UTF-8 (Linux names are bytes) reaches the log as
+    text with a surrogate escape, which MCAP's writer refuses: the log keeps the odd byte
+    as an escape, and a log that cannot start leaves no half-written file."""
+    import os
+
+    name = os.fsdecode(b"folder bad\xffname (5 images)")
+    path = tmp_path / "run.mcap"
+    with McapSink(path, params=HCLTParams(), profile="pc", source=name, image_every=None) as sink:
+        sink.write(frame(0), records(1)[0])
+    _, metadata, _ = read(path)
+    assert metadata["run"]["source"] == "folder bad\\udcffname (5 images)"
+
+    class Unprintable:
+        def __str__(self) -> str:
+            raise RuntimeError("no text")
+
+    broken = tmp_path / "broken.mcap"
+    with pytest.raises(RuntimeError, match="no text"):
+        McapLog(broken, metadata={"run": {"source": Unprintable()}})  # type: ignore[dict-item]
+    assert not broken.exists()
+
+
 def test_chunks_are_closed_by_log_time_not_made_small(tmp_path: Path):
     """The writer keeps an index entry per chunk in memory until the file is finished, so
     a chunk spans up to half a second of log time (what a killed process loses) instead

@@ -203,6 +203,20 @@ def test_realtime_replay_hands_on_a_folder_error(tmp_path: Path):
             list(source.frames())
 
 
+def test_a_video_whose_name_is_not_utf8_is_refused_not_crashed_on(tmp_path, sample_dir):
+    """OpenCV's video reader takes the name as UTF-8 and crashes the process (SIGSEGV)
+    on one that is not; such a name is refused first, naming the file."""
+    import os
+
+    folder = Path(os.fsdecode(bytes(tmp_path) + b"/bad\xffname"))
+    folder.mkdir()
+    video = folder / "clip.mp4"
+    video.write_bytes((sample_dir / "synthetic" / "clip.mp4").read_bytes())
+    with pytest.raises(InputError, match=r"bad\\udcffname/clip.mp4: the name is not valid UTF-8") as err:
+        open_source(str(video))
+    assert "\n" not in str(err.value)
+
+
 def test_an_unreadable_video_says_why_not_that_it_is_no_video(tmp_path, sample_dir, monkeypatch):
     """A file the user may not read is "permission denied", not "not a video OpenCV can
     read". Root reads everything, so where the tests run as root the denial is the one

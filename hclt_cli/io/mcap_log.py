@@ -93,6 +93,13 @@ TEXT_BACKGROUND: RGBA = (0.0, 0.0, 0.0, 0.6)
 Extra = Polyline | Circle
 
 
+
+def _utf8(value: object) -> str:
+    """``value`` as text MCAP can hold (UTF-8): a path whose name is not valid UTF-8 (a
+    folder named in another encoding) keeps its odd bytes as ``\\udcff`` escapes, where
+    the writer would refuse the whole log."""
+    return str(value).encode("utf-8", "backslashreplace").decode("utf-8")
+
 class McapLog:
     """Write one run to an MCAP file; see the module docstring for the topics.
 
@@ -142,13 +149,18 @@ class McapLog:
         except OSError as err:
             raise OutputError(f"cannot write {self.path}: {err.strerror}") from None
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
-        self._writer.start(profile="", library="hclt")
-        self._image = self._channel(IMAGE_TOPIC, foxglove.COMPRESSED_VIDEO_SCHEMA if video
-                                    else foxglove.COMPRESSED_IMAGE_SCHEMA)
-        self._annotations = self._channel(ANNOTATIONS_TOPIC, foxglove.IMAGE_ANNOTATIONS_SCHEMA)
-        self._state = self._channel(STATE_TOPIC, state_schema or record_schema())
-        for name, values in metadata.items():
-            self._writer.add_metadata(name, {str(k): str(v) for k, v in values.items()})
+        try:
+            self._writer.start(profile="", library="hclt")
+            self._image = self._channel(IMAGE_TOPIC, foxglove.COMPRESSED_VIDEO_SCHEMA if video
+                                        else foxglove.COMPRESSED_IMAGE_SCHEMA)
+            self._annotations = self._channel(ANNOTATIONS_TOPIC, foxglove.IMAGE_ANNOTATIONS_SCHEMA)
+            self._state = self._channel(STATE_TOPIC, state_schema or record_schema())
+            for name, values in metadata.items():
+                self._writer.add_metadata(_utf8(name), {_utf8(k): _utf8(v) for k, v in values.items()})
+        except BaseException:
+            self._file.close()
+            self.path.unlink(missing_ok=True)
+            raise
 
     def _channel(self, topic: str, schema: dict[str, Any]) -> int:
         schema_id = self._writer.register_schema(

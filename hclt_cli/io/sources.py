@@ -524,6 +524,7 @@ def open_source(
     if path.is_dir():
         return FolderSource(path, folder_fps, clock)
     _check_readable(path)
+    _check_utf8(path)
     return VideoFileSource(path, folder_fps, clock)
 
 
@@ -550,6 +551,18 @@ def _check_readable(path: Path) -> None:
         os.close(os.open(path, os.O_RDONLY))
     except OSError as err:
         raise InputError(f"cannot read {path}: {(err.strerror or str(err)).lower()}") from None
+
+
+def _check_utf8(path: Path) -> None:
+    """An :class:`InputError` for a file name that is not valid UTF-8: OpenCV's video
+    reader takes the name as UTF-8 text, and crashes the process on such a name (a
+    segmentation fault, no message) instead of failing."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        shown = str(path).encode("utf-8", "backslashreplace").decode("utf-8")
+        raise InputError(f"{shown}: the name is not valid UTF-8, and OpenCV cannot open such a video; "
+                         "rename it (or the folder it is in)") from None
 
 
 def _open_camera(device: int | str, label: str, params: SamplerParams, clock: Clock) -> Source:
