@@ -211,3 +211,24 @@ def test_jobs_run_sequence_by_sequence_so_speed_ratios_are_measured_side_by_side
     assert [(j.sequence.name, j.tracker) for j in todo] == expected
     rerun, none = pending_jobs(["vittrack", "hclt:vittrack", "kcf"], seqs, setup, rerun=True)
     assert [(j.sequence.name, j.tracker) for j in rerun] == expected and not none
+
+
+def test_a_sequence_whose_target_never_shows_again_is_left_out_of_the_longterm_measures(
+        small_root, tmp_path, model_dir):
+    """Recall is a share of the frames that show the target: a sequence with none after
+    its first frame cannot be scored long-term. It is left out with a note (its AUC still
+    counts); with no other sequence there is nothing to score, and one line says so."""
+    gt = small_root / "Girl" / "groundtruth_rect.txt"
+    rows = gt.read_text().splitlines()
+    gt.write_text("\n".join([rows[0]] + ["0,0,0,0"] * (len(rows) - 1)) + "\n")
+    base = ["eval", "--root", str(small_root), "--trackers", "kcf", "--model-dir", str(model_dir), "--longterm",
+            "--no-plots"]
+    result = hclt(*base, "--results", str(tmp_path / "r"))
+    assert result.returncode == 0, result.stderr
+    assert "leave out Girl" in result.stdout
+    report = load_strict(tmp_path / "r" / "otb" / "report.json")
+    assert set(report["longterm"]["kcf"]["sequences"]) == {"Crossing"}
+    alone = hclt(*base, "--sequences", "Girl", "--results", str(tmp_path / "r2"))
+    lines = alone.stderr.strip().splitlines()
+    assert alone.returncode != 0 and len(lines) == 1 and "Traceback" not in alone.stderr, alone.stderr
+    assert "none of the 1 here" in lines[0]

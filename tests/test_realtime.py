@@ -100,3 +100,21 @@ def test_a_sequence_s_own_rate_comes_from_its_files_then_its_benchmark(tmp_path)
     assert native_rate(tmp_path, "nfs240") == (240.0, "the nfs240 benchmark")
     rate, source = native_rate(tmp_path, "otb")
     assert rate == DEFAULT_NATIVE_FPS and "VOT toolkit" in source
+
+
+def test_a_live_run_whose_target_never_shows_again_has_no_long_term_score():
+    """A run scored against ground truth with the target absent after the first frame
+    (it left the view at once) has an AUC but no long-term F: recall would divide by
+    zero frames. The score says None; before, the run's report failed on it."""
+    from hclt_cli.eval.realtime_report import live_score
+
+    first = Box(10.0, 10.0, 20.0, 20.0)
+    answered = [(k, first, 0.9) for k in range(4)]
+    score = live_score(answered, (first, None, None, None), frames=4)
+    assert score["lt_f_score"] is None and score["lt_recall"] is None and score["lt_precision"] is None
+    assert score["frames"] == 4 and score["auc"] > 0
+    present = live_score(answered, (first, first, None, first), frames=4)
+    # a box on each of the three frames after the first, one of them where the target is
+    # absent: precision 2/3, recall 1
+    assert present["lt_precision"] == pytest.approx(2 / 3) and present["lt_recall"] == pytest.approx(1.0)
+    assert present["lt_f_score"] == pytest.approx(0.8)

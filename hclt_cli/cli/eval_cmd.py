@@ -25,8 +25,9 @@ from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import ConfigError, InputError, Terminated
+from hclt_cli.errors import ConfigError, DatasetError, InputError, Terminated
 from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
+from hclt_cli.eval.datasets import Sequence as EvalSequence
 from hclt_cli.eval.folder_lock import folders_locked
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
 from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
@@ -154,7 +155,8 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         extra = {"device": profile.name, "params_override": overrides,
                  "hybrid_params": {n: builder.hybrid_params(n).as_dict() for n in names if n.startswith(HYBRID_PREFIX)}}
         scored_longterm = longterm or setting is not None
-        outcomes = {rep.name: sequence_outcomes(rep.results, seqs) for rep in reports} if scored_longterm else {}
+        lt_seqs = _longterm_sequences(seqs, console) if scored_longterm else []
+        outcomes = {rep.name: sequence_outcomes(rep.results, lt_seqs) for rep in reports} if scored_longterm else {}
         lt_reports = {name: outcomes_report(o) for name, o in outcomes.items()}
         if setting is not None:
             extra["realtime"] = realtime_section(setting, reports, lt_reports, costs, seqs, dataset,
@@ -193,6 +195,21 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
             console.print(f"[yellow]note:[/] {folder / 'report.json'} holds another selection of trackers, "
                           "sequences or settings; it is kept, and this one has names of its own")
         console.print(f"report: {slot.report}")
+
+
+def _longterm_sequences(seqs: list[EvalSequence], console: Console) -> list[EvalSequence]:
+    """The sequences the long-term measures can score: those whose target shows in a frame
+    after the first (recall is a share of those frames). The others are left out of them,
+    and the user is told; with none left there is nothing to score."""
+    scored = [s for s in seqs if any(box is not None for box in s.gt[1:])]
+    left = [s.name for s in seqs if s not in scored]
+    if not scored:
+        raise DatasetError(f"the long-term and real-time measures need a sequence whose target shows after its "
+                           f"first frame, and none of the {len(seqs)} here does")
+    if left:
+        console.print(f"[yellow]note:[/] the long-term measures leave out {', '.join(left)}: no frame after the "
+                      "first shows the target")
+    return scored
 
 
 def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Console, engine: str,

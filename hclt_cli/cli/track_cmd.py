@@ -343,7 +343,7 @@ def _print_summary(console: Console, report: dict[str, Any], out: Path) -> None:
     if "realtime_score" in report:
         score = report["realtime_score"]
         rows.append(("real time: frames taken / missed", f"{score['frames_processed']} / {score['frames_missed']}"))
-        rows.append(("real time: AUC / LT F (every frame)", f"{score['auc']:.3f} / {score['lt_f_score']:.3f}"))
+        rows.append(("real time: AUC / LT F (every frame)", f"{_score(score['auc'])} / {_score(score['lt_f_score'])}"))
     for k, v in rows:
         table.add_row(k, v)
     console.print(table)
@@ -352,3 +352,8 @@ def _print_summary(console: Console, report: dict[str, Any], out: Path) -> None:
 
 def _pct(v: float) -> str:
     return "-" if math.isnan(v) else f"{v:.0%}"
+
+
+def _score(v: float | None) -> str:
+    """A score of the report, or "-" where it is undefined (no frame to score it on)."""
+    return "-" if v is None or math.isnan(v) else f"{v:.3f}"

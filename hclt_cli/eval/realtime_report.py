@@ -77,12 +77,15 @@ def live_score(answered: list[tuple[int, Box, float]], gt: tuple[Box | None, ...
     the ``(frame index, box, confidence)`` of the frames the tracker answered, the init
     frame among them: every other frame is answered with the last box before it. The
     init frame is scored as the one-pass evaluation scores it (the AUC), and left out of
-    the long-term F as the evaluation leaves it out."""
+    the long-term F as the evaluation leaves it out; where no later frame shows the
+    target, the long-term F, precision and recall are undefined (None)."""
     frames = min(frames, len(gt))
     held = hold_last(frames, answered)
     truth = list(gt[:frames])
     metrics = sequence_metrics("live", list(held.boxes), truth)
-    longterm = outcomes_report({"live": frame_outcomes(held.boxes[1:], held.scores[1:], truth[1:])}).row()
+    longterm: dict[str, float | None] = {"f_score": None, "precision": None, "recall": None}
+    if any(box is not None for box in truth[1:]):
+        longterm = dict(outcomes_report({"live": frame_outcomes(held.boxes[1:], held.scores[1:], truth[1:])}).row())
     return {"rule": LIVE_RULE,
             "frames": frames, "frames_processed": held.processed, "frames_missed": frames - held.processed,
             "auc": metrics.auc, "precision": metrics.precision, "norm_precision": metrics.norm_precision,
