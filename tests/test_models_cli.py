@@ -123,3 +123,18 @@ def test_bad_model_dir_and_unknown_name_are_one_line(tmp_path: Path, cache: Path
     assert_one_line_error(result, "does not exist")
     result = hclt("verify", "nanotrack_v9", model_dir=None, cache_dir=cache)
     assert_one_line_error(result, "unknown model 'nanotrack_v9'", "nanotrack_v2")
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (("--mirror", "not a url"), "mirror 'not a url' is not an http://"),
+    (("--mirror", "ftp://127.0.0.1/models"), "mirror 'ftp://127.0.0.1/models' is not an http://"),
+    (("--mirror", "http://127.0.0.1:9", "--timeout", "nan"), "--timeout nan is not a number"),
+    (("--mirror", "http://127.0.0.1:9", "--timeout", "inf"), "--timeout inf is not a number"),
+])
+def test_a_mirror_that_is_no_url_and_a_timeout_that_is_no_number_are_one_line(
+        args: tuple[str, ...], fragment: str, cache: Path) -> None:
+    """Both went to the downloader and came back as tracebacks (urllib's "unknown url
+    type", the socket's "Invalid value NaN"); they are refused before any request."""
+    result = hclt("pull", "nanotrack_v1", "--retries", "0", *args, model_dir=None, cache_dir=cache)
+    assert_one_line_error(result, fragment)
+    assert not cache.exists() or not any(cache.rglob("*.onnx"))

@@ -9,7 +9,9 @@ raised ``HcltError`` line.
 
 from __future__ import annotations
 
+import math
 import tempfile
+import urllib.parse
 from pathlib import Path
 
 import click
@@ -136,6 +138,22 @@ def verify(names: tuple[str, ...], model_dir: Path | None) -> None:
         raise kind(f"{len(failed)} of {len(statuses)} models failed verification: {summary}")
 
 
+
+def _mirror_url(value: str | None) -> str | None:
+    """``--mirror`` (or ``HCLT_MODEL_MIRROR``) checked: a URL the downloader can fetch."""
+    if value is None or value == "":
+        return None
+    scheme = urllib.parse.urlsplit(value).scheme.lower()
+    if scheme not in ("http", "https", "file"):
+        raise InputError(f"mirror {value!r} is not an http://, https:// or file:// URL")
+    return value
+
+
+def _finite_seconds(value: float) -> float:
+    if not math.isfinite(value):
+        raise InputError(f"--timeout {value} is not a number of seconds")
+    return value
+
 @models.command()
 @click.argument("names", nargs=-1)
 @click.option("--all", "all_", is_flag=True, help="Pull every downloadable model.")
@@ -145,11 +163,13 @@ def verify(names: tuple[str, ...], model_dir: Path | None) -> None:
     envvar=MIRROR_ENV,
     show_envvar=True,
     metavar="URL",
+    callback=lambda _ctx, _param, value: _mirror_url(value),
     help="Fetch <URL>/<model>/<file name> instead of the upstream URLs.",
 )
 @click.option(
     "--timeout",
     type=click.FloatRange(min=0, min_open=True),
+    callback=lambda _ctx, _param, value: _finite_seconds(value),
     default=30.0,
     show_default=True,
     help="Seconds one connect or read may block.",
