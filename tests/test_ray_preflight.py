@@ -60,3 +60,32 @@ def test_tune_refuses_an_out_that_is_a_file_before_ray_starts(monkeypatch, tmp_p
                                   "nanotrack-v2", "--grid", "switching.agree_iou=0.7,0.8", "--out",
                                   str(tmp_path / "a-file"), "--model-dir", str(model_dir))
     assert status == 2 and stderr.count("\n") == 1 and "--out" in stderr and "Traceback" not in stderr, stderr
+
+
+@pytest.mark.parametrize("extra, message", [
+    ((), "holds another search's results (trials.csv, best.toml)"),
+    (("--weights", "auc=1"), "--weights weighs the mix objective"),
+    (("--objective", "mix"), "--objective mix needs --weights"),
+])
+def test_tune_refuses_what_it_would_replace_or_ignore_before_ray_starts(extra, message, monkeypatch, tmp_path,
+                                                                        data_root, model_dir):
+    """A folder holding an earlier search's results would have them replaced without a
+    word; weights without the mix objective were ignored without one, and the mix
+    objective without weights failed only after its first trial."""
+    import hclt_cli.tune.search
+
+    def no_ray(*_args: object) -> None:
+        raise AssertionError("Ray was started")
+
+    monkeypatch.setattr(hclt_cli.tune.search, "connect", no_ray)
+    out = tmp_path / "tune"
+    out.mkdir()
+    if not extra:
+        (out / "trials.csv").write_text("earlier\n")
+        (out / "best.toml").write_text("# earlier\n")
+    status, _, stderr = hclt_here("tune", "--root", str(data_root), "--sequences", "Crossing", "--rd",
+                                  "nanotrack-v2", "--grid", "switching.agree_iou=0.7,0.8", "--out", str(out),
+                                  "--model-dir", str(model_dir), *extra)
+    assert status == 2 and stderr.count("\n") == 1 and message in stderr and "Traceback" not in stderr, stderr
+    if not extra:
+        assert (out / "trials.csv").read_text() == "earlier\n"

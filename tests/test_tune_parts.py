@@ -60,6 +60,10 @@ def test_the_objective_and_its_weights():
         objective(scores, "mix", {})
     with pytest.raises(ConfigError, match="expected auc=W"):
         parse_weights("speed=1")
+    for bad, message in (("auc=-1", "0 or more"), ("fps=nan", "0 or more"), ("auc=inf", "0 or more"),
+                         ("auc=0,fps=0", "at least one weight must be above 0")):
+        with pytest.raises(ConfigError, match=message):
+            parse_weights(bad)
 
 
 def test_the_best_trial_is_the_first_of_equals_and_the_front_is_undominated():

@@ -30,7 +30,7 @@ from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
 from hclt_cli.eval.datasets import Sequence as EvalSequence
 from hclt_cli.eval.folder_lock import folders_locked
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
-from hclt_cli.eval.longterm import LongTermReport, outcomes_report, sequence_outcomes
+from hclt_cli.eval.longterm import LongTermReport, outcomes_report, scoreable, sequence_outcomes
 from hclt_cli.eval.longterm_plots import plot_longterm
 from hclt_cli.eval.plots import plot_success_precision
 from hclt_cli.eval.realtime import RealtimeSetting, parse_realtime
@@ -198,10 +198,9 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
 
 
 def _longterm_sequences(seqs: list[EvalSequence], console: Console) -> list[EvalSequence]:
-    """The sequences the long-term measures can score: those whose target shows in a frame
-    after the first (recall is a share of those frames). The others are left out of them,
-    and the user is told; with none left there is nothing to score."""
-    scored = [s for s in seqs if any(box is not None for box in s.gt[1:])]
+    """The sequences the long-term measures can score (:func:`scoreable`); the others are
+    left out of them, and the user is told. With none left there is nothing to score."""
+    scored = scoreable(seqs)
     left = [s.name for s in seqs if s not in scored]
     if not scored:
         raise DatasetError(f"the long-term and real-time measures need a sequence whose target shows after its "

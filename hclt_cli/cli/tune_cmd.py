@@ -16,15 +16,25 @@ from rich.table import Table
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import ConfigError, OutputError
+from hclt_cli.errors import ConfigError, DatasetError, OutputError
 from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
+from hclt_cli.eval.longterm import scoreable
 from hclt_cli.eval.ray_engine import probe, require_ray
 from hclt_cli.eval.runner import EvalSetup
 from hclt_cli.io.atomic import temp_beside
 from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder
 from hclt_cli.tune.objective import OBJECTIVES, parse_weights
-from hclt_cli.tune.outputs import best_trial, plot_pareto, write_profile, write_trials
+from hclt_cli.tune.outputs import (
+    BEST_PROFILE,
+    OUTPUT_NAMES,
+    PARETO_PLOT,
+    TRIALS_CSV,
+    best_trial,
+    plot_pareto,
+    write_profile,
+    write_trials,
+)
 from hclt_cli.tune.search import SEARCHES, run_search, trial_tracker
 from hclt_cli.tune.space import SearchSpace, load_space, parse_grid, parse_range
 
@@ -75,10 +85,18 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     if search == "optuna" and not space.ranges and not space.grid:
         raise ConfigError("--search optuna needs something to search")
     weight_map = parse_weights(weights)
+    if goal == "mix" and not weight_map:
+        raise ConfigError("--objective mix needs --weights, e.g. auc=1,fps=0.002")
+    if goal != "mix" and weight_map:
+        raise ConfigError(f"--weights weighs the mix objective's scores; give --objective mix, or leave "
+                          f"--weights out for --objective {goal}")
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()))
     runtime, _ = runtime_for_here(base)
     builder.check([f"{HYBRID_PREFIX}{rd}"], runtime)  # a bad RD or a missing model fails here, not on a worker
     seqs = select_sequences(discover(root, dataset), sequences)
+    if (goal == "lt_f" or weight_map.get("lt_f")) and not scoreable(seqs):
+        raise DatasetError("the long-term F needs a sequence whose target shows after its first frame, and none "
+                           f"of the {len(seqs)} here does")
     require_ray()
     if address is not None:
         probe(address)
@@ -105,8 +123,8 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
         best = best_trial(rows)
         note = (f"hclt tune: {trial_tracker(rd, best['params'])} on {len(seqs)} sequences of {root}, "
                 f"objective {goal} = {best['objective']:.4f} (AUC {best['auc']:.4f})")
-        paths.append(write_profile(profile, rd, best["params"], out_dir / "best.toml", note))
-        paths.append(plot_pareto(rows, out_dir / "pareto.png", f"hclt:{rd}, {len(rows)} trials"))
+        paths.append(write_profile(profile, rd, best["params"], out_dir / BEST_PROFILE, note))
+        paths.append(plot_pareto(rows, out_dir / PARETO_PLOT, f"hclt:{rd}, {len(rows)} trials"))
         _print_trials(console, rows, space.names)
     console.print("wrote: " + ", ".join(str(p) for p in paths))
     if stopper.cause is not None:
@@ -116,10 +134,15 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
 
 
 def _writable_folder(folder: Path) -> None:
-    """An :class:`OutputError` now, before Ray starts, if ``folder`` cannot be made or written."""
+    """An :class:`OutputError` now, before Ray starts, if ``folder`` cannot be made or
+    written, or already holds another search's results (which this one would replace)."""
+    earlier = [name for name in OUTPUT_NAMES if (folder / name).exists()]
+    if earlier:
+        raise OutputError(f"--out {folder} holds another search's results ({', '.join(earlier)}); give another "
+                          "folder, or move them away first")
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        probe_file = temp_beside(folder / "trials.csv")
+        probe_file = temp_beside(folder / TRIALS_CSV)
         probe_file.touch()
         probe_file.unlink()
     except OSError as err:

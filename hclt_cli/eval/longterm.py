@@ -327,6 +327,12 @@ def sequence_outcomes(results: Mapping[str, SequenceResult],
     return outcomes
 
 
+def scoreable(sequences: Sequence[EvalSequence]) -> list[EvalSequence]:
+    """The sequences the long-term measures can score: those whose target shows in a frame
+    after the first (recall is a share of those frames, the init frame left out)."""
+    return [s for s in sequences if any(box is not None for box in s.gt[1:])]
+
+
 def longterm_report(results: Mapping[str, SequenceResult], sequences: Sequence[EvalSequence], *,
                     resolution: int = RESOLUTION, failure_iou: float = FAILURE_IOU,
                     tau: float = QUALITY_THRESHOLD) -> LongTermReport:

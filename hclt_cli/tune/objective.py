@@ -4,11 +4,12 @@ FPS), and the objective made of them."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 from hclt_cli.errors import ConfigError
 from hclt_cli.eval.datasets import Sequence
-from hclt_cli.eval.longterm import outcomes_report, sequence_outcomes
+from hclt_cli.eval.longterm import outcomes_report, scoreable, sequence_outcomes
 from hclt_cli.eval.metrics import overall_metrics, sequence_metrics
 from hclt_cli.eval.results import SequenceResult
 from hclt_cli.eval.runner import EvalSetup, Job, track_job
@@ -21,7 +22,8 @@ class TrialScores:
     auc: float
     """Sequence-mean success AUC."""
     lt_f: float
-    """VOT-LT F-score over the tracker's confidences."""
+    """VOT-LT F-score over the tracker's confidences; NaN where no sequence can be scored
+    long-term (none shows its target after the first frame)."""
     fps: float
     """Tracker FPS: frames after the first over the time inside the tracker's calls
     (measured: the one score that depends on the machine)."""
@@ -37,11 +39,12 @@ def score(tracker: str, sequences: list[Sequence], setup: EvalSetup) -> TrialSco
         results[seq.name], _ = track_job(Job(tracker, seq), setup, lambda _frames: None)
     metrics = overall_metrics([sequence_metrics(s.name, list(results[s.name].boxes), list(s.gt))
                                for s in sequences])
-    longterm = outcomes_report(sequence_outcomes(results, sequences))
+    longterm = scoreable(sequences)
+    lt_f = (float(outcomes_report(sequence_outcomes(results, longterm)).overall.f_score) if longterm
+            else math.nan)
     frames = sum(len(s.frames) - 1 for s in sequences)
     seconds = sum(float(r.tracker_s[1:].sum()) for r in results.values())
-    return TrialScores(float(metrics.sequence_mean.auc), float(longterm.overall.f_score),
-                       frames / seconds if seconds > 0 else 0.0)
+    return TrialScores(float(metrics.sequence_mean.auc), lt_f, frames / seconds if seconds > 0 else 0.0)
 
 
 def parse_weights(text: str | None) -> dict[str, float]:
@@ -56,6 +59,11 @@ def parse_weights(text: str | None) -> dict[str, float]:
             weights[name] = float(value)
         except ValueError:
             raise ConfigError(f"--weights {part!r}: {value!r} is not a number") from None
+        if not (math.isfinite(weights[name]) and weights[name] >= 0):
+            raise ConfigError(f"--weights {part!r}: a weight is a number of 0 or more (every score is "
+                              "better higher)")
+    if weights and not any(weights.values()):
+        raise ConfigError(f"--weights {text!r}: at least one weight must be above 0")
     return weights
 
 

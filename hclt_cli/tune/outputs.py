@@ -17,17 +17,21 @@ from hclt_cli.io.atomic import write_atomic
 from hclt_cli.io.json_out import write_json
 from hclt_cli.params import Profile
 
+TRIALS_CSV, TRIALS_JSON, BEST_PROFILE, PARETO_PLOT = "trials.csv", "trials.json", "best.toml", "pareto.png"
+OUTPUT_NAMES = (TRIALS_CSV, TRIALS_JSON, BEST_PROFILE, PARETO_PLOT)
+"""What a search writes into its folder."""
+
 
 def write_trials(rows: list[dict[str, Any]], names: list[str], folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     columns = [*names, "objective", "auc", "lt_f", "fps"]
-    csv_path = folder / "trials.csv"
+    csv_path = folder / TRIALS_CSV
     with csv_path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
         for row in rows:
             writer.writerow([row["params"].get(n) for n in names] + [f"{row[k]:.6f}" for k in columns[len(names):]])
-    json_path = folder / "trials.json"
+    json_path = folder / TRIALS_JSON
     write_json(json_path, {"trials": rows})
     return [csv_path, json_path]
 
