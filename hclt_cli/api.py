@@ -121,7 +121,7 @@ class TrackerHandle:
         The answer is the box as given."""
         start = as_box(box)
         image = checked_frame(frame)
-        check_init_box(start, image)
+        check_init_box(start, image, self.params.runtime.input_scale if self.params is not None else 1.0)
         self.reset()
         record = self._tracker.init(image, start)
         self._started = True
@@ -304,7 +304,7 @@ class MultiTracker:
         if not starts:
             raise InputError(f"{self.name}: init() needs at least one box")
         image = checked_frame(frame)
-        check_boxes(starts, image)
+        check_boxes(starts, image, self.params.runtime.input_scale)
         self.reset()
         if self._loop is None or len(self._loop) != len(starts):
             self._loop = self._builder.multi(self.params, self._runtime, len(starts), rd=self._rd)

@@ -296,7 +296,7 @@ class Run:
             frames, self.sampler, first = start_frames(stack, plan.source, src, self.params.sampler, plan.realtime,
                                                        read_ahead=plan.read_ahead)
             first, self.boxes = hooks.choose(self, first, frames)
-            check_boxes(self.boxes, first.image)
+            check_boxes(self.boxes, first.image, self.params.runtime.input_scale if self.hybrid else 1.0)
             tracker = self.tracker = self._tracker(rd, plain)
             if plain is None:
                 self.summary = TargetsSummary(len(self.boxes)) if self.several else RecordSummary()

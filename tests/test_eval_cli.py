@@ -232,3 +232,16 @@ def test_a_sequence_whose_target_never_shows_again_is_left_out_of_the_longterm_m
     lines = alone.stderr.strip().splitlines()
     assert alone.returncode != 0 and len(lines) == 1 and "Traceback" not in alone.stderr, alone.stderr
     assert "none of the 1 here" in lines[0]
+
+
+def test_a_calibration_file_that_is_not_one_is_refused_even_where_no_hybrid_needs_it(small_root, tmp_path,
+                                                                                   model_dir):
+    """Read only for the hybrids' clock or --realtime, a wrong file given beside plain
+    trackers went unread and the evaluation said nothing; it is one line now."""
+    wrong = tmp_path / "calibration.json"
+    wrong.write_text("not json\n")
+    result = hclt("eval", "--root", str(small_root), "--trackers", "kcf", "--calibration", str(wrong),
+                  "--model-dir", str(model_dir), "--results", str(tmp_path / "r"))
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode != 0 and len(lines) == 1 and "is not JSON" in lines[0], result.stderr
+    assert not (tmp_path / "r").exists()

@@ -208,6 +208,11 @@ def test_a_realtime_run_from_a_ground_truth_is_scored_with_its_missed_frames(tmp
     (["--init", "10,10,20,20", "--init", "30,30,20,20", "--live", "0"], "--live follows one target"),
     (["--init", "10,10,20,20", "--init", "30,30,0,20"], "box 2: init box 30,30,0,20 has no area"),
     (["--init", "10,10,20,20", "--init", "900,30,20,20"], "box 2: init box 900,30,20,20 lies outside"),
+    (["--init", "10,10,1e-9,1e-9"], "is 1e-09x1e-09 px: under a pixel wide or high"),
+    (["--init", "100,100,40,30", "--param", "runtime.input_scale=0.02"],
+     "is 0.8x0.6 px at runtime.input_scale 0.02: under a pixel"),
+    (["--init", "100,100,40,30", "--param", "runtime.input_scale=0.001"],
+     "frames are 1x1 px at runtime.input_scale 0.001: too small to track"),
     (["--init", "10,10,20,20", "--select", "0"], "--select draws the boxes in the browser"),
     (["--select", "nowhere"], "--select expects [HOST:]PORT"),
 ])

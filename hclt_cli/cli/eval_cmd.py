@@ -24,6 +24,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
+from hclt_cli.device.calibration import load_calibration
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, DatasetError, InputError, Terminated
 from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
@@ -130,6 +131,8 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
             console.print(f"[yellow]note:[/] the hybrids aim at the camera's {setting.fps:g} FPS "
                           f"(switching.f_target={setting.fps:g}; --param f_target=N for another)")
         overrides = aimed
+    if calibration is not None:
+        load_calibration(calibration)  # a bad file is one line now, used or not
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()), calibration)
     runtime, note = runtime_for_here(profile.params(overrides))
     if note:

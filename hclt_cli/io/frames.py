@@ -19,11 +19,16 @@ MIN_FRAME_SIDE = 2
 """Frames narrower or lower than this are refused: the RDs keep a box at least 2 px wide
 with 2 px inside the frame (upstream's clip margin), which a 1-px frame cannot hold, so
 the box they report there lies outside it."""
+MIN_BOX_SIDE = 1.0
+"""A box narrower or lower than a pixel of the frame the trackers work on is refused:
+there is no target in it to learn, and every detector's crop around it is made up."""
 
 
-def check_init_box(box: Box, frame: Any) -> None:
+def check_init_box(box: Box, frame: Any, scale: float = 1.0) -> None:
     """An :class:`InputError` unless ``box`` has an area and lies mostly inside ``frame``: a
-    target entering the view is a real case, a box outside it a typo."""
+    target entering the view is a real case, a box outside it a typo. ``scale`` is the
+    hybrid's ``runtime.input_scale``: the frame and the box must still be trackable at the
+    size the loop works on."""
     h, w = frame.shape[:2]
     if min(w, h) < MIN_FRAME_SIDE:
         raise InputError(f"frames of {w}x{h} px are too small to track (at least {MIN_FRAME_SIDE} px each way)")
@@ -32,14 +37,22 @@ def check_init_box(box: Box, frame: Any) -> None:
         raise InputError(f"init box {text} has no area (width and height must be > 0)")
     if box.clipped(w, h).area < MIN_INSIDE * box.area:
         raise InputError(f"init box {text} lies outside the {w}x{h} frame")
+    at = f" at runtime.input_scale {scale:g}" if scale != 1.0 else ""
+    work_w, work_h = max(1, round(w * scale)), max(1, round(h * scale))
+    if min(work_w, work_h) < MIN_FRAME_SIDE:
+        raise InputError(f"the {w}x{h} frames are {work_w}x{work_h} px{at}: too small to track "
+                         f"(at least {MIN_FRAME_SIDE} px each way)")
+    if min(box.w, box.h) * scale < MIN_BOX_SIDE:
+        raise InputError(f"init box {text} is {box.w * scale:.3g}x{box.h * scale:.3g} px{at}: under a pixel "
+                         "wide or high, there is no target in it to follow")
 
 
-def check_boxes(boxes: Sequence[Box], image: Any) -> None:
-    """Every target's box must have an area and lie mostly inside the first frame; with
-    several, the message names the box."""
+def check_boxes(boxes: Sequence[Box], image: Any, scale: float = 1.0) -> None:
+    """Every target's box must have an area and lie mostly inside the first frame (at the
+    hybrid's ``scale``, see :func:`check_init_box`); with several, the message names the box."""
     for n, box in enumerate(boxes, start=1):
         try:
-            check_init_box(box, image)
+            check_init_box(box, image, scale)
         except InputError as err:
             raise InputError(f"box {n}: {err}" if len(boxes) > 1 else str(err)) from None
 
