@@ -46,6 +46,14 @@ class ClusterError(HcltError):
     exit_code = 1
 
 
+class RunFailed(HcltError):
+    """An error (a corrupt frame, a full disk) stopped a run part-way: its outputs are
+    closed and kept, and their report says ``failed after N frames``. Exit status 1, so
+    that 2 keeps meaning "refused before anything was written"."""
+
+    exit_code = 1
+
+
 class Terminated(HcltError):
     """SIGTERM ended a command that keeps its finished work (an evaluation's completed
     sequences); the exit status is the shell's 128 + 15."""

@@ -236,8 +236,8 @@ def test_bad_sources_give_one_line(tmp_path, model_dir):
 
 
 def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_root, model_dir):
-    """The run stops with one line, and its outputs say it failed: nothing passes for
-    a finished short run."""
+    """The run stops with one line and exit status 1 (2 is for a refusal before anything
+    is written), and its outputs say it failed: nothing passes for a finished short run."""
     seq = load_sequence(data_root / "otb" / "Crossing")
     folder = tmp_path / "frames"
     folder.mkdir()
@@ -248,7 +248,7 @@ def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_ro
     init = ",".join(f"{v:g}" for v in seq.init_box.as_tuple())
     result = here("track", str(folder), "--init", init, "--out", str(out), "--model-dir", str(model_dir))
     lines = result.stderr.strip().splitlines()
-    assert result.returncode == 2 and lines[-1].startswith("hclt: error:"), result.stderr
+    assert result.returncode == 1 and lines[-1].startswith("hclt: error:"), result.stderr
     assert "Traceback" not in result.stderr
     report = load_strict(out / "report.json")
     assert report["end_reason"].startswith("failed after 7 frames"), report["end_reason"]
@@ -348,15 +348,15 @@ def test_sigint_mid_run_leaves_complete_outputs(second_after_s, tmp_path, data_r
 @pytest.mark.parametrize("full", ["track.csv", "track.mp4", "track.mcap"])
 def test_a_full_disk_is_one_line_and_the_run_is_labelled_failed(full, tmp_path, sample_dir, model_dir):
     """An output whose writes fail with ENOSPC (a link to /dev/full, which is what a full
-    disk returns): one line naming the file, exit 2, the other outputs closed, and a
-    report that says the run failed."""
+    disk returns): one line naming the file, exit 1 (a run stopped part-way), the other
+    outputs closed, and a report that says the run failed."""
     out = tmp_path / "run"
     out.mkdir()
     (out / full).symlink_to("/dev/full")
     clip = sample_dir / "synthetic"
     result = here("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"),
                   "--out", str(out), "--model-dir", str(model_dir))
-    assert result.returncode == 2, result.stderr
+    assert result.returncode == 1, result.stderr
     assert "Traceback" not in result.stderr
     assert f"hclt: error: cannot write video {out / full}" in result.stderr if full == "track.mp4" else \
         f"hclt: error: cannot write {out / full}: No space left on device" in result.stderr

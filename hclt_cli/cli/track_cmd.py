@@ -25,7 +25,7 @@ from rich.table import Table
 from hclt_cli.cli import run_setup
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
-from hclt_cli.errors import InputError
+from hclt_cli.errors import HcltError, InputError, RunFailed
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.eval.realtime_report import live_score
 from hclt_cli.geometry import Box
@@ -141,6 +141,8 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
         try:
             for image, record in run_setup.progress(console, run, records):
                 hooks.frame(image, record)
+        except HcltError as err:
+            raise RunFailed(str(err)) from err
         finally:
             if hooks.page is not None and run.report is not None:
                 hooks.page.finish(run.report)
