@@ -184,6 +184,9 @@ def test_list_shows_the_profiles_and_a_users_file(tmp_path):
     [
         (["--device", "nope"], "unknown profile 'nope'"),
         (["--device", "pc", "/no/such/video.mp4", "--init", "1,2,3,4"], "no such file or directory"),
+        (["--device", "pc", "/no/such/video.mp4"], "/no/such/video.mp4: no such file or directory"),
+        (["--device", "pc", "--json", "/"], "--json / is a folder"),  # said before the run, not after
+        (["--device", "pc", "--json", f"{__file__}/report.json"], f"{__file__} is a file, not a folder"),
         (["--device", "pc", "--init", "1,2,0,5"], "has no area"),
         (["--device", "pc", "--init", "1,2,x"], "--init:"),
         (["--device", "pc", "--mode", "board"], "--mode board is impossible here: the CPU is"),

@@ -225,6 +225,22 @@ def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_p
     assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
+def test_what_is_wrong_first_is_said_first_and_once(tmp_path, sample_dir, model_dir):
+    """A missing source is said before the missing box; an --out that is a file is said
+    as such (not "track.csv: File exists"); an empty --init-from file is named once."""
+    clip = str(sample_dir / "synthetic" / "clip.mp4")
+    a_file = tmp_path / "zero.mp4"
+    a_file.write_bytes(b"")
+    for args, message in ((["missing.mp4"], "missing.mp4: no such file or directory"),
+                          ([clip, "--init", "1,1,5,5", "--out", str(a_file)], "is a file"),
+                          ([clip, "--init-from", str(a_file), "--out", str(tmp_path / "r")],
+                           f"ground truth: {a_file} is empty")):
+        status, stderr = hclt_here("track", *args, "--model-dir", str(model_dir))
+        lines = stderr.strip().splitlines()
+        assert status == 2 and len(lines) == 1 and message in lines[0], stderr
+    assert a_file.read_bytes() == b"" and not (tmp_path / "r").exists()
+
+
 def test_bad_sources_give_one_line(tmp_path, model_dir):
     (tmp_path / "empty").mkdir()
     (tmp_path / "fake.mp4").write_text("not a video")

@@ -61,10 +61,12 @@ from hclt_cli.device.report import assemble_report
 from hclt_cli.errors import InputError
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
+from hclt_cli.io.atomic import check_can_write
 from hclt_cli.io.fps_report import RecordSummary
 from hclt_cli.io.json_out import write_json
 from hclt_cli.io.mcap_images import McapImages
 from hclt_cli.io.sink import Sink
+from hclt_cli.io.sources import check_names_something
 from hclt_cli.io.video_sink import AnnotatedVideoSink
 from hclt_cli.params import HCLTParams, Profile, builtin_profiles, load_profile
 from hclt_cli.runner import Outputs, Run, RunHooks, RunPlan
@@ -98,7 +100,7 @@ LIVE_FRAMES = 300
               help="Target box on the first frame (default for the sample: its ground truth).")
 @click.option("--init-from", type=click.Path(path_type=Path),
               help="Take the box from the first line of an OTB/VOT ground-truth file.")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
+@click.option("--out", "out_dir", type=click.Path(path_type=Path, file_okay=False), default=None,
               help="Keep the annotated video and CSV here (default: a temporary folder, removed).")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), default=None,
               help="Also save the report as JSON here.")
@@ -137,6 +139,9 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
                                          ("the --calibration file", calibration)) if path is not None],
         [(what, path) for what, path in (("--json", json_path), ("--save-calibration", save_calibration))
          if path is not None])
+    for what, path in (("--json", json_path), ("--save-calibration", save_calibration)):
+        if path is not None:
+            check_can_write(path, what)
     info = probe_device()
     detected = detect_mode(info, rd_npu_check(prof.params(), builder.store))
     decision = resolve_mode(cast(RequestedMode, requested_mode), detected)
@@ -195,6 +200,7 @@ def _source_and_box(source: str | None, init_box: str | None,
                     init_from: Path | None) -> tuple[str, Box]:
     """SOURCE and its init box, or the built-in sample and its ground truth."""
     if source is not None:
+        check_names_something(source)
         return source, run_setup.init_box(init_box, init_from)
     if not SAMPLE.is_file():
         raise InputError(f"no SOURCE given and the built-in sample {SAMPLE} is not there (it "

@@ -37,7 +37,7 @@ from hclt_cli.io.mcap_images import HELP as MCAP_IMAGES_HELP
 from hclt_cli.io.mcap_images import parse_mcap_images
 from hclt_cli.io.sink import Sink
 from hclt_cli.io.sink_thread import SinkThread
-from hclt_cli.io.sources import END_OF_INPUT, SourceFrame, ended_as_asked
+from hclt_cli.io.sources import END_OF_INPUT, SourceFrame, check_names_something, ended_as_asked
 from hclt_cli.io.video_sink import VIDEO_CODECS
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
@@ -66,7 +66,7 @@ truncated file): its outputs are complete, but scripts must not take it for a fu
 @click.option("--fd", default=None, help="Fast detector (default: the profile's).")
 @click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
               help="Override a parameter (repeatable; see `hclt params`).")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
+@click.option("--out", "out_dir", type=click.Path(path_type=Path, file_okay=False), default=None,
               help="Output folder (default runs/<source>-<time>): track.mp4, track.csv, track.mcap, report.json.")
 @click.option("--no-video", is_flag=True, help="Do not write the annotated video.")
 @click.option("--video-codec", type=click.Choice(VIDEO_CODECS), default="auto", show_default=True,
@@ -105,6 +105,7 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
     folder, a camera index or /dev/video device, an rtsp:// or http:// stream, or a
     GStreamer pipeline."""
     console = Console(stderr=True)
+    check_names_something(source)  # a missing file is the first thing to say
     boxes = run_setup.init_boxes(init_boxes, init_from, select_address is not None)
     select = parse_address(select_address, "--select") if select_address is not None else None
     overrides = parse_assignments(params)

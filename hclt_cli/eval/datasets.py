@@ -157,7 +157,7 @@ def load_sequence(path: Path, dataset: str = "otb") -> Sequence:
 def read_ground_truth(path: Path) -> tuple[Box | None, ...]:
     """Every row of an OTB or VOT ground-truth file (``x,y,w,h`` or 8-value polygons →
     their axis-aligned box; None for absent rows), e.g. for ``hclt track --init-from``."""
-    return read_boxes(path, path.name, polygons=True, benchmark=_benchmark("vot"))
+    return read_boxes(path, "ground truth", polygons=True, benchmark=_benchmark("vot"))
 
 
 def detect_layout(folder: Path) -> Layout | None:

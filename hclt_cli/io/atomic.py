@@ -14,6 +14,8 @@ import secrets
 from collections.abc import Callable
 from pathlib import Path
 
+from hclt_cli.errors import OutputError
+
 
 def temp_beside(path: Path) -> Path:
     """A name beside ``path`` that no other writer uses, for writing it before the rename."""
@@ -43,3 +45,18 @@ def write_text_atomic(path: Path, text: str, *, sync: bool = False) -> None:
                 os.fsync(fh.fileno())
 
     write_atomic(path, write)
+
+
+def check_can_write(path: Path, what: str) -> None:
+    """An :class:`OutputError` now, before a long run, if the file ``path`` (an option's
+    ``what``) could not be written at its end: it is a folder, the nearest folder above
+    it that exists is a file, or that folder is not writable. Nothing is created."""
+    if path.is_dir():
+        raise OutputError(f"{what} {path} is a folder; give a file name")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"{what} {path}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {path}: {parent} is not writable")

@@ -519,13 +519,23 @@ def open_source(
         if not path.exists():
             raise InputError(f"no camera at {text} (no such device)")
         return _open_camera(text, f"camera {text}", params, clock)
-    if not path.exists():
-        raise InputError(f"{text}: no such file or directory")
+    check_names_something(text)
     if path.is_dir():
         return FolderSource(path, folder_fps, clock)
     _check_readable(path)
     _check_utf8(path)
     return VideoFileSource(path, folder_fps, clock)
+
+
+def check_names_something(spec: str) -> None:
+    """An :class:`InputError` at once if ``spec`` is meant as a file or folder (not a
+    pipeline, stream, camera or device) and there is none, before a command asks for
+    anything else (an init box) or starts anything slow."""
+    text = spec.strip()
+    if "!" in text or _URL.match(text) or text.isdigit() or text.startswith("/dev/"):
+        return
+    if not Path(text).expanduser().exists():
+        raise InputError(f"{text}: no such file or directory")
 
 
 def files_read(spec: str) -> list[tuple[str, Path]]:
