@@ -105,6 +105,11 @@ def test_missing_model_names_the_pull_command(tmp_path: Path, cache: Path) -> No
     assert_one_line_error(result, "cannot be downloaded", "--model-dir")
     result = hclt("path", "vittrack_2023", model_dir=None, cache_dir=cache)
     assert_one_line_error(result, "`hclt models pull vittrack_2023`")
+    (empty / "nanotrack_v2").mkdir()
+    (empty / "nanotrack_v2" / "backbone_v2.onnx").write_bytes(b"another conversion")
+    result = hclt("verify", "nanotrack_v2", model_dir=empty, cache_dir=cache)
+    assert_one_line_error(result, f"{empty / 'nanotrack_v2'} holds other files, not nanotrack_v2's (",
+                          "`hclt models pull nanotrack_v2`")
 
 
 def test_several_failures_make_one_summary_line(tmp_path: Path, cache: Path) -> None:

@@ -95,8 +95,11 @@ class ModelStatus:
                 f"model {name} is not installed; {placement_hint(self.entry)}"
             )
         looked = ", ".join(str(p) for p in self.searched)
+        others = [p for p in self.searched if p.is_dir() and any(p.iterdir())]
+        wanted = ", ".join(f.name for f in self.entry.files)
+        held = (f"; {others[0]} holds other files, not {name}'s ({wanted})" if others else "")
         return ModelMissingError(
-            f"model {name} is not installed (looked in {looked}); "
+            f"model {name} is not installed (looked in {looked}{held}); "
             f"fetch it with `hclt models pull {name}`"
         )
 
