@@ -54,6 +54,13 @@ class RunFailed(HcltError):
     exit_code = 1
 
 
+class Interrupted(HcltError):
+    """Ctrl-C ended a command that keeps its finished work (an evaluation's completed
+    sequences), said as such; the exit status is the shell's 128 + 2."""
+
+    exit_code = 130
+
+
 class Terminated(HcltError):
     """SIGTERM ended a command that keeps its finished work (an evaluation's completed
     sequences); the exit status is the shell's 128 + 15."""

@@ -169,9 +169,15 @@ def test_a_change_to_the_loop_invalidates_stored_results(tmp_path, small_root, m
         assert len(todo) == len(seqs) and not done
 
 
-def test_sigterm_keeps_the_finished_sequences_and_the_rerun_does_the_rest(tmp_path, data_root, model_dir):
+@pytest.mark.parametrize(("signum", "status", "said"), [
+    (signal.SIGTERM, 143, "hclt: error: terminated by SIGTERM; finished sequences are kept"),
+    (signal.SIGINT, 130, "hclt: error: interrupted by Ctrl-C; finished sequences are kept"),
+], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_keeps_the_finished_sequences_and_the_rerun_does_the_rest(signum, status, said, tmp_path,
+                                                                           data_root, model_dir):
     """Five sequences of 60 frames: each job lasts several polling intervals, so the
-    signal sent once the first result is in lands before the last one is done."""
+    signal sent once the first result is in lands before the last one is done. Ctrl-C
+    says what is kept as SIGTERM does (it said only "aborted")."""
     root = cut_root(data_root, ["Crossing", "Girl", "Biker", "bag", "book"], tmp_path / "data", 60)
     results = tmp_path / "results"
     args = ["eval", "--root", str(root), "--trackers", "vittrack", "--results", str(results),
@@ -182,10 +188,10 @@ def test_sigterm_keeps_the_finished_sequences_and_the_rerun_does_the_rest(tmp_pa
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(tracker_dir.glob("*_time.txt")):
         time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 143, stderr
-    assert stderr.strip().splitlines()[-1].startswith("hclt: error: terminated by SIGTERM"), stderr
+    assert proc.returncode == status, stderr
+    assert stderr.strip().splitlines()[-1].startswith(said), stderr
     assert "Traceback" not in stderr
     kept = sorted(p.name.removesuffix("_time.txt") for p in tracker_dir.glob("*_time.txt"))
     assert 1 <= len(kept) < 5, kept  # some finished, not all

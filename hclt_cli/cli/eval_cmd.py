@@ -26,7 +26,7 @@ from rich.table import Table
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.device.calibration import load_calibration
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import ConfigError, DatasetError, InputError, Terminated
+from hclt_cli.errors import ConfigError, DatasetError, InputError, Interrupted, Terminated
 from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
 from hclt_cli.eval.datasets import Sequence as EvalSequence
 from hclt_cli.eval.folder_lock import folders_locked
@@ -228,7 +228,7 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
         def advance(job: Job, frames: int) -> None:
             bar.advance(tasks[job.tracker], frames)
 
-        with _terminated_by_sigterm():
+        with _terminated_by_sigterm(), _interrupted_by_ctrl_c():
             if engine == "ray":
                 from hclt_cli.eval.ray_engine import run_jobs_on_ray
 
@@ -236,6 +236,16 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
                                 announce=lambda line: console.print(line, highlight=False))
             else:
                 run_jobs(todo, setup, jobs, advance)
+
+
+@contextlib.contextmanager
+def _interrupted_by_ctrl_c() -> Iterator[None]:
+    """Ctrl-C ends the evaluation as SIGTERM does, and says what is kept."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise Interrupted("interrupted by Ctrl-C; finished sequences are kept, the same command runs the rest") \
+            from None
 
 
 @contextlib.contextmanager
