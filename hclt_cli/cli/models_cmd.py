@@ -138,7 +138,6 @@ def verify(names: tuple[str, ...], model_dir: Path | None) -> None:
         raise kind(f"{len(failed)} of {len(statuses)} models failed verification: {summary}")
 
 
-
 def _mirror_url(value: str | None) -> str | None:
     """``--mirror`` (or ``HCLT_MODEL_MIRROR``) checked: a URL the downloader can fetch."""
     if value is None or value == "":
@@ -153,6 +152,7 @@ def _finite_seconds(value: float) -> float:
     if not math.isfinite(value):
         raise InputError(f"--timeout {value} is not a number of seconds")
     return value
+
 
 @models.command()
 @click.argument("names", nargs=-1)

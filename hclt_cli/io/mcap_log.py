@@ -93,12 +93,12 @@ TEXT_BACKGROUND: RGBA = (0.0, 0.0, 0.0, 0.6)
 Extra = Polyline | Circle
 
 
-
 def _utf8(value: object) -> str:
     """``value`` as text MCAP can hold (UTF-8): a path whose name is not valid UTF-8 (a
     folder named in another encoding) keeps its odd bytes as ``\\udcff`` escapes, where
     the writer would refuse the whole log."""
     return str(value).encode("utf-8", "backslashreplace").decode("utf-8")
+
 
 class McapLog:
     """Write one run to an MCAP file; see the module docstring for the topics.
