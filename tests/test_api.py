@@ -347,3 +347,37 @@ def test_a_hybrid_s_bracketed_values_are_the_user_s_for_live_input(tmp_path):
                   video=False, mcap=False, live=None, realtime=False, max_frames=None, several=False)
     live = live_params(plain.params, plain.explicit, plain.chosen, 60.0)
     assert live.switching.f_target == 60.0 and live.observer.camera_motion
+
+
+def test_a_caller_that_reuses_one_frame_buffer_gets_the_boxes_of_fresh_frames(data_root, model_dir):
+    """A camera's ring of buffers, or ``cap.read(buffer)``, overwrites the array the
+    tracker was given last. The hybrid kept the arrays it trains or searches on later
+    (the FD's deferred training, the lost target's frame buffer), so its boxes changed
+    with the caller's buffer: it keeps copies of what it needs now. Twenty frames of
+    Crossing, ten of noise (the target is lost, the search buffers frames), twenty more."""
+    from hclt_cli.eval.datasets import load_sequence, read_frame
+
+    seq = load_sequence(data_root / "otb" / "Crossing")
+    real = [read_frame(p) for p in seq.frames[:40]]
+    rng = np.random.default_rng(5)
+    noise = [rng.integers(0, 256, real[0].shape, dtype=np.uint8) for _ in range(10)]
+    frames = real[:20] + noise + real[20:]
+    params = {"recovery.worker": "inline", "hysteresis.n_bad": 1, "quality.warmup_frames": 0}
+
+    def boxes(reuse: bool) -> list[tuple[float, ...]]:
+        buffer = np.empty_like(frames[0])
+        out = []
+        with hclt_cli.HybridTracker("nanotrack-v2", params=params, model_dir=model_dir) as tracker:
+            tracker.init(frames[0], seq.init_box)
+            for frame in frames[1:]:
+                if reuse:
+                    buffer[:] = frame
+                result = tracker.update(buffer if reuse else frame.copy())
+                out.append(result.box.as_tuple())
+                states = result.record.state if result.record is not None else None
+                out.append((float(states == "LOST"),))
+        return out
+
+    fresh = boxes(reuse=False)
+    assert any(state == (1.0,) for state in fresh[1::2])  # the loss happened, the search buffered
+    assert boxes(reuse=True) == fresh

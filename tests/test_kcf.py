@@ -236,3 +236,44 @@ def test_registered_as_the_fast_detector() -> None:
     assert spec.kind == "fd" and spec.model is None
     detector = spec.build(None, RuntimeConfig())
     assert isinstance(detector, KCF) and isinstance(detector, Detector)
+
+
+@pytest.mark.parametrize("box", [
+    BOX,                                  # inside
+    Box(2.3, 5.7, 40.0, 30.0),            # its crop reaches past the top-left corner
+    Box(300.4, 220.2, 30.0, 25.0),        # partly outside, bottom right
+    Box(150.5, 80.25, 3.0, 2.0),          # tiny
+    Box(60.0, 20.0, 150.0, 140.0),        # large: its crop is halved before the resize
+    Box(-30.0, 100.0, 20.0, 20.0),        # outside the left edge: the edge is replicated
+])
+def test_training_on_the_footprint_alone_is_training_on_the_frame(box: Box) -> None:
+    """The loop keeps a copy of only :meth:`KCF.footprint` for a deferred training; the
+    model trained on that copy must be the model trained on the whole frame, bit for bit."""
+    from hclt_cli.loop.fd_training import _kept
+
+    frame = to_frame(texture(7))
+    whole, part = KCF(), KCF()
+    whole.update(frame, box, rate=1.0)
+    crop, moved = _kept(frame, box, part.footprint(box))
+    assert crop.size < frame.size or box.w > 100
+    part.update(crop, moved, rate=1.0)
+    assert part.size == whole.size
+    for mine, theirs in ((part._xf, whole._xf), (part._alphaf, whole._alphaf)):
+        assert mine is not None and theirs is not None and np.array_equal(mine, theirs)
+
+
+def test_the_footprint_holds_every_pixel_for_boxes_of_any_size_and_place() -> None:
+    """The same, for 300 boxes drawn at random (sizes 1-200 px, any aspect, centres from
+    outside the frame to its far side, sub-pixel positions)."""
+    from hclt_cli.loop.fd_training import _kept
+
+    rng = np.random.default_rng(11)
+    frame = to_frame(texture(3))
+    h, w = frame.shape[:2]
+    for _ in range(300):
+        bw, bh = np.exp(rng.uniform(0, math.log(200), 2))
+        box = Box.from_center(float(rng.uniform(-40, w + 40)), float(rng.uniform(-40, h + 40)), float(bw), float(bh))
+        whole, part = KCF(), KCF()
+        whole.update(frame, box, rate=1.0)
+        part.update(*_kept(frame, box, part.footprint(box)), rate=1.0)
+        assert np.array_equal(part._alphaf, whole._alphaf), box

@@ -44,6 +44,9 @@ class Scripted:
         self.updates.append((box, rate))
         self.size = box.size
 
+    def footprint(self, box):
+        return Box(0.0, 0.0, 1e6, 1e6)  # the whole frame: the updates' boxes stay in frame pixels
+
 
 def _frame(seed=0):
     rng = np.random.default_rng(seed)

@@ -35,6 +35,12 @@ UNBOUNDED = RDBudget(None, 30)
 
 # -- a scene whose motion is known ----------------------------------------------------------
 
+def frame_key(frame: np.ndarray) -> bytes:
+    """A frame known by its pixels, not its identity: the search keeps copies of the
+    frames it is handed (a caller may reuse one buffer), so ``id()`` no longer finds them."""
+    return frame.tobytes()
+
+
 class Scene:
     """Three textured 32×32 patches on flat gray (so each patch is one corner cluster);
     the whole view translates by ``shift`` px per frame. Patch 0 is the target."""
@@ -60,7 +66,7 @@ class Scene:
         for k in range(frames):
             x, y = ox - k * shift[0], oy - k * shift[1]
             self.frames.append(canvas[y:y + self.H, x:x + self.W].copy())
-        self._index = {id(f): k for k, f in enumerate(self.frames)}
+        self._index = {frame_key(f): k for k, f in enumerate(self.frames)}
 
     def pos(self, k, patch=0):
         """Centre of a patch in frame ``k``."""
@@ -68,7 +74,7 @@ class Scene:
         return (cx - self.ORIGIN[0] + k * self.shift[0], cy - self.ORIGIN[1] + k * self.shift[1])
 
     def index(self, frame):
-        return self._index.get(id(frame))
+        return self._index.get(frame_key(frame))
 
     def target_of(self, frame):
         k = self.index(frame)
@@ -99,8 +105,11 @@ class TargetRD:
     def update(self, frame, box, rate=None):
         pass
 
+    def footprint(self, box):
+        return box
+
     def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
-        self.calls.append((id(frame), (float(center[0]), float(center[1]))))
+        self.calls.append((frame_key(frame), (float(center[0]), float(center[1]))))
         self.threads.append(threading.current_thread().name)
         self.busy = True
         try:
@@ -133,9 +142,9 @@ def _state(scene, rd, **values):
     return SearchState(rd, params, THETA_P, _loss(), (Scene.W, Scene.H))
 
 
-def _patch_of(scene, frame_id, center):
+def _patch_of(scene, key, center):
     """Which patch a verified centre is on (within 8 px), in the frame it was verified on."""
-    k = scene._index[frame_id]
+    k = scene._index[key]
     hits = [i for i in range(3) if math.dist(center, scene.pos(k, i)) < 8.0]
     return hits[0] if hits else None
 
@@ -154,7 +163,7 @@ def test_scene_gives_one_cluster_per_patch():
     oldest = state.buffer[0]
     assert scene.index(oldest.image) == 1 and len(oldest.clusters) == 3
     centroids = [oldest.points[g].mean(axis=0) for g in oldest.clusters]
-    assert [_patch_of(scene, id(oldest.image), c) for c in centroids] == [2, 0, 1]
+    assert [_patch_of(scene, frame_key(oldest.image), c) for c in centroids] == [2, 0, 1]
 
 
 def test_nothing_is_evaluated_before_min_buffered_frames():
@@ -180,7 +189,7 @@ def test_clusters_of_the_oldest_frame_are_verified_one_per_call():
     for n in range(1, 4):
         assert state.evaluate_one(0.0, UNBOUNDED) is None
         assert len(rd.calls) == n and state.tried == n
-    assert [c[0] for c in rd.calls] == [id(first)] * 3
+    assert [c[0] for c in rd.calls] == [frame_key(first)] * 3
     assert [_patch_of(scene, *c) for c in rd.calls] == [2, 0, 1]
     # the candidate the search reports is the centre the RD searched
     assert state.last.center == pytest.approx(rd.calls[-1][1])
@@ -191,7 +200,7 @@ def test_clusters_of_the_oldest_frame_are_verified_one_per_call():
             break
         state.evaluate_one(0.0, UNBOUNDED)
     assert scene.index(state.buffer[0].image) == 2
-    assert rd.calls[3][0] == id(scene.frames[2]) and _patch_of(scene, *rd.calls[3]) == 2
+    assert rd.calls[3][0] == frame_key(scene.frames[2]) and _patch_of(scene, *rd.calls[3]) == 2
 
 
 def test_no_frame_passes_without_a_verification_while_clusters_remain():
@@ -255,7 +264,7 @@ def test_a_place_found_must_be_surer_than_the_loops_own_rd_box_on_the_same_frame
         box = search.step(scene.frames[k], record, UNBOUNDED)
         if box is not None:
             found.append(box)
-    assert any(_patch_of(scene, frame_id, c) == 0 for frame_id, c in rd.calls)  # the target was verified
+    assert any(_patch_of(scene, key, c) == 0 for key, c in rd.calls)  # the target was verified
     assert bool(found) is taken
 
 
@@ -270,7 +279,7 @@ def test_an_accepted_candidate_is_carried_to_the_newest_buffered_frame():
     assert state.evaluate_one(0.0, UNBOUNDED) is None  # patch 2
     box = state.evaluate_one(0.0, UNBOUNDED)  # patch 0, the target
     assert box is not None
-    assert rd.calls[1][0] == id(scene.frames[1])
+    assert rd.calls[1][0] == frame_key(scene.frames[1])
     assert box.center == pytest.approx(scene.pos(8), abs=1.0)
     assert box.size == pytest.approx((Scene.SIZE, Scene.SIZE))  # the size at loss
 

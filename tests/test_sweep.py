@@ -84,6 +84,9 @@ class PlacedRD:
     def update(self, frame, box, rate=None):
         pass
 
+    def footprint(self, box):
+        return box
+
     def detect(self, frame, center, size, *, search_scale=1.0, elapsed=1):
         self.calls.append(((float(center[0]), float(center[1])), search_scale))
         half = search_side(size, search_scale) / 2

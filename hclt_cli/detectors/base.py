@@ -107,6 +107,10 @@ class FastDetector(Detector, Protocol):
         """Re-train on the target at ``box``, blending the new model in at ``rate``
         (``1.0`` replaces the model; ``None`` takes the detector's own rate)."""
 
+    def footprint(self, box: Box) -> Box:
+        """The part of a frame that :meth:`update` on ``box`` reads (unclipped): a caller
+        that trains later, on a frame it does not own, keeps a copy of just that."""
+
 
 DetectorKind = Literal["rd", "fd"]
 ModelFiles = Mapping[str, Path]

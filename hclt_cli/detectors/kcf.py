@@ -240,6 +240,14 @@ class KCF:
         # ‖x‖² of the interpolated template, by Parseval (the DFT is unnormalised).
         self._xx = cv2.norm(self._xf, cv2.NORM_L2SQR) / x.size
 
+    def footprint(self, box: Box) -> Box:
+        """The image region :meth:`update` on ``box`` reads: the padded crop around its
+        centre, two pixels wider each way for the crop's sub-pixel shift and rounding
+        to the halvings' step (:meth:`_set_size`, :meth:`_span`)."""
+        crop_w, crop_h = self.params.padding * box.w, self.params.padding * box.h
+        step = 2 ** max(0, math.floor(math.log2(max(crop_w, crop_h) / _MIN_TEMPLATE_SIDE)))
+        return Box.from_center(box.cx, box.cy, crop_w + step + 4, crop_h + step + 4)
+
     def detect(
         self, frame: Frame, center: tuple[float, float], size: tuple[float, float]
     ) -> Detection:

@@ -8,12 +8,19 @@ trained there, the FD learns the background where the target was hidden, finds i
 with full confidence on every following frame, and no doubt ever calls the RD back;
 untrained, it keeps the target's template and doubts itself until the target is back.
 
+A deferred re-initialisation keeps a copy of the part of the RD frame the FD will read
+(:meth:`~hclt_cli.detectors.base.FastDetector.footprint`), not the frame: a caller may
+reuse one buffer for every frame (``cap.read(buffer)``, a camera's ring of buffers), and
+the FD would then learn from whatever the buffer holds when it next runs.
+
 Every FD call of a loop step goes through here, so here they are counted for the step's
 cost. The FD is passed to each call, not kept: the one to train is the loop's own, which
 a profiler may have wrapped since the loop was built.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -57,7 +64,7 @@ class FDTraining:
             return
         if choice is Choice.RD:
             if params.fd_retrain_rate >= 1.0:
-                self._pending = (frame, box)
+                self._pending = _kept(frame, box, fd.footprint(box))
             else:
                 self._ready(fd)
                 fd.update(frame, box, rate=params.fd_retrain_rate)
@@ -76,3 +83,16 @@ class FDTraining:
         if self._pending is not None:
             fd.update(*self._pending, rate=1.0)
             self._pending = None
+
+
+def _kept(frame: np.ndarray, box: Box, footprint: Box) -> tuple[np.ndarray, Box]:
+    """A copy of the part of ``frame`` under ``footprint`` (clipped to the frame, never
+    empty), and ``box`` in its pixels. Training on it reads what training on the frame
+    would: the part holds every pixel the FD reads, and its edges are the frame's wherever
+    the FD's crop reaches past them, so the border it replicates is the same."""
+    h, w = frame.shape[:2]
+    x0 = min(max(math.floor(footprint.x), 0), w - 1)
+    y0 = min(max(math.floor(footprint.y), 0), h - 1)
+    x1 = max(min(math.ceil(footprint.x + footprint.w), w), x0 + 1)
+    y1 = max(min(math.ceil(footprint.y + footprint.h), h), y0 + 1)
+    return frame[y0:y1, x0:x1].copy(), Box(box.x - x0, box.y - y0, box.w, box.h)

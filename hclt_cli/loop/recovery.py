@@ -338,7 +338,9 @@ class DistractedSearch:
         if not math.isnan(record.q_inst):
             self._best_quality = max(self._best_quality, record.q_inst)
         self._k += 1
-        work = _Work(self._generation, frame, self._best_quality, self._k, record.box, record.score, budget)
+        # A copy: the search keeps the frame (its buffer, the worker's inbox) after the step,
+        # and a caller may reuse one buffer for every frame.
+        work = _Work(self._generation, frame.copy(), self._best_quality, self._k, record.box, record.score, budget)
         if self.params.worker == "inline":
             self._search(work)
         else:
