@@ -25,6 +25,8 @@ or reads the terminal; bad names, boxes or values raise
 
 from __future__ import annotations
 
+import threading
+import weakref
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -37,6 +39,7 @@ from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, InputError
 from hclt_cli.geometry import Box, box_from_values
 from hclt_cli.io.frames import check_boxes, check_init_box
+from hclt_cli.io.sources import check_names_something
 from hclt_cli.loop.multi import MultiTargetLoop
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
@@ -51,7 +54,13 @@ BoxLike = Box | Sequence[float]
 
 
 def as_box(box: BoxLike) -> Box:
-    """``box`` as a :class:`Box`; four finite numbers with a positive width and height."""
+    """``box`` as a :class:`Box`; four finite numbers with a positive width and height.
+    Text, bytes, mappings and truth values are refused, not read digit by digit or key by
+    key (``"5555"`` is no box of 5 × 5 at (5, 5))."""
+    if isinstance(box, (str, bytes, bytearray, Mapping)) or not isinstance(box, (Box, Sequence, np.ndarray)):
+        raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h)")
+    if not isinstance(box, Box) and any(isinstance(v, (bool, np.bool_)) for v in box):
+        raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h), not truth values")
     try:
         checked = box_from_values(box.as_tuple() if isinstance(box, Box) else box, repr(box))
     except ValueError as err:
@@ -59,6 +68,15 @@ def as_box(box: BoxLike) -> Box:
     if checked.w <= 0 or checked.h <= 0:
         raise InputError(f"box {box!r}: width and height must be positive")
     return checked
+
+
+def _path(value: Path | str | None, what: str) -> Path | None:
+    """``value`` as a path (None or '' for none); anything else is a :class:`ConfigError`."""
+    if value is None or value == "":
+        return None
+    if not isinstance(value, (str, Path)):
+        raise ConfigError(f"{what} is a path (text or pathlib.Path), got {value!r}")
+    return Path(value)
 
 
 def checked_frame(frame: Any) -> Frame:
@@ -83,6 +101,50 @@ def hybrid_name(rd: str | None, device: str, params: Params | None = None) -> st
     return f"{HYBRID_PREFIX}{load_profile(device).params(param_values(params)).runtime.rd}"
 
 
+class _Sequence:
+    """Where a handle is in its video: not started, started on frames of one size, or
+    closed; and the lock that lets one thread at a time step it (two threads stepping one
+    track would interleave its state). The first frame's size holds until the next
+    :meth:`init`: a frame of another size is another video, whose boxes the track's
+    state does not fit."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.size: tuple[int, int] | None = None
+        self.closed = False
+        self.lock = threading.RLock()
+
+    def begin(self, image: np.ndarray) -> None:
+        self.size, self.closed = (image.shape[1], image.shape[0]), False
+
+    def end(self, *, closed: bool) -> None:
+        self.size = None
+        self.closed = self.closed or closed
+
+    def check_next(self, image: np.ndarray) -> None:
+        """An :class:`InputError` unless ``image`` may be the track's next frame."""
+        if self.size is None:
+            raise InputError(f"{self.name}: update() {'after close()' if self.closed else 'before init()'}; "
+                             "init() starts a track")
+        w, h = image.shape[1], image.shape[0]
+        if (w, h) != self.size:
+            raise InputError(f"{self.name}: a {w}x{h} frame in a track started on {self.size[0]}x{self.size[1]} "
+                             "frames; init() again to track in frames of another size")
+
+
+class _Closer:
+    """What a handle's finalizer closes (not the handle itself, which it must not keep
+    alive): a handle dropped without :meth:`close` still stops its worker threads."""
+
+    def __init__(self) -> None:
+        self.target: Any = None
+
+    def __call__(self) -> None:
+        close = getattr(self.target, "close", None)
+        if close is not None:
+            close()
+
+
 class TrackerHandle:
     """Any tracker hclt knows, by its command-line name: ``kcf``, ``lightfc``,
     ``vittrack``, ``cv2-nano``, ``hclt:vittrack[quality.beta=0.7]``...
@@ -95,7 +157,9 @@ class TrackerHandle:
     A handle follows one target at a time: :meth:`init` again, or :meth:`reset` and then
     :meth:`init`, starts on another with the networks already loaded, since loading them
     is what takes time. Use it as a context manager, or call :meth:`close`: the hybrid's
-    recovery search runs on a worker thread.
+    recovery search runs on a worker thread (a handle dropped unclosed stops it when it
+    is collected). Calls from several threads are taken one at a time. The frames it
+    is given are not kept beyond the call, so one buffer may be reused for every frame.
     """
 
     def __init__(self, name: str, *, device: str = "pc", params: Params | None = None,
@@ -103,8 +167,8 @@ class TrackerHandle:
         if not isinstance(name, str) or not name.strip():
             raise ConfigError(f"a tracker name is text such as 'kcf' or 'hclt:vittrack', got {name!r}")
         values = param_values(params)
-        builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(values.items()),
-                                 Path(calibration) if calibration else None)
+        builder = TrackerBuilder(_path(model_dir, "model_dir"), device, tuple(values.items()),
+                                 _path(calibration, "calibration"))
         self.params: HCLTParams | None = builder.hybrid_params(name) if name.startswith(HYBRID_PREFIX) else None
         """The hybrid's parameters (None for a plain tracker)."""
         checked = self.params or load_profile(device).params(values)
@@ -113,7 +177,10 @@ class TrackerHandle:
         runtime.apply_opencv()
         self._tracker: Tracker = builder.build(name, runtime)
         self.name = name
-        self._started = False
+        self._sequence = _Sequence(name)
+        closer = _Closer()
+        closer.target = self._tracker
+        weakref.finalize(self, closer)
 
     def init(self, frame: Frame, box: BoxLike) -> TrackResult:
         """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it), forgetting any
@@ -122,33 +189,44 @@ class TrackerHandle:
         start = as_box(box)
         image = checked_frame(frame)
         check_init_box(start, image, self.params.runtime.input_scale if self.params is not None else 1.0)
-        self.reset()
-        record = self._tracker.init(image, start)
-        self._started = True
+        with self._sequence.lock:
+            self.reset()
+            record = self._tracker.init(image, start)
+            self._sequence.begin(image)
         return TrackResult(start, 1.0, record=record if isinstance(record, FrameRecord) else None)
 
     def update(self, frame: Frame) -> TrackResult:
-        """Track the next frame."""
-        if not self._started:
-            raise InputError(f"{self.name}: update() before init()")
+        """Track the next frame (of the size of the first)."""
         image = checked_frame(frame)
-        if isinstance(self._tracker, HCLTracker):  # stepped, for the record itself
-            return self._tracker.step(image).result()
-        return self._tracker.track(image)
+        with self._sequence.lock:
+            self._sequence.check_next(image)
+            if isinstance(self._tracker, HCLTracker):  # stepped, for the record itself
+                return self._tracker.step(image).result()
+            return self._tracker.track(image)
 
     def reset(self) -> None:
         """Forget the target: :meth:`update` waits for the next :meth:`init`, and the
         hybrid's recovery worker stops (the next loss starts it again). The networks stay
         loaded."""
-        close = getattr(self._tracker, "close", None)
-        if close is not None:
-            close()
-        self._started = False
+        with self._sequence.lock:
+            self._stop(closed=False)
 
     def close(self) -> None:
         """:meth:`reset`, under the name ``with`` blocks and :func:`contextlib.closing`
-        call: the worker thread is all a tracker holds beyond memory (idempotent)."""
-        self.reset()
+        call: the worker thread is all a tracker holds beyond memory (idempotent); a
+        later :meth:`init` starts again."""
+        with self._sequence.lock:
+            self._stop(closed=True)
+
+    def _stop(self, *, closed: bool) -> None:
+        close = getattr(self._tracker, "close", None)
+        if close is not None:
+            close()
+        self._sequence.end(closed=closed)
+
+    def __reduce__(self) -> Any:
+        raise TypeError(f"{self.name}: a tracker handle (its detectors' state, its networks, its lock) is not "
+                        "pickled or copied; make one in each process")
 
     def __enter__(self) -> TrackerHandle:
         return self
@@ -188,9 +266,12 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
     hybrids only) the run writes ``track.csv``, ``report.json`` and, unless switched off,
     ``track.mp4`` and ``track.mcap`` there, each on its own thread, byte for byte what
     ``hclt track`` writes; ``live`` (``[HOST:]PORT``) serves the run to Foxglove. Nothing
-    is printed. Leaving the loop early (``break``) closes the source and finishes every
-    output.
+    is printed. The arguments are checked at the call; the source opens at the first
+    result. Leaving a ``for`` loop over ``track(...)`` early (``break``) closes the source
+    and finishes every output as the generator is let go; one kept in a variable does so
+    on its ``close()`` (or use ``contextlib.closing(track(...))``).
     """
+    check_names_something(str(source))
     start = as_box(box)
     values = param_values(params)
     name = tracker or hybrid_name(None, device, values)
@@ -198,6 +279,10 @@ def track(source: str | Path, box: BoxLike, tracker: str | None = None, *, devic
         raise InputError(f"{name}: outputs and the live view need a hybrid (hclt:<rd>), whose records they write")
     plan = _plan(source, [start], name, device=device, params=values, model_dir=model_dir, out=out, video=video,
                  mcap=mcap, live=live, realtime=realtime, max_frames=max_frames, several=False)
+    return _one_target(plan, start)
+
+
+def _one_target(plan: RunPlan, start: Box) -> Iterator[TrackResult]:
     for _, record in Run(plan):
         if isinstance(record, TrackResult):  # a plain tracker's; its init answer is the box as given
             yield record
@@ -216,6 +301,9 @@ def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None =
     writes what that command writes: the CSV with a ``target`` column, the video with each
     target in its colour, the MCAP log with one annotation per target. Otherwise as
     :func:`track`."""
+    check_names_something(str(source))
+    if isinstance(boxes, Box) or not isinstance(boxes, (Sequence, np.ndarray)) or isinstance(boxes, str):
+        raise InputError(f"track_targets takes a list of boxes, one per target, got {boxes!r}")
     starts = [as_box(box) for box in boxes]
     if not starts:
         raise InputError("track_targets needs at least one box")
@@ -223,6 +311,10 @@ def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None =
     name = hybrid_name(rd, device, values)
     plan = _plan(source, starts, name, device=device, params=values, model_dir=model_dir, out=out, video=video,
                  mcap=mcap, live=None, realtime=realtime, max_frames=max_frames, several=True)
+    return _several_targets(plan, starts)
+
+
+def _several_targets(plan: RunPlan, starts: list[Box]) -> Iterator[list[TrackResult]]:
     for _, frame in Run(plan):
         assert isinstance(frame, FrameTargets)
         first = frame.records[0].detector == "init"
@@ -244,15 +336,19 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
     against its inputs."""
     from hclt_cli.io.address import parse_address
 
+    if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int)):
+        raise InputError(f"max_frames is a whole number of frames, got {max_frames!r}")
     if max_frames is not None and max_frames < 1:
         raise InputError(f"max_frames must be at least 1, got {max_frames}")
     profile = load_profile(device)
     overrides = {key: str(value) for key, value in (params or {}).items()}
-    builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(overrides.items()))
+    builder = TrackerBuilder(_path(model_dir, "model_dir"), device, tuple(overrides.items()))
     hybrid = name.startswith(HYBRID_PREFIX)
     run_params = builder.hybrid_params(name) if hybrid else profile.params(overrides)
     chosen = frozenset(overrides) | frozenset(parse_hybrid_name(name)[1] if hybrid else ())  # the name's brackets too
     outputs = None
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise InputError(f"out {out} is a file, not a folder")
     if out is not None or live is not None:
         folder = Path(out) if out is not None else None
         outputs = Outputs(folder, video=video and folder is not None,
@@ -276,15 +372,17 @@ class MultiTracker:
     box per target; :meth:`update` answers for every target, in that order. As a
     :class:`TrackerHandle`, :meth:`init` again (or :meth:`reset`, then :meth:`init`)
     starts over on the networks already loaded. Use it as a context manager, or call
-    :meth:`close`: each target's recovery search has a worker thread.
+    :meth:`close`: each target's recovery search has a worker thread (a tracker dropped
+    unclosed stops them when it is collected). As for :class:`TrackerHandle`, calls from
+    several threads are taken one at a time, and frames are not kept beyond the call.
     """
 
     def __init__(self, rd: str | None = None, *, device: str = "pc", params: Params | None = None,
                  model_dir: Path | str | None = None, calibration: Path | str | None = None) -> None:
         values = param_values(params)
         name = hybrid_name(rd, device, values)
-        self._builder = TrackerBuilder(Path(model_dir) if model_dir else None, device, tuple(values.items()),
-                                       Path(calibration) if calibration else None)
+        self._builder = TrackerBuilder(_path(model_dir, "model_dir"), device, tuple(values.items()),
+                                       _path(calibration, "calibration"))
         self.params: HCLTParams = self._builder.hybrid_params(name)
         """The parameters every target's hybrid runs with."""
         self._runtime, self.note = runtime_for_here(self.params)
@@ -293,41 +391,59 @@ class MultiTracker:
         self._rd = self._builder.rd(self.params, self._runtime)
         self._loop: MultiTargetLoop | None = None
         """The targets' loops, kept for the next :meth:`init` with as many targets."""
-        self._started = False
         self.name = name
+        self._sequence = _Sequence(name)
+        self._closer = _Closer()
+        weakref.finalize(self, self._closer)
 
     def init(self, frame: Frame, boxes: Sequence[BoxLike]) -> list[TrackResult]:
         """Start on one box per target in ``frame`` (BGR ``uint8``); a new call starts
         over, with as many targets as boxes. Each box must lie mostly inside the frame, as
         for ``hclt track``."""
+        if isinstance(boxes, Box) or not isinstance(boxes, (Sequence, np.ndarray)) or isinstance(boxes, str):
+            raise InputError(f"{self.name}: init() takes a list of boxes, one per target, got {boxes!r}")
         starts = [as_box(box) for box in boxes]
         if not starts:
             raise InputError(f"{self.name}: init() needs at least one box")
         image = checked_frame(frame)
         check_boxes(starts, image, self.params.runtime.input_scale)
-        self.reset()
-        if self._loop is None or len(self._loop) != len(starts):
-            self._loop = self._builder.multi(self.params, self._runtime, len(starts), rd=self._rd)
-        result = self._loop.init(image, starts)
-        self._started = True
+        with self._sequence.lock:
+            self.reset()
+            if self._loop is None or len(self._loop) != len(starts):
+                self._loop = self._builder.multi(self.params, self._runtime, len(starts), rd=self._rd)
+                self._closer.target = self._loop
+            result = self._loop.init(image, starts)
+            self._sequence.begin(image)
         return [_update(r, start) for r, start in zip(result.records, starts, strict=True)]
 
     def update(self, frame: Frame) -> list[TrackResult]:
-        """Track every target in the next frame."""
-        if self._loop is None or not self._started:
-            raise InputError(f"{self.name}: update() before init()")
-        return [_update(r) for r in self._loop.step(checked_frame(frame)).records]
+        """Track every target in the next frame (of the size of the first)."""
+        image = checked_frame(frame)
+        with self._sequence.lock:
+            self._sequence.check_next(image)
+            assert self._loop is not None  # begun
+            return [_update(r) for r in self._loop.step(image).records]
 
     def reset(self) -> None:
         """Forget the targets: :meth:`update` waits for the next :meth:`init`, and their
         recovery workers stop. The RD's networks stay loaded."""
-        if self._loop is not None:
-            self._loop.close()
-        self._started = False
+        with self._sequence.lock:
+            self._stop(closed=False)
 
     def close(self) -> None:
-        """:meth:`reset`, under the name ``with`` blocks call (idempotent)."""
-        self.reset()
+        """:meth:`reset`, under the name ``with`` blocks call (idempotent); a later
+        :meth:`init` starts again."""
+        with self._sequence.lock:
+            self._stop(closed=True)
+
+    def _stop(self, *, closed: bool) -> None:
+        if self._loop is not None:
+            self._loop.close()
+        self._sequence.end(closed=closed)
+
+    def __reduce__(self) -> Any:
+        raise TypeError(f"{self.name}: a tracker handle (its targets' state, its networks, its lock) is not "
+                        "pickled or copied; make one in each process")
 
     def __enter__(self) -> MultiTracker:
         return self

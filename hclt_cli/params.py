@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import numbers
 import tomllib
 import types
 import typing
@@ -52,6 +53,45 @@ def range_text(f: dataclasses.Field[Any]) -> str:
     return text
 
 
+_FIELD_TYPES: dict[type, dict[str, Any]] = {}
+"""Each group's resolved field annotations, made once (the annotations are text here)."""
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    if cls not in _FIELD_TYPES:
+        _FIELD_TYPES[cls] = typing.get_type_hints(cls)
+    return _FIELD_TYPES[cls]
+
+
+def _is(value: Any, kind: Any) -> bool:
+    """Whether ``value`` is a value of the annotation ``kind``: a float field takes any real
+    number, an int field a whole one, and neither a truth value; a tuple field a tuple of
+    its items' types; a group field an object of its group."""
+    if kind is bool:
+        return isinstance(value, bool)
+    if isinstance(value, bool):
+        return False
+    if kind is float:
+        return isinstance(value, numbers.Real)
+    if kind is int:
+        return isinstance(value, numbers.Integral)
+    if typing.get_origin(kind) is tuple:
+        items = typing.get_args(kind)
+        return isinstance(value, tuple) and len(value) == len(items) and all(map(_is, value, items))
+    return isinstance(value, kind) if isinstance(kind, type) else True
+
+
+def check_types(group: Any) -> None:
+    """Raise :class:`ConfigError` for the first field of ``group`` whose value is not of
+    its declared type: an object made in Python is checked as a value given by name is
+    (``SwitchingParams(rd_budget="x")``, ``HysteresisParams(n_bad=2.5)``,
+    ``HCLTParams(quality=5)``), not found out later by what fails on it."""
+    for name, kind in _field_types(type(group)).items():
+        if name in group.__dataclass_fields__ and not _is(getattr(group, name), kind):
+            shown = kind.__name__ if isinstance(kind, type) else str(kind)
+            raise ConfigError(f"{type(group).__name__}.{name} = {getattr(group, name)!r}: expected {shown}")
+
+
 def check_ranges(group: Any) -> None:
     """Raise :class:`ConfigError` for the first field of ``group`` outside its range."""
     for f in fields(group):
@@ -74,6 +114,7 @@ class ParamGroup:
     """Every group is a dataclass; declared so that type checkers let ``fields()`` read one."""
 
     def __post_init__(self) -> None:
+        check_types(self)
         check_ranges(self)
 
 
@@ -596,6 +637,9 @@ class HCLTParams:
     sampler: SamplerParams = field(default_factory=SamplerParams)
     runtime: RuntimeParams = field(default_factory=RuntimeParams)
 
+    def __post_init__(self) -> None:
+        check_types(self)
+
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """Nested plain dict (group → name → value), as recorded in every output."""
         return dataclasses.asdict(self)
@@ -817,6 +861,10 @@ def load_profile(name_or_path: str) -> Profile:
     group (``[quality]``, ``[switching]``...) holding the values it overrides, and an
     optional ``[costs]`` table (see :class:`Profile`).
     """
+    if isinstance(name_or_path, Path):
+        name_or_path = str(name_or_path)
+    if not isinstance(name_or_path, str) or not name_or_path:
+        raise ConfigError(f"a device profile is a name (pc, rk3588) or a .toml path, got {name_or_path!r}")
     known = builtin_profiles()
     path = known.get(name_or_path) or Path(name_or_path)
     if not path.is_file():

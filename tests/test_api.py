@@ -168,7 +168,12 @@ def test_the_default_hybrid_is_the_pc_profiles(model_dir):
     ((1, 2, 3), "expected 4 numbers"),
     ((1, 2, float("nan"), 3), "finite"),
     ((1, 2, 0, 3), "positive"),
-    ("abcd", "numbers"),
+    ("abcd", "give a Box or four numbers"),
+    ("5555", "give a Box or four numbers"),  # was read digit by digit: a 5x5 box at (5, 5)
+    (b"1234", "give a Box or four numbers"),
+    ({2: 0, 3: 0, 4: 0, 5: 0}, "give a Box or four numbers"),  # was read key by key
+    ((True, True, True, True), "not truth values"),
+    (None, "give a Box or four numbers"),
 ])
 def test_bad_boxes_are_one_line_errors(box, message):
     with hclt_cli.create_tracker("kcf") as kcf:
@@ -381,3 +386,87 @@ def test_a_caller_that_reuses_one_frame_buffer_gets_the_boxes_of_fresh_frames(da
     fresh = boxes(reuse=False)
     assert any(state == (1.0,) for state in fresh[1::2])  # the loss happened, the search buffered
     assert boxes(reuse=True) == fresh
+
+
+def test_a_handle_refuses_what_would_corrupt_its_track_in_one_line(model_dir):
+    """Found by an audit of the library: a frame of another size mid-track reached the
+    loop (an OpenCV assertion, or boxes outside the frame, and some RDs stayed broken);
+    update() after close() said "before init()"; a Box where MultiTracker wants a list of
+    boxes, a non-integer max_frames, a device or model_dir of the wrong type, and
+    parameter objects of the wrong types were numpy, pathlib or itertools errors, or
+    accepted; copying a handle failed inside onnxruntime."""
+    import copy
+
+    from hclt_cli.params import HCLTParams, HysteresisParams, QualityParams, SwitchingParams
+
+    frame = first_frames(1)[0]
+    for name in ("kcf", "hclt:nanotrack-v2"):
+        tracker = hclt_cli.create_tracker(name, model_dir=model_dir)
+        tracker.init(frame, (100, 100, 40, 30))
+        with pytest.raises(InputError, match=r"a 16x16 frame in a track started on 320x240 frames"):
+            tracker.update(np.zeros((16, 16, 3), np.uint8))
+        assert tracker.update(frame).box.w > 0  # the track goes on
+        with pytest.raises(TypeError, match="is not pickled or copied"):
+            copy.deepcopy(tracker)
+        tracker.close()
+        with pytest.raises(InputError, match=r"update\(\) after close\(\)"):
+            tracker.update(frame)
+    with hclt_cli.MultiTracker("nanotrack-v2", model_dir=model_dir) as several:
+        for boxes in (hclt_cli.Box(100, 100, 40, 30), None, "abcd"):
+            with pytest.raises(InputError, match="takes a list of boxes"):
+                several.init(frame, boxes)  # type: ignore[arg-type]
+    clip = REPO / "samples" / "synthetic" / "clip.mp4"
+    for frames in (2.5, "3", True):
+        with pytest.raises(InputError, match="max_frames is a whole number"):
+            hclt_cli.track(clip, (100, 100, 40, 30), "kcf", max_frames=frames)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="no such file"):  # at the call, not at the first result
+        hclt_cli.track(REPO / "no-such.mp4", (100, 100, 40, 30), "kcf")
+    for options, message in (({"device": None}, "a device profile is a name"),
+                             ({"model_dir": 5}, "model_dir is a path")):
+        with pytest.raises(ConfigError, match=message):
+            hclt_cli.create_tracker("kcf", **options)  # type: ignore[arg-type]
+    for make, message in ((lambda: HCLTParams(quality=5), "HCLTParams.quality = 5: expected QualityParams"),
+                          (lambda: SwitchingParams(rd_budget="x"), "rd_budget = 'x': expected float"),
+                          (lambda: HysteresisParams(n_bad=2.5), "n_bad = 2.5: expected int"),
+                          (lambda: QualityParams(hist_bins=5), "hist_bins = 5: expected tuple")):
+        with pytest.raises(ConfigError, match=message):
+            make()
+    assert SwitchingParams(rd_budget=1).rd_budget == 1  # a whole number is a real number
+
+
+def test_a_hybrid_dropped_unclosed_stops_its_worker_and_one_handle_takes_one_thread_at_a_time(model_dir):
+    """The recovery's worker thread kept a dropped handle's tracker (and its sessions)
+    alive for good; two threads stepping one handle broke its state (a numpy broadcast
+    error). A finalizer closes a dropped handle, and a lock takes the calls in turn."""
+    import gc
+
+    frames = first_frames(30)
+    rng = np.random.default_rng(3)
+    noise = [rng.integers(0, 256, frames[0].shape, dtype=np.uint8) for _ in range(6)]
+    params = {"hysteresis.n_bad": 1, "quality.warmup_frames": 0}  # LOST at once: the worker starts
+    tracker = hclt_cli.HybridTracker("nanotrack-v2", params=params, model_dir=model_dir)
+    tracker.init(frames[0], (100, 100, 40, 30))
+    for frame in noise:
+        tracker.update(frame)
+    assert any(t.name == "hclt-recovery" for t in threading.enumerate())
+    del tracker
+    gc.collect()
+    assert not any(t.name == "hclt-recovery" for t in threading.enumerate())
+
+    errors: list[BaseException] = []
+    with hclt_cli.HybridTracker("nanotrack-v2", params={"recovery.worker": "inline"}, model_dir=model_dir) as shared:
+        shared.init(frames[0], (100, 100, 40, 30))
+
+        def step() -> None:
+            try:
+                for frame in frames[1:]:
+                    shared.update(frame)
+            except BaseException as err:  # noqa: BLE001 - the test reports it
+                errors.append(err)
+
+        workers = [threading.Thread(target=step) for _ in range(2)]
+        for worker in workers:
+            worker.start()
+        for worker in workers:
+            worker.join()
+    assert errors == []
