@@ -7,12 +7,14 @@ dearer than the back-to-back ones that ``detector_costs.py`` (and so a profile's
 ``[costs]`` and the modelled clock) measure. This script tells what the spacing itself
 costs from what the work between the calls does to them: for each RD, over the same
 frames, each call searching at the ground-truth box of its frame, four ways in turn on
-every sequence:
+every sequence (the order rotating from one sequence to the next, after an untimed call
+on the sequence's first frame, so that no way always runs first):
 
 - ``back to back``: the RD on every frame;
 - ``FD between``: the RD on every ``--every``-th frame, the KCF's detection on the frames
   between (what the hybrid's FD frames ask of the machine);
-- ``idle between``: the same spacing, the machine left idle as long as the FD took;
+- ``idle between``: the same spacing, the machine left idle as long as the FD took (at
+  least: a sleep this short overshoots);
 - ``busy between``: the same spacing, a Python loop spinning that long.
 
 Printed per RD: the mean and median call time of each way and the mean's ratio to back to
@@ -69,8 +71,9 @@ def _timed(call: Callable[[], object]) -> float:
 
 
 def measure(rd: Detector, fd: Detector, images: list[np.ndarray], boxes: list[Box], every: int,
-            times: dict[str, list[float]]) -> None:
-    """One sequence's RD calls, each way in turn (see the module docstring)."""
+            times: dict[str, list[float]], first: int) -> None:
+    """One sequence's RD calls, each way in turn from the ``first``-th of :data:`WAYS` on
+    (see the module docstring)."""
     def rd_call(k: int) -> float:
         return _timed(lambda: rd.detect(images[k], boxes[k].center, boxes[k].size))
 
@@ -78,20 +81,18 @@ def measure(rd: Detector, fd: Detector, images: list[np.ndarray], boxes: list[Bo
         return _timed(lambda: fd.detect(images[k], boxes[k].center, boxes[k].size))
 
     frames = range(1, len(images))
-    times["back to back"] += [rd_call(k) for k in frames]
-    between: list[float] = []
-    for k in frames:
-        if k % every == 0:
-            times["FD between"].append(rd_call(k))
-        else:
-            between.append(fd_call(k))
-    pause = statistics.mean(between) if between else 0.0
-    for way, wait in (("idle between", time.sleep), ("busy between", _spin)):
+    pause = statistics.mean(fd_call(k) for k in frames)  # what the FD's frames take here
+    rd_call(0)  # untimed: the first call of a sequence sets its buffers up
+    waits: dict[str, Callable[[int], object] | None] = {
+        "back to back": None, "FD between": fd_call,
+        "idle between": lambda _k: time.sleep(pause), "busy between": lambda _k: _spin(pause)}
+    for way in WAYS[first:] + WAYS[:first]:
+        wait = waits[way]
         for k in frames:
-            if k % every == 0:
+            if wait is None or k % every == 0:
                 times[way].append(rd_call(k))
             else:
-                wait(pause)
+                wait(k)
 
 
 def main() -> None:
@@ -116,12 +117,12 @@ def main() -> None:
             table.add_column("×", justify="right")
     for name in track(rds, description=f"{len(rds)} RDs, {len(sequences)} sequences"):
         times: dict[str, list[float]] = {way: [] for way in WAYS}
-        for seq in sequences:
+        for n, seq in enumerate(sequences):
             images = [read_frame(p) for p in seq.frames[:args.frames]]
             rd, fd = builder.detector(name, runtime), builder.detector("kcf", runtime, kind="fd")
             rd.init(images[0], seq.init_box)
             fd.init(images[0], seq.init_box)
-            measure(rd, fd, images, _boxes(seq.gt[:args.frames], seq.init_box), args.every, times)
+            measure(rd, fd, images, _boxes(seq.gt[:args.frames], seq.init_box), args.every, times, n % len(WAYS))
         base = statistics.mean(times["back to back"])
         cells = [name]
         for way in WAYS:

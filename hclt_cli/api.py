@@ -25,6 +25,7 @@ or reads the terminal; bad names, boxes or values raise
 
 from __future__ import annotations
 
+import numbers
 import threading
 import weakref
 from collections.abc import Iterator, Mapping, Sequence
@@ -57,17 +58,38 @@ def as_box(box: BoxLike) -> Box:
     """``box`` as a :class:`Box`; four finite numbers with a positive width and height.
     Text, bytes, mappings and truth values are refused, not read digit by digit or key by
     key (``"5555"`` is no box of 5 × 5 at (5, 5))."""
-    if isinstance(box, (str, bytes, bytearray, Mapping)) or not isinstance(box, (Box, Sequence, np.ndarray)):
-        raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h)")
-    if not isinstance(box, Box) and any(isinstance(v, (bool, np.bool_)) for v in box):
-        raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h), not truth values")
+    if isinstance(box, Box):
+        values: list[Any] = list(box.as_tuple())
+    else:
+        if isinstance(box, (str, bytes, bytearray, Mapping)) or not hasattr(box, "__iter__"):
+            raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h)")
+        try:
+            values = list(box)
+        except TypeError:  # iterable in name only: a 0-d array
+            raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h)") from None
+        if any(isinstance(v, (bool, np.bool_)) for v in values):
+            raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h), not truth values")
     try:
-        checked = box_from_values(box.as_tuple() if isinstance(box, Box) else box, repr(box))
+        checked = box_from_values(values, repr(box))
     except ValueError as err:
         raise InputError(f"box: {err}") from None
     if checked.w <= 0 or checked.h <= 0:
         raise InputError(f"box {box!r}: width and height must be positive")
     return checked
+
+
+def target_boxes(boxes: Sequence[BoxLike], who: str) -> list[Box]:
+    """One box per target, as :meth:`MultiTracker.init` and :func:`track_targets` take
+    them; a single box (a Box, or four numbers) is refused with a word on how to give one."""
+    if isinstance(boxes, (Box, str, bytes, bytearray, Mapping)) or not hasattr(boxes, "__iter__"):
+        raise InputError(f"{who} takes a list of boxes, one per target, got {boxes!r}")
+    try:
+        items = list(boxes)
+    except TypeError:  # iterable in name only: a 0-d array
+        raise InputError(f"{who} takes a list of boxes, one per target, got {boxes!r}") from None
+    if items and all(isinstance(v, numbers.Real) for v in items):
+        raise InputError(f"{who} takes a list of boxes, one per target; for one target give [box], got {boxes!r}")
+    return [as_box(box) for box in items]
 
 
 def _path(value: Path | str | None, what: str) -> Path | None:
@@ -134,15 +156,23 @@ class _Sequence:
 
 class _Closer:
     """What a handle's finalizer closes (not the handle itself, which it must not keep
-    alive): a handle dropped without :meth:`close` still stops its worker threads."""
+    alive): a handle dropped without :meth:`close` still stops its worker threads. The
+    collector may run on any thread, one of the tracker's own workers among them, which
+    cannot join itself: off the main thread the close runs on a thread of its own. Not at
+    interpreter exit (the workers are daemons, and a busy one would hold the exit up)."""
 
-    def __init__(self) -> None:
+    def __init__(self, owner: object) -> None:
         self.target: Any = None
+        weakref.finalize(owner, self).atexit = False
 
     def __call__(self) -> None:
         close = getattr(self.target, "close", None)
-        if close is not None:
+        if close is None:
+            return
+        if threading.current_thread() is threading.main_thread():
             close()
+        else:
+            threading.Thread(target=close, name="hclt-close", daemon=True).start()
 
 
 class TrackerHandle:
@@ -178,9 +208,7 @@ class TrackerHandle:
         self._tracker: Tracker = builder.build(name, runtime)
         self.name = name
         self._sequence = _Sequence(name)
-        closer = _Closer()
-        closer.target = self._tracker
-        weakref.finalize(self, closer)
+        _Closer(self).target = self._tracker
 
     def init(self, frame: Frame, box: BoxLike) -> TrackResult:
         """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it), forgetting any
@@ -302,9 +330,7 @@ def track_targets(source: str | Path, boxes: Sequence[BoxLike], rd: str | None =
     target in its colour, the MCAP log with one annotation per target. Otherwise as
     :func:`track`."""
     check_names_something(str(source))
-    if isinstance(boxes, Box) or not isinstance(boxes, (Sequence, np.ndarray)) or isinstance(boxes, str):
-        raise InputError(f"track_targets takes a list of boxes, one per target, got {boxes!r}")
-    starts = [as_box(box) for box in boxes]
+    starts = target_boxes(boxes, "track_targets")
     if not starts:
         raise InputError("track_targets needs at least one box")
     values = param_values(params)
@@ -336,8 +362,10 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
     against its inputs."""
     from hclt_cli.io.address import parse_address
 
-    if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int)):
-        raise InputError(f"max_frames is a whole number of frames, got {max_frames!r}")
+    if max_frames is not None:
+        if isinstance(max_frames, (bool, np.bool_)) or not isinstance(max_frames, numbers.Integral):
+            raise InputError(f"max_frames is a whole number of frames, got {max_frames!r}")
+        max_frames = int(max_frames)
     if max_frames is not None and max_frames < 1:
         raise InputError(f"max_frames must be at least 1, got {max_frames}")
     profile = load_profile(device)
@@ -347,10 +375,10 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
     run_params = builder.hybrid_params(name) if hybrid else profile.params(overrides)
     chosen = frozenset(overrides) | frozenset(parse_hybrid_name(name)[1] if hybrid else ())  # the name's brackets too
     outputs = None
-    if out is not None and Path(out).exists() and not Path(out).is_dir():
-        raise InputError(f"out {out} is a file, not a folder")
-    if out is not None or live is not None:
-        folder = Path(out) if out is not None else None
+    folder = _path(out, "out")
+    if folder is not None and folder.exists() and not folder.is_dir():
+        raise InputError(f"out {folder} is a file, not a folder")
+    if folder is not None or live is not None:
         outputs = Outputs(folder, video=video and folder is not None,
                           mcap=folder / "track.mcap" if mcap and folder is not None else None,
                           live=parse_address(live) if live is not None else None, report=folder is not None)
@@ -393,16 +421,13 @@ class MultiTracker:
         """The targets' loops, kept for the next :meth:`init` with as many targets."""
         self.name = name
         self._sequence = _Sequence(name)
-        self._closer = _Closer()
-        weakref.finalize(self, self._closer)
+        self._closer = _Closer(self)
 
     def init(self, frame: Frame, boxes: Sequence[BoxLike]) -> list[TrackResult]:
         """Start on one box per target in ``frame`` (BGR ``uint8``); a new call starts
         over, with as many targets as boxes. Each box must lie mostly inside the frame, as
         for ``hclt track``."""
-        if isinstance(boxes, Box) or not isinstance(boxes, (Sequence, np.ndarray)) or isinstance(boxes, str):
-            raise InputError(f"{self.name}: init() takes a list of boxes, one per target, got {boxes!r}")
-        starts = [as_box(box) for box in boxes]
+        starts = target_boxes(boxes, f"{self.name}: init()")
         if not starts:
             raise InputError(f"{self.name}: init() needs at least one box")
         image = checked_frame(frame)

@@ -63,13 +63,19 @@ def _field_types(cls: type) -> dict[str, Any]:
     return _FIELD_TYPES[cls]
 
 
+def _truth(value: Any) -> bool:
+    """A truth value: Python's, or numpy's (``np.True_``, told by its dtype, so that this
+    module loads without numpy)."""
+    return isinstance(value, bool) or getattr(getattr(value, "dtype", None), "kind", None) == "b"
+
+
 def _is(value: Any, kind: Any) -> bool:
     """Whether ``value`` is a value of the annotation ``kind``: a float field takes any real
     number, an int field a whole one, and neither a truth value; a tuple field a tuple of
     its items' types; a group field an object of its group."""
     if kind is bool:
-        return isinstance(value, bool)
-    if isinstance(value, bool):
+        return _truth(value)
+    if _truth(value):
         return False
     if kind is float:
         return isinstance(value, numbers.Real)

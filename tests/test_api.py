@@ -444,14 +444,16 @@ def test_a_hybrid_dropped_unclosed_stops_its_worker_and_one_handle_takes_one_thr
     rng = np.random.default_rng(3)
     noise = [rng.integers(0, 256, frames[0].shape, dtype=np.uint8) for _ in range(6)]
     params = {"hysteresis.n_bad": 1, "quality.warmup_frames": 0}  # LOST at once: the worker starts
+    before = set(threading.enumerate())
     tracker = hclt_cli.HybridTracker("nanotrack-v2", params=params, model_dir=model_dir)
     tracker.init(frames[0], (100, 100, 40, 30))
     for frame in noise:
         tracker.update(frame)
-    assert any(t.name == "hclt-recovery" for t in threading.enumerate())
+    workers = [t for t in threading.enumerate() if t not in before and t.name == "hclt-recovery"]
+    assert workers  # this tracker's own
     del tracker
-    gc.collect()
-    assert not any(t.name == "hclt-recovery" for t in threading.enumerate())
+    gc.collect()  # on this (the main) thread: the finalizer closes at once
+    assert not any(t.is_alive() for t in workers)
 
     errors: list[BaseException] = []
     with hclt_cli.HybridTracker("nanotrack-v2", params={"recovery.worker": "inline"}, model_dir=model_dir) as shared:

@@ -238,6 +238,7 @@ def test_a_sequence_whose_target_never_shows_again_is_left_out_of_the_longterm_m
     lines = alone.stderr.strip().splitlines()
     assert alone.returncode != 0 and len(lines) == 1 and "Traceback" not in alone.stderr, alone.stderr
     assert "none of the 1 here" in lines[0]
+    assert not (tmp_path / "r2").exists()  # refused before any sequence ran
 
 
 def test_a_calibration_file_that_is_not_one_is_refused_even_where_no_hybrid_needs_it(small_root, tmp_path,

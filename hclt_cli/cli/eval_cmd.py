@@ -145,6 +145,8 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     if setting is not None:
         results_dir = results_dir / "realtime" / f"{setting.label}-{profile.name}"
     setup = EvalSetup(dataset, results_dir, builder, runtime, setting)
+    scored_longterm = longterm or setting is not None
+    lt_seqs = _longterm_sequences(seqs, console) if scored_longterm else []  # before any run
     folders = [results_dir / dataset / safe_name(n) for n in names]
     with folders_locked(folders, lambda folder, holder: click.echo(
             f"hclt eval: waiting for {holder}, which is writing {folder}", err=True)):
@@ -157,8 +159,6 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
         reports = [analyse(n, seqs, results_dir, dataset) for n in names]
         extra = {"device": profile.name, "params_override": overrides,
                  "hybrid_params": {n: builder.hybrid_params(n).as_dict() for n in names if n.startswith(HYBRID_PREFIX)}}
-        scored_longterm = longterm or setting is not None
-        lt_seqs = _longterm_sequences(seqs, console) if scored_longterm else []
         outcomes = {rep.name: sequence_outcomes(rep.results, lt_seqs) for rep in reports} if scored_longterm else {}
         lt_reports = {name: outcomes_report(o) for name, o in outcomes.items()}
         if setting is not None:

@@ -58,7 +58,7 @@ from hclt_cli.device.profiling import (
     stage_samples,
 )
 from hclt_cli.device.report import assemble_report
-from hclt_cli.errors import InputError
+from hclt_cli.errors import HcltError, InputError, RunFailed
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.geometry import Box
 from hclt_cli.io.atomic import check_can_write
@@ -233,8 +233,11 @@ def _measure(plan: RunPlan, decision: ModeDecision, info: DeviceInfo) -> Measure
             info = replace(info, rknn_sdk=rknn_sdk_version(run.tracker.rd))
         stderr.print(f"profiling {plan.profile} in {decision.mode} mode on {run.source.description}",
                      style="dim", highlight=False)
-        for _ in run_setup.progress(stderr, run, records):
-            pass
+        try:
+            for _ in run_setup.progress(stderr, run, records):
+                pass
+        except HcltError as err:  # part-way: the run's outputs are kept, as for hclt track
+            raise RunFailed(str(err)) from err
     stats, clock, draw = run.stats, hooks.clock, hooks.draw
     if stats.frames == 0:
         raise InputError(f"{plan.source}: no frame after the first, nothing to profile")

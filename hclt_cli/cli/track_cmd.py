@@ -189,8 +189,9 @@ class _TrackHooks(RunHooks):
             return super().choose(run, first, frames)
         assert run.source is not None
         outputs = run.plan.outputs
+        scale = run.params.runtime.input_scale if run.hybrid else 1.0
         page = _serve_selection(self.console, self.stack, self.select, first, frames if run.source.live else None,
-                                outputs is not None and outputs.live is not None)
+                                outputs is not None and outputs.live is not None, scale)
         self.page = _PageProgress(page)
         selection = page.wait_for_selection()
         return selection.frame, list(selection.boxes)
@@ -238,13 +239,14 @@ def _announce_live(console: Console, sinks: list[Sink], live: tuple[str, int] | 
 
 
 def _serve_selection(console: Console, stack: ExitStack, address: tuple[str, int], first: Any,
-                     live_frames: Iterator[Any] | None, live_view: bool) -> SelectionServer:
+                     live_frames: Iterator[Any] | None, live_view: bool, scale: float) -> SelectionServer:
     """The selection page for ``first`` (with newer frames from ``live_frames`` for a
-    camera or stream), its URL printed."""
+    camera or stream), its URL printed; ``scale`` is the hybrid's input scale, at which
+    the boxes drawn must still be trackable (the run checks them again)."""
     def check(boxes: Sequence[Box], image: np.ndarray) -> None:
         if live_view and len(boxes) > 1:
             raise InputError("--live follows one target: draw one box")
-        check_boxes(list(boxes), image)
+        check_boxes(list(boxes), image, scale)
 
     newer = (lambda: next(live_frames, None)) if live_frames is not None else None
     page = SelectionServer(*address, first, check=check, newer=newer)

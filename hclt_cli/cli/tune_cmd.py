@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -59,15 +60,16 @@ from hclt_cli.tune.space import SearchSpace, load_space, parse_grid, parse_range
 @click.option("--objective", "goal", type=click.Choice(OBJECTIVES), default="auc", show_default=True,
               help="What is maximised: success AUC, VOT-LT F-score, tracker FPS, or a weighted mix.")
 @click.option("--weights", default=None, metavar="auc=W,lt_f=W,fps=W", help="The mix objective's weights.")
-@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("tune"), show_default=True,
-              help="Where trials.csv, trials.json, best.toml and pareto.png go.")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path, file_okay=False), default=None,
+              help="Where trials.csv, trials.json, best.toml and pareto.png go (default tune/<rd>-<time>; a folder "
+                   "holding another search's results is refused).")
 @click.option("--address", default=None, metavar="HOST:PORT", help="A running Ray cluster (default: a local one).")
 @click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
               help="CPUs of the local Ray instance (without --address): trials run at once.")
 @model_dir_option
 def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, params: tuple[str, ...],
          grids: tuple[str, ...], ranges: tuple[str, ...], space_file: Path | None, search: str, samples: int,
-         goal: str, weights: str | None, out_dir: Path, address: str | None, jobs: int,
+         goal: str, weights: str | None, out_dir: Path | None, address: str | None, jobs: int,
          model_dir: Path | None) -> None:
     """Search HCLT parameters on sequences with Ray Tune (pip install 'hclt[ray]')."""
     console = Console(width=None if sys.stdout.isatty() else 160)
@@ -100,6 +102,7 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     require_ray()
     if address is not None:
         probe(address)
+    out_dir = out_dir or Path("tune") / f"{rd}-{time.strftime('%Y%m%d-%H%M%S')}"
     _writable_folder(out_dir)
     setup = EvalSetup(dataset, out_dir, builder, runtime)  # trials write no result files
     console.print(f"[bold]hclt tune[/] hclt:{rd} on {len(seqs)} sequences, {search} search over "

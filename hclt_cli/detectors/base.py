@@ -109,7 +109,8 @@ class FastDetector(Detector, Protocol):
 
     def footprint(self, box: Box) -> Box:
         """The part of a frame that :meth:`update` on ``box`` reads (unclipped): a caller
-        that trains later, on a frame it does not own, keeps a copy of just that."""
+        that trains later, on a frame it does not own, keeps a copy of just that (of the
+        whole frame for an FD without this method)."""
 
 
 DetectorKind = Literal["rd", "fd"]

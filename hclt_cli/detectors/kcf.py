@@ -242,8 +242,10 @@ class KCF:
 
     def footprint(self, box: Box) -> Box:
         """The image region :meth:`update` on ``box`` reads: the padded crop around its
-        centre, two pixels wider each way for the crop's sub-pixel shift and rounding
-        to the halvings' step (:meth:`_set_size`, :meth:`_span`)."""
+        centre, widened by the halvings' step (the crop is rounded to a multiple of it,
+        :meth:`_set_size`) and by two pixels each way (the bilinear neighbours of the
+        crop's sub-pixel shift, :meth:`_span`). The step here is an upper bound: the
+        template's sides are at least ``_MIN_TEMPLATE_SIDE``."""
         crop_w, crop_h = self.params.padding * box.w, self.params.padding * box.h
         step = 2 ** max(0, math.floor(math.log2(max(crop_w, crop_h) / _MIN_TEMPLATE_SIDE)))
         return Box.from_center(box.cx, box.cy, crop_w + step + 4, crop_h + step + 4)

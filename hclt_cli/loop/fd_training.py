@@ -64,7 +64,8 @@ class FDTraining:
             return
         if choice is Choice.RD:
             if params.fd_retrain_rate >= 1.0:
-                self._pending = _kept(frame, box, fd.footprint(box))
+                footprint = getattr(fd, "footprint", None)  # an FD of before the protocol had it: the frame
+                self._pending = _kept(frame, box, footprint(box)) if footprint else (frame.copy(), box)
             else:
                 self._ready(fd)
                 fd.update(frame, box, rate=params.fd_retrain_rate)

@@ -54,6 +54,15 @@ class Location:
     folder: Path
 
 
+def _holds_other_files(folder: Path) -> bool:
+    """Whether a model's folder exists with files in it that are not a download under way
+    (``.part`` files): another conversion's, or a copy under other names."""
+    try:
+        return folder.is_dir() and any(not p.name.endswith(".part") for p in folder.iterdir())
+    except OSError:  # unreadable: the message names the folder all the same
+        return False
+
+
 @dataclass(frozen=True)
 class ModelStatus:
     """One model as found on disk: where (if anywhere) and the verdict on each file."""
@@ -95,7 +104,7 @@ class ModelStatus:
                 f"model {name} is not installed; {placement_hint(self.entry)}"
             )
         looked = ", ".join(str(p) for p in self.searched)
-        others = [p for p in self.searched if p.is_dir() and any(p.iterdir())]
+        others = [p for p in self.searched if _holds_other_files(p)]
         wanted = ", ".join(f.name for f in self.entry.files)
         held = (f"; {others[0]} holds other files, not {name}'s ({wanted})" if others else "")
         return ModelMissingError(

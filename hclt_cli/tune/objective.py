@@ -72,5 +72,5 @@ def objective(scores: TrialScores, kind: str, weights: dict[str, float]) -> floa
     if kind == "mix":
         if not weights:
             raise ConfigError("--objective mix needs --weights, e.g. auc=1,fps=0.002")
-        return sum(w * getattr(scores, name) for name, w in weights.items())
+        return sum(w * getattr(scores, name) for name, w in weights.items() if w)  # 0 × an unscored F is 0
     return float(getattr(scores, kind))
