@@ -181,6 +181,40 @@ def test_regenerating_replaces_a_bench_and_refuses_other_folders(tmp_path: Path)
         make_recovery_bench(source, tmp_path / "y", rules=BenchRules(kinds=("teleport",)))
 
 
+def test_a_bench_is_never_emptied_or_left_half_made(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An earlier bench given as its own root was emptied (its cases removed, none made,
+    exit 0); a run stopped part-way left case folders without a manifest, which the next
+    run refused. The root may not lie in --out, and a bench is made beside --out and moved
+    in whole: an earlier one stays as it was until the new one is complete."""
+    import hclt_cli.eval.recovery_bench as bench
+
+    source = tmp_path / "src"
+    _fabricate(source, "walk")
+    _fabricate(source, "run", speed=1.2)
+    out = tmp_path / "bench"
+    make_recovery_bench(source, out)
+    before = sorted(p.name for p in out.iterdir())
+    with pytest.raises(InputError, match="lies in --out"):
+        make_recovery_bench(out, out)
+    real_write = bench.write_case
+
+    def fail_on_the_second(case, seq, rules=BenchRules()):  # type: ignore[no-untyped-def]
+        if seq.name == "walk":
+            raise KeyboardInterrupt
+        real_write(case, seq, rules)
+
+    monkeypatch.setattr(bench, "write_case", fail_on_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        make_recovery_bench(source, out, ["run", "walk"])
+    monkeypatch.undo()
+    assert sorted(p.name for p in out.iterdir()) == before  # the earlier bench, whole
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # nothing half made beside it
+    cases = make_recovery_bench(source, tmp_path / "twice", ["walk", "walk"])  # one sequence, named twice
+    assert len({c.name for c in cases}) == len(cases) and all(c.path.parent == tmp_path / "twice" for c in cases)
+    with pytest.raises(InputError, match="no bench kinds"):
+        make_recovery_bench(source, tmp_path / "none", rules=BenchRules(kinds=()))
+
+
 def test_hidden_region_is_grown_and_clipped() -> None:
     # 10x10 box at (20, 30): grown by 20 % + 4 px per side -> 22 x 22 around (25, 35).
     assert hidden_region(Box(20, 30, 10, 10), 100, 100) == (14, 24, 36, 46)

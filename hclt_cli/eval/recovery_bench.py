@@ -31,9 +31,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import zlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -139,28 +140,39 @@ def make_recovery_bench(source_root: Path, out: Path, sequences: list[str] | Non
     ``source_root`` and write them, with ``bench.json``, into ``out``.
 
     ``out`` must be missing, empty, or an earlier bench (it has ``bench.json``): the case
-    folders that bench lists are replaced. The manifest is written last, so its presence
-    means the bench is complete. Sequences already below ``out`` are never sources.
+    folders that bench lists are replaced. The new bench is made in a folder beside
+    ``out`` and moved in whole at the end, the manifest last, so its presence means the
+    bench is complete, and a run that fails or is stopped part-way leaves ``out`` as it
+    was. Sequences already below ``out`` are never sources; a root that is ``out`` or
+    lies in it is refused (an earlier bench given as its own root would be emptied).
     """
     source_root, out = Path(source_root), Path(out)
     unknown = set(rules.kinds) - set(KINDS)
     if unknown:
         raise InputError(f"unknown bench kinds {', '.join(sorted(unknown))} (known: {', '.join(KINDS)})")
+    if not rules.kinds:
+        raise InputError(f"no bench kinds given (known: {', '.join(KINDS)})")
+    if _inside(source_root, out):
+        raise InputError(f"the source root {source_root} lies in --out {out}: the bench would be made from itself; "
+                         "give an --out outside the root")
     found = [s for s in discover(source_root, dataset) if not _inside(s.path, out)]
     chosen = _select(found, sequences)
-    _clear_previous(out)
-    cases: list[BenchCase] = []
-    skipped: dict[str, dict[str, str]] = {}
-    for seq in chosen:
-        planned, reasons = plan_cases(seq, out, rules, seed)
-        if reasons:
-            skipped[seq.name] = reasons
-        for case in planned:
-            write_case(case, seq, rules)
-        cases.extend(planned)
-    manifest = _manifest(cases, chosen, source_root, dataset, rules, seed, skipped)
-    write_json(out / MANIFEST, manifest)
-    return cases
+    previous = _previous_cases(out)
+    work = _work_folder(out)
+    try:
+        cases: list[BenchCase] = []
+        skipped: dict[str, dict[str, str]] = {}
+        for seq in chosen:
+            planned, reasons = plan_cases(seq, work, rules, seed)
+            if reasons:
+                skipped[seq.name] = reasons
+            for case in planned:
+                write_case(case, seq, rules)
+            cases.extend(planned)
+        _move_in(work, out, previous, _manifest(cases, chosen, source_root, dataset, rules, seed, skipped))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return [replace(case, path=out / case.name) for case in cases]
 
 
 def plan_cases(seq: Sequence, out: Path, rules: BenchRules = BenchRules(),
@@ -357,11 +369,12 @@ def _select(found: list[Sequence], wanted: list[str] | None) -> list[Sequence]:
     if missing:
         raise InputError(f"no sequence named {', '.join(missing)} under the source root; "
                          f"found: {', '.join(by_name)}")
-    return [by_name[w] for w in wanted]
+    return [by_name[w] for w in dict.fromkeys(wanted)]  # a name given twice is one sequence
 
 
-def _clear_previous(out: Path) -> None:
-    """Make ``out`` ready: create it, or remove the cases of the bench it holds."""
+def _previous_cases(out: Path) -> list[str]:
+    """The case folders of the bench ``out`` holds (none if it is missing or empty); an
+    :class:`InputError` if it holds anything else. Nothing is removed here."""
     manifest = out / MANIFEST
     if manifest.is_file():
         try:
@@ -369,14 +382,36 @@ def _clear_previous(out: Path) -> None:
         except (OSError, ValueError, KeyError, TypeError) as err:
             raise InputError(f"{manifest} is not a readable bench manifest ({err}); "
                              f"remove {out} by hand") from None
-        manifest.unlink()
-        for name in names:
-            folder = out / name
-            if folder.parent == out and folder.is_dir():
-                shutil.rmtree(folder)
-    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        return [n for n in names if isinstance(n, str) and (out / n).parent == out]
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"{out} exists and is not a recovery bench (no {MANIFEST}); choose an empty folder")
-    out.mkdir(parents=True, exist_ok=True)
+    return []
+
+
+def _work_folder(out: Path) -> Path:
+    """A new folder beside ``out`` (hidden, named for this process) to make the bench in."""
+    work = out.parent / f".{out.name}.making-{os.getpid()}"
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        work.mkdir()
+    except OSError as err:
+        above = next((p for p in out.parents if p.exists()), None)
+        why = (f"{above} is a file, not a folder" if above is not None and not above.is_dir()
+               else (err.strerror or str(err)).lower())
+        raise OutputError(f"cannot write the bench in {out}: {why}") from None
+    return work
+
+
+def _move_in(work: Path, out: Path, previous: list[str], manifest: dict[str, Any]) -> None:
+    """Replace the earlier bench's manifest and cases in ``out`` by the cases made in
+    ``work``, the new manifest last."""
+    out.mkdir(exist_ok=True)
+    (out / MANIFEST).unlink(missing_ok=True)  # from here on ``out`` is no complete bench
+    for name in previous:
+        shutil.rmtree(out / name, ignore_errors=True)
+    for case in sorted(work.iterdir()):
+        case.rename(out / case.name)
+    write_json(out / MANIFEST, manifest)
 
 
 def _inside(path: Path, folder: Path) -> bool:
