@@ -198,10 +198,10 @@ def test_a_bench_is_never_emptied_or_left_half_made(tmp_path: Path, monkeypatch:
         make_recovery_bench(out, out)
     real_write = bench.write_case
 
-    def fail_on_the_second(case, seq, rules=BenchRules()):  # type: ignore[no-untyped-def]
+    def fail_on_the_second(case, seq, *rules):  # type: ignore[no-untyped-def]
         if seq.name == "walk":
             raise KeyboardInterrupt
-        real_write(case, seq, rules)
+        real_write(case, seq, *rules)
 
     monkeypatch.setattr(bench, "write_case", fail_on_the_second)
     with pytest.raises(KeyboardInterrupt):
