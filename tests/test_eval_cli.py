@@ -252,3 +252,15 @@ def test_a_calibration_file_that_is_not_one_is_refused_even_where_no_hybrid_need
     lines = result.stderr.strip().splitlines()
     assert result.returncode != 0 and len(lines) == 1 and "is not JSON" in lines[0], result.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_results_inside_a_sequence_and_a_selection_of_nothing_are_refused(small_root, tmp_path, model_dir):
+    """Results written into a sequence's folder (a VOT sequence keeps its frames there)
+    made the next run read the plots as frames; --sequences ',' was a traceback."""
+    base = ["eval", "--root", str(small_root), "--trackers", "kcf", "--model-dir", str(model_dir), "--no-plots"]
+    for extra, message in ((["--results", str(small_root / "Girl" / "res")], "lies in the folder of sequence Girl"),
+                           (["--results", str(tmp_path / "r"), "--sequences", ","], "names no sequence")):
+        result = hclt(*base, *extra)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
+    assert not (small_root / "Girl" / "res").exists() and not (tmp_path / "r").exists()

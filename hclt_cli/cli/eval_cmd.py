@@ -142,6 +142,10 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     builder.check(names, runtime)
 
     seqs = select_sequences(discover(root, dataset), sequences)
+    inside = next((s for s in seqs if results_dir.resolve().is_relative_to(s.path.resolve())), None)
+    if inside is not None:
+        raise InputError(f"--results {results_dir} lies in the folder of sequence {inside.name}: its plots and "
+                         "reports would be read as frames; give a folder outside the sequences")
     if setting is not None:
         results_dir = results_dir / "realtime" / f"{setting.label}-{profile.name}"
     setup = EvalSetup(dataset, results_dir, builder, runtime, setting)

@@ -124,6 +124,8 @@ def select_sequences(sequences: list[Sequence], wanted: str | None) -> list[Sequ
     if not wanted:
         return sequences
     names = list(dict.fromkeys(w.strip() for w in wanted.split(",") if w.strip()))  # each counts once
+    if not names:
+        raise InputError(f"--sequences {wanted!r} names no sequence")
     by_name = {s.name: s for s in sequences}
     missing = [n for n in names if n not in by_name]
     if missing:
