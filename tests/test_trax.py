@@ -136,6 +136,20 @@ def test_a_region_outside_the_image_ends_the_session_with_its_reason(data_root):
     assert proc.wait(timeout=30) == 2 and proc.stderr.read() == b""
 
 
+def test_a_region_with_a_nan_ends_the_session_with_its_reason(data_root):
+    """TraX turns a rectangle with a NaN into a "special" region, which the server took
+    for a polygon: a traceback, and the client told only that the server was gone."""
+    frame = load_sequence(data_root / "otb" / "Crossing").frames[0]
+    proc = _kcf_server()
+    assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
+    client = trax.client.Client(stream=(proc.stdin.fileno(), proc.stdout.fileno()), timeout=60,
+                                log=lambda _message: None)
+    with pytest.raises(trax.TraxException, match="terminated the session: the region to start on is a TraX"):
+        client.initialize({"color": trax.FileImage.create(str(frame))},
+                          [(trax.Rectangle.create(float("nan"), 10, 20, 20), {})], {})
+    assert proc.wait(timeout=30) == 2 and proc.stderr.read() == b""
+
+
 def test_a_client_gone_mid_session_is_one_line_and_a_clean_exit(data_root):
     """A client process that dies after its first request (no quit). A stream that is not
     TraX, or none, ends the same way: the server's wait for a request fails."""

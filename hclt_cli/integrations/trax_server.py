@@ -102,10 +102,14 @@ def _quit(server: Any, reason: str | None = None) -> None:
 
 
 def region_bounds(region: Any) -> tuple[float, float, float, float]:
-    """``(x, y, w, h)`` of a TraX rectangle, or of a polygon's axis-aligned bounds."""
+    """``(x, y, w, h)`` of a TraX rectangle, or of a polygon's axis-aligned bounds; an
+    :class:`InputError` for any other region (TraX makes a "special" one of a rectangle
+    with a NaN in it)."""
     if region.type == "rectangle":
         x, y, w, h = region.bounds()
         return float(x), float(y), float(w), float(h)
+    if region.type != "polygon":
+        raise InputError(f"the region to start on is a TraX {region.type} region, not a rectangle or polygon")
     points: Iterable[tuple[float, float]] = region
     xs, ys = zip(*points, strict=True)
     return float(min(xs)), float(min(ys)), float(max(xs) - min(xs)), float(max(ys) - min(ys))
