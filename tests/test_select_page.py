@@ -66,6 +66,22 @@ def _post(url: str, body: object) -> tuple[int, dict]:
         return err.code, json.loads(err.read())
 
 
+def _raw_post(url: str, path: str, length: str, body: bytes) -> tuple[int, dict]:
+    """A POST with the Content-Length given as is, the body sent whatever it says."""
+    import http.client
+    from urllib.parse import urlsplit
+
+    where = urlsplit(url)
+    connection = http.client.HTTPConnection(where.hostname, where.port, timeout=30)
+    connection.putrequest("POST", path)
+    connection.putheader("Content-Length", length)
+    connection.endheaders()
+    if body:
+        connection.send(body)
+    response = connection.getresponse()
+    return response.status, json.loads(response.read())
+
+
 def _drag(driver, canvas, start: tuple[float, float], end: tuple[float, float]) -> None:
     """Press, move and release the mouse between two points given in frame pixels."""
     from selenium.webdriver.common.actions.action_builder import ActionBuilder
@@ -158,6 +174,12 @@ def test_bad_selections_are_refused_with_one_message_and_a_closed_page_ends_the_
             status, answer = _post(url + "start", {"boxes": boxes})
             assert status == 400 and message in answer["error"], answer
             assert len(answer["error"].splitlines()) == 1
+        for length, body, status_wanted, message in (("abc", b"{}", 400, "is not a length"),
+                                                     ("-1", b"", 400, "is not a length"),
+                                                     ("70000", b"x" * 70000, 413, "at most 65536"),
+                                                     ("20000", b"[" * 20000, 400, "draw at least one box")):
+            status, answer = _raw_post(url, "/start", length, body)  # what no page sends: tracebacks before
+            assert status == status_wanted and message in answer["error"], answer
         assert not out.exists()
         driver.get("about:blank")  # the page goes away: its beacon tells hclt
         code = hclt.finish()
@@ -166,6 +188,7 @@ def test_bad_selections_are_refused_with_one_message_and_a_closed_page_ends_the_
     assert code == 2
     errors = [line for line in hclt.stderr().splitlines() if line.startswith("hclt: error")]
     assert errors == ["hclt: error: the selection page was closed before the run started; nothing was written"]
+    assert "Traceback" not in hclt.stderr()
     assert not out.exists()
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -90,7 +91,7 @@ class SelectionServer:
         self._latest: tuple[np.ndarray, tuple[FrameRecord, ...]] | None = None
         self._end_seen = threading.Event()
         try:
-            self._httpd = ThreadingHTTPServer((host, port), _handler(self))
+            self._httpd = _PageServer((host, port), _handler(self))
         except OSError as err:
             raise OutputError(f"--select {host}:{port}: cannot serve there: {err.strerror or err}") from None
         self._httpd.daemon_threads = True
@@ -252,6 +253,24 @@ def _jpeg(image: np.ndarray) -> bytes:
     return data.tobytes()
 
 
+class _PageServer(ThreadingHTTPServer):
+    """The page's HTTP server, quiet about a browser that goes away mid-request (the
+    terminal shows the run, and a tab closed is no error of it)."""
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        error = sys.exc_info()[1]
+        if not isinstance(error, ConnectionError):
+            sys.stderr.write(f"hclt: the selection page could not answer {client_address[0]}: {error!r}\n")
+
+
+class _BadBody(Exception):
+    """A request whose body cannot be read: answered with ``status`` and ``message``."""
+
+    def __init__(self, status: HTTPStatus, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
 def _static(name: str) -> bytes:
     return resources.files("hclt_cli.select").joinpath(name).read_bytes()
 
@@ -279,7 +298,11 @@ def _handler(server: SelectionServer) -> type[BaseHTTPRequestHandler]:
 
         def do_POST(self) -> None:
             path = self.path.split("?", 1)[0]
-            body = self._body()
+            try:
+                body = self._body()
+            except _BadBody as err:
+                self._json(err.status, {"error": str(err)})
+                return
             if path == "/session":
                 self._json(HTTPStatus.OK, server.session())
             elif path == "/closed":
@@ -299,11 +322,17 @@ def _handler(server: SelectionServer) -> type[BaseHTTPRequestHandler]:
                 self._json(HTTPStatus.NOT_FOUND, {"error": "not found"})
 
         def _body(self) -> Any:
-            length = min(int(self.headers.get("Content-Length") or 0), MAX_BODY)
+            """The request's JSON (None where it is not JSON the page would send)."""
+            text = self.headers.get("Content-Length") or "0"
+            length = int(text) if text.isdigit() else -1
+            if length < 0:
+                raise _BadBody(HTTPStatus.BAD_REQUEST, f"Content-Length {text!r} is not a length")
+            if length > MAX_BODY:
+                raise _BadBody(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"a body of {length} bytes; at most {MAX_BODY}")
             data = self.rfile.read(length) if length else b""
             try:
                 return json.loads(data) if data else {}
-            except (ValueError, UnicodeDecodeError):
+            except (ValueError, UnicodeDecodeError, RecursionError):
                 return None
 
         def _json(self, status: HTTPStatus, value: dict[str, Any]) -> None:
