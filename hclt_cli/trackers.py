@@ -87,7 +87,14 @@ def parse_hybrid_name(name: str) -> tuple[str, dict[str, str]]:
         if not body.endswith("]"):
             raise ConfigError(f"bad tracker name {name!r}: expected hclt:<rd>[name=value,...]")
         body, inner = body[:-1].split("[", 1)
-        overrides = parse_assignments([a for a in inner.split(",") if a.strip()])
+        parts = [a for a in inner.split(",") if a.strip()]
+        overrides = parse_assignments(parts)
+        keys = [a.split("=", 1)[0].strip() for a in parts]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise ConfigError(f"bad tracker name {name!r}: {', '.join(twice)} given twice")
+        if {"rd", "runtime.rd"} & set(keys):
+            raise ConfigError(f"bad tracker name {name!r}: the RD is the name's (hclt:<rd>), not a bracketed value")
     if not body.strip():
         raise ConfigError(f"bad tracker name {name!r}: the hybrid needs its RD, hclt:<rd> (e.g. hclt:vittrack)")
     return body.strip(), overrides

@@ -39,6 +39,8 @@ def hclt_here(*args: str) -> tuple[int, str]:
     (5, None, "a tracker name is text"),
     ("hclt:", None, "the hybrid needs its RD"),
     ("hclt:[quality.beta=0.7]", None, "the hybrid needs its RD"),
+    ("hclt:lightfc[runtime.rd=vittrack]", None, "the RD is the name's"),  # was LightFC, said nothing
+    ("hclt:lightfc[rd_budget=0.5,rd_budget=0.6]", None, "rd_budget given twice"),  # the last won
 ])
 def test_a_tracker_name_or_parameter_that_means_nothing_is_a_config_error(name, params, message):
     with pytest.raises(ConfigError, match=message):
