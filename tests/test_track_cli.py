@@ -215,6 +215,7 @@ def test_a_realtime_run_from_a_ground_truth_is_scored_with_its_missed_frames(tmp
      "frames are 1x1 px at runtime.input_scale 0.001: too small to track"),
     (["--init", "10,10,20,20", "--select", "0"], "--select draws the boxes in the browser"),
     (["--select", "nowhere"], "--select expects [HOST:]PORT"),
+    (["--select", "45871", "--live", "45871"], "--live and --select both ask for port 45871"),
 ])
 def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_path):
     status, stderr = hclt_here("track", str(sample_dir / "synthetic" / "clip.mp4"), *args,

@@ -11,6 +11,7 @@ that died, an error — every sink is closed and the report says why it ended.
 from __future__ import annotations
 
 import math
+import socket
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import ExitStack, closing
@@ -25,7 +26,7 @@ from rich.table import Table
 from hclt_cli.cli import run_setup
 from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
-from hclt_cli.errors import HcltError, InputError, RunFailed
+from hclt_cli.errors import HcltError, InputError, OutputError, RunFailed
 from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.eval.realtime_report import live_score
 from hclt_cli.geometry import Box
@@ -117,6 +118,8 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
     live = parse_address(live_address) if live_address is not None else None
     if live is not None and len(boxes) > 1:
         raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
+    if live is not None and select is not None and live[1] == select[1] != 0:
+        raise InputError(f"--live and --select both ask for port {live[1]}: the page and the viewer need one each")
     out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
     plan = RunPlan(source, profile.params(overrides), TrackerBuilder(model_dir, device,
                    calibration=calibration), profile.name, boxes,
@@ -189,6 +192,8 @@ class _TrackHooks(RunHooks):
             return super().choose(run, first, frames)
         assert run.source is not None
         outputs = run.plan.outputs
+        if outputs is not None and outputs.live is not None:
+            _check_port_free(outputs.live)  # before the user draws boxes, not after
         scale = run.params.runtime.input_scale if run.hybrid else 1.0
         page = _serve_selection(self.console, self.stack, self.select, first, frames if run.source.live else None,
                                 outputs is not None and outputs.live is not None, scale)
@@ -236,6 +241,21 @@ def _announce_live(console: Console, sinks: list[Sink], live: tuple[str, int] | 
     if not is_loopback(live[0]):
         console.print(f"hclt: warning: --live on {live[0]} serves the camera's images to anyone who can reach "
                       f"this port; use 127.0.0.1 unless that is meant", style="yellow", highlight=False)
+
+
+def _check_port_free(address: tuple[str, int]) -> None:
+    """An :class:`OutputError` now if ``--live`` could not serve at ``address`` (a port
+    in use): with ``--select`` the viewer starts only after the boxes are drawn."""
+    host, port = address
+    if port == 0:
+        return
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((host, port))
+        except OSError as err:
+            raise OutputError(f"--live {host}:{port}: cannot serve there: {err.strerror or err}") from None
 
 
 def _serve_selection(console: Console, stack: ExitStack, address: tuple[str, int], first: Any,
