@@ -53,6 +53,19 @@ def test_hclt_trax_refuses_a_parameter_its_tracker_does_not_have(monkeypatch):
     assert status == 2 and stderr.count("\n") == 1 and "unknown parameter 'foo'" in stderr, stderr
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--ini", "x", "--tracker", "nope"], "unknown tracker 'nope'"),
+    (["--ini", "x", "--tracker", "hclt:vittrack", "--param", "nope=1"], "unknown parameter 'nope'"),
+    (["--ini", "x", "--tracker", "hclt:vittrack", "--param", "switching.rd_budget=-5"], "out of range"),
+    (["--ini", "a]\nprotocol = evil", "--tracker", "kcf"], "a label is letters, digits"),
+])
+def test_hclt_trax_checks_the_trackers_ini_entry_it_prints(args, message):
+    """The entry was printed whatever it held, and failed only inside the toolkit's run;
+    a label with a ']' and a newline wrote a section of its own into trackers.ini."""
+    status, stderr = hclt_here("trax", *args)
+    assert status == 2 and stderr.count("\n") == 1 and message in stderr, stderr
+
+
 def test_a_tracker_or_sequence_named_twice_counts_once(data_root):
     assert split_tracker_list("kcf,kcf,hclt:vittrack[beta=0.7,tau_low=0.3],kcf") == [
         "kcf", "hclt:vittrack[beta=0.7,tau_low=0.3]"]

@@ -11,6 +11,7 @@ machine. ``--param switching.clock=measured`` schedules on the wall clock instea
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import sys
 from pathlib import Path
@@ -19,9 +20,9 @@ import click
 
 from hclt_cli.api import TrackerHandle
 from hclt_cli.cli.options import model_dir_option
-from hclt_cli.errors import InputError
-from hclt_cli.params import load_profile, parse_assignments, search_inline
-from hclt_cli.trackers import HYBRID_PREFIX
+from hclt_cli.errors import ConfigError, InputError
+from hclt_cli.params import builtin_profiles, load_profile, parse_assignments, search_inline
+from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder, tracker_names
 
 
 @click.command("trax")
@@ -40,6 +41,7 @@ def trax(tracker: str | None, device: str, params: tuple[str, ...], model_dir: P
     name = tracker or f"{HYBRID_PREFIX}{load_profile(device).params().runtime.rd}"
     overrides = parse_assignments(params)
     if ini_label is not None:
+        _check_entry(ini_label, name, device, overrides, model_dir)
         click.echo(ini_entry(ini_label, name, device, params, model_dir))
         return
     from hclt_cli.integrations.trax_server import TRAX_ENV, Refused, serve
@@ -59,8 +61,26 @@ def open_tracker(name: str, device: str, overrides: dict[str, str], model_dir: P
     return TrackerHandle(name, device=device, params=search_inline(overrides), model_dir=model_dir)
 
 
+def _check_entry(label: str, name: str, device: str, overrides: dict[str, str], model_dir: Path | None) -> None:
+    """The entry's label, tracker and parameters checked now, as the session would check
+    them (without loading a network): an entry that fails would do so only inside the VOT
+    toolkit's run. A label is one word: it becomes a section name of the INI file."""
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", label):
+        raise InputError(f"--ini {label!r}: a label is letters, digits, '_', '-' or '.' (an INI section name)")
+    builder = TrackerBuilder(model_dir, device, tuple(search_inline(overrides).items()))
+    if name.startswith(HYBRID_PREFIX):
+        builder.hybrid_params(name)
+    elif name not in tracker_names():
+        raise ConfigError(f"unknown tracker {name!r}; `hclt eval --list` names them")
+    else:
+        load_profile(device).params(overrides)
+
+
 def ini_entry(label: str, tracker: str, device: str, params: tuple[str, ...], model_dir: Path | None) -> str:
-    """A ``trackers.ini`` section that starts ``hclt trax`` with this Python and these options."""
+    """A ``trackers.ini`` section that starts ``hclt trax`` with this Python and these options
+    (a profile file by its absolute path: the toolkit runs it from its own folder)."""
+    if device not in builtin_profiles():
+        device = str(Path(device).resolve())
     command = [sys.executable, "-m", "hclt_cli", "trax", "--tracker", tracker, "--device", device]
     for param in params:
         command += ["--param", param]
