@@ -11,6 +11,7 @@ from typing import Any
 
 from hclt_cli.errors import InputError
 from hclt_cli.geometry import Box
+from hclt_cli.loop.input_scale import working_size
 from hclt_cli.params import SamplerParams
 
 MIN_INSIDE = 0.5
@@ -38,7 +39,7 @@ def check_init_box(box: Box, frame: Any, scale: float = 1.0) -> None:
     if box.clipped(w, h).area < MIN_INSIDE * box.area:
         raise InputError(f"init box {text} lies outside the {w}x{h} frame")
     at = f" at runtime.input_scale {scale:g}" if scale != 1.0 else ""
-    work_w, work_h = max(1, round(w * scale)), max(1, round(h * scale))
+    work_w, work_h = working_size(w, h, scale)
     if min(work_w, work_h) < MIN_FRAME_SIDE:
         raise InputError(f"the {w}x{h} frames are {work_w}x{work_h} px{at}: too small to track "
                          f"(at least {MIN_FRAME_SIDE} px each way)")

@@ -54,6 +54,7 @@ from hclt_cli.io.foxglove import RGBA, Circle, Polyline
 from hclt_cli.io.h264 import AccessUnit
 from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
 from hclt_cli.io.overlays import candidate_point, fan_outline, search_region, sweep_tile
+from hclt_cli.io.utf8 import utf8_text
 from hclt_cli.loop.record import FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 from hclt_cli.params import HCLTParams
@@ -91,13 +92,6 @@ SWEEP_COLOR: RGBA = (0.16, 0.78, 0.86, 0.8)
 TEXT_BACKGROUND: RGBA = (0.0, 0.0, 0.0, 0.6)
 
 Extra = Polyline | Circle
-
-
-def _utf8(value: object) -> str:
-    """``value`` as text MCAP can hold (UTF-8): a path whose name is not valid UTF-8 (a
-    folder named in another encoding) keeps its odd bytes as ``\\udcff`` escapes, where
-    the writer would refuse the whole log."""
-    return str(value).encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 class McapLog:
@@ -156,7 +150,7 @@ class McapLog:
             self._annotations = self._channel(ANNOTATIONS_TOPIC, foxglove.IMAGE_ANNOTATIONS_SCHEMA)
             self._state = self._channel(STATE_TOPIC, state_schema or record_schema())
             for name, values in metadata.items():
-                self._writer.add_metadata(_utf8(name), {_utf8(k): _utf8(v) for k, v in values.items()})
+                self._writer.add_metadata(utf8_text(name), {utf8_text(k): utf8_text(v) for k, v in values.items()})
         except BaseException:
             self._file.close()
             self.path.unlink(missing_ok=True)

@@ -39,6 +39,7 @@ import numpy as np
 from hclt_cli.errors import DatasetError, InputError
 from hclt_cli.io.clock import SYSTEM_CLOCK, Clock
 from hclt_cli.io.images import natural_key, read_frame, to_bgr8
+from hclt_cli.io.utf8 import is_utf8, utf8_text
 from hclt_cli.params import SamplerParams
 
 FOLDER_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp"})
@@ -567,12 +568,9 @@ def _check_utf8(path: Path) -> None:
     """An :class:`InputError` for a file name that is not valid UTF-8: OpenCV's video
     reader takes the name as UTF-8 text, and crashes the process on such a name (a
     segmentation fault, no message) instead of failing."""
-    try:
-        str(path).encode("utf-8")
-    except UnicodeEncodeError:
-        shown = str(path).encode("utf-8", "backslashreplace").decode("utf-8")
-        raise InputError(f"{shown}: the name is not valid UTF-8, and OpenCV cannot open such a video; "
-                         "rename it (or the folder it is in)") from None
+    if not is_utf8(path):
+        raise InputError(f"{utf8_text(path)}: the name is not valid UTF-8, and OpenCV cannot open such a video; "
+                         "rename it (or the folder it is in)")
 
 
 def _open_camera(device: int | str, label: str, params: SamplerParams, clock: Clock) -> Source:

@@ -16,6 +16,11 @@ from hclt_cli.geometry import Box
 from hclt_cli.loop.record import FrameRecord
 
 
+def working_size(width: int, height: int, factor: float) -> tuple[int, int]:
+    """The size of a ``width`` × ``height`` frame's working copy at ``factor``."""
+    return max(1, int(round(width * factor))), max(1, int(round(height * factor)))
+
+
 class InputScale:
     """Maps between the input frame and the loop's working copy, ``factor`` times its size."""
 
@@ -27,8 +32,7 @@ class InputScale:
         if self.factor == 1.0:
             return frame
         h, w = frame.shape[:2]
-        size = (max(1, int(round(w * self.factor))), max(1, int(round(h * self.factor))))
-        return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
+        return cv2.resize(frame, working_size(w, h, self.factor), interpolation=cv2.INTER_AREA)
 
     def box(self, box: Box) -> Box:
         """``box`` of the input frame in working coordinates."""
