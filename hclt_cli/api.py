@@ -61,12 +61,7 @@ def as_box(box: BoxLike) -> Box:
     if isinstance(box, Box):
         values: list[Any] = list(box.as_tuple())
     else:
-        if isinstance(box, (str, bytes, bytearray, Mapping)) or not hasattr(box, "__iter__"):
-            raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h)")
-        try:
-            values = list(box)
-        except TypeError:  # iterable in name only: a 0-d array
-            raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h)") from None
+        values = _items(box, f"box {box!r}: give a Box or four numbers (x, y, w, h)")
         if any(isinstance(v, (bool, np.bool_)) for v in values):
             raise InputError(f"box {box!r}: give a Box or four numbers (x, y, w, h), not truth values")
     try:
@@ -81,15 +76,24 @@ def as_box(box: BoxLike) -> Box:
 def target_boxes(boxes: Sequence[BoxLike], who: str) -> list[Box]:
     """One box per target, as :meth:`MultiTracker.init` and :func:`track_targets` take
     them; a single box (a Box, or four numbers) is refused with a word on how to give one."""
-    if isinstance(boxes, (Box, str, bytes, bytearray, Mapping)) or not hasattr(boxes, "__iter__"):
+    if isinstance(boxes, Box):
         raise InputError(f"{who} takes a list of boxes, one per target, got {boxes!r}")
-    try:
-        items = list(boxes)
-    except TypeError:  # iterable in name only: a 0-d array
-        raise InputError(f"{who} takes a list of boxes, one per target, got {boxes!r}") from None
+    items = _items(boxes, f"{who} takes a list of boxes, one per target, got {boxes!r}")
     if items and all(isinstance(v, numbers.Real) for v in items):
         raise InputError(f"{who} takes a list of boxes, one per target; for one target give [box], got {boxes!r}")
     return [as_box(box) for box in items]
+
+
+def _items(value: Any, refusal: str) -> list[Any]:
+    """The items of a sequence the caller gave (a list, a tuple, an array, a tensor); an
+    :class:`InputError` saying ``refusal`` for text, bytes, a mapping or anything not
+    iterable, whose items are characters, byte values or keys."""
+    if isinstance(value, (str, bytes, bytearray, Mapping)) or not hasattr(value, "__iter__"):
+        raise InputError(refusal)
+    try:
+        return list(value)
+    except TypeError:  # iterable in name only: a 0-d array
+        raise InputError(refusal) from None
 
 
 def _path(value: Path | str | None, what: str) -> Path | None:
@@ -365,9 +369,9 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
     if max_frames is not None:
         if isinstance(max_frames, (bool, np.bool_)) or not isinstance(max_frames, numbers.Integral):
             raise InputError(f"max_frames is a whole number of frames, got {max_frames!r}")
+        if max_frames < 1:
+            raise InputError(f"max_frames must be at least 1, got {max_frames}")
         max_frames = int(max_frames)
-    if max_frames is not None and max_frames < 1:
-        raise InputError(f"max_frames must be at least 1, got {max_frames}")
     profile = load_profile(device)
     overrides = {key: str(value) for key, value in (params or {}).items()}
     builder = TrackerBuilder(_path(model_dir, "model_dir"), device, tuple(overrides.items()))

@@ -67,7 +67,7 @@ def _check_entry(label: str, name: str, device: str, overrides: dict[str, str], 
     toolkit's run. A label is one word: it becomes a section name of the INI file."""
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", label):
         raise InputError(f"--ini {label!r}: a label is letters, digits, '_', '-' or '.' (an INI section name)")
-    builder = TrackerBuilder(model_dir, device, tuple(search_inline(overrides).items()))
+    builder = TrackerBuilder(model_dir, device, tuple(overrides.items()))
     if name.startswith(HYBRID_PREFIX):
         builder.hybrid_params(name)
     elif name not in tracker_names():

@@ -25,7 +25,7 @@ from hclt_cli.eval.runner import EvalSetup
 from hclt_cli.io.atomic import temp_beside
 from hclt_cli.params import load_profile, parse_assignments
 from hclt_cli.trackers import HYBRID_PREFIX, TrackerBuilder
-from hclt_cli.tune.objective import OBJECTIVES, parse_weights
+from hclt_cli.tune.objective import OBJECTIVES, check_objective, parse_weights
 from hclt_cli.tune.outputs import (
     BEST_PROFILE,
     OUTPUT_NAMES,
@@ -87,11 +87,7 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     if search == "optuna" and not space.ranges and not space.grid:
         raise ConfigError("--search optuna needs something to search")
     weight_map = parse_weights(weights)
-    if goal == "mix" and not weight_map:
-        raise ConfigError("--objective mix needs --weights, e.g. auc=1,fps=0.002")
-    if goal != "mix" and weight_map:
-        raise ConfigError(f"--weights weighs the mix objective's scores; give --objective mix, or leave "
-                          f"--weights out for --objective {goal}")
+    check_objective(goal, weight_map)
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()))
     runtime, _ = runtime_for_here(base)
     builder.check([f"{HYBRID_PREFIX}{rd}"], runtime)  # a bad RD or a missing model fails here, not on a worker

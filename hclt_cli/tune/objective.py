@@ -67,10 +67,19 @@ def parse_weights(text: str | None) -> dict[str, float]:
     return weights
 
 
+def check_objective(kind: str, weights: dict[str, float]) -> None:
+    """A :class:`ConfigError` unless ``weights`` go with ``kind``: the mix needs them, and
+    the other objectives have nothing to weigh."""
+    if kind == "mix" and not weights:
+        raise ConfigError("--objective mix needs --weights, e.g. auc=1,fps=0.002")
+    if kind != "mix" and weights:
+        raise ConfigError(f"--weights weighs the mix objective's scores; give --objective mix, or leave "
+                          f"--weights out for --objective {kind}")
+
+
 def objective(scores: TrialScores, kind: str, weights: dict[str, float]) -> float:
     """The value the search maximises."""
+    check_objective(kind, weights)
     if kind == "mix":
-        if not weights:
-            raise ConfigError("--objective mix needs --weights, e.g. auc=1,fps=0.002")
         return sum(w * getattr(scores, name) for name, w in weights.items() if w)  # 0 × an unscored F is 0
     return float(getattr(scores, kind))
