@@ -121,32 +121,23 @@ def _kcf_server(stdin: object = subprocess.PIPE) -> subprocess.Popen[bytes]:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "TRAX": "1"}, bufsize=0)
 
 
-def test_a_region_outside_the_image_ends_the_session_with_its_reason(data_root):
+@pytest.mark.parametrize("region, reason", [
+    ((0, 0, 1e9, 1e9), "init box 0,0,1e.09,1e.09 lies outside"),
+    ((float("nan"), 10, 20, 20), "the region to start on is a TraX"),
+], ids=["outside", "nan"])
+def test_a_region_it_cannot_start_on_ends_the_session_with_its_reason(region, reason, data_root):
     """In the protocol's quit message, as the client reads it; nothing on stderr, which
-    the VOT toolkit folds into the protocol's stream (a 1e9-px box made OpenCV allocate
-    exabytes and the server exit with a traceback)."""
+    the VOT toolkit folds into the protocol's stream. Before: a 1e9-px box made OpenCV
+    allocate exabytes, and a rectangle with a NaN (which TraX turns into a "special"
+    region) was taken for a polygon; both ended in a traceback, the client told only
+    that the server was gone."""
     frame = load_sequence(data_root / "otb" / "Crossing").frames[0]
     proc = _kcf_server()
     assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
     client = trax.client.Client(stream=(proc.stdin.fileno(), proc.stdout.fileno()), timeout=60,
                                 log=lambda _message: None)
-    with pytest.raises(trax.TraxException, match="terminated the session: init box 0,0,1e.09,1e.09 lies outside"):
-        client.initialize({"color": trax.FileImage.create(str(frame))}, [(trax.Rectangle.create(0, 0, 1e9, 1e9),
-                                                                          {})], {})
-    assert proc.wait(timeout=30) == 2 and proc.stderr.read() == b""
-
-
-def test_a_region_with_a_nan_ends_the_session_with_its_reason(data_root):
-    """TraX turns a rectangle with a NaN into a "special" region, which the server took
-    for a polygon: a traceback, and the client told only that the server was gone."""
-    frame = load_sequence(data_root / "otb" / "Crossing").frames[0]
-    proc = _kcf_server()
-    assert proc.stdin is not None and proc.stdout is not None and proc.stderr is not None
-    client = trax.client.Client(stream=(proc.stdin.fileno(), proc.stdout.fileno()), timeout=60,
-                                log=lambda _message: None)
-    with pytest.raises(trax.TraxException, match="terminated the session: the region to start on is a TraX"):
-        client.initialize({"color": trax.FileImage.create(str(frame))},
-                          [(trax.Rectangle.create(float("nan"), 10, 20, 20), {})], {})
+    with pytest.raises(trax.TraxException, match=f"terminated the session: {reason}"):
+        client.initialize({"color": trax.FileImage.create(str(frame))}, [(trax.Rectangle.create(*region), {})], {})
     assert proc.wait(timeout=30) == 2 and proc.stderr.read() == b""
 
 
