@@ -5,6 +5,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -213,6 +218,46 @@ def test_a_bench_is_never_emptied_or_left_half_made(tmp_path: Path, monkeypatch:
     assert len({c.name for c in cases}) == len(cases) and all(c.path.parent == tmp_path / "twice" for c in cases)
     with pytest.raises(InputError, match="no bench kinds"):
         make_recovery_bench(source, tmp_path / "none", rules=BenchRules(kinds=()))
+
+
+def test_a_killed_runs_work_folder_goes_with_the_next_run(tmp_path: Path) -> None:
+    """A run ended by SIGKILL cannot remove the folder it was making the bench in; the next
+    run beside the same --out removes it, and leaves alone one whose run still exists."""
+    source = tmp_path / "src"
+    _fabricate(source, "walk")
+    out = tmp_path / "bench"
+    ended = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead, alive = (tmp_path / f".bench.making-{pid}" for pid in (int(ended.stdout), os.getppid()))
+    for folder in (dead, alive):
+        (folder / "walk_hide" / "img").mkdir(parents=True)
+    make_recovery_bench(source, out)
+    assert not dead.exists() and alive.is_dir()
+    assert (out / MANIFEST).is_file()
+
+
+@pytest.mark.parametrize(("signum", "status", "said"), [
+    (signal.SIGTERM, 143, "hclt: error: terminated by SIGTERM; "),
+    (signal.SIGINT, 130, "hclt: error: interrupted by Ctrl-C; "),
+], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_part_way_leaves_out_as_it_was_and_nothing_beside_it(signum: int, status: int, said: str,
+                                                                      data_root: Path, tmp_path: Path) -> None:
+    """SIGTERM's default action ended the process before the work folder beside --out was
+    removed, so every stopped run left a hidden copy of half a bench; Ctrl-C said only
+    "Aborted!". The signal is sent once the run is writing its first case (the whole
+    bench of the shared sequences takes far longer than the polling interval)."""
+    out = tmp_path / "bench"
+    proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "bench", "make-recovery", "--root", str(data_root),
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not any(p.is_dir() for p in tmp_path.glob(".bench.making-*/*")):
+        time.sleep(0.01)
+    proc.send_signal(signum)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == status, stderr
+    lines = stderr.strip().splitlines()
+    assert lines[-1] == f"{said}{out} is as it was before", stderr
+    assert "Traceback" not in stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no --out, no work folder beside it
 
 
 def test_hidden_region_is_grown_and_clipped() -> None:

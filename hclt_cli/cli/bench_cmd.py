@@ -7,8 +7,10 @@ from pathlib import Path
 
 import click
 from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from hclt_cli.cli.signals import stopped_by_signals
 from hclt_cli.eval.datasets import BENCHMARKS
 from hclt_cli.eval.recovery_bench import KINDS, BenchRules, make_recovery_bench
 
@@ -32,7 +34,15 @@ def make_recovery(root: Path, out: Path, dataset: str, sequences: str | None, ki
     `hclt eval --root OUT --longterm`."""
     names = [s.strip() for s in sequences.split(",")] if sequences else None
     rules = BenchRules(kinds=tuple(k.strip() for k in kinds.split(",") if k.strip()))
-    cases = make_recovery_bench(root, out, names, dataset=dataset, rules=rules, seed=seed)
+    columns = (TextColumn("sequences made"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with stopped_by_signals(f"{out} is as it was before"), \
+            Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("bench", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        cases = make_recovery_bench(root, out, names, dataset=dataset, rules=rules, seed=seed, progress=progress)
     table = Table(title=f"recovery bench: {len(cases)} cases in {out}")
     for col in ("case", "source", "kind", "operations"):
         table.add_column(col)

@@ -7,14 +7,10 @@ from :mod:`hclt_cli.eval.runner` (results cached per tracker and sequence), scor
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-import signal
 import sys
-from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType
 
 import click
 import numpy as np
@@ -24,9 +20,10 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from hclt_cli.cli.options import model_dir_option
+from hclt_cli.cli.signals import stopped_by_signals
 from hclt_cli.device.calibration import load_calibration
 from hclt_cli.device.here import runtime_for_here
-from hclt_cli.errors import ConfigError, DatasetError, InputError, Interrupted, Terminated
+from hclt_cli.errors import ConfigError, DatasetError, InputError
 from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
 from hclt_cli.eval.datasets import Sequence as EvalSequence
 from hclt_cli.eval.folder_lock import folders_locked
@@ -232,7 +229,7 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
         def advance(job: Job, frames: int) -> None:
             bar.advance(tasks[job.tracker], frames)
 
-        with _terminated_by_sigterm(), _interrupted_by_ctrl_c():
+        with stopped_by_signals("finished sequences are kept, the same command runs the rest"):
             if engine == "ray":
                 from hclt_cli.eval.ray_engine import run_jobs_on_ray
 
@@ -240,33 +237,6 @@ def _run_with_progress(todo: list[Job], setup: EvalSetup, jobs: int, console: Co
                                 announce=lambda line: console.print(line, highlight=False))
             else:
                 run_jobs(todo, setup, jobs, advance)
-
-
-@contextlib.contextmanager
-def _interrupted_by_ctrl_c() -> Iterator[None]:
-    """Ctrl-C ends the evaluation as SIGTERM does, and says what is kept."""
-    try:
-        yield
-    except KeyboardInterrupt:
-        raise Interrupted("interrupted by Ctrl-C; finished sequences are kept, the same command runs the rest") \
-            from None
-
-
-@contextlib.contextmanager
-def _terminated_by_sigterm() -> Iterator[None]:
-    """SIGTERM (a service manager, ``kill``, a cluster's pre-emption) ends the evaluation
-    as Ctrl-C does: the sequences already finished keep their result files (each is
-    written atomically), the ones running or queued are dropped, and the same command
-    later runs only those."""
-
-    def terminate(_signum: int, _frame: FrameType | None) -> None:
-        raise Terminated("terminated by SIGTERM; finished sequences are kept, the same command runs the rest")
-
-    previous = signal.signal(signal.SIGTERM, terminate)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _print_summary(console: Console, reports: list[TrackerReport], per_sequence: bool) -> None:

@@ -16,6 +16,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 
+from hclt_cli.errors import Interrupted, Terminated
+
 SIGNAL_EXIT = {"SIGINT": 130, "SIGTERM": 143}
 """Exit status after a run that a signal ended cleanly (the shell's 128 + signal), so
 scripts can tell an interrupted run from a finished one."""
@@ -75,3 +77,24 @@ class GracefulStop:
             return  # still ignoring: what remains is closing down after a requested stop
         for signum, handler in self._previous.items():
             signal.signal(signum, handler)  # type: ignore[arg-type]
+
+
+@contextmanager
+def stopped_by_signals(kept: str) -> Iterator[None]:
+    """For a command that keeps its finished work rather than a run's outputs: Ctrl-C and
+    SIGTERM (a service manager, ``kill``, a cluster's pre-emption) end it at once, as
+    :class:`~hclt_cli.errors.Interrupted` and :class:`~hclt_cli.errors.Terminated`, whose
+    one line says what is ``kept``. Without this, SIGTERM's default action ends the
+    process before any ``finally`` has run, so whatever a command was making part-way
+    stays where it was, and Ctrl-C says only "Aborted!"."""
+
+    def terminate(_signum: int, _frame: FrameType | None) -> None:
+        raise Terminated(f"terminated by SIGTERM; {kept}")
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise Interrupted(f"interrupted by Ctrl-C; {kept}") from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -29,11 +29,13 @@ pixels that differ from the decoded source are the painted ones.
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
 import shutil
 import zlib
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -135,7 +137,8 @@ class BenchCase:
 
 def make_recovery_bench(source_root: Path, out: Path, sequences: list[str] | None = None, *,
                         dataset: str = "otb", rules: BenchRules = BenchRules(),
-                        seed: int | None = None) -> list[BenchCase]:
+                        seed: int | None = None,
+                        progress: Callable[[int, int], None] | None = None) -> list[BenchCase]:
     """Make every case the rules allow from ``sequences`` (default: all) below
     ``source_root`` and write them, with ``bench.json``, into ``out``.
 
@@ -143,8 +146,10 @@ def make_recovery_bench(source_root: Path, out: Path, sequences: list[str] | Non
     folders that bench lists are replaced. The new bench is made in a folder beside
     ``out`` and moved in whole at the end, the manifest last, so its presence means the
     bench is complete, and a run that fails or is stopped part-way leaves ``out`` as it
-    was. Sequences already below ``out`` are never sources; a root that is ``out`` or
-    lies in it is refused (an earlier bench given as its own root would be emptied).
+    was (the work folder of one killed outright goes with the next run). Sequences
+    already below ``out`` are never sources; a root that is ``out`` or lies in it is
+    refused (an earlier bench given as its own root would be emptied).
+    ``progress(done, total)`` is told the sequences made so far, from ``0`` on.
     """
     source_root, out = Path(source_root), Path(out)
     unknown = set(rules.kinds) - set(KINDS)
@@ -162,13 +167,17 @@ def make_recovery_bench(source_root: Path, out: Path, sequences: list[str] | Non
     try:
         cases: list[BenchCase] = []
         skipped: dict[str, dict[str, str]] = {}
-        for seq in chosen:
+        for done, seq in enumerate(chosen):
+            if progress is not None:
+                progress(done, len(chosen))
             planned, reasons = plan_cases(seq, work, rules, seed)
             if reasons:
                 skipped[seq.name] = reasons
             for case in planned:
                 write_case(case, seq, rules)
             cases.extend(planned)
+        if progress is not None:
+            progress(len(chosen), len(chosen))
         _move_in(work, out, previous, _manifest(cases, chosen, source_root, dataset, rules, seed, skipped))
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -389,8 +398,11 @@ def _previous_cases(out: Path) -> list[str]:
 
 
 def _work_folder(out: Path) -> Path:
-    """A new folder beside ``out`` (hidden, named for this process) to make the bench in."""
-    work = out.parent / f".{out.name}.making-{os.getpid()}"
+    """A new folder beside ``out`` (hidden, named for this process) to make the bench in;
+    those a killed run left beside ``out`` are removed first (:func:`_left_by_the_dead`)."""
+    work = out.parent / f"{_WORK_PREFIX.format(out.name)}{os.getpid()}"
+    for stale in _left_by_the_dead(out):
+        shutil.rmtree(stale, ignore_errors=True)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         work.mkdir()
@@ -400,6 +412,31 @@ def _work_folder(out: Path) -> Path:
                else (err.strerror or str(err)).lower())
         raise OutputError(f"cannot write the bench in {out}: {why}") from None
     return work
+
+
+_WORK_PREFIX = ".{}.making-"
+"""The work folder's name before the process id of the run making it."""
+
+
+def _left_by_the_dead(out: Path) -> list[Path]:
+    """The work folders beside ``out`` of runs that no longer exist: a run ended by
+    SIGKILL (or a power cut) has no chance to remove its own. Only on POSIX, where
+    ``kill(pid, 0)`` asks whether a process exists without signalling it."""
+    if os.name != "posix" or not out.parent.is_dir():
+        return []
+    prefix = _WORK_PREFIX.format(out.name)
+    stale = []
+    for folder in out.parent.glob(f"{glob.escape(prefix)}*"):
+        pid = folder.name.removeprefix(prefix)
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            stale.append(folder)
+        except OSError:  # it exists, and is another user's
+            continue
+    return stale
 
 
 def _move_in(work: Path, out: Path, previous: list[str], manifest: dict[str, Any]) -> None:
