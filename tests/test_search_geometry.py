@@ -195,6 +195,33 @@ def test_clusters_partition_the_points_and_stay_within_two_eps():
     assert sizes == sorted(sizes, reverse=True)  # the densest seed first, so largest first
 
 
+def _greedy_by_definition(points: np.ndarray, eps: float) -> list[list[int]]:
+    """The rule as stated, every count made afresh: the free point with the most free
+    points within ``eps`` (itself included; the first such on a tie) takes them."""
+    def near(i: int, free: list[int]) -> list[int]:
+        return [j for j in free if math.dist(points[i], points[j]) <= eps]
+
+    free = list(range(len(points)))
+    groups = []
+    while free:
+        seed = max(free, key=lambda i: (len(near(i, free)), -i))
+        groups.append(near(seed, free))
+        free = [j for j in free if j not in groups[-1]]
+    return groups
+
+
+def test_clusters_follow_the_greedy_rule_as_stated():
+    """The counts are kept up to date as groups are taken, and the isolated points left at
+    the end are taken in one go: the groups must be those of the rule made afresh, in the
+    same order, on clouds with dense blobs, chains and isolated points."""
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        blobs = [_blob(tuple(rng.uniform(0, 300, 2)), int(rng.integers(1, 12)), 15, trial + k) for k in range(3)]
+        points = np.vstack([*blobs, rng.uniform(0, 300, (int(rng.integers(0, 40)), 2))]).astype(np.float32)
+        eps = float(rng.uniform(5, 40))
+        assert [g.tolist() for g in cluster_points(points, eps)] == _greedy_by_definition(points, eps), trial
+
+
 def test_isolated_points_are_their_own_clusters_and_empty_input_none():
     points = np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]])
     assert sorted(len(g) for g in cluster_points(points, eps=50.0)) == [1, 1, 1]

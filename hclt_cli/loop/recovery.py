@@ -183,8 +183,13 @@ class SearchState:
         open; the prediction is where the target most likely is)."""
         points = self._points(buffered)
         groups = [g for g in cluster_points(points, eps) if len(g) >= self.params.min_cluster_points]
-        apex = np.array(buffered.fan.center)
-        return sorted(groups, key=lambda g: float(np.linalg.norm(points[g].mean(axis=0) - apex)))
+        apex_x, apex_y = buffered.fan.center
+
+        def distance(group: np.ndarray) -> float:  # not np.linalg.norm: a vector's norm is a BLAS dot
+            mean_x, mean_y = points[group].mean(axis=0)
+            return math.hypot(float(mean_x) - apex_x, float(mean_y) - apex_y)
+
+        return sorted(groups, key=distance)
 
     def _gray(self, buffered: _Buffered) -> np.ndarray:
         """The buffered frame's downscaled gray copy, made once."""

@@ -95,14 +95,25 @@ def cluster_points(points: np.ndarray, eps: float) -> list[np.ndarray]:
     n = len(points)
     if n == 0:
         return []
-    near = np.linalg.norm(points[:, None] - points[None], axis=2) <= eps
+    # The pairwise distances axis by axis: the same numbers as ``np.linalg.norm`` over the
+    # broadcast (n, n, 2) differences, at a fraction of its cost.
+    dx = points[:, 0, None] - points[None, :, 0]
+    dy = points[:, 1, None] - points[None, :, 1]
+    near = np.sqrt(dx * dx + dy * dy) <= eps
     free = np.ones(n, bool)
-    groups = []
+    # Each free point's free neighbours (itself included), kept up to date as groups are
+    # taken, instead of counted afresh for every group; assigned points count 0.
+    counts = near.sum(axis=1)
+    groups: list[np.ndarray] = []
     while free.any():
-        counts = (near & free[None, :]).sum(axis=1) * free
         seed = int(np.argmax(counts))
+        if counts[seed] == 1:  # only isolated points are left: one group each, in index order
+            groups.extend(np.nonzero(free)[0][:, None])
+            break
         members = np.nonzero(near[seed] & free)[0]
         free[members] = False
+        counts -= near[:, members].sum(axis=1)
+        counts[members] = 0
         groups.append(members)
     return groups
 
