@@ -11,6 +11,7 @@ from hclt_cli.loop.quality import (
     Hysteresis,
     QualityScore,
     TrackState,
+    decimated,
     instantaneous_quality,
 )
 from hclt_cli.params import HysteresisParams, QualityParams
@@ -109,3 +110,20 @@ def test_histogram_similarity_same_vs_different():
     red[:] = (0, 0, 255)
     assert hs.similarity(red, box) < 0.3
     assert hs.similarity(frame, Box(500, 500, 10, 10)) == 0.0
+
+
+def test_decimated_picks_the_pixels_of_the_strided_slice():
+    """The histogram's subsampling takes OpenCV's resize where it can: it must give
+    exactly ``frame[y1:y2:step, x1:x2:step]`` (colour and gray, regions at the frame's
+    edges, where the widened region would not fit, and steps of 1)."""
+    rng = np.random.default_rng(5)
+    for trial in range(400):
+        rows, cols = (int(v) for v in rng.integers(2, 120, 2))
+        frame = rng.integers(0, 256, (rows, cols, 3) if trial % 3 else (rows, cols), np.uint8)
+        x1, y1 = int(rng.integers(0, cols - 1)), int(rng.integers(0, rows - 1))
+        x2, y2 = int(rng.integers(x1 + 1, cols + 1)), int(rng.integers(y1 + 1, rows + 1))
+        step = int(rng.integers(1, 12))
+        got = decimated(frame, (x1, y1, x2, y2), step)
+        assert got.flags.c_contiguous
+        np.testing.assert_array_equal(got, frame[y1:y2:step, x1:x2:step], err_msg=f"trial {trial}")
+

@@ -204,7 +204,21 @@ class HistogramSimilarity:
         if x2 - x1 < 2 or y2 - y1 < 2:
             return None
         step = max(1, max(x2 - x1, y2 - y1) // HIST_SIDE)
-        patch = cv2.cvtColor(np.ascontiguousarray(frame[y1:y2:step, x1:x2:step]), cv2.COLOR_BGR2HSV)
+        patch = cv2.cvtColor(decimated(frame, (x1, y1, x2, y2), step), cv2.COLOR_BGR2HSV)
         hist = cv2.calcHist([patch], [0, 1, 2], None, self.bins, [0, 180, 0, 256, 0, 256])
         cv2.normalize(hist, hist, 1.0, 0.0, cv2.NORM_L1)
         return hist
+
+
+def decimated(frame: np.ndarray, region: tuple[int, int, int, int], step: int) -> np.ndarray:
+    """``frame[y1:y2:step, x1:x2:step]`` as a contiguous array. Where the region widened to
+    whole steps still lies in the frame, OpenCV's nearest-neighbour resize by exactly
+    ``1/step`` picks the same pixels (output pixel ``i`` is region pixel ``i·step``) in
+    less time than numpy's strided copy, which the histogram of every box paid."""
+    x1, y1, x2, y2 = region
+    if step > 1:
+        cols, rows = -(-(x2 - x1) // step), -(-(y2 - y1) // step)
+        right, bottom = x1 + cols * step, y1 + rows * step
+        if right <= frame.shape[1] and bottom <= frame.shape[0]:
+            return cv2.resize(frame[y1:bottom, x1:right], (cols, rows), interpolation=cv2.INTER_NEAREST)
+    return np.ascontiguousarray(frame[y1:y2:step, x1:x2:step])
