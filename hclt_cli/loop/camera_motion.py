@@ -64,9 +64,11 @@ class CameraMotion:
             return np.zeros(3)
         self.inliers = int(inliers.sum())
         s = float(np.hypot(m[0, 0], m[1, 0]))
-        c = np.array([target.cx, target.cy]) * scale
-        moved = m[:, :2] @ c + m[:, 2]
-        vx, vy = (moved - c) / scale
+        cx, cy = target.cx * scale, target.cy * scale
+        # The similarity applied to the centre written out: numpy's matrix product goes
+        # through BLAS, whose kernels (and last bits) differ from CPU to CPU.
+        vx = (m[0, 0] * cx + m[0, 1] * cy + m[0, 2] - cx) / scale
+        vy = (m[1, 0] * cx + m[1, 1] * cy + m[1, 2] - cy) / scale
         return np.array([vx, vy, target.diag * (s - 1.0)]) / max(dt, 1.0)
 
 
