@@ -121,6 +121,34 @@ def browser(tmp_path_factory):
     driver.quit()
 
 
+def test_an_ipv6_address_is_served_on_an_ipv6_socket():
+    """``--select [::1]:PORT`` failed with "Address family not supported": the standard
+    library's HTTP server opens IPv4 sockets only. Where this host has no IPv6 loopback the
+    one-line refusal is what a user gets."""
+    import socket
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from hclt_cli.errors import OutputError
+    from hclt_cli.select.server import SelectionServer
+
+    try:
+        with socket.socket(socket.AF_INET6) as probe:
+            probe.bind(("::1", 0))
+    except OSError:
+        with pytest.raises(OutputError, match=r"--select \[::1\]:0: cannot serve there"):
+            SelectionServer("::1", 0, SimpleNamespace(image=np.zeros((24, 32, 3), np.uint8)), check=lambda *_: None)
+        return
+    server = SelectionServer("::1", 0, SimpleNamespace(image=np.zeros((24, 32, 3), np.uint8)), check=lambda *_: None)
+    try:
+        assert re.fullmatch(r"http://\[::1\]:\d+/", server.url), server.url
+        with urllib.request.urlopen(server.url + "status", timeout=30) as response:
+            assert json.loads(response.read())["width"] == 32
+    finally:
+        server.close()
+
+
 def test_two_boxes_drawn_in_the_browser_start_a_two_target_run_whose_end_the_page_shows(tmp_path, sample_dir,
                                                                                          model_dir, browser):
     from selenium.webdriver.common.by import By

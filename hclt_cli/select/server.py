@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import queue
+import socket
 import sys
 import threading
 import time
@@ -90,13 +91,13 @@ class SelectionServer:
         self._status: dict[str, Any] = {"phase": "selecting"}
         self._latest: tuple[np.ndarray, tuple[FrameRecord, ...]] | None = None
         self._end_seen = threading.Event()
+        shown = f"[{host}]" if ":" in host else host
         try:
             self._httpd = _PageServer((host, port), _handler(self))
         except OSError as err:
-            raise OutputError(f"--select {host}:{port}: cannot serve there: {err.strerror or err}") from None
+            raise OutputError(f"--select {shown}:{port}: cannot serve there: {err.strerror or err}") from None
         self._httpd.daemon_threads = True
-        bound = self._httpd.server_address[1]
-        self.url = f"http://{f'[{host}]' if ':' in host else host}:{bound}/"
+        self.url = f"http://{shown}:{self._httpd.server_address[1]}/"
         self._thread = threading.Thread(target=self._httpd.serve_forever, name="hclt-select", daemon=True)
         self._thread.start()
 
@@ -255,7 +256,13 @@ def _jpeg(image: np.ndarray) -> bytes:
 
 class _PageServer(ThreadingHTTPServer):
     """The page's HTTP server, quiet about a browser that goes away mid-request (the
-    terminal shows the run, and a tab closed is no error of it)."""
+    terminal shows the run, and a tab closed is no error of it). An IPv6 address (``::1``,
+    given as ``[::1]:PORT``) gets an IPv6 socket: the standard library's server is IPv4
+    only, and refused it with "Address family not supported"."""
+
+    def __init__(self, address: tuple[str, int], handler: type[BaseHTTPRequestHandler]) -> None:
+        self.address_family = socket.AF_INET6 if ":" in address[0] else socket.AF_INET
+        super().__init__(address, handler)
 
     def handle_error(self, request: Any, client_address: Any) -> None:
         error = sys.exc_info()[1]
