@@ -31,7 +31,7 @@ import weakref
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -179,7 +179,50 @@ class _Closer:
             threading.Thread(target=close, name="hclt-close", daemon=True).start()
 
 
-class TrackerHandle:
+class _Handle:
+    """What :class:`TrackerHandle` and :class:`MultiTracker` share: one track at a time
+    in frames of one size (:class:`_Sequence`), and the tracker that :meth:`close` — or
+    collection, for a handle dropped unclosed (:class:`_Closer`) — stops: the subclass
+    sets ``_closer.target``."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._sequence = _Sequence(name)
+        self._closer = _Closer(self)
+
+    def reset(self) -> None:
+        """Forget the target(s): :meth:`update` waits for the next :meth:`init`, and the
+        recovery workers stop (the next loss starts them again). The networks stay
+        loaded."""
+        with self._sequence.lock:
+            self._stop(closed=False)
+
+    def close(self) -> None:
+        """:meth:`reset`, under the name ``with`` blocks and :func:`contextlib.closing`
+        call: the worker threads are all a tracker holds beyond memory (idempotent); a
+        later :meth:`init` starts again."""
+        with self._sequence.lock:
+            self._stop(closed=True)
+
+    def _stop(self, *, closed: bool) -> None:
+        close = getattr(self._closer.target, "close", None)
+        if close is not None:
+            close()
+        self._sequence.end(closed=closed)
+
+    def __reduce__(self) -> Any:
+        raise TypeError(f"{self.name}: a tracker handle (its tracking state, its networks, its lock) is not "
+                        "pickled or copied; make one in each process")
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        self.close()
+
+
+class TrackerHandle(_Handle):
     """Any tracker hclt knows, by its command-line name: ``kcf``, ``lightfc``,
     ``vittrack``, ``cv2-nano``, ``hclt:vittrack[quality.beta=0.7]``...
 
@@ -210,9 +253,8 @@ class TrackerHandle:
         """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
         runtime.apply_opencv()
         self._tracker: Tracker = builder.build(name, runtime)
-        self.name = name
-        self._sequence = _Sequence(name)
-        _Closer(self).target = self._tracker
+        super().__init__(name)
+        self._closer.target = self._tracker
 
     def init(self, frame: Frame, box: BoxLike) -> TrackResult:
         """Start on ``box`` in ``frame`` (BGR ``uint8``, as OpenCV reads it), forgetting any
@@ -235,37 +277,6 @@ class TrackerHandle:
             if isinstance(self._tracker, HCLTracker):  # stepped, for the record itself
                 return self._tracker.step(image).result()
             return self._tracker.track(image)
-
-    def reset(self) -> None:
-        """Forget the target: :meth:`update` waits for the next :meth:`init`, and the
-        hybrid's recovery worker stops (the next loss starts it again). The networks stay
-        loaded."""
-        with self._sequence.lock:
-            self._stop(closed=False)
-
-    def close(self) -> None:
-        """:meth:`reset`, under the name ``with`` blocks and :func:`contextlib.closing`
-        call: the worker thread is all a tracker holds beyond memory (idempotent); a
-        later :meth:`init` starts again."""
-        with self._sequence.lock:
-            self._stop(closed=True)
-
-    def _stop(self, *, closed: bool) -> None:
-        close = getattr(self._tracker, "close", None)
-        if close is not None:
-            close()
-        self._sequence.end(closed=closed)
-
-    def __reduce__(self) -> Any:
-        raise TypeError(f"{self.name}: a tracker handle (its detectors' state, its networks, its lock) is not "
-                        "pickled or copied; make one in each process")
-
-    def __enter__(self) -> TrackerHandle:
-        return self
-
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 traceback: TracebackType | None) -> None:
-        self.close()
 
 
 class HybridTracker(TrackerHandle):
@@ -394,7 +405,7 @@ def _plan(source: str | Path, starts: list[Box], name: str, *, device: str, para
     return plan
 
 
-class MultiTracker:
+class MultiTracker(_Handle):
     """Several targets in one video: one hybrid closed loop per target, their RD's
     networks loaded once and shared, every target's RD calls paid from one RD budget
     (``switching.rd_budget`` calls per frame across all targets, or what ``f_target``
@@ -423,9 +434,7 @@ class MultiTracker:
         self._rd = self._builder.rd(self.params, self._runtime)
         self._loop: MultiTargetLoop | None = None
         """The targets' loops, kept for the next :meth:`init` with as many targets."""
-        self.name = name
-        self._sequence = _Sequence(name)
-        self._closer = _Closer(self)
+        super().__init__(name)
 
     def init(self, frame: Frame, boxes: Sequence[BoxLike]) -> list[TrackResult]:
         """Start on one box per target in ``frame`` (BGR ``uint8``); a new call starts
@@ -452,34 +461,6 @@ class MultiTracker:
             self._sequence.check_next(image)
             assert self._loop is not None  # begun
             return [_update(r) for r in self._loop.step(image).records]
-
-    def reset(self) -> None:
-        """Forget the targets: :meth:`update` waits for the next :meth:`init`, and their
-        recovery workers stop. The RD's networks stay loaded."""
-        with self._sequence.lock:
-            self._stop(closed=False)
-
-    def close(self) -> None:
-        """:meth:`reset`, under the name ``with`` blocks call (idempotent); a later
-        :meth:`init` starts again."""
-        with self._sequence.lock:
-            self._stop(closed=True)
-
-    def _stop(self, *, closed: bool) -> None:
-        if self._loop is not None:
-            self._loop.close()
-        self._sequence.end(closed=closed)
-
-    def __reduce__(self) -> Any:
-        raise TypeError(f"{self.name}: a tracker handle (its targets' state, its networks, its lock) is not "
-                        "pickled or copied; make one in each process")
-
-    def __enter__(self) -> MultiTracker:
-        return self
-
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 traceback: TracebackType | None) -> None:
-        self.close()
 
 
 __all__ = ["Box", "BoxLike", "HybridTracker", "MultiTracker", "Params", "ParamsLike", "TrackResult", "TrackerHandle",
