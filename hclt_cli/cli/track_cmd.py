@@ -31,7 +31,7 @@ from hclt_cli.eval.datasets import read_ground_truth
 from hclt_cli.eval.realtime_report import live_score
 from hclt_cli.geometry import Box
 from hclt_cli.hosts import is_loopback
-from hclt_cli.io.address import parse_address
+from hclt_cli.io.address import address_family, parse_address, shown_host
 from hclt_cli.io.frames import check_boxes
 from hclt_cli.io.live_view import LiveView
 from hclt_cli.io.mcap_images import HELP as MCAP_IMAGES_HELP
@@ -249,13 +249,12 @@ def _check_port_free(address: tuple[str, int]) -> None:
     host, port = address
     if port == 0:
         return
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as probe:
+    with socket.socket(address_family(host), socket.SOCK_STREAM) as probe:
         probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             probe.bind((host, port))
         except OSError as err:
-            raise OutputError(f"--live {host}:{port}: cannot serve there: {err.strerror or err}") from None
+            raise OutputError(f"--live {shown_host(host)}:{port}: cannot serve there: {err.strerror or err}") from None
 
 
 def _serve_selection(console: Console, stack: ExitStack, address: tuple[str, int], first: Any,

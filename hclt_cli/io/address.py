@@ -4,6 +4,8 @@ not for the whole network (:func:`hclt_cli.hosts.is_loopback` tells which hosts 
 
 from __future__ import annotations
 
+import socket
+
 from hclt_cli.errors import InputError
 from hclt_cli.hosts import LOOPBACK
 
@@ -21,3 +23,15 @@ def parse_address(text: str, option: str = "--live") -> tuple[str, int]:
     if not 0 <= port <= 65535 or not host:
         raise InputError(f"{option} expects [HOST:]PORT with a port in 0..65535, got {text!r}")
     return host, port
+
+
+def shown_host(host: str) -> str:
+    """``host`` as it goes before ``:PORT`` in a URL or a message: an IPv6 address in
+    brackets (``[::1]``), so that its colons are not read as the port's."""
+    return f"[{host}]" if ":" in host else host
+
+
+def address_family(host: str) -> socket.AddressFamily:
+    """The socket family that serves ``host``: IPv6 for an IPv6 address, else IPv4 (the
+    standard library's servers open IPv4 sockets whatever the address)."""
+    return socket.AF_INET6 if ":" in host else socket.AF_INET

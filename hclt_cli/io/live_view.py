@@ -33,6 +33,7 @@ import numpy as np
 
 from hclt_cli.errors import InputError, OutputError
 from hclt_cli.io import foxglove as schemas
+from hclt_cli.io.address import shown_host
 from hclt_cli.io.h264 import AccessUnit
 from hclt_cli.io.jpeg import JpegOnce, encode_jpeg
 from hclt_cli.io.mcap_log import (
@@ -75,8 +76,8 @@ class LiveView:
             self._server = foxglove.start_server(name="hclt", host=host, port=port, context=self._context,
                                                  message_backlog_size=BACKLOG)
         except Exception as err:  # the SDK raises its own error type for a port in use or a bad address
-            raise OutputError(f"--live {host}:{port}: cannot serve there: {err}") from None
-        self.url = f"ws://{f'[{host}]' if ':' in host else host}:{self._server.port}"
+            raise OutputError(f"--live {shown_host(host)}:{port}: cannot serve there: {err}") from None
+        self.url = f"ws://{shown_host(host)}:{self._server.port}"
         self._jpegs = jpegs
         self.video = video
         self._video_started = False

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import queue
-import socket
 import sys
 import threading
 import time
@@ -38,6 +37,7 @@ import numpy as np
 
 from hclt_cli.errors import InputError, OutputError
 from hclt_cli.geometry import Box, box_from_values
+from hclt_cli.io.address import address_family, shown_host
 from hclt_cli.io.draw import draw_targets
 from hclt_cli.loop.record import FrameRecord
 
@@ -91,7 +91,7 @@ class SelectionServer:
         self._status: dict[str, Any] = {"phase": "selecting"}
         self._latest: tuple[np.ndarray, tuple[FrameRecord, ...]] | None = None
         self._end_seen = threading.Event()
-        shown = f"[{host}]" if ":" in host else host
+        shown = shown_host(host)
         try:
             self._httpd = _PageServer((host, port), _handler(self))
         except OSError as err:
@@ -261,7 +261,7 @@ class _PageServer(ThreadingHTTPServer):
     only, and refused it with "Address family not supported"."""
 
     def __init__(self, address: tuple[str, int], handler: type[BaseHTTPRequestHandler]) -> None:
-        self.address_family = socket.AF_INET6 if ":" in address[0] else socket.AF_INET
+        self.address_family = address_family(address[0])
         super().__init__(address, handler)
 
     def handle_error(self, request: Any, client_address: Any) -> None:
