@@ -177,7 +177,9 @@ def test_a_signal_keeps_the_finished_sequences_and_the_rerun_does_the_rest(signu
                                                                            data_root, model_dir):
     """Five sequences of 60 frames: each job lasts several polling intervals, so the
     signal sent once the first result is in lands before the last one is done. Ctrl-C
-    says what is kept as SIGTERM does (it said only "aborted")."""
+    says what is kept as SIGTERM does (it said only "aborted"). A result counts once its
+    boxes file is there (written last): counted by its times file, a signal landing
+    between the two on a busy machine left a sequence the rerun rightly ran again."""
     root = cut_root(data_root, ["Crossing", "Girl", "Biker", "bag", "book"], tmp_path / "data", 60)
     results = tmp_path / "results"
     args = ["eval", "--root", str(root), "--trackers", "vittrack", "--results", str(results),
@@ -185,15 +187,19 @@ def test_a_signal_keeps_the_finished_sequences_and_the_rerun_does_the_rest(signu
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=dict(os.environ))
     tracker_dir = results / "otb" / "vittrack"
+
+    def finished() -> list[str]:  # a sequence's boxes file is written last, so it marks the result whole
+        return sorted(p.stem for p in tracker_dir.glob("*.txt") if not p.name.endswith("_time.txt"))
+
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not list(tracker_dir.glob("*_time.txt")):
+    while time.monotonic() < deadline and not finished():
         time.sleep(0.05)
     proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == status, stderr
     assert stderr.strip().splitlines()[-1].startswith(said), stderr
     assert "Traceback" not in stderr
-    kept = sorted(p.name.removesuffix("_time.txt") for p in tracker_dir.glob("*_time.txt"))
+    kept = finished()
     assert 1 <= len(kept) < 5, kept  # some finished, not all
     again = hclt(*args)  # no signal: in this process
     assert again.returncode == 0, again.stderr
