@@ -11,6 +11,7 @@ import hashlib
 import os
 import socket
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -30,6 +31,16 @@ FAST = DownloadPolicy(timeout_s=2.0, attempts=3, backoff_s=0.0)
 DATA = {"backbone.onnx": os.urandom(300_000), "head.onnx": os.urandom(70_000)}
 
 
+class _Server(ThreadingHTTPServer):
+    """The test server: a client that hangs up mid-response (the tests of stalled and
+    cut downloads do so on purpose) is expected, so it is not printed as a traceback
+    from the server's thread, which can outlive the test that made the client go."""
+
+    def handle_error(self, request, client_address) -> None:
+        if not isinstance(sys.exc_info()[1], ConnectionError):
+            super().handle_error(request, client_address)
+
+
 class FileServer:
     """Fabricated files over HTTP, with scripted misbehaviour; records every request."""
 
@@ -41,7 +52,7 @@ class FileServer:
         self.ignore_range: set[str] = set()
         self.refuse_range: set[str] = set()
         self.stall_s = 0.0
-        self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), self._handler())
+        self._httpd = _Server(("127.0.0.1", 0), self._handler())
         self._httpd.daemon_threads = True
         self._thread = threading.Thread(
             target=self._httpd.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True
