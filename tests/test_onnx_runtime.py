@@ -85,6 +85,13 @@ def test_session_takes_the_thread_budget(fixed_conv: Path):
     assert opts.intra_op_num_threads == 1 and opts.inter_op_num_threads == 1
 
 
+def test_a_session_s_threads_stop_spinning_when_its_run_ends(fixed_conv: Path):
+    """An RD call runs several sessions in turn; a pool left spinning after its run takes
+    the cores from the next one (with two threads LightFC's call took twice as long)."""
+    opts = make_session(fixed_conv, RuntimeConfig(intra_op_threads=2)).get_session_options()
+    assert opts.get_session_config_entry("session.force_spinning_stop") == "1"
+
+
 @pytest.mark.parametrize("version", ["v1", "v2", "v3"])
 def test_nanotrack_backbone_rewrite(model_dir: Path, version: str):
     path = model_dir / f"nanotrack_{version}" / "backbone.onnx"

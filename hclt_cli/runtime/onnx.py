@@ -49,14 +49,28 @@ _LOAD_ERRORS = (
 subclasses, so they have to be named)."""
 
 
+STOP_SPINNING_AFTER_RUN = ("session.force_spinning_stop", "1")
+"""onnxruntime's session option that sends a pool's threads to sleep as a run ends
+(``kOrtSessionOptionsConfigForceSpinningStop``)."""
+
+
 def session_options(runtime: RuntimeConfig) -> ort.SessionOptions:
     """Options for every hclt session: the thread budget of ``runtime``, all graph
     optimisations (constant folding also removes the Cast nodes of the fp16 converted
     models), and parallel operator execution only when more than one inter-op thread is
-    granted — the sequential mode ignores the inter-op count."""
+    granted — the sequential mode ignores the inter-op count.
+
+    A session's pool threads stop spinning when its run returns
+    (:data:`STOP_SPINNING_AFTER_RUN`). An RD call runs several sessions one after the
+    other (a backbone, a fusion, heads), each with a pool of its own; by onnxruntime's
+    default each pool's threads go on spinning for a while after its run, on the cores
+    the next session's run, the decoder and the encoder need, and with two threads a
+    LightFC call took more than twice as long as with one. Within a run the pool still
+    spins between operators, where spinning is what saves time."""
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = runtime.intra_op_threads
     opts.inter_op_num_threads = runtime.inter_op_threads
+    opts.add_session_config_entry(*STOP_SPINNING_AFTER_RUN)
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.execution_mode = (
         ort.ExecutionMode.ORT_PARALLEL
