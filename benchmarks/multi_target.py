@@ -29,8 +29,16 @@ only the FPS figures depend on the load. FPS are medians over
 profile's cost of every detector call and of the loop's own step): single runs cost the
 sum of their steps, a multi frame whose targets stepped at once its dearest target's
 step, one whose targets stepped in turn the sum. It is the ratio two free cores would
-give, with no GIL and no memory traffic between them: the ceiling of stepping the
-targets frame by frame, and the same on any machine.
+give with every RD call on one thread, no GIL and no memory traffic between them: the
+same on any machine, it shows what a change of the loop does to the overlap (a lone
+call on both cores, as the group now runs it, can take the measured ratio above it).
+
+The single runs are ``hclt track``'s: the RD on one onnxruntime thread, as the ``pc``
+profile runs it (the other core decodes, logs and searches). The multi run is too, so
+its targets step at once on two threads and each RD call may use both cores (the
+group's runtime, :meth:`~hclt_cli.trackers.TrackerBuilder.group_runtime`). Beside the
+bar's ratio, the multi FPS is also set against one target whose RD has every core's
+threads: what one target alone would get from the same cores.
 
     python benchmarks/multi_target.py [--pairs Biker,MotorRolling bag,Surfer]
         [--scenes Jogging2:108,96,32,100] [--settings defaults switching.rd_budget=0.25]
@@ -42,7 +50,7 @@ counts the frames on which the two tracks lie on one object — two targets in o
 where one passes or hides the other.
 
 The equivalent command for one clip: ``hclt track CLIP_DIR --init A --init B`` (the
-boxes are printed). Single-threaded (1 onnxruntime thread, 1 OpenCV thread).
+boxes are printed). OpenCV on 1 thread.
 """
 
 from __future__ import annotations
@@ -85,10 +93,10 @@ def shifted(box: Box | None, dx: float) -> Box | None:
 
 
 def run_single(builder: TrackerBuilder, params: Any, frames: list[np.ndarray],
-               start: Box) -> tuple[list[Box], float, float]:
+               start: Box, threads: int = 1) -> tuple[list[Box], float, float]:
     """Boxes of every frame (the init frame's first), seconds inside the steps, and the
-    steps' modelled seconds (the profile's costs)."""
-    tracker = builder.hybrid(params, RuntimeConfig(intra_op_threads=1))
+    steps' modelled seconds (the profile's costs); the RD on ``threads`` onnxruntime threads."""
+    tracker = builder.hybrid(params, RuntimeConfig(intra_op_threads=threads))
     try:
         tracker.init(frames[0], start)
         boxes, spent, modelled = [start], 0.0, 0.0
@@ -170,6 +178,7 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
     base = load_profile("pc").params({"switching.clock": "modelled", "recovery.worker": "inline"})
     single_auc: list[float] = []
     single_s: list[list[float]] = [[], []]
+    every_core_s: list[list[float]] = [[], []]
     single_modelled = [0.0, 0.0]
     result: dict[str, Any] = {"pair": list(names), "frames": n, "settings": {}}
     runs: dict[str, dict[str, Any]] = {}
@@ -177,6 +186,7 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
         for i in range(2):
             boxes, spent, modelled = run_single(builder, base, own[i], seqs[i].init_box)
             single_s[i].append(spent)
+            every_core_s[i].append(run_single(builder, base, own[i], seqs[i].init_box, os.cpu_count() or 1)[1])
             if repeat == 0:
                 single_auc.append(auc(names[i], boxes, truth[i]))
                 single_modelled[i] = modelled
@@ -196,8 +206,10 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
     tracked = n - 1
     single_fps = [tracked / statistics.median(s) for s in single_s]
     harmonic = 2 * tracked / (statistics.median(single_s[0]) + statistics.median(single_s[1]))
+    every_core = 2 * tracked / (statistics.median(every_core_s[0]) + statistics.median(every_core_s[1]))
     print(f"  single hclt:lightfc (defaults): AUC {single_auc[0]:.3f} / {single_auc[1]:.3f}, "
-          f"FPS {single_fps[0]:.1f} / {single_fps[1]:.1f} (harmonic {harmonic:.1f})")
+          f"FPS {single_fps[0]:.1f} / {single_fps[1]:.1f} (harmonic {harmonic:.1f}; "
+          f"{every_core:.1f} with the RD on {os.cpu_count()} threads)")
     for setting, run in runs.items():
         fps = tracked / statistics.median(run["multi_s"])
         ratio = fps / harmonic
@@ -205,7 +217,8 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
         ok_auc = all(m >= -AUC_MARGIN for m in margins)
         line = (f"  multi [{setting}]: AUC {run['auc'][0]:.3f} ({margins[0]:+.3f}) / {run['auc'][1]:.3f} "
                 f"({margins[1]:+.3f}) {'meets' if ok_auc else 'MISSES'} single−{AUC_MARGIN}; FPS {fps:.1f} = "
-                f"{ratio:.2f}× single {'meets' if ratio >= FPS_BAR else 'MISSES'} {FPS_BAR}×; "
+                f"{ratio:.2f}× single {'meets' if ratio >= FPS_BAR else 'MISSES'} {FPS_BAR}× "
+                f"({fps / every_core:.2f}× single with the RD on every core); "
                 f"modelled on two cores {run['modelled_ratio']:.2f}×; "
                 f"RD calls/frame (both) {run['rd_calls_per_frame']:.2f}")
         if "single_auc_at_setting" in run:
@@ -213,10 +226,12 @@ def bench_pair(names: tuple[str, str], settings: list[str], repeats: int, frames
             line += f"; single at the setting: AUC {alone[0]:.3f} / {alone[1]:.3f}"
         print(line)
         result["settings"][setting] = {"multi_auc": run["auc"], "auc_margin": margins, "multi_fps": fps,
-                                       "fps_ratio": ratio, "modelled_ratio": run["modelled_ratio"],
+                                       "fps_ratio": ratio, "fps_ratio_every_core": fps / every_core,
+                                       "modelled_ratio": run["modelled_ratio"],
                                        "rd_calls_per_frame": run["rd_calls_per_frame"],
                                        "single_auc_at_setting": run.get("single_auc_at_setting")}
-    result.update({"single_auc": single_auc, "single_fps": single_fps, "single_fps_harmonic": harmonic})
+    result.update({"single_auc": single_auc, "single_fps": single_fps, "single_fps_harmonic": harmonic,
+                   "single_fps_harmonic_every_core": every_core})
     return result
 
 

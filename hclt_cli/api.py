@@ -431,7 +431,7 @@ class MultiTracker(_Handle):
         self._runtime, self.note = runtime_for_here(self.params)
         """``note`` says why the runtime differs from the profile's (no NPU here), or is None."""
         self._runtime.apply_opencv()
-        self._rd = self._builder.rd(self.params, self._runtime)
+        self._rd = self._builder.rd(self.params, self._builder.group_runtime(self.params, self._runtime))
         self._loop: MultiTargetLoop | None = None
         """The targets' loops, kept for the next :meth:`init` with as many targets."""
         super().__init__(name)

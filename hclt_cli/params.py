@@ -596,7 +596,8 @@ class RuntimeParams(ParamGroup):
     """Threads that step the targets of a multi-target run at once where the RD budget's
     credit lets no order change a grant (on the modelled clock with the search inline the
     records are the same either way); 0: one per ``intra_op_threads`` cores the machine
-    has, 1: one target after the other."""
+    has, 1: one target after the other. Where more than one, each of the group's RD calls
+    may use the cores of all of them (``TrackerBuilder.group_runtime``)."""
     rd: str = "nanotrack-v3"
     """The Reliable Detector."""
     fd: str = "kcf"

@@ -252,6 +252,8 @@ class Run:
         self.sampler: Any = None
         """The sampler in front of live input (:class:`hclt_cli.io.sampler.Sampler`), or None."""
         self.runtime: RuntimeConfig | None = None
+        self.rd_runtime: RuntimeConfig | None = None
+        """What the hybrid's RD runs on: :attr:`runtime`, or a multi-target group's."""
         self.tracker: Any = None
         self.boxes: list[Box] = []
         self.sinks: list[Sink[Any]] = []
@@ -289,7 +291,10 @@ class Run:
                 self.runtime, note = runtime_for_here(self.params)
             self.runtime.apply_opencv()
             hooks.opened(self, note)
-            rd = plan.builder.rd(self.params, self.runtime) if self.hybrid else None
+            rd = None
+            if self.hybrid:
+                self.rd_runtime = self._rd_runtime(self._several_before_choosing())
+                rd = plan.builder.rd(self.params, self.rd_runtime)
             plain = None if self.hybrid else plan.builder.build(plan.tracker or "", self.runtime)
             if plain is not None:
                 stack.callback(getattr(plain, "close", lambda: None))
@@ -406,17 +411,35 @@ class Run:
             extra.update(summary.report(self.boxes, self.stats.frames))
             if isinstance(self.tracker, MultiTargetLoop):
                 extra["frames_targets_stepped_at_once"] = self.tracker.frames_together
+                extra["target_threads"] = self.tracker.threads
+                extra["rd_intra_op_threads"] = self.rd_runtime.intra_op_threads if self.rd_runtime else None
             summary = summary.total
         return build_report(self.stats, summary, source=self.source.description, profile=self.plan.profile,
                             params=self.params.as_dict(), extra=extra, init_frames=1)
 
+    def _several_before_choosing(self) -> bool:
+        """Whether the run is known to follow several targets before its boxes are chosen
+        (with no boxes given, :meth:`RunHooks.choose` may give one or several)."""
+        return self.plan.several if self.plan.several is not None else len(self.plan.boxes) > 1
+
+    def _rd_runtime(self, several: bool) -> RuntimeConfig:
+        """The runtime the RD runs on: a multi-target group's (:meth:`TrackerBuilder.group_runtime`)
+        for several targets."""
+        assert self.runtime is not None
+        return self.plan.builder.group_runtime(self.params, self.runtime) if several else self.runtime
+
     def _tracker(self, rd: Any, plain: Tracker | None) -> Any:
-        """The tracker the plan names, its RD the one loaded before the source streamed."""
+        """The tracker the plan names, its RD the one loaded before the source streamed
+        (loaded again if the boxes chosen since make the run one of several targets and
+        the group's RD runs on another runtime)."""
         assert self.runtime is not None
         builder = self.plan.builder
         if plain is not None:
             return PlainStepper(plain)
         if self.several:
+            if self.rd_runtime != self._rd_runtime(True):
+                self.rd_runtime = self._rd_runtime(True)
+                rd = builder.rd(self.params, self.rd_runtime)
             return builder.multi(self.params, self.runtime, len(self.boxes), rd=rd)
         return builder.hybrid(self.params, self.runtime, self.plan.tracker, rd=rd)
 

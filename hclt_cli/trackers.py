@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -195,11 +195,31 @@ class TrackerBuilder:
         if targets < 1:
             raise ConfigError("a multi-target run needs at least one target")
         shared = RDBudget(None, params.switching.rd_budget_window)
-        first = rd or self.rd(params, runtime)
+        first = rd or self.rd(params, self.group_runtime(params, runtime))
         rds = [first, *(twin(first) for _ in range(targets - 1))]
         trackers = [self.hybrid(params, runtime, rd=one, budget=TargetBudget(shared, len(rds))) for one in rds]
-        threads = params.runtime.target_threads or max(1, (os.cpu_count() or 1) // runtime.intra_op_threads)
-        return MultiTargetLoop(trackers, shared, threads)
+        return MultiTargetLoop(trackers, shared, self.group_threads(params, runtime))
+
+    def group_threads(self, params: Any, runtime: RuntimeConfig) -> int:
+        """Threads that step a multi-target group's targets at once: ``runtime.target_threads``,
+        or (0) one per ``intra_op_threads`` cores of the machine."""
+        return int(params.runtime.target_threads or max(1, (os.cpu_count() or 1) // runtime.intra_op_threads))
+
+    def group_runtime(self, params: Any, runtime: RuntimeConfig) -> RuntimeConfig:
+        """The runtime a multi-target group's RD runs on, given the one a lone target's
+        would: where the targets step at once on several threads, each RD call may use
+        the cores of all of them, its pools never spinning (``shared_cores``). Most
+        frames carry one target's RD call, not two: that call then runs on every core
+        instead of one, while the other targets' steps, the FD's and the loop's, take a
+        moment of one; two calls at once share the cores as two one-thread calls would.
+        The boxes are those of one-thread calls: onnxruntime's CPU kernels split an
+        operator's outputs among their threads, each output summed as one thread sums it
+        (``tests/test_multi.py`` holds a group stepped at once on these sessions to the
+        records of one stepped in turn on one-thread sessions)."""
+        threads = self.group_threads(params, runtime)
+        if threads == 1 or runtime.backend != "onnxruntime":  # an NPU's calls take no CPU threads
+            return runtime
+        return replace(runtime, intra_op_threads=runtime.intra_op_threads * threads, shared_cores=True)
 
     def sparse(self, name: str, runtime: RuntimeConfig) -> Tracker:
         """A ``skip:`` or ``interleave:`` baseline (:mod:`hclt_cli.sparse`), its FD the

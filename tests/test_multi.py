@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import threading
 from pathlib import Path
 
@@ -157,7 +158,9 @@ def test_targets_stepped_at_once_leave_the_records_of_targets_stepped_in_turn(mo
     """Two threads step the targets at once where the credit lets no order change a
     grant: every record (boxes, states, calls by cause, the credit each shows) is the one
     of the same group stepping its targets one after the other. With a budget that runs
-    short the frames without that much credit step in turn."""
+    short the frames without that much credit step in turn. The group of two threads runs
+    its RD on two onnxruntime threads (:meth:`TrackerBuilder.group_runtime`), the other on
+    one: the thread count changes no box either."""
     frames, truth = _frames(data_root, "Crossing")
     assert truth[0] is not None
     builder, runtime = _builder(model_dir), RuntimeConfig(intra_op_threads=1)
@@ -181,6 +184,19 @@ def test_targets_stepped_at_once_leave_the_records_of_targets_stepped_in_turn(mo
     else:
         assert 0 < together[2] < len(frames) - 1
     assert sum(r["rd_calls"] for frame in runs[2] for r in frame) > 0
+
+
+def test_a_group_stepping_at_once_lets_each_rd_call_use_the_cores_of_all_its_threads():
+    """Where the targets step at once, a call of the group's RD may use every core the
+    group's threads cover, its pools never spinning (the cores are shared with the other
+    targets' calls); stepping in turn, or on an NPU, the lone target's runtime stands."""
+    builder, runtime = TrackerBuilder(), RuntimeConfig(intra_op_threads=1)
+    wide = builder.group_runtime(_params(**{"runtime.target_threads": 2}), runtime)
+    assert (wide.intra_op_threads, wide.shared_cores) == (2, True)
+    assert builder.group_runtime(_params(**{"runtime.target_threads": 1}), runtime) == runtime
+    npu = dataclasses.replace(runtime, backend="rknn")
+    assert builder.group_runtime(_params(**{"runtime.target_threads": 2}), npu) == npu
+    assert builder.group_threads(_params(), runtime) == (os.cpu_count() or 1)
 
 
 def test_a_target_takes_its_re_anchoring_on_a_frame_whose_rd_runs_for_the_target_ahead(model_dir, data_root):

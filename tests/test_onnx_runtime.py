@@ -87,9 +87,16 @@ def test_session_takes_the_thread_budget(fixed_conv: Path):
 
 def test_a_session_s_threads_stop_spinning_when_its_run_ends(fixed_conv: Path):
     """An RD call runs several sessions in turn; a pool left spinning after its run takes
-    the cores from the next one (with two threads LightFC's call took twice as long)."""
+    the cores from the next one (with two threads LightFC's call took longer than with one)."""
     opts = make_session(fixed_conv, RuntimeConfig(intra_op_threads=2)).get_session_options()
     assert opts.get_session_config_entry("session.force_spinning_stop") == "1"
+
+
+def test_a_session_on_cores_shared_with_other_calls_never_spins(fixed_conv: Path):
+    """Several targets' RD calls at once, each on every core: a thread spinning within its
+    run holds a core another call's thread needs."""
+    opts = make_session(fixed_conv, RuntimeConfig(intra_op_threads=2, shared_cores=True)).get_session_options()
+    assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0"
 
 
 @pytest.mark.parametrize("version", ["v1", "v2", "v3"])

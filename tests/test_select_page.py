@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 import subprocess
 import sys
@@ -181,6 +182,8 @@ def test_two_boxes_drawn_in_the_browser_start_a_two_target_run_whose_end_the_pag
     assert len(rows) == 2 * 15 and {r["target"] for r in rows} == {"1", "2"}
     report = json.loads((out / "report.json").read_text())
     assert [t["target"] for t in report["targets"]] == [1, 2]
+    # the RD, loaded for one target before the boxes were drawn, was loaded again for the group
+    assert report["rd_intra_op_threads"] == (os.cpu_count() or 1)
 
 
 def test_bad_selections_are_refused_with_one_message_and_a_closed_page_ends_the_command(tmp_path, sample_dir,

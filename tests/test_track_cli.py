@@ -8,6 +8,7 @@ import contextlib
 import csv
 import io
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -599,6 +600,10 @@ def test_tracks_several_targets_with_one_row_and_one_annotation_per_target(mcap_
     rd_calls = sum(int(r["rd_calls"]) for r in rows)
     assert report["rd_calls_per_frame_all_targets"] == pytest.approx(rd_calls / 19)
     assert 0 <= report["frames_targets_stepped_at_once"] <= 19
+    # two targets step at once where there are two cores, and each RD call may use every core
+    # (the pc profile's one thread per call, times the group's threads: one per core)
+    assert report["target_threads"] == min(2, os.cpu_count() or 1)
+    assert report["rd_intra_op_threads"] == (os.cpu_count() or 1)
     assert sum(t["calls_per_frame"]["rd_calls"] * 19 for t in report["targets"]) == pytest.approx(rd_calls)
     with (out / "track.mcap").open("rb") as f:
         messages = [(schema.name, channel.topic, json.loads(message.data))

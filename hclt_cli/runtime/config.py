@@ -56,7 +56,10 @@ class RuntimeConfig:
     functions on the calling thread (so does 0, OpenCV's own word for it), N > 1 on a
     pool of N. ``npu_cores``: the core of each network on the ``rknn`` backend.
     ``rknn_int8_search``: run the int8 search backbone (``hclt models export-rknn
-    --int8``) instead of the fp16 one.
+    --int8``) instead of the fp16 one. ``shared_cores``: the sessions' calls run while
+    other calls run on the same cores (several targets stepping at once, each call free to
+    use every core), so a pool's threads never spin waiting for work: a spinning thread
+    holds a core another call's thread needs.
     """
 
     backend: str = "onnxruntime"
@@ -65,6 +68,7 @@ class RuntimeConfig:
     opencv_threads: int = 1
     npu_cores: NpuCores = field(default_factory=NpuCores)
     rknn_int8_search: bool = False
+    shared_cores: bool = False
 
     def apply_opencv(self) -> None:
         import cv2

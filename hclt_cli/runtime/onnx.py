@@ -52,6 +52,9 @@ subclasses, so they have to be named)."""
 STOP_SPINNING_AFTER_RUN = ("session.force_spinning_stop", "1")
 """onnxruntime's session option that sends a pool's threads to sleep as a run ends
 (``kOrtSessionOptionsConfigForceSpinningStop``)."""
+NEVER_SPIN = ("session.intra_op.allow_spinning", "0")
+"""onnxruntime's session option that sends a pool's threads to sleep whenever they have
+no work, within a run too (``kOrtSessionOptionsConfigAllowIntraOpSpinning``)."""
 
 
 def session_options(runtime: RuntimeConfig) -> ort.SessionOptions:
@@ -65,12 +68,15 @@ def session_options(runtime: RuntimeConfig) -> ort.SessionOptions:
     other (a backbone, a fusion, heads), each with a pool of its own; by onnxruntime's
     default each pool's threads go on spinning for a while after its run, on the cores
     the next session's run, the decoder and the encoder need, and with two threads a
-    LightFC call took more than twice as long as with one. Within a run the pool still
-    spins between operators, where spinning is what saves time."""
+    LightFC call (five sessions) took longer than with one. Within a run the pool still
+    spins between operators, where spinning is what saves time — unless the runtime's
+    cores are shared with other calls running at once (``runtime.shared_cores``): then
+    its threads never spin (:data:`NEVER_SPIN`): two calls of two threads each on two
+    cores, spinning within their runs, took far longer than two calls of one thread."""
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = runtime.intra_op_threads
     opts.inter_op_num_threads = runtime.inter_op_threads
-    opts.add_session_config_entry(*STOP_SPINNING_AFTER_RUN)
+    opts.add_session_config_entry(*(NEVER_SPIN if runtime.shared_cores else STOP_SPINNING_AFTER_RUN))
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.execution_mode = (
         ort.ExecutionMode.ORT_PARALLEL
