@@ -157,6 +157,25 @@ def test_a_client_gone_mid_session_is_one_line_and_a_clean_exit(data_root):
     assert stderr.startswith(b"hclt: error: the TraX client") and b"Traceback" not in stderr, stderr
 
 
+@pytest.mark.parametrize("sent", [b"", b"not TraX at all\n", b"@@TRAX:hello\n", b"@@TRAX:hello\n@@TRAX:quit\n"],
+                         ids=["nothing", "garbage", "a stray hello", "a stray hello, then quit"])
+def test_a_client_s_end_of_input_ends_the_session(sent):
+    """Whatever came before it, the end of the client's input ends the server: libtrax's
+    own wait read on past it forever after a stray ``hello`` (a core at 100 %), so the
+    server reads it through a relay that turns the end into a quit. Without a quit of the
+    client's, the exit is the one line of a client gone; after one, a clean exit."""
+    proc = _kcf_server()
+    try:
+        _, stderr = proc.communicate(sent, timeout=60)
+    finally:
+        proc.kill()
+    if sent.endswith(b"quit\n"):
+        assert proc.returncode == 0 and stderr == b"", stderr
+    else:
+        assert proc.returncode == 2, stderr
+        assert stderr.decode().count("\n") == 1 and stderr.startswith(b"hclt: error: the TraX client"), stderr
+
+
 STACK = """title: hclt in the VOT toolkit
 experiments:
   unsupervised:

@@ -15,6 +15,8 @@ reports its target LOST, that confidence is 0.
 from __future__ import annotations
 
 import contextlib
+import os
+import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -25,6 +27,7 @@ from hclt_cli.eval.datasets import read_frame
 
 TRAX_ENV = "TRAX"
 """Set by a TraX client (the VOT toolkit) for the process it starts."""
+CLIENT_GONE = "the TraX client closed the connection or sent what is not TraX"
 
 
 class Refused(Exception):
@@ -33,7 +36,69 @@ class Refused(Exception):
     message, which is where a TraX client reads it."""
 
 
+class StdinRelay:
+    """Standard input handed to libtrax through a pipe of hclt's own, so that the client's
+    end of the stream always reaches the server as a message.
+
+    libtrax's wait for a request reads standard input and, in some states (after a
+    client's stray ``hello``), reads on past its end forever: an empty read at a time, a
+    core at 100 %, no error and no return. So a thread relays the client's bytes into a
+    pipe that libtrax reads instead of the real standard input (file descriptor 0 is made
+    the pipe's end for as long as the relay runs), and at the client's end of input —
+    unless its last message was a ``quit`` — writes a ``quit`` of its own and says so
+    (:attr:`cut`): the wait then returns, and the session ends as for a client gone.
+    """
+
+    QUIT = b"\n@@TRAX:quit\n"
+    """A TraX quit, after a newline that ends whatever partial line came before it."""
+
+    def __init__(self) -> None:
+        self.cut = threading.Event()
+        """Set before the relay's own quit is written: the client ended its input without one."""
+        self._client = -1
+        self._pipe_in = -1
+        self._stdin = -1
+
+    def __enter__(self) -> StdinRelay:
+        self._stdin = os.dup(0)
+        self._client = os.dup(0)
+        pipe_out, self._pipe_in = os.pipe()
+        os.dup2(pipe_out, 0)
+        os.close(pipe_out)
+        threading.Thread(target=self._relay, name="hclt-trax-stdin", daemon=True).start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Standard input back as it was. The relay may still be reading the client's end
+        (a read no one can interrupt), so that descriptor stays open with it until the
+        process ends."""
+        os.dup2(self._stdin, 0)
+        os.close(self._stdin)
+
+    def _relay(self) -> None:
+        tail = b""
+        try:
+            while chunk := os.read(self._client, 65536):
+                os.write(self._pipe_in, chunk)
+                tail = (tail + chunk)[-512:]
+            lines = [line for line in tail.split(b"\n") if line.strip()]
+            if not (lines and lines[-1].startswith(b"@@TRAX:quit")):
+                self.cut.set()
+                os.write(self._pipe_in, self.QUIT)
+        except OSError:  # the server has stopped reading: nobody to tell
+            self.cut.set()
+        finally:
+            os.close(self._pipe_in)
+
+
 def serve(open_tracker: Callable[[], TrackerHandle], name: str) -> int:
+    """Answer TraX requests on stdin/stdout (through a :class:`StdinRelay`) until the
+    client quits; returns the number of frames tracked."""
+    with StdinRelay() as stdin:
+        return _serve(open_tracker, name, stdin)
+
+
+def _serve(open_tracker: Callable[[], TrackerHandle], name: str, stdin: StdinRelay) -> int:
     """Answer TraX requests on stdin/stdout until the client quits; returns the number of
     frames tracked. ``open_tracker`` makes a new tracker for each ``initialize``; the
     first is made before the handshake, so that a bad tracker name or a missing model is
@@ -58,8 +123,10 @@ def serve(open_tracker: Callable[[], TrackerHandle], name: str) -> int:
             try:
                 request = server.wait()
             except trax.TraxException:
-                raise InputError("the TraX client closed the connection or sent what is not TraX") from None
+                raise InputError(CLIENT_GONE) from None
             if request.type == trax.TraxStatus.QUIT:
+                if stdin.cut.is_set():  # the relay's quit: the client's input ended without one
+                    raise InputError(CLIENT_GONE)
                 break
             try:
                 image = read_frame(Path(request.image[trax.ImageChannel.COLOR].path()))
