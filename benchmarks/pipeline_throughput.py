@@ -147,6 +147,9 @@ def track(clip: Path | str, box: str, rd: str, row: Row, out: Path, ok: tuple[in
           pythonpath: str | None = None) -> dict[str, Any]:
     env = {**os.environ, "COLUMNS": "200", **({"HCLT_TRACE": "1"} if TRACE else {}),
            **({"PYTHONPATH": pythonpath} if pythonpath else {})}
+    for name in ("HCLT_MODEL_DIR", "HCLT_CACHE_DIR"):  # the run's cwd is the other checkout's with --before
+        if env.get(name):
+            env[name] = str(Path(env[name]).resolve())
     proc = subprocess.Popen([sys.executable, "-m", "hclt_cli", "track", str(clip), "--init", box, "--rd", rd,
                              "--out", str(out), *row.args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, env=env, cwd=pythonpath)  # -m puts the cwd first on sys.path
