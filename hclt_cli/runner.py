@@ -266,7 +266,12 @@ class Run:
 
     @property
     def several(self) -> bool:
-        return self.plan.several if self.plan.several is not None else len(self.boxes) > 1
+        return self._several_with(self.boxes)
+
+    def _several_with(self, boxes: Sequence[Box]) -> bool:
+        """Whether the run follows several targets, given ``boxes``: the plan's word, or
+        more than one box."""
+        return self.plan.several if self.plan.several is not None else len(boxes) > 1
 
     @property
     def hybrid(self) -> bool:
@@ -293,7 +298,8 @@ class Run:
             hooks.opened(self, note)
             rd = None
             if self.hybrid:
-                self.rd_runtime = self._rd_runtime(self._several_before_choosing())
+                # before the boxes are chosen (none given: RunHooks.choose may give one or several)
+                self.rd_runtime = self._rd_runtime(self._several_with(plan.boxes))
                 rd = plan.builder.rd(self.params, self.rd_runtime)
             plain = None if self.hybrid else plan.builder.build(plan.tracker or "", self.runtime)
             if plain is not None:
@@ -412,15 +418,11 @@ class Run:
             if isinstance(self.tracker, MultiTargetLoop):
                 extra["frames_targets_stepped_at_once"] = self.tracker.frames_together
                 extra["target_threads"] = self.tracker.threads
-                extra["rd_intra_op_threads"] = self.rd_runtime.intra_op_threads if self.rd_runtime else None
+                assert self.rd_runtime is not None  # a hybrid's
+                extra["rd_intra_op_threads"] = self.rd_runtime.intra_op_threads
             summary = summary.total
         return build_report(self.stats, summary, source=self.source.description, profile=self.plan.profile,
                             params=self.params.as_dict(), extra=extra, init_frames=1)
-
-    def _several_before_choosing(self) -> bool:
-        """Whether the run is known to follow several targets before its boxes are chosen
-        (with no boxes given, :meth:`RunHooks.choose` may give one or several)."""
-        return self.plan.several if self.plan.several is not None else len(self.plan.boxes) > 1
 
     def _rd_runtime(self, several: bool) -> RuntimeConfig:
         """The runtime the RD runs on: a multi-target group's (:meth:`TrackerBuilder.group_runtime`)
