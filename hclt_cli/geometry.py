@@ -100,10 +100,6 @@ def iou(a: Box, b: Box) -> float:
     return inter / union if union > 0 else 0.0
 
 
-def center_distance(a: Box, b: Box) -> float:
-    return math.hypot(a.cx - b.cx, a.cy - b.cy)
-
-
 def parse_box(text: str) -> Box:
     """Parse ``"x,y,w,h"`` (commas, tabs or spaces) into a Box; raises ValueError."""
     return box_from_values(text.replace(",", " ").replace("\t", " ").split(), repr(text))
