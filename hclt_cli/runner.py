@@ -257,6 +257,9 @@ class Run:
         self.tracker: Any = None
         self.boxes: list[Box] = []
         self.sinks: list[Sink[Any]] = []
+        self.replaced: list[Path] = []
+        """The files of before that the outputs replaced or removed (an earlier run's in the
+        same folder, an existing file an output was named for), once the sinks are open."""
         self.stopper: Stopper | None = None
         self.summary: RecordSummary | TargetsSummary | None = None
         """Running totals of a hybrid's records (None for a plain tracker)."""
@@ -401,6 +404,7 @@ class Run:
         figures, and what the caller adds."""
         assert self.source is not None and self.summary is not None
         extra: dict[str, Any] = {"output": {s.name: str(getattr(s, "path", "")) for s in self.sinks},
+                                 "replaced": [str(p) for p in self.replaced],
                                  "video_codec": next((_codec(s) for s in self.sinks if s.name == "video"), None),
                                  "clock": self.tracker.clock.describe()}
         if self.sampler is not None:
@@ -452,10 +456,11 @@ class Run:
         folder = outputs.folder
         if folder is None:
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))
-        return open_outputs(folder, src.fps, not outputs.video, outputs.mcap, outputs.images, self.params,
-                            self.plan.profile, src.description, threads=outputs.threads, drop_frames=live,
-                            video_codec=outputs.video_codec, live=outputs.live,
-                            several=self.several)
+        sinks, self.replaced = open_outputs(folder, src.fps, not outputs.video, outputs.mcap, outputs.images,
+                                            self.params, self.plan.profile, src.description, threads=outputs.threads,
+                                            drop_frames=live, video_codec=outputs.video_codec, live=outputs.live,
+                                            several=self.several)
+        return sinks
 
 
 class PlainStepper:

@@ -217,6 +217,7 @@ def test_a_realtime_run_from_a_ground_truth_is_scored_with_its_missed_frames(tmp
     (["--init", "10,10,20,20", "--select", "0"], "--select draws the boxes in the browser"),
     (["--select", "nowhere"], "--select expects [HOST:]PORT"),
     (["--select", "45871", "--live", "45871"], "--live and --select both ask for port 45871"),
+    (["--init", "10,10,20,20", "--init-from", "groundtruth_rect.txt"], "--init or --init-from, not both"),
 ])
 def test_bad_arguments_give_one_line(args, message, sample_dir, model_dir, tmp_path):
     status, stderr = hclt_here("track", str(sample_dir / "synthetic" / "clip.mp4"), *args,
@@ -246,7 +247,7 @@ def test_what_is_wrong_first_is_said_first_and_once(tmp_path, sample_dir, model_
 def test_bad_sources_give_one_line(tmp_path, model_dir):
     (tmp_path / "empty").mkdir()
     (tmp_path / "fake.mp4").write_text("not a video")
-    for source in (tmp_path / "missing.mp4", tmp_path / "empty", tmp_path / "fake.mp4"):
+    for source in (tmp_path / "missing.mp4", tmp_path / "empty", tmp_path / "fake.mp4", ""):
         status, stderr = hclt_here("track", str(source), "--init", "1,1,5,5", "--model-dir", str(model_dir))
         lines = stderr.strip().splitlines()
         assert status != 0 and len(lines) == 1, stderr
@@ -274,20 +275,48 @@ def test_a_corrupt_frame_part_way_ends_the_run_labelled_failed(tmp_path, data_ro
 
 
 def test_outputs_never_mix_runs_or_outlive_a_failed_start(tmp_path, sample_dir, model_dir):
+    """A run into an earlier run's folder replaces its files and names them; one that
+    fails to open its outputs (a folder where the MCAP log should go) leaves the earlier
+    run's files as they were, and a new folder as it found it."""
     clip = sample_dir / "synthetic"
     args = ("track", str(clip / "clip.mp4"), "--init-from", str(clip / "groundtruth_rect.txt"),
             "--max-frames", "5", "--model-dir", str(model_dir))
     out = tmp_path / "run"
     assert hclt_here(*args, "--out", str(out))[0] == 0
     assert {p.name for p in out.iterdir()} == {"track.csv", "track.mp4", "track.mcap", "report.json"}
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    (tmp_path / "a-folder").mkdir()
+    status, stderr = hclt_here(*args, "--out", str(out), "--mcap", str(tmp_path / "a-folder"))
+    assert status == 2 and stderr.strip() == f"hclt: error: cannot write {tmp_path / 'a-folder'}: it is a folder"
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing lost, nothing left aside
     status, stderr = hclt_here(*args, "--out", str(out), "--no-video", "--no-mcap")
     assert status == 0, stderr
     assert {p.name for p in out.iterdir()} == {"track.csv", "report.json"}
+    note = next(line for line in stderr.splitlines() if "replaced what was there before" in line)
+    assert all(str(out / name) in note for name in ("track.csv", "track.mp4", "track.mcap")), note
+    assert load_strict(out / "report.json")["replaced"] == [str(out / n) for n in ("track.csv", "track.mp4",
+                                                                                   "track.mcap")]
     failed = tmp_path / "failed"
     (tmp_path / "a-file").write_text("")
     status, stderr = hclt_here(*args, "--out", str(failed), "--mcap", str(tmp_path / "a-file" / "x.mcap"))
     assert status == 2 and "Traceback" not in stderr
-    assert not (failed / "track.csv").exists() and not (failed / "track.mp4").exists()
+    assert f"{tmp_path / 'a-file'} is a file, not a folder" in stderr
+    assert not failed.exists()
+
+
+def test_runs_without_out_never_share_a_folder(tmp_path, monkeypatch):
+    """The default ``runs/<source>-<time>`` of two runs started in the same second."""
+    from hclt_cli.cli import track_cmd
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(track_cmd.time, "strftime", lambda _fmt: "20261225-120000")
+    first = track_cmd._default_out("clip.mp4")
+    assert first == Path("runs/clip.mp4-20261225-120000")
+    first.mkdir(parents=True)
+    second = track_cmd._default_out("clip.mp4")
+    assert second == Path("runs/clip.mp4-20261225-120000-2")
+    second.mkdir()
+    assert track_cmd._default_out("clip.mp4") == Path("runs/clip.mp4-20261225-120000-3")
 
 
 def test_a_truncated_video_is_reported_as_ended_early(tmp_path, sample_dir, model_dir):

@@ -162,6 +162,8 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
         live=run.live, report=report, not_run=run.split.not_run, summary=run.summary,
         end_reason=run.end_reason, sampler=run.sampler, estimate_basis=basis,
         outputs=run.outputs, notes=notes)
+    run_setup.announce_replaced(Console(stderr=True), [p for p in (json_path, save_calibration)
+                                                       if p is not None and p.is_file()])
     if save_calibration is not None:
         kernels = run_reference_kernels(reference_backbone(builder.store()))
         write_calibration(Calibration(kernels, report.npu_medians(), run.device.as_dict(),
@@ -277,6 +279,9 @@ class _ProfileHooks(RunHooks):
     def stopper(self, run: Run) -> GracefulStop:
         assert run.source is not None
         return GracefulStop(on_stop=run.source.stop)
+
+    def ready(self, run: Run) -> None:
+        run_setup.announce_replaced(Console(stderr=True), run.replaced)
 
     def sinks(self, run: Run, sinks: list[Sink[Any]]) -> list[Sink[Any]]:
         self.draw = next(DrawClock(s) for s in sinks if isinstance(s, AnnotatedVideoSink))

@@ -1,5 +1,6 @@
 """What ``hclt track`` and ``hclt profile`` share beyond the run itself
-(:mod:`hclt_cli.runner`): the init box from the command line and the progress bar."""
+(:mod:`hclt_cli.runner`): the init box from the command line, the progress bar and the
+note of what the outputs replaced."""
 
 from __future__ import annotations
 
@@ -18,7 +19,9 @@ from hclt_cli.runner import Record, Run, Tracked
 
 
 def init_box(text: str | None, path: Path | None) -> Box:
-    if (text is None) == (path is None):
+    if text is not None and path is not None:
+        raise InputError("give the target box with --init or --init-from, not both")
+    if text is None and path is None:
         raise InputError("give the target box with --init X,Y,W,H or --init-from GROUNDTRUTH_FILE")
     if text is not None:
         try:
@@ -49,6 +52,15 @@ def init_boxes(texts: Sequence[str], path: Path | None, select: bool) -> list[Bo
             raise InputError("give the boxes with --init (repeated) or --init-from, not both")
         return [init_box(text, None) for text in texts]
     return [init_box(texts[0] if texts else None, path)]
+
+
+def announce_replaced(console: Console, replaced: Sequence[Path]) -> None:
+    """One line naming the files of before that the run's outputs replaced or removed (an
+    earlier run's in the same folder, an existing file an output was named for), so that
+    none goes without a word."""
+    if replaced:
+        console.print(f"[yellow]note:[/] replaced what was there before: {', '.join(map(str, replaced))}",
+                      highlight=False, soft_wrap=True)
 
 
 def progress(console: Console, run: Run, records: Iterator[Tracked]) -> Iterator[Tracked]:

@@ -120,7 +120,7 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
         raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
     if live is not None and select is not None and live[1] == select[1] != 0:
         raise InputError(f"--live and --select both ask for port {live[1]}: the page and the viewer need one each")
-    out = out_dir or Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = out_dir or _default_out(source)
     plan = RunPlan(source, profile.params(overrides), TrackerBuilder(model_dir, device,
                    calibration=calibration), profile.name, boxes,
                    explicit=frozenset(overrides) | frozenset(profile.overrides), chosen=frozenset(overrides),
@@ -210,6 +210,7 @@ class _TrackHooks(RunHooks):
         assert outputs is not None
         if outputs.images.note and (outputs.mcap is not None or outputs.live is not None):
             self.console.print(f"[yellow]note:[/] {outputs.images.note}", highlight=False)
+        run_setup.announce_replaced(self.console, run.replaced)
         _announce_live(self.console, run.sinks, outputs.live)
 
     def report(self, run: Run) -> dict[str, Any]:
@@ -338,6 +339,17 @@ def _ablations(rd: str | None, fd: str | None, no_ff: bool, no_fb: bool, rd_only
     return values
 
 
+def _default_out(source: str) -> Path:
+    """``runs/<source>-<date>-<time>``, with ``-2``, ``-3``… where a run started in the same
+    second already has that folder: a run without ``--out`` never writes into another's."""
+    base = Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
+    out, n = base, 1
+    while out.exists():
+        n += 1
+        out = base.with_name(f"{base.name}-{n}")
+    return out
+
+
 def _stem(source: str) -> str:
     name = Path(source.rstrip("/")).name or "source"
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:40]
@@ -351,12 +363,12 @@ def _print_summary(console: Console, report: dict[str, Any], out: Path) -> None:
     stages = report["stages_ms"]
     rows = [
         ("frames", f"{report['frames']}"),
-        ("tracker FPS", f"{fps['tracker']:.1f}"),
-        ("pipeline FPS", f"{fps['pipeline']:.1f}"),
+        ("tracker FPS", _number(fps['tracker'], 1)),
+        ("pipeline FPS", _number(fps['pipeline'], 1)),
         ("RD / FD share", f"{_pct(report['rd_share'])} / {_pct(report['fd_share'])}"),
         ("frames LOST", f"{report['lost_frames']}"),
         ("recoveries / sweep hand-overs", f"{report['recoveries']} / {report['sweep_handovers']}"),
-        ("step p50 / p95 ms", f"{stages['step']['p50']:.2f} / {stages['step']['p95']:.2f}"),
+        ("step p50 / p95 ms", f"{_number(stages['step']['p50'], 2)} / {_number(stages['step']['p95'], 2)}"),
     ]
     for target in report.get("targets", ()):
         rows.append((f"target {target['target']}: RD share, LOST",
@@ -372,6 +384,11 @@ def _print_summary(console: Console, report: dict[str, Any], out: Path) -> None:
         table.add_row(k, v)
     console.print(table)
     console.print(f"outputs in {out}/")
+
+
+def _number(v: float | None, digits: int) -> str:
+    """A figure of the report, or "-" where it is undefined (a run of its init frame alone)."""
+    return "-" if v is None or math.isnan(v) else f"{v:.{digits}f}"
 
 
 def _pct(v: float) -> str:

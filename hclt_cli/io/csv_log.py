@@ -33,7 +33,7 @@ class CsvRecordWriter:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[str] | None = path.open("w", newline="")
         except OSError as err:
-            raise OutputError(f"cannot write {path}: {err.strerror}") from None
+            raise OutputError.cannot_open(path, err) from None
         self._writer = csv.writer(self._file)
         self._writer.writerow(self.columns)
         self.rows = 0

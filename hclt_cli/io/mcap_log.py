@@ -141,7 +141,7 @@ class McapLog:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[bytes] | None = self.path.open("wb")
         except OSError as err:
-            raise OutputError(f"cannot write {self.path}: {err.strerror}") from None
+            raise OutputError.cannot_open(self.path, err) from None
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
         try:
             self._writer.start(profile="", library="hclt")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from hclt_cli.errors import InputError
 from hclt_cli.io.csv_log import CsvRecordWriter, TargetsCsvWriter
+from hclt_cli.io.earlier_files import EarlierFiles
 from hclt_cli.io.h264 import EncoderSettings
 from hclt_cli.io.mcap_images import McapImages
 from hclt_cli.io.path_guard import Named, same_file
@@ -24,12 +25,14 @@ from hclt_cli.params import HCLTParams
 def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, images: McapImages,
                  params: HCLTParams, profile: str, source: str, *, threads: bool = False,
                  drop_frames: bool = False, video_codec: str = "auto",
-                 live: tuple[str, int] | None = None, several: bool = False) -> list[Sink]:
-    """The run's outputs in ``out``, all opened or none: a sink that cannot be opened (a
-    live port taken) removes the files the others had created, and ``out`` if it made it.
-    The default video and MCAP files a previous
-    run left in ``out`` are removed when this run does not write them, so the folder never
-    mixes two runs.
+                 live: tuple[str, int] | None = None, several: bool = False) -> tuple[list[Sink], list[Path]]:
+    """The run's outputs in ``out``, all opened or none, and the files of before they
+    replaced. A sink that cannot be opened (a live port taken, a folder where the MCAP log
+    should go) removes the files the others had created, and ``out`` if it made it, and
+    puts back every file that was there before (:mod:`hclt_cli.io.earlier_files`): a
+    failed start loses nothing. The default video and MCAP files a previous run left in
+    ``out`` are removed when this run does not write them, so the folder never mixes two
+    runs; they are among the files returned, for the caller to say so.
 
     ``threads`` puts each sink on its own thread (:mod:`hclt_cli.io.sink_thread`), and the
     video's H.264 encoder on one more, behind its drawing;
@@ -53,8 +56,8 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
     one annotation per target in the MCAP log. The live view follows one target."""
     if several and live is not None:
         raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
-    for _, path in output_files(out, no_video, mcap_path)[1]:
-        path.unlink(missing_ok=True)
+    written, removed = output_files(out, no_video, mcap_path)
+    earlier = EarlierFiles.set_aside(path for _, path in (*written, *removed))
     new_folder = not out.exists()
     opened: list[tuple[Sink, Path | None]] = []
     jpegs = None
@@ -112,8 +115,9 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
         if new_folder:
             with contextlib.suppress(OSError):  # not empty: something else wrote there meanwhile
                 out.rmdir()
+        earlier.restore()
         raise
-    return [sink for sink, _ in opened]
+    return [sink for sink, _ in opened], earlier.discard()
 
 
 def output_files(out: Path, no_video: bool, mcap_path: Path | None) -> tuple[list[Named], list[Named]]:

@@ -533,6 +533,8 @@ def check_names_something(spec: str) -> None:
     pipeline, stream, camera or device) and there is none, before a command asks for
     anything else (an init box) or starts anything slow."""
     text = spec.strip()
+    if not text:
+        raise InputError("SOURCE is empty: give a video, an image folder, a camera index or a stream URL")
     if "!" in text or _URL.match(text) or text.isdigit() or text.startswith("/dev/"):
         return
     if not Path(text).expanduser().exists():

@@ -1,0 +1,68 @@
+"""The files a run's outputs replace, kept until the new outputs are all open.
+
+A run writes into a folder that may hold an earlier run's files (the same ``--out``
+twice), and an explicit path such as ``--mcap`` may name a file that exists. Opening the
+outputs one after the other truncates each file as it goes, so an output that then fails
+to open (a folder where the MCAP log should go, a live port taken) would leave the
+earlier run's CSV and video emptied: lost without a word, although the run wrote
+nothing. So the files are first moved aside, beside themselves under a hidden name; if
+opening fails they are put back as they were, and once every output is open they are
+deleted and named, for the caller to say what was replaced.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+from hclt_cli.errors import OutputError
+
+ASIDE_SUFFIX = ".hclt-earlier"
+"""Appended to a file's hidden name while it is set aside (``.track.csv.hclt-earlier``)."""
+
+
+class EarlierFiles:
+    """The existing files among ``paths``, moved aside (:meth:`set_aside`) until
+    :meth:`restore` or :meth:`discard`."""
+
+    def __init__(self) -> None:
+        self._moved: list[tuple[Path, Path]] = []
+
+    @classmethod
+    def set_aside(cls, paths: Iterable[Path]) -> EarlierFiles:
+        """Move every existing file of ``paths`` aside; a file that cannot be moved is an
+        :class:`OutputError`, with the ones moved before it put back."""
+        earlier = cls()
+        for path in dict.fromkeys(paths):
+            if not path.is_file():
+                continue
+            aside = path.with_name(f".{path.name}{ASIDE_SUFFIX}")
+            try:
+                os.replace(path, aside)
+            except OSError as err:
+                earlier.restore()
+                raise OutputError(f"cannot replace {path}: {err.strerror or err}") from None
+            earlier._moved.append((path, aside))
+        return earlier
+
+    @property
+    def paths(self) -> list[Path]:
+        """The files set aside, by their own names."""
+        return [path for path, _ in self._moved]
+
+    def restore(self) -> None:
+        """Put every file back where it was (over whatever was written there since)."""
+        for path, aside in reversed(self._moved):
+            with contextlib.suppress(OSError):  # nothing better to do than leave it aside
+                os.replace(aside, path)
+        self._moved = []
+
+    def discard(self) -> list[Path]:
+        """Delete the files set aside: the new outputs replaced them. Returns their names."""
+        paths = self.paths
+        for _, aside in self._moved:
+            aside.unlink(missing_ok=True)
+        self._moved = []
+        return paths
