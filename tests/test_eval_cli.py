@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import hclt_process
 import pytest
 from short_sequences import cut_root
@@ -106,6 +107,8 @@ def test_another_selection_keeps_the_report_it_would_overwrite(small_root, tmp_p
     ("corrupt-model", "truncated"),
     ("missing-model", "hclt models pull"),
     ("short-sequence", "but 40 rows"),
+    ("mixed-sizes", "is 100x80 but the first is"),
+    ("first-box-outside", "the ground truth's first box 5000,5000,10,10 lies outside"),
 ])
 def test_bad_input_gives_one_line(case, message, small_root, tmp_path, model_dir):
     root, trackers, models = str(small_root), "kcf", str(model_dir)
@@ -122,6 +125,13 @@ def test_bad_input_gives_one_line(case, message, small_root, tmp_path, model_dir
     elif case == "short-sequence":
         for frame in sorted((small_root / "Girl" / "img").iterdir())[30:]:
             frame.unlink()
+    elif case == "mixed-sizes":  # a frame of another size was a traceback from the hybrid, a score from KCF
+        frame = sorted((small_root / "Girl" / "img").iterdir())[20]
+        cv2.imwrite(str(frame), cv2.resize(cv2.imread(str(frame)), (100, 80)))
+        trackers = "kcf,hclt:nanotrack-v2"
+    elif case == "first-box-outside":  # was scored as if a tracker could start there
+        rows = (small_root / "Girl" / "groundtruth_rect.txt").read_text().splitlines()
+        (small_root / "Girl" / "groundtruth_rect.txt").write_text("\n".join(["5000,5000,10,10", *rows[1:]]) + "\n")
     result = hclt("eval", "--root", root, "--trackers", trackers, "--model-dir", models,
                   "--results", str(tmp_path / "r"))
     lines = result.stderr.strip().splitlines()
@@ -265,7 +275,8 @@ def test_results_inside_a_sequence_and_a_selection_of_nothing_are_refused(small_
     made the next run read the plots as frames; --sequences ',' was a traceback."""
     base = ["eval", "--root", str(small_root), "--trackers", "kcf", "--model-dir", str(model_dir), "--no-plots"]
     for extra, message in ((["--results", str(small_root / "Girl" / "res")], "lies in the folder of sequence Girl"),
-                           (["--results", str(tmp_path / "r"), "--sequences", ","], "names no sequence")):
+                           (["--results", str(tmp_path / "r"), "--sequences", ","], "names no sequence"),
+                           (["--results", str(tmp_path / "r"), "--sequences", ""], "names no sequence")):
         result = hclt(*base, *extra)
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr

@@ -121,7 +121,7 @@ def discover(root: Path, dataset: str = "otb") -> list[Sequence]:
 
 def select_sequences(sequences: list[Sequence], wanted: str | None) -> list[Sequence]:
     """The sequences named in ``wanted`` (comma-separated, in that order, each once), or all of them."""
-    if not wanted:
+    if wanted is None:
         return sequences
     names = list(dict.fromkeys(w.strip() for w in wanted.split(",") if w.strip()))  # each counts once
     if not names:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from hclt_cli.detectors.base import Frame
+from hclt_cli.errors import DatasetError
 from hclt_cli.eval.datasets import Sequence, read_frame
 from hclt_cli.eval.realtime import FrameArrivals, RealtimeSetting, native_rate
 from hclt_cli.eval.results import (
@@ -235,6 +236,8 @@ def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tu
     tracker_s, frame_s = np.zeros(n), np.zeros(n)
     t_frame = time.perf_counter()
     frame = read_frame(seq.frames[0])
+    _check_first_box(seq, frame)
+    shape = frame.shape
     t_call = time.perf_counter()
     first = tracker.init(frame, seq.init_box)
     tracker_s[0] = time.perf_counter() - t_call
@@ -251,6 +254,9 @@ def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tu
         else:
             t_frame = time.perf_counter()
             frame = read_frame(seq.frames[k])
+            if frame.shape != shape:
+                raise DatasetError(f"{seq.name}: frame {seq.frames[k]} is {frame.shape[1]}x{frame.shape[0]} but the "
+                                   f"first is {shape[1]}x{shape[0]}; all frames of a sequence must have one size")
             result = _track_frame(tracker, frame, k)
             frame_s[k] = time.perf_counter() - t_frame
             tracker_s[k] = result.time_s
@@ -282,6 +288,18 @@ def _timing(arrivals: FrameArrivals, index: int, answer_of: int, cost_s: float) 
     """The tracker takes frame ``index`` at a step cost of ``cost_s``."""
     busy_until = arrivals.took(index, cost_s)
     return FrameTiming(index, arrivals.arrival_s(index) * 1000.0, answer_of, cost_s * 1000.0, busy_until * 1000.0)
+
+
+def _check_first_box(seq: Sequence, frame: np.ndarray) -> None:
+    """A :class:`DatasetError` if the ground truth's first box has no area or lies wholly
+    outside the first frame: no tracker can start there, and its scores would be noise.
+    A box partly outside is a benchmark's own case (a target entering the view) and stays."""
+    box, (h, w) = seq.init_box, frame.shape[:2]
+    text = ",".join(f"{v:g}" for v in box.as_tuple())
+    if not box.is_finite() or box.w <= 0 or box.h <= 0:
+        raise DatasetError(f"{seq.name}: the ground truth's first box {text} has no area")
+    if box.clipped(w, h).area <= 0:
+        raise DatasetError(f"{seq.name}: the ground truth's first box {text} lies outside the {w}x{h} frame")
 
 
 def _track_frame(tracker: Tracker, frame: Frame, index: int) -> TrackResult:
