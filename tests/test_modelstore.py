@@ -142,6 +142,14 @@ def test_malformed_manifest_names_the_model_and_key(tmp_path: Path) -> None:
         load_manifest(path)
 
 
+def test_a_manifest_that_is_not_text_is_a_model_error(tmp_path: Path) -> None:
+    """A binary file given as ``HCLT_MANIFEST`` (a video, by mistake) was a traceback."""
+    path = tmp_path / "clip.mp4"
+    path.write_bytes(b"\x00\x00\x00\x18ftypmp42\xff\xfe\x80")
+    with pytest.raises(ModelError, match=r"cannot read model manifest .*clip\.mp4: not UTF-8 text"):
+        load_manifest(path)
+
+
 def test_manifest_rejects_file_names_that_escape_the_model_folder(tmp_path: Path) -> None:
     path = write_manifest(tmp_path / "m.toml", {"demo": {"../evil.onnx": b"x"}})
     with pytest.raises(ModelError, match=r"files\[0\]\.name must be a plain file name"):

@@ -114,6 +114,8 @@ def load_manifest(path: Path | None = None) -> Manifest:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as err:
         raise ModelError(f"cannot read model manifest {path}: {err}") from None
+    except UnicodeDecodeError:
+        raise ModelError(f"cannot read model manifest {path}: not UTF-8 text (a TOML file is)") from None
     if data.get("schema") != SCHEMA:
         raise ModelError(
             f"model manifest {path} has schema {data.get('schema')!r}; this hclt reads {SCHEMA}"
