@@ -154,13 +154,14 @@ def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_p
         first = next((line for line in proc.stdout if line.startswith("trial ")), "")
         assert first.startswith(f"trial 1 of {TRIALS} done: objective "), first
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=120)
+        rest, _ = proc.communicate(timeout=120)
     stderr = (tmp_path / "stderr").read_text()
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "***" not in stderr, stderr
-    finished = [p for p in (out / "ray").rglob("result.json") if p.stat().st_size]
+    finished = [first, *(line for line in rest.splitlines() if line.startswith("trial "))]
     rows = (out / "trials.csv").read_text().splitlines()[1:]
     assert 1 <= len(rows) == len(finished) < TRIALS, (rows, finished)
+    assert not list(out.rglob("*.pkl")) and not (out / "ray").exists()  # Ray Tune's bookkeeping is not left
     assert len(json.loads((out / "trials.json").read_text())["trials"]) == len(rows)
     assert (out / "best.toml").is_file()
 

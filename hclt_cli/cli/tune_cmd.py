@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -112,9 +113,11 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
         console.print(f"trial {next(done)} of {total} done: objective {float(scores['objective']):.4f}, "
                       f"AUC {float(scores['auc']):.4f}, {float(scores['fps']):.1f} FPS ({setting})", highlight=False)
 
-    with GracefulStop() as stopper:
+    # Ray Tune's own bookkeeping (its experiment state, a pickle among it named .json) goes
+    # to a folder of its own, removed after the search: the results are hclt's files below.
+    with GracefulStop() as stopper, tempfile.TemporaryDirectory(prefix="hclt-tune-") as ray_storage:
         rows = run_search(space, rd, seqs, setup, search=search, samples=samples, goal=goal, weights=weight_map,
-                          storage=out_dir / "ray", address=address, workers=jobs, stop=stopper.event,
+                          storage=Path(ray_storage), address=address, workers=jobs, stop=stopper.event,
                           announce=lambda line: console.print(line, highlight=False), finished=finished)
         stopper.hold()  # what was finished is written whole
     paths = write_trials(rows, space.names, out_dir)
