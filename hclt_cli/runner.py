@@ -456,10 +456,13 @@ class Run:
         folder = outputs.folder
         if folder is None:
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))
+        earlier_report = folder / "report.json" if outputs.report and (folder / "report.json").is_file() else None
         sinks, self.replaced = open_outputs(folder, src.fps, not outputs.video, outputs.mcap, outputs.images,
                                             self.params, self.plan.profile, src.description, threads=outputs.threads,
                                             drop_frames=live, video_codec=outputs.video_codec, live=outputs.live,
                                             several=self.several)
+        if earlier_report is not None:  # rewritten (atomically) once the run ends
+            self.replaced.append(earlier_report)
         return sinks
 
 

@@ -293,9 +293,9 @@ def test_outputs_never_mix_runs_or_outlive_a_failed_start(tmp_path, sample_dir, 
     assert status == 0, stderr
     assert {p.name for p in out.iterdir()} == {"track.csv", "report.json"}
     note = next(line for line in stderr.splitlines() if "replaced what was there before" in line)
-    assert all(str(out / name) in note for name in ("track.csv", "track.mp4", "track.mcap")), note
-    assert load_strict(out / "report.json")["replaced"] == [str(out / n) for n in ("track.csv", "track.mp4",
-                                                                                   "track.mcap")]
+    earlier = ("track.csv", "track.mp4", "track.mcap", "report.json")
+    assert all(str(out / name) in note for name in earlier), note
+    assert load_strict(out / "report.json")["replaced"] == [str(out / name) for name in earlier]
     failed = tmp_path / "failed"
     (tmp_path / "a-file").write_text("")
     status, stderr = hclt_here(*args, "--out", str(failed), "--mcap", str(tmp_path / "a-file" / "x.mcap"))
