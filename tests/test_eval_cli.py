@@ -281,3 +281,19 @@ def test_results_inside_a_sequence_and_a_selection_of_nothing_are_refused(small_
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
     assert not (small_root / "Girl" / "res").exists() and not (tmp_path / "r").exists()
+
+
+def test_a_broken_sequence_blocks_only_an_evaluation_that_asks_for_it(small_root, tmp_path, model_dir):
+    """One unreadable sequence folder in a large root (its ground truth empty) stopped
+    every evaluation below it, of any sequence; now only one of it, or of them all."""
+    (small_root / "Broken" / "img").mkdir(parents=True)
+    shutil.copy(next((small_root / "Girl" / "img").iterdir()), small_root / "Broken" / "img")
+    (small_root / "Broken" / "groundtruth_rect.txt").write_text("")
+    base = ["eval", "--root", str(small_root), "--trackers", "kcf", "--model-dir", str(model_dir), "--no-plots"]
+    chosen = hclt(*base, "--results", str(tmp_path / "chosen"), "--sequences", "Girl")
+    assert chosen.returncode == 0, chosen.stderr
+    assert (tmp_path / "chosen" / "otb" / "kcf" / "Girl.txt").is_file()
+    for extra in ([], ["--sequences", "Broken,Girl"]):
+        result = hclt(*base, "--results", str(tmp_path / "all"), *extra)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and "groundtruth_rect.txt is empty" in lines[0], result.stderr

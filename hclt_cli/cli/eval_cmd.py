@@ -24,7 +24,7 @@ from hclt_cli.cli.signals import stopped_by_signals
 from hclt_cli.device.calibration import load_calibration
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, DatasetError, InputError
-from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
+from hclt_cli.eval.datasets import BENCHMARKS, find_sequences
 from hclt_cli.eval.datasets import Sequence as EvalSequence
 from hclt_cli.eval.folder_lock import folders_locked
 from hclt_cli.eval.longterm import CONVENTIONS as LT_CONVENTIONS
@@ -138,7 +138,7 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     costs = {n: step_costs(n, builder) for n in names} if setting is not None else {}
     builder.check(names, runtime)
 
-    seqs = select_sequences(discover(root, dataset), sequences)
+    seqs = find_sequences(root, dataset, sequences)
     inside = next((s for s in seqs if results_dir.resolve().is_relative_to(s.path.resolve())), None)
     if inside is not None:
         raise InputError(f"--results {results_dir} lies in the folder of sequence {inside.name}: its plots and "

@@ -19,7 +19,7 @@ from hclt_cli.cli.options import model_dir_option
 from hclt_cli.cli.signals import SIGNAL_EXIT, GracefulStop
 from hclt_cli.device.here import runtime_for_here
 from hclt_cli.errors import ConfigError, DatasetError, OutputError
-from hclt_cli.eval.datasets import BENCHMARKS, discover, select_sequences
+from hclt_cli.eval.datasets import BENCHMARKS, find_sequences
 from hclt_cli.eval.longterm import scoreable
 from hclt_cli.eval.ray_engine import probe, require_ray
 from hclt_cli.eval.runner import EvalSetup
@@ -92,7 +92,7 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
     builder = TrackerBuilder(model_dir, device, tuple(overrides.items()))
     runtime, _ = runtime_for_here(base)
     builder.check([f"{HYBRID_PREFIX}{rd}"], runtime)  # a bad RD or a missing model fails here, not on a worker
-    seqs = select_sequences(discover(root, dataset), sequences)
+    seqs = find_sequences(root, dataset, sequences)
     if (goal == "lt_f" or weight_map.get("lt_f")) and not scoreable(seqs):
         raise DatasetError("the long-term F needs a sequence whose target shows after its first frame, and none "
                            f"of the {len(seqs)} here does")

@@ -96,15 +96,42 @@ def discover(root: Path, dataset: str = "otb") -> list[Sequence]:
     Names are folder names (``Jogging.1``/``Jogging.2`` for OTB's two-target folders) and
     must be unique below ``root``, because results are stored per sequence name.
     """
+    return _discover(root, dataset, None)
+
+
+def find_sequences(root: Path, dataset: str, wanted: str | None) -> list[Sequence]:
+    """The sequences named in ``wanted`` (``--sequences``: comma-separated, in that order,
+    each once) below ``root``, or all of them (:func:`discover`). A sequence folder that
+    cannot be read stops the search only where it may hold one that was asked for: one
+    broken sequence in a large root does not block an evaluation of the others."""
+    if wanted is None:
+        return discover(root, dataset)
+    names = _wanted_names(wanted)
+    broken: list[DatasetError] = []
+    sequences = _discover(root, dataset, (set(names), broken))
+    missing = [n for n in names if n not in {s.name for s in sequences}]
+    if missing and broken:  # a folder that could not be read may be the one asked for
+        raise broken[0]
+    return select_sequences(sequences, wanted)
+
+
+def _discover(root: Path, dataset: str, skip: tuple[set[str], list[DatasetError]] | None) -> list[Sequence]:
+    """:func:`discover`; with ``skip`` = (names, errors), a folder that cannot be read and
+    is not named in ``names`` adds its error to ``errors`` instead of raising it."""
     benchmark = _benchmark(dataset)
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"dataset root {root} is not a directory")
-    sequences = [
-        seq
-        for folder, layout in _sequence_folders(root)
-        for seq in _LAYOUT_READERS[layout](folder, benchmark)
-    ]
+    sequences: list[Sequence] = []
+    for folder, layout in _sequence_folders(root):
+        try:
+            sequences.extend(_LAYOUT_READERS[layout](folder, benchmark))
+        except DatasetError as err:
+            if skip is None or folder.name in skip[0]:
+                raise
+            skip[1].append(err)
+    if not sequences and skip is not None and skip[1]:
+        raise skip[1][0]
     if not sequences:
         raise DatasetError(
             f"no sequence below {root} (looked for groundtruth_rect*.txt + img/ (OTB, DTB70), "
@@ -123,14 +150,20 @@ def select_sequences(sequences: list[Sequence], wanted: str | None) -> list[Sequ
     """The sequences named in ``wanted`` (comma-separated, in that order, each once), or all of them."""
     if wanted is None:
         return sequences
-    names = list(dict.fromkeys(w.strip() for w in wanted.split(",") if w.strip()))  # each counts once
-    if not names:
-        raise InputError(f"--sequences {wanted!r} names no sequence")
+    names = _wanted_names(wanted)
     by_name = {s.name: s for s in sequences}
     missing = [n for n in names if n not in by_name]
     if missing:
         raise InputError(f"no sequence named {', '.join(missing)} under the root; found: {', '.join(by_name)}")
     return [by_name[n] for n in names]
+
+
+def _wanted_names(wanted: str) -> list[str]:
+    """The names of ``--sequences``, each once, in their order."""
+    names = list(dict.fromkeys(w.strip() for w in wanted.split(",") if w.strip()))
+    if not names:
+        raise InputError(f"--sequences {wanted!r} names no sequence")
+    return names
 
 
 def load_sequences(path: Path, dataset: str = "otb") -> list[Sequence]:
