@@ -302,3 +302,13 @@ def test_a_real_sequence_is_painted_only_where_the_target_was(data_root: Path, t
         assert corners_after <= corners_before // 5, (k, corners_before, corners_after)
     assert out.frames[47].read_bytes() == src.frames[47].read_bytes()
     assert out.frames[78].read_bytes() == src.frames[78].read_bytes()
+
+
+def test_a_refused_bench_is_one_line_on_stderr(tmp_path: Path) -> None:
+    """Off a terminal, the transient progress bar left a blank line before the error's."""
+    import hclt_process
+
+    result = hclt_process.hclt_here("bench", "make-recovery", "--root", str(tmp_path / "nowhere"),
+                                    "--out", str(tmp_path / "bench"))
+    assert result.returncode == 2
+    assert result.stderr == f"hclt: error: dataset root {tmp_path / 'nowhere'} is not a directory\n", result.stderr

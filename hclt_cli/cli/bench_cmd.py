@@ -35,8 +35,10 @@ def make_recovery(root: Path, out: Path, dataset: str, sequences: str | None, ki
     names = [s.strip() for s in sequences.split(",")] if sequences else None
     rules = BenchRules(kinds=tuple(k.strip() for k in kinds.split(",") if k.strip()))
     columns = (TextColumn("sequences made"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    stderr = Console(stderr=True)
+    # Off a terminal the transient bar would leave only a blank line before an error's.
     with stopped_by_signals(f"{out} is as it was before"), \
-            Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+            Progress(*columns, console=stderr, transient=True, disable=not stderr.is_terminal) as bar:
         task = bar.add_task("bench", total=None)
 
         def progress(done: int, total: int) -> None:
