@@ -192,6 +192,17 @@ def test_truncated_file_is_corrupt_with_sizes(demo_manifest, dirs) -> None:
     assert store.status("demo").state == "corrupt"
 
 
+def test_a_folder_in_place_of_a_model_file_is_said_as_such(demo_manifest, dirs) -> None:
+    """It read as a file "truncated (size 4096 of ... bytes)", the folder's own size."""
+    model_dir, cache_dir = dirs
+    place(model_dir, "demo", DEMO)
+    (model_dir / "demo" / "head.onnx").unlink()
+    (model_dir / "demo" / "head.onnx").mkdir()
+    store = ModelStore(model_dir=model_dir, cache_dir=cache_dir, manifest=demo_manifest)
+    with pytest.raises(ModelCorruptError, match=r"head\.onnx is a folder, not the model file"):
+        store.files("demo")
+
+
 def test_wrong_bytes_in_cache_say_pull_force(demo_manifest, dirs) -> None:
     _, cache_dir = dirs
     place(cache_dir, "demo", {**DEMO, "backbone.onnx": b"x" * 100})

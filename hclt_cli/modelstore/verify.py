@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import stat
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,11 +56,14 @@ def sha256_file(path: Path) -> str:
 def check_file(path: Path, spec: ModelFile) -> FileCheck:
     """Compare ``path`` with ``spec``; a wrong size is reported without hashing."""
     try:
-        size = os.stat(path).st_size
+        st = os.stat(path)
     except FileNotFoundError:
         return FileCheck(spec, path, "missing")
     except OSError as err:
         return FileCheck(spec, path, f"unreadable ({err.strerror})")
+    if stat.S_ISDIR(st.st_mode):
+        return FileCheck(spec, path, "is a folder, not the model file")
+    size = st.st_size
     if size < spec.size:
         return FileCheck(spec, path, f"truncated (size {size} of {spec.size} bytes)")
     if size > spec.size:
