@@ -4,10 +4,6 @@ Each is turned into a one-line message and a non-zero exit at the CLI edge; anyt
 else that raises is a bug and keeps its traceback.
 """
 
-from __future__ import annotations
-
-from pathlib import Path
-
 
 class HcltError(Exception):
     """Base of every user-facing error; ``str(err)`` is the one line the user sees."""
@@ -41,20 +37,6 @@ class ConfigError(HcltError):
 
 class OutputError(HcltError):
     """An output path cannot be created or written."""
-
-    @classmethod
-    def cannot_open(cls, path: Path, err: OSError) -> OutputError:
-        """Why ``path`` could not be opened for writing, said of the path the user gave:
-        the operating system's "File exists" or "Not a directory" for a file where a
-        folder of the path should be names that file instead."""
-        reason = err.strerror or str(err)
-        if path.is_dir():
-            reason = "it is a folder"
-        else:
-            blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
-            if blocking is not None:
-                reason = f"{blocking} is a file, not a folder"
-        return cls(f"cannot write {path}: {reason}")
 
 
 class ClusterError(HcltError):

@@ -26,7 +26,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Generator, Iterator, Sequence
-from contextlib import AbstractContextManager, ExitStack, closing, nullcontext
+from contextlib import AbstractContextManager, ExitStack, closing, nullcontext, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -38,6 +38,7 @@ from hclt_cli.errors import InputError, first_line
 from hclt_cli.geometry import Box
 from hclt_cli.io import stage_trace
 from hclt_cli.io.clock import SYSTEM_CLOCK
+from hclt_cli.io.earlier_files import EarlierFiles
 from hclt_cli.io.fps_report import RecordSummary, TargetsSummary, build_report
 from hclt_cli.io.frames import check_boxes, start_frames
 from hclt_cli.io.json_out import write_json
@@ -258,8 +259,10 @@ class Run:
         self.boxes: list[Box] = []
         self.sinks: list[Sink[Any]] = []
         self.replaced: list[Path] = []
-        """The files of before that the outputs replaced or removed (an earlier run's in the
+        """The files of before that the outputs replace or remove (an earlier run's in the
         same folder, an existing file an output was named for), once the sinks are open."""
+        self._earlier: EarlierFiles | None = None
+        """Those files, set aside until the first frame is written (None after)."""
         self.stopper: Stopper | None = None
         self.summary: RecordSummary | TargetsSummary | None = None
         """Running totals of a hybrid's records (None for a plain tracker)."""
@@ -325,6 +328,9 @@ class Run:
                                 first.timestamp)
             for sink in self.sinks:
                 sink.write(first.image, init)
+            if self._earlier is not None:  # the run has started: what it replaces is gone
+                self._earlier.discard()
+                self._earlier = None
             yield first.image, init
             yield from self._track(frames, hooks.stepper(self, tracker))
 
@@ -456,14 +462,35 @@ class Run:
         folder = outputs.folder
         if folder is None:
             folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hclt-")))
+        new_folder = not folder.exists()
         earlier_report = folder / "report.json" if outputs.report and (folder / "report.json").is_file() else None
-        sinks, self.replaced = open_outputs(folder, src.fps, not outputs.video, outputs.mcap, outputs.images,
-                                            self.params, self.plan.profile, src.description, threads=outputs.threads,
-                                            drop_frames=live, video_codec=outputs.video_codec, live=outputs.live,
-                                            several=self.several)
-        if earlier_report is not None:  # rewritten (atomically) once the run ends
-            self.replaced.append(earlier_report)
+        sinks, earlier = open_outputs(folder, src.fps, not outputs.video, outputs.mcap, outputs.images, self.params,
+                                      self.plan.profile, src.description, threads=outputs.threads, drop_frames=live,
+                                      video_codec=outputs.video_codec, live=outputs.live, several=self.several)
+        self._earlier = earlier
+        self.replaced = earlier.paths + ([earlier_report] if earlier_report is not None else [])
+        # Runs after the sinks have closed (the stack unwinds in reverse): a run that fails
+        # before its first frame is written leaves the folder as it found it.
+        stack.callback(self._unless_started, folder, new_folder)
         return sinks
+
+    def _unless_started(self, folder: Path, new_folder: bool) -> None:
+        """The run ended before its first frame was written: the files its sinks made
+        removed, the ones of before put back (an earlier report, never set aside, stays),
+        and ``folder`` removed if the run made it and that leaves it empty."""
+        if self._earlier is None:
+            return
+        outputs = self.plan.outputs
+        assert outputs is not None
+        for _, path in output_files(folder, not outputs.video, outputs.mcap)[0]:
+            if path not in self._earlier.paths:
+                with suppress(OSError):
+                    path.unlink(missing_ok=True)
+        self._earlier.restore()
+        self._earlier, self.replaced = None, []
+        if new_folder:
+            with suppress(OSError):  # not empty: something else wrote there meanwhile
+                folder.rmdir()
 
 
 class PlainStepper:

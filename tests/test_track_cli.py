@@ -289,10 +289,23 @@ def test_outputs_never_mix_runs_or_outlive_a_failed_start(tmp_path, sample_dir, 
     status, stderr = hclt_here(*args, "--out", str(out), "--mcap", str(tmp_path / "a-folder"))
     assert status == 2 and stderr.strip() == f"hclt: error: cannot write {tmp_path / 'a-folder'}: it is a folder"
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing lost, nothing left aside
+    with pytest.MonkeyPatch.context() as patch:  # the tracker fails on the first frame, after the sinks opened
+        from hclt_cli.errors import InputError
+        from hclt_cli.loop.tracker import HCLTracker
+
+        def failing_init(*_args, **_kwargs):
+            raise InputError("the tracker could not start")
+
+        patch.setattr(HCLTracker, "init", failing_init)
+        status, stderr = hclt_here(*args, "--out", str(out), "--no-video")
+        assert status == 2 and stderr.strip().endswith("the tracker could not start"), stderr
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+        status, _ = hclt_here(*args, "--out", str(tmp_path / "new"))
+        assert status == 2 and not (tmp_path / "new").exists()
     status, stderr = hclt_here(*args, "--out", str(out), "--no-video", "--no-mcap")
     assert status == 0, stderr
     assert {p.name for p in out.iterdir()} == {"track.csv", "report.json"}
-    note = next(line for line in stderr.splitlines() if "replaced what was there before" in line)
+    note = next(line for line in stderr.splitlines() if "replaces what was there before" in line)
     earlier = ("track.csv", "track.mp4", "track.mcap", "report.json")
     assert all(str(out / name) in note for name in earlier), note
     assert load_strict(out / "report.json")["replaced"] == [str(out / name) for name in earlier]
@@ -304,19 +317,31 @@ def test_outputs_never_mix_runs_or_outlive_a_failed_start(tmp_path, sample_dir, 
     assert not failed.exists()
 
 
-def test_runs_without_out_never_share_a_folder(tmp_path, monkeypatch):
-    """The default ``runs/<source>-<time>`` of two runs started in the same second."""
+def test_runs_without_out_never_share_a_folder(tmp_path, sample_dir, model_dir, monkeypatch):
+    """The default ``runs/<source>-<time>`` of runs started in the same second: each claims
+    its folder as it takes the name (so two at once cannot both take it), and one refused
+    before it wrote anything leaves no empty folder behind."""
     from hclt_cli.cli import track_cmd
 
+    model_dir = Path(model_dir).resolve()
+    monkeypatch.setenv("HCLT_MODEL_DIR", str(model_dir))  # a relative one would name nothing from tmp_path
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(track_cmd.time, "strftime", lambda _fmt: "20261225-120000")
-    first = track_cmd._default_out("clip.mp4")
-    assert first == Path("runs/clip.mp4-20261225-120000")
-    first.mkdir(parents=True)
-    second = track_cmd._default_out("clip.mp4")
-    assert second == Path("runs/clip.mp4-20261225-120000-2")
-    second.mkdir()
-    assert track_cmd._default_out("clip.mp4") == Path("runs/clip.mp4-20261225-120000-3")
+    claimed = [track_cmd._claim_default_out("clip.mp4") for _ in range(3)]
+    assert claimed == [Path("runs/clip.mp4-20261225-120000"), Path("runs/clip.mp4-20261225-120000-2"),
+                       Path("runs/clip.mp4-20261225-120000-3")]
+    assert all(folder.is_dir() for folder in claimed)
+    for folder in claimed:
+        folder.rmdir()
+    clip = sample_dir / "synthetic" / "clip.mp4"
+    status, _ = hclt_here("track", str(clip), "--init", "1,1,5,5", "--param", "nosuch=1", "--model-dir",
+                          str(model_dir))
+    assert status == 2 and not list((tmp_path / "runs").iterdir())
+    status, stderr = hclt_here("track", str(clip), "--init", "166,153,44,32", "--max-frames", "3", "--no-video",
+                               "--no-mcap", "--model-dir", str(model_dir))
+    assert status == 0, stderr
+    assert {p.name for p in (tmp_path / "runs" / "clip.mp4-20261225-120000").iterdir()} == {"track.csv",
+                                                                                          "report.json"}
 
 
 def test_a_truncated_video_is_reported_as_ended_early(tmp_path, sample_dir, model_dir):

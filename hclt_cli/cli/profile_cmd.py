@@ -162,14 +162,14 @@ def profile(source: str | None, list_profiles: bool, device: str | None, request
         live=run.live, report=report, not_run=run.split.not_run, summary=run.summary,
         end_reason=run.end_reason, sampler=run.sampler, estimate_basis=basis,
         outputs=run.outputs, notes=notes)
-    run_setup.announce_replaced(Console(stderr=True), [p for p in (json_path, save_calibration)
-                                                       if p is not None and p.is_file()])
+    earlier = [p for p in (json_path, save_calibration) if p is not None and os.path.isfile(p)]
     if save_calibration is not None:
         kernels = run_reference_kernels(reference_backbone(builder.store()))
         write_calibration(Calibration(kernels, report.npu_medians(), run.device.as_dict(),
                                       prof.name, detector_ms=run.detector_ms), save_calibration)
     if json_path is not None:
         write_json(json_path, result.as_dict())
+    run_setup.announce_replaced(Console(stderr=True), earlier)
     result.print(console)
     if run.signal is not None:
         raise click.exceptions.Exit(SIGNAL_EXIT.get(run.signal, 1))

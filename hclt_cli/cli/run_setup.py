@@ -55,11 +55,11 @@ def init_boxes(texts: Sequence[str], path: Path | None, select: bool) -> list[Bo
 
 
 def announce_replaced(console: Console, replaced: Sequence[Path]) -> None:
-    """One line naming the files of before that the run's outputs replaced or removed (an
+    """One line naming the files of before that the run's outputs replace or remove (an
     earlier run's in the same folder, an existing file an output was named for), so that
     none goes without a word."""
     if replaced:
-        console.print(f"[yellow]note:[/] replaced what was there before: {', '.join(map(str, replaced))}",
+        console.print(f"[yellow]note:[/] this run replaces what was there before: {', '.join(map(str, replaced))}",
                       highlight=False, soft_wrap=True)
 
 

@@ -14,7 +14,7 @@ import math
 import socket
 import time
 from collections.abc import Iterator, Sequence
-from contextlib import ExitStack, closing
+from contextlib import ExitStack, closing, contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -120,43 +120,44 @@ def track(source: str, init_boxes: tuple[str, ...], select_address: str | None, 
         raise InputError("--live follows one target; track several without it (the MCAP log has them all)")
     if live is not None and select is not None and live[1] == select[1] != 0:
         raise InputError(f"--live and --select both ask for port {live[1]}: the page and the viewer need one each")
-    out = out_dir or _default_out(source)
-    plan = RunPlan(source, profile.params(overrides), TrackerBuilder(model_dir, device,
-                   calibration=calibration), profile.name, boxes,
-                   explicit=frozenset(overrides) | frozenset(profile.overrides), chosen=frozenset(overrides),
-                   outputs=Outputs(out, video=not no_video, mcap=None if no_mcap else mcap_path or out / "track.mcap",
-                                   images=images, threads=not inline_io, video_codec=video_codec, live=live,
-                                   report=True),
-                   realtime=realtime, read_ahead=not inline_io, limit=max_frames - 1 if max_frames else None,
-                   limit_text=f"--max-frames {max_frames}")
-    plan.refuse_collisions([(what, path) for what, path in (
-        ("the --device profile", profile.path), ("the --init-from file", init_from),
-        ("the --calibration file", calibration)) if path is not None])
+    out = out_dir or _claim_default_out(source)
+    with _kept_unless_empty(out, claimed=out_dir is None):
+        mcap = None if no_mcap else mcap_path or out / "track.mcap"
+        plan = RunPlan(source, profile.params(overrides), TrackerBuilder(model_dir, device,
+                       calibration=calibration), profile.name, boxes,
+                       explicit=frozenset(overrides) | frozenset(profile.overrides), chosen=frozenset(overrides),
+                       outputs=Outputs(out, video=not no_video, mcap=mcap, images=images, threads=not inline_io,
+                                       video_codec=video_codec, live=live, report=True),
+                       realtime=realtime, read_ahead=not inline_io, limit=max_frames - 1 if max_frames else None,
+                       limit_text=f"--max-frames {max_frames}")
+        plan.refuse_collisions([(what, path) for what, path in (
+            ("the --device profile", profile.path), ("the --init-from file", init_from),
+            ("the --calibration file", calibration)) if path is not None])
 
-    with ExitStack() as stack:
-        hooks = _TrackHooks(console, stack, select, realtime and init_from is not None, init_from)
-        run = Run(plan, hooks)
-        records = stack.enter_context(closing(iter(run)))
-        hooks.frame(*next(records), init=True)
-        targets = f", {len(run.boxes)} targets" if run.several else ""
-        assert run.source is not None
-        console.print(f"[bold]hclt track[/] {run.source.description} → {out}/  "
-                      f"(profile {profile.name}, RD {run.params.runtime.rd}, FD {run.params.runtime.fd}{targets})")
-        try:
-            for image, record in run_setup.progress(console, run, records):
-                hooks.frame(image, record)
-        except HcltError as err:
-            raise RunFailed(str(err)) from err
-        finally:
-            if hooks.page is not None and run.report is not None:
-                hooks.page.finish(run.report)
-    assert run.report is not None and run.stopper is not None and run.source is not None
-    _print_summary(console, run.report, out)
-    if run.stopper.cause is not None:
-        raise click.exceptions.Exit(SIGNAL_EXIT.get(run.stopper.cause, 1))
-    if run.source.end_reason is not None and not ended_as_asked(run.source.end_reason):
-        console.print(f"hclt: warning: {run.source.end_reason}", style="yellow", highlight=False)
-        raise click.exceptions.Exit(EARLY_END_EXIT)
+        with ExitStack() as stack:
+            hooks = _TrackHooks(console, stack, select, realtime and init_from is not None, init_from)
+            run = Run(plan, hooks)
+            records = stack.enter_context(closing(iter(run)))
+            hooks.frame(*next(records), init=True)
+            targets = f", {len(run.boxes)} targets" if run.several else ""
+            assert run.source is not None
+            console.print(f"[bold]hclt track[/] {run.source.description} → {out}/  "
+                          f"(profile {profile.name}, RD {run.params.runtime.rd}, FD {run.params.runtime.fd}{targets})")
+            try:
+                for image, record in run_setup.progress(console, run, records):
+                    hooks.frame(image, record)
+            except HcltError as err:
+                raise RunFailed(str(err)) from err
+            finally:
+                if hooks.page is not None and run.report is not None:
+                    hooks.page.finish(run.report)
+        assert run.report is not None and run.stopper is not None and run.source is not None
+        _print_summary(console, run.report, out)
+        if run.stopper.cause is not None:
+            raise click.exceptions.Exit(SIGNAL_EXIT.get(run.stopper.cause, 1))
+        if run.source.end_reason is not None and not ended_as_asked(run.source.end_reason):
+            console.print(f"hclt: warning: {run.source.end_reason}", style="yellow", highlight=False)
+            raise click.exceptions.Exit(EARLY_END_EXIT)
 
 
 class _TrackHooks(RunHooks):
@@ -339,15 +340,33 @@ def _ablations(rd: str | None, fd: str | None, no_ff: bool, no_fb: bool, rd_only
     return values
 
 
-def _default_out(source: str) -> Path:
-    """``runs/<source>-<date>-<time>``, with ``-2``, ``-3``… where a run started in the same
-    second already has that folder: a run without ``--out`` never writes into another's."""
+def _claim_default_out(source: str) -> Path:
+    """``runs/<source>-<date>-<time>``, made now, with ``-2``, ``-3``… where a run started
+    in the same second has that folder already: made at once (not only tested for), so
+    that two runs without ``--out`` started together never write into one folder."""
     base = Path("runs") / f"{_stem(source)}-{time.strftime('%Y%m%d-%H%M%S')}"
     out, n = base, 1
-    while out.exists():
-        n += 1
-        out = base.with_name(f"{base.name}-{n}")
-    return out
+    while True:
+        try:
+            out.mkdir(parents=True)
+            return out
+        except FileExistsError:
+            n += 1
+            out = base.with_name(f"{base.name}-{n}")
+        except OSError as err:
+            raise OutputError(f"cannot make {out}: {err.strerror or err}") from None
+
+
+@contextmanager
+def _kept_unless_empty(out: Path, claimed: bool) -> Iterator[None]:
+    """A folder made for the run (``claimed``) is removed again if the run leaves nothing
+    in it (refused, or failed before its first frame)."""
+    try:
+        yield
+    finally:
+        if claimed:
+            with suppress(OSError):  # not empty: the run wrote there
+                out.rmdir()
 
 
 def _stem(source: str) -> str:

@@ -51,12 +51,30 @@ def check_can_write(path: Path, what: str) -> None:
     """An :class:`OutputError` now, before a long run, if the file ``path`` (an option's
     ``what``) could not be written at its end: it is a folder, the nearest folder above
     it that exists is a file, or that folder is not writable. Nothing is created."""
-    if path.is_dir():
+    if os.path.isdir(path):
         raise OutputError(f"{what} {path} is a folder; give a file name")
+    reason = _unwritable_parent(path)
+    if reason is not None:
+        raise OutputError(f"{what} {path}: {reason}")
+
+
+def open_error(path: Path, err: OSError) -> OutputError:
+    """The one line for a file ``path`` that could not be opened for writing (``err``),
+    said of the path the user gave: the operating system's "File exists" or "Not a
+    directory" for a file where a folder of the path should be names that file."""
+    reason = "it is a folder" if os.path.isdir(path) else _unwritable_parent(path)
+    return OutputError(f"cannot write {path}: {reason or err.strerror or err}")
+
+
+def _unwritable_parent(path: Path) -> str | None:
+    """Why no file can be made at ``path`` for its folders: the nearest one above it that
+    exists is a file, or is not writable (None: it is a writable folder). ``os.path``'s
+    tests, which say False where a folder cannot be entered instead of raising."""
     parent = path.parent
-    while not parent.exists() and parent != parent.parent:
+    while not os.path.exists(parent) and parent != parent.parent:
         parent = parent.parent
-    if not parent.is_dir():
-        raise OutputError(f"{what} {path}: {parent} is a file, not a folder")
+    if not os.path.isdir(parent):
+        return f"{parent} is a file, not a folder"
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(f"{what} {path}: {parent} is not writable")
+        return f"{parent} is not writable"
+    return None

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import IO
 
 from hclt_cli.errors import OutputError
+from hclt_cli.io.atomic import open_error
 from hclt_cli.loop.record import COLUMNS, FrameRecord
 from hclt_cli.loop.targets import FrameTargets
 
@@ -33,7 +34,7 @@ class CsvRecordWriter:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[str] | None = path.open("w", newline="")
         except OSError as err:
-            raise OutputError.cannot_open(path, err) from None
+            raise open_error(path, err) from None
         self._writer = csv.writer(self._file)
         self._writer.writerow(self.columns)
         self.rows = 0

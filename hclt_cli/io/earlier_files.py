@@ -36,9 +36,15 @@ class EarlierFiles:
         :class:`OutputError`, with the ones moved before it put back."""
         earlier = cls()
         for path in dict.fromkeys(paths):
-            if not path.is_file():
+            # A symlink is moved itself (a dangling one too), never followed: the run then
+            # writes a file of its own where it was, and a failure puts the link back.
+            if not os.path.lexists(path) or os.path.isdir(path):
                 continue
             aside = path.with_name(f".{path.name}{ASIDE_SUFFIX}")
+            if os.path.lexists(aside):
+                earlier.restore()
+                raise OutputError(f"{aside} holds the file {path} had before a run that was cut off while "
+                                  f"replacing it; move it back or away, then run again")
             try:
                 os.replace(path, aside)
             except OSError as err:
@@ -63,6 +69,7 @@ class EarlierFiles:
         """Delete the files set aside: the new outputs replaced them. Returns their names."""
         paths = self.paths
         for _, aside in self._moved:
-            aside.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):  # left under its hidden name, which the next run names
+                aside.unlink(missing_ok=True)
         self._moved = []
         return paths

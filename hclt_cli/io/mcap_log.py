@@ -49,6 +49,7 @@ from mcap.writer import Writer
 
 from hclt_cli.errors import OutputError
 from hclt_cli.io import foxglove
+from hclt_cli.io.atomic import open_error
 from hclt_cli.io.draw import target_colour
 from hclt_cli.io.foxglove import RGBA, Circle, Polyline
 from hclt_cli.io.h264 import AccessUnit
@@ -141,7 +142,7 @@ class McapLog:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[bytes] | None = self.path.open("wb")
         except OSError as err:
-            raise OutputError.cannot_open(self.path, err) from None
+            raise open_error(self.path, err) from None
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
         try:
             self._writer.start(profile="", library="hclt")

@@ -25,14 +25,15 @@ from hclt_cli.params import HCLTParams
 def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path | None, images: McapImages,
                  params: HCLTParams, profile: str, source: str, *, threads: bool = False,
                  drop_frames: bool = False, video_codec: str = "auto",
-                 live: tuple[str, int] | None = None, several: bool = False) -> tuple[list[Sink], list[Path]]:
+                 live: tuple[str, int] | None = None, several: bool = False) -> tuple[list[Sink], EarlierFiles]:
     """The run's outputs in ``out``, all opened or none, and the files of before they
-    replaced. A sink that cannot be opened (a live port taken, a folder where the MCAP log
-    should go) removes the files the others had created, and ``out`` if it made it, and
-    puts back every file that was there before (:mod:`hclt_cli.io.earlier_files`): a
-    failed start loses nothing. The default video and MCAP files a previous run left in
-    ``out`` are removed when this run does not write them, so the folder never mixes two
-    runs; they are among the files returned, for the caller to say so.
+    replace, set aside (:mod:`hclt_cli.io.earlier_files`): the caller discards them once
+    the run has really started, or puts them back if it fails before. A sink that cannot
+    be opened (a live port taken, a folder where the MCAP log should go) removes the files
+    the others had created, and ``out`` if it made it, and puts back every file that was
+    there before: a failed start loses nothing. The default video and MCAP files a
+    previous run left in ``out`` are set aside too when this run does not write them, so
+    the folder never mixes two runs.
 
     ``threads`` puts each sink on its own thread (:mod:`hclt_cli.io.sink_thread`), and the
     video's H.264 encoder on one more, behind its drawing;
@@ -117,7 +118,7 @@ def open_outputs(out: Path, fps: float | None, no_video: bool, mcap_path: Path |
                 out.rmdir()
         earlier.restore()
         raise
-    return [sink for sink, _ in opened], earlier.discard()
+    return [sink for sink, _ in opened], earlier
 
 
 def output_files(out: Path, no_video: bool, mcap_path: Path | None) -> tuple[list[Named], list[Named]]:
