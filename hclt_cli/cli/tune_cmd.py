@@ -115,7 +115,9 @@ def tune(root: Path, dataset: str, sequences: str | None, rd: str, device: str, 
 
     # Ray Tune's own bookkeeping (its experiment state, a pickle among it named .json) goes
     # to a folder of its own, removed after the search: the results are hclt's files below.
-    with GracefulStop() as stopper, tempfile.TemporaryDirectory(prefix="hclt-tune-") as ray_storage:
+    # A stopped search's Ray may still write there as it is removed: that must not cost the trials.
+    ray_folder = tempfile.TemporaryDirectory(prefix="hclt-tune-", ignore_cleanup_errors=True)
+    with GracefulStop() as stopper, ray_folder as ray_storage:
         rows = run_search(space, rd, seqs, setup, search=search, samples=samples, goal=goal, weights=weight_map,
                           storage=Path(ray_storage), address=address, workers=jobs, stop=stopper.event,
                           announce=lambda line: console.print(line, highlight=False), finished=finished)

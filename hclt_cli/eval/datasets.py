@@ -59,8 +59,8 @@ from hclt_cli.eval.otb_quirks import OtbQuirk, otb100_quirk
 from hclt_cli.geometry import Box
 from hclt_cli.io.images import natural_key, read_frame
 
-__all__ = ["BENCHMARKS", "Sequence", "discover", "load_sequence", "load_sequences", "natural_key",
-           "read_frame", "read_ground_truth", "select_sequences"]
+__all__ = ["BENCHMARKS", "Sequence", "discover", "find_sequences", "load_sequence", "load_sequences",
+           "natural_key", "read_frame", "read_ground_truth", "select_sequences"]
 
 LASOT_FLAGS = ("full_occlusion.txt", "out_of_view.txt")
 GOT10K_ABSENCE, GOT10K_COVER = "absence.label", "cover.label"
@@ -96,7 +96,7 @@ def discover(root: Path, dataset: str = "otb") -> list[Sequence]:
     Names are folder names (``Jogging.1``/``Jogging.2`` for OTB's two-target folders) and
     must be unique below ``root``, because results are stored per sequence name.
     """
-    return _discover(root, dataset, None)
+    return _discover(root, dataset)
 
 
 def find_sequences(root: Path, dataset: str, wanted: str | None) -> list[Sequence]:
@@ -107,17 +107,24 @@ def find_sequences(root: Path, dataset: str, wanted: str | None) -> list[Sequenc
     if wanted is None:
         return discover(root, dataset)
     names = _wanted_names(wanted)
-    broken: list[DatasetError] = []
-    sequences = _discover(root, dataset, (set(names), broken))
+    broken: dict[str, DatasetError] = {}
+    sequences = _discover(root, dataset, set(names), broken)
     missing = [n for n in names if n not in {s.name for s in sequences}]
-    if missing and broken:  # a folder that could not be read may be the one asked for
-        raise broken[0]
+    if missing and broken:
+        # A missing name's own folder (Jogging for Jogging.1) is the one to blame, else the
+        # folders that could not be read may hold it (a UAV123 download is one folder).
+        own = next((broken[n.split(".")[0]] for n in missing if n.split(".")[0] in broken), None)
+        if own is not None:
+            raise own
+        raise DatasetError(f"no sequence named {', '.join(missing)} among those read below {root}; these "
+                           f"folders could not be read: {'; '.join(str(err) for err in broken.values())}")
     return select_sequences(sequences, wanted)
 
 
-def _discover(root: Path, dataset: str, skip: tuple[set[str], list[DatasetError]] | None) -> list[Sequence]:
-    """:func:`discover`; with ``skip`` = (names, errors), a folder that cannot be read and
-    is not named in ``names`` adds its error to ``errors`` instead of raising it."""
+def _discover(root: Path, dataset: str, asked: set[str] | None = None,
+              unread: dict[str, DatasetError] | None = None) -> list[Sequence]:
+    """:func:`discover`; with ``unread``, a folder that cannot be read and is not named in
+    ``asked`` goes into ``unread`` (by its name) with its error, instead of raising it."""
     benchmark = _benchmark(dataset)
     root = Path(root)
     if not root.is_dir():
@@ -127,11 +134,11 @@ def _discover(root: Path, dataset: str, skip: tuple[set[str], list[DatasetError]
         try:
             sequences.extend(_LAYOUT_READERS[layout](folder, benchmark))
         except DatasetError as err:
-            if skip is None or folder.name in skip[0]:
+            if unread is None or folder.name in (asked or ()):
                 raise
-            skip[1].append(err)
-    if not sequences and skip is not None and skip[1]:
-        raise skip[1][0]
+            unread[folder.name] = err
+    if not sequences and unread:
+        raise next(iter(unread.values()))
     if not sequences:
         raise DatasetError(
             f"no sequence below {root} (looked for groundtruth_rect*.txt + img/ (OTB, DTB70), "

@@ -1,7 +1,7 @@
 """Each finished trial, told as it finishes: a Ray Tune callback on the driver.
 
-A search runs for minutes to hours, and Ray Tune writes a trial's results into the
-search's folder only when it syncs it, often at the end; the command's own line per
+A search runs for minutes to hours, and Ray Tune writes a trial's results into its own
+folder only when it syncs it, often at the end; the command's own line per
 finished trial is what shows the search going on. Imported only once Ray runs (it imports
 Ray Tune).
 
