@@ -483,7 +483,7 @@ class Run:
         outputs = self.plan.outputs
         assert outputs is not None
         for _, path in output_files(folder, not outputs.video, outputs.mcap)[0]:
-            if path not in self._earlier.paths:
+            if path not in self._earlier.paths and not path.is_symlink():  # a link the user made stays
                 with suppress(OSError):
                     path.unlink(missing_ok=True)
         self._earlier.restore()

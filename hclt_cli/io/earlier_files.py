@@ -36,9 +36,9 @@ class EarlierFiles:
         :class:`OutputError`, with the ones moved before it put back."""
         earlier = cls()
         for path in dict.fromkeys(paths):
-            # A symlink is moved itself (a dangling one too), never followed: the run then
-            # writes a file of its own where it was, and a failure puts the link back.
-            if not os.path.lexists(path) or os.path.isdir(path):
+            # A symlink stays: the run writes through it, where the user pointed it (another
+            # disk, a device); only a file of its own is moved aside.
+            if os.path.islink(path) or not os.path.isfile(path):
                 continue
             aside = path.with_name(f".{path.name}{ASIDE_SUFFIX}")
             if os.path.lexists(aside):
