@@ -1,13 +1,14 @@
-"""The files a run's outputs replace, kept until the new outputs are all open.
+"""The files a run's outputs replace, kept until the run has really started.
 
 A run writes into a folder that may hold an earlier run's files (the same ``--out``
 twice), and an explicit path such as ``--mcap`` may name a file that exists. Opening the
 outputs one after the other truncates each file as it goes, so an output that then fails
-to open (a folder where the MCAP log should go, a live port taken) would leave the
-earlier run's CSV and video emptied: lost without a word, although the run wrote
-nothing. So the files are first moved aside, beside themselves under a hidden name; if
-opening fails they are put back as they were, and once every output is open they are
-deleted and named, for the caller to say what was replaced.
+to open (a folder where the MCAP log should go, a live port taken), or a tracker that
+fails on the first frame, would leave the earlier run's CSV and video emptied: lost
+without a word, although the run wrote nothing. So the files are first moved aside,
+beside themselves under a hidden name; if the run fails before its first frame is
+written they are put back as they were, and once it is written they are deleted, and
+named for the caller to say what was replaced.
 """
 
 from __future__ import annotations
