@@ -228,6 +228,17 @@ def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tu
     so that it knows how many frames passed since the last one it took."""
     setup.runtime.apply_opencv()
     tracker = setup.builder.build(job.tracker, setup.runtime)
+    try:
+        return _track_sequence(tracker, job, setup, progress)
+    finally:  # a sequence that stops the job (a corrupt frame) still stops the tracker's worker
+        close = getattr(tracker, "close", None)
+        if close is not None:
+            close()
+
+
+def _track_sequence(tracker: Tracker, job: Job, setup: EvalSetup,
+                    progress: Callable[[int], None]) -> tuple[SequenceResult, list[FrameRecord]]:
+    """:func:`track_job`'s frames, through ``tracker``."""
     seq = job.sequence
     n = len(seq.frames)
     arrivals, costs = _realtime_rule(job, setup)
@@ -269,9 +280,6 @@ def track_job(job: Job, setup: EvalSetup, progress: Callable[[int], None]) -> tu
         if k % PROGRESS_EVERY == 0:
             progress(PROGRESS_EVERY)
     progress(n - PROGRESS_EVERY * ((n - 1) // PROGRESS_EVERY))
-    close = getattr(tracker, "close", None)
-    if close is not None:
-        close()
     return SequenceResult(tuple(boxes), scores, tracker_s, frame_s,
                           timeline=tuple(timeline) if arrivals is not None else None), records
 
