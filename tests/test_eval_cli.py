@@ -297,3 +297,18 @@ def test_a_broken_sequence_blocks_only_an_evaluation_that_asks_for_it(small_root
         result = hclt(*base, "--results", str(tmp_path / "all"), *extra)
         lines = result.stderr.strip().splitlines()
         assert result.returncode == 2 and len(lines) == 1 and "groundtruth_rect.txt is empty" in lines[0], result.stderr
+
+
+def test_results_of_other_settings_are_said_before_they_are_replaced(small_root, tmp_path, model_dir):
+    """The same --results with another --param runs the tracker again over its stored
+    results (the README says so); that was said only of the report, which is kept."""
+    base = ["eval", "--root", str(small_root), "--sequences", "Girl", "--trackers", "hclt:nanotrack-v2",
+            "--model-dir", str(model_dir), "--results", str(tmp_path / "r"), "--no-plots"]
+    first = hclt(*base)
+    assert first.returncode == 0 and "another configuration" not in first.stdout, first.stderr
+    other = hclt(*base, "--param", "quality.beta=0.5")
+    assert other.returncode == 0, other.stderr
+    assert (f"{tmp_path / 'r' / 'otb' / 'hclt_nanotrack-v2'} holds hclt:nanotrack-v2's results of another "
+            "configuration (quality.beta); they are run again and replaced") in " ".join(other.stdout.split())
+    again = hclt(*base, "--param", "quality.beta=0.5")
+    assert again.returncode == 0 and "another configuration" not in again.stdout  # cached: nothing replaced

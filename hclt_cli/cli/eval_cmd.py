@@ -38,7 +38,7 @@ from hclt_cli.eval.redetection import RedetectionReport, redetection_report
 from hclt_cli.eval.report import TrackerReport, analyse, report_dict, write_report
 from hclt_cli.eval.report_slot import report_slot
 from hclt_cli.eval.results import safe_name
-from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, run_jobs
+from hclt_cli.eval.runner import EvalSetup, Job, mark_configs, pending_jobs, replaced_configs, run_jobs
 from hclt_cli.eval.step_costs import step_costs
 from hclt_cli.params import at_frame_rate, load_profile, parse_assignments, search_inline
 from hclt_cli.sparse import is_sparse, parse_sparse_name
@@ -152,6 +152,11 @@ def eval_(dataset: str, root: Path | None, trackers: str, sequences: str | None,
     with folders_locked(folders, lambda folder, holder: click.echo(
             f"hclt eval: waiting for {holder}, which is writing {folder}", err=True)):
         todo, done = pending_jobs(names, seqs, setup, rerun=rerun)
+        for name, differs in replaced_configs(names, setup).items():
+            shown = ", ".join(differs[:4]) + (f" and {len(differs) - 4} more" if len(differs) > 4 else "")
+            console.print(f"[yellow]note:[/] {results_dir / dataset / safe_name(name)} holds {name}'s results of "
+                          f"another configuration ({shown}); they are run again and replaced: give another "
+                          "--results to keep both", highlight=False, soft_wrap=True)
         console.print(f"[bold]{len(seqs)}[/] sequences, [bold]{len(names)}[/] trackers, "
                       f"{len(done)} runs cached, {len(todo)} to run (results in {results_dir / dataset})")
         mark_configs(names, setup)

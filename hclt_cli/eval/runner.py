@@ -30,6 +30,7 @@ from hclt_cli.eval.realtime import FrameArrivals, RealtimeSetting, native_rate
 from hclt_cli.eval.results import (
     FrameTiming,
     SequenceResult,
+    config_path,
     read_config,
     read_result,
     write_config,
@@ -99,6 +100,35 @@ def pending_jobs(trackers: list[str], sequences: list[Sequence], setup: EvalSetu
     order = {s.name: i for i, s in enumerate(sequences)}
     todo.sort(key=lambda j: order[j.sequence.name])
     return todo, done
+
+
+def replaced_configs(trackers: list[str], setup: EvalSetup) -> dict[str, list[str]]:
+    """The trackers whose stored results were made with another configuration than the one
+    they have now, and so are run again over them (:func:`pending_jobs`), each with what
+    differs: a changed parameter by its dotted name, else the part of the fingerprint
+    (``source``, ``models``, ``libraries``…). For the caller to say so before it happens:
+    the earlier results are gone once the runs end."""
+    changed: dict[str, list[str]] = {}
+    for name in trackers:
+        stored = read_config(setup.results_dir, setup.dataset, name)
+        if stored is None or not any(config_path(setup.results_dir, setup.dataset, name).parent.glob("*.txt")):
+            continue
+        config = tracker_config(name, setup)
+        if stored == config:
+            continue
+        differs = [key for key in sorted(set(stored) | set(config)) if stored.get(key) != config.get(key)]
+        if differs == ["params"]:
+            differs = _differing(stored["params"], config["params"]) or differs
+        changed[name] = differs
+    return changed
+
+
+def _differing(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """The dotted names at which two nested dicts differ."""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return [prefix] if a != b and prefix else []
+    return [name for key in sorted(set(a) | set(b))
+            for name in _differing(a.get(key), b.get(key), f"{prefix}.{key}" if prefix else str(key))]
 
 
 def tracker_config(name: str, setup: EvalSetup) -> dict[str, Any]:
