@@ -158,9 +158,13 @@ def test_ctrl_c_stops_a_search_and_writes_its_finished_trials(ray_cluster, tmp_p
     stderr = (tmp_path / "stderr").read_text()
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "***" not in stderr, stderr
-    finished = [first, *(line for line in rest.splitlines() if line.startswith("trial "))]
+    # Every trial the command said was done is written; a trial that finished as the stop
+    # landed is written too, though Ray Tune no longer called back to say so.
+    said_done = [first, *(line for line in rest.splitlines() if line.startswith("trial "))]
     rows = (out / "trials.csv").read_text().splitlines()[1:]
-    assert 1 <= len(rows) == len(finished) < TRIALS, (rows, finished)
+    assert 1 <= len(said_done) <= len(rows) < TRIALS, (rows, said_done)
+    settings = {f"{float(line.strip().rsplit('switching.agree_iou=', 1)[1].rstrip(')')):.2f}" for line in said_done}
+    assert settings <= {f"{float(row.split(',')[0]):.2f}" for row in rows}, (rows, said_done)
     assert not list(out.rglob("*.pkl")) and not (out / "ray").exists()  # Ray Tune's bookkeeping is not left
     assert len(json.loads((out / "trials.json").read_text())["trials"]) == len(rows)
     assert (out / "best.toml").is_file()
